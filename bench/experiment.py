@@ -1,0 +1,56 @@
+"""One tracked experiment: prepare, train, score, log to MLflow, summarise."""
+
+from __future__ import annotations
+
+import time
+
+from bench import runner, tracking
+from bench.config import RunConfig
+
+
+def summary(result, run_id: str, uri: str) -> dict:
+    cfg = result.cfg
+    return {
+        "method": cfg.method, "framework": result.method.framework,
+        "category": cfg.category, "labels": cfg.labels, "views": cfg.views, "lam": cfg.lam,
+        "seed": cfg.seed, "profile": cfg.profile,
+        "val": {"acc30": round(result.val.acc30, 3), "mederr": round(result.val.mederr, 3)},
+        "test": {"acc30": round(result.test.acc30, 3), "mederr": round(result.test.mederr, 3)},
+        "epochs": round(result.epochs, 2), "steps": result.steps, "stopped_by": result.stopped_by,
+        "aligned": result.aligned, "wall_s": round(result.wall_s, 2),
+        "train_images_per_s": round(result.train_images_per_s, 1),
+        "train_flops": result.train_flops, "run_id": run_id, "tracking_uri": uri,
+    }
+
+
+def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: bool = True,
+                   extra_tags: dict | None = None) -> dict:
+    """Run one config; the MLflow run ends FINISHED, or FAILED with the reason, always."""
+    prepared = runner.prepare(cfg, render_quiet=not progress)  # bad input fails before MLflow
+    tags = {"method": cfg.method, "framework": prepared.method_cls.framework,
+            "dataset": prepared.spec.name, "dataset_hash": prepared.spec.digest(),
+            "profile": cfg.profile, "category": cfg.category, **(extra_tags or {})}
+    tracker = tracking.RunTracker(cfg, tags, parent_run_id,
+                                  run_name=f"{cfg.method}-{cfg.category}-{cfg.labels:g}pct-"
+                                           f"s{cfg.seed}")
+    started = time.perf_counter()
+    try:
+        result = runner.train(
+            prepared, progress=progress,
+            on_step=lambda step, losses: tracker.log_metrics(
+                {f"train_{k}": v for k, v in losses.items()}, step) if step % 10 == 0 else None,
+            on_eval=lambda step, val: tracker.log_metrics(
+                {"val_acc30": val.acc30, "val_mederr": val.mederr}, step))
+        metrics = tracking.summary_metrics(result)
+        metrics["total_wall_s"] = time.perf_counter() - started
+        tracker.log_metrics(metrics, result.steps)
+        tracker.set_tags({"stopped_by": result.stopped_by, "aligned": result.aligned})
+        with tracking.artifact_folder() as folder:
+            tracking.run_artifacts(result, prepared, folder)
+            tracker.log_artifacts(str(folder))
+    except BaseException as err:
+        reason = f"{type(err).__name__}: {err}"
+        tracker.end("KILLED" if isinstance(err, KeyboardInterrupt) else "FAILED", reason)
+        raise
+    tracker.end("FINISHED")
+    return summary(result, tracker.run_id, tracker.uri)

@@ -1,0 +1,61 @@
+"""Novel view synthesis: encode one image, decode it every 30° of azimuth."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bench import geometry
+from bench.sampling import as_float
+
+SYNTH_ELEVATION = 20.0
+SYNTH_AZIMUTHS = np.arange(0.0, 360.0, 30.0)
+
+
+def novel_view_rows(method, viewset, models: int = 4):
+    """Rows [source image, 12 decoded views] for the first test models, or None."""
+    sources = as_float(viewset.images[:models, 0])
+    positions = geometry.camera_position(SYNTH_AZIMUTHS, np.full(len(SYNTH_AZIMUTHS),
+                                                                 SYNTH_ELEVATION))
+    decoded = method.synthesize(sources, positions.astype(np.float32))
+    if decoded is None:
+        return None
+    return [[sources[i], *decoded[i]] for i in range(len(sources))]
+
+
+def synth_from_run(run_id: str, tracking_uri: str, out_path: str) -> str:
+    """Rebuild a finished run's model from its artifacts and write its novel-view grid."""
+    import json
+    import pickle
+    import tempfile
+    from pathlib import Path
+
+    from bench import plots, runner, tracking
+    from bench.config import ConfigError, RunConfig
+    from bench.sampling import BatchSampler
+
+    store = tracking.client(tracking_uri)
+    try:
+        store.get_run(run_id)
+    except Exception:
+        raise ConfigError(f"no run {run_id!r} in {tracking_uri}") from None
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            config_file = store.download_artifacts(run_id, "config.json", tmp)
+            state_file = store.download_artifacts(run_id, "state.pkl", tmp)
+        except Exception:
+            raise ConfigError(f"run {run_id} has no config.json/state.pkl artifacts") from None
+        raw = json.loads(Path(config_file).read_text())
+        raw["method_options"] = tuple(sorted(raw["method_options"].items()))
+        cfg = RunConfig(**raw)
+        with open(state_file, "rb") as handle:
+            state = pickle.load(handle)
+    prepared = runner.prepare(cfg, render_quiet=True)
+    method = prepared.method_cls(cfg, prepared.options)
+    example = BatchSampler(prepared.splits, cfg.batch_size, 1.0, cfg.seed).next(0.0)
+    method.init(example, cfg.seed)
+    method.load_state(state)
+    rows = novel_view_rows(method, prepared.splits.test)
+    if rows is None:
+        raise ConfigError(f"method {cfg.method} has no decoder; novel views need 'ours'")
+    plots.image_grid(rows, out_path)
+    return out_path
