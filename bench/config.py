@@ -28,7 +28,7 @@ class RunConfig:
     category: str = _opt("car", "object family inside the dataset")
     labels: float = _opt(10.0, "percent of training models with viewpoint labels, 0 < x <= 100"
                          " (0: unsupervised, only for methods that support it)")
-    views: int = _opt(10, "views per model used for training")
+    views: int = _opt(0, "views per model used for training (0: all the dataset has)")
     truncate_to_views: int = _opt(0, "if > 0, keep only as many training models as give the "
                                   "training set its size at this many views per model (the "
                                   "paper's multiview experiment uses 2)")
@@ -42,9 +42,9 @@ class RunConfig:
     points: int = _opt(64, "k, number of 3D points in the embedding of 'ours'")
     recon_loss: str = _opt("l2", "reconstruction loss: l2 | perceptual | ssim")
     vgg_weights: str = _opt("", "path to VGG16 weights for the perceptual loss")
-    max_steps: int = _opt(3000, "step cap; early stopping should end most runs first")
+    max_steps: int = _opt(2000, "step cap; early stopping should end most runs first")
     eval_every: int = _opt(100, "steps between validation evaluations")
-    patience: int = _opt(8, "evaluations without validation improvement before stopping")
+    patience: int = _opt(5, "evaluations without validation improvement before stopping")
     device: str = _opt("auto", "auto | cpu | cuda")
     threads: int = _opt(0, "CPU threads for torch/XLA (0: the cores this process may use)")
     tracking_uri: str = _opt("", "MLflow tracking URI (default: sqlite store in results/)")
@@ -66,8 +66,8 @@ class RunConfig:
 PROFILES: dict[str, dict] = {
     "smoke": dict(dataset="smoke", batch_size=8, width=4, points=8, max_steps=6,
                   eval_every=3, patience=2, workers=1),
-    "default": dict(dataset="default", batch_size=64, width=16, points=64, max_steps=3000,
-                    eval_every=100, patience=8),
+    "default": dict(dataset="default", batch_size=64, width=16, points=64, max_steps=2000,
+                    eval_every=100, patience=5),
     "paper": dict(dataset="paper", batch_size=64, width=32, points=256, max_steps=200000,
                   eval_every=1000, patience=30, recon_loss="perceptual"),
 }
@@ -170,8 +170,8 @@ def recon_weight(lam: str, labelled: int, unlabelled: int) -> float:
 def validate(cfg: RunConfig) -> None:
     if not (0 <= cfg.labels <= 100):
         raise ConfigError(f"--labels is a percentage in (0, 100], got {cfg.labels:g}")
-    if cfg.views < 1:
-        raise ConfigError(f"--views must be >= 1, got {cfg.views}")
+    if cfg.views < 0 or cfg.views == 1:
+        raise ConfigError(f"--views must be >= 2 (pairs need two views), got {cfg.views}")
     if cfg.batch_size < 1 or cfg.max_steps < 1 or cfg.eval_every < 1:
         raise ConfigError("batch_size, max_steps and eval_every must be >= 1")
     if cfg.recon_loss not in ("l2", "perceptual", "ssim"):

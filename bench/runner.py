@@ -9,6 +9,7 @@ the test split is scored exactly once. Method code never sees the test split.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -84,6 +85,8 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
     if cfg.views > spec.views:
         raise ConfigError(f"--views {cfg.views} exceeds the {spec.views} views per model of "
                           f"dataset {spec.name}")
+    if cfg.views == 0:
+        cfg = dataclasses.replace(cfg, views=spec.views)
     root = cache_root(cfg)
     cache.render_category(spec, root, cfg.category, cfg.workers, quiet=render_quiet)
     rendered = cache.load_category(spec, root, cfg.category)

@@ -1,0 +1,101 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from bench import config
+from bench.config import ConfigError, resolve
+from bench.registry import METHODS, Registry, RegistryError
+from tests.helpers import REPO, bench
+
+
+def test_version_and_help():
+    out = bench("--version")
+    assert out.returncode == 0 and out.stdout.startswith("viewbench ")
+    out = bench("--help")
+    assert out.returncode == 0 and "run" in out.stdout and "sweep" in out.stdout
+
+
+def test_ls_lists_every_registered_method_and_family_without_importing_frameworks():
+    code = ("import sys; from bench.cli import main; main(['ls']);"
+            "print('LOADED', 'torch' in sys.modules, 'jax' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    for name in METHODS.names() + ["aeroplane", "car", "chair", "octahedron", "smoke",
+                                   "default", "paper"]:
+        assert f"  {name} " in out.stdout
+    assert "LOADED False False" in out.stdout
+
+
+def test_unknown_name_lists_known_names_and_closest_match():
+    with pytest.raises(RegistryError) as err:
+        METHODS.entry("regresion")
+    assert "did you mean 'regression'" in str(err.value) and "mean_teacher" in str(err.value)
+    out = bench("run", "--method", "ourz", "--profile", "smoke")
+    assert out.returncode == 2 and "did you mean 'ours'" in out.stderr
+
+
+def test_duplicate_registration_fails():
+    registry = Registry("thing")
+    registry.add("a", "x:y", "first")
+    with pytest.raises(RegistryError, match="already registered"):
+        registry.add("a", "x:z", "second")
+
+
+def test_import_datasets_is_not_ours():
+    out = subprocess.run([sys.executable, "-c",
+                          "import importlib.util as u; s = u.find_spec('datasets');"
+                          "print(s.origin if s else None)"],
+                         capture_output=True, text=True, cwd="/")
+    assert str(REPO) not in out.stdout
+
+
+def test_precedence_defaults_profile_file_flags(tmp_path):
+    assert resolve({}).max_steps == config.PROFILES["default"]["max_steps"]
+    assert resolve({"profile": "smoke"}).width == config.PROFILES["smoke"]["width"]
+    file = tmp_path / "run.toml"
+    file.write_text('profile = "smoke"\nwidth = 6\nlr = 0.01\n[method]\nema = 0.9\n')
+    from_file = resolve({}, str(file))
+    assert (from_file.profile, from_file.width, from_file.lr) == ("smoke", 6, 0.01)
+    assert dict(from_file.method_options) == {"ema": 0.9}
+    flags = resolve({"width": 8, "lr": None}, str(file))
+    assert (flags.width, flags.lr) == (8, 0.01)
+    with pytest.raises(ConfigError, match="unknown config key"):
+        resolve({"nonsense": 1})
+    with pytest.raises(ConfigError, match="unknown profile"):
+        resolve({"profile": "huge"})
+
+
+def test_print_config_shows_the_resolved_config():
+    out = bench("run", "--method", "regression", "--profile", "smoke", "--width", "6",
+                "--set", "x=1", "--print-config")
+    assert out.returncode == 0, out.stderr
+    shown = json.loads(out.stdout)
+    assert shown["width"] == 6 and shown["profile"] == "smoke" and shown["dataset"] == "smoke"
+    assert shown["method_options"] == {"x": 1}
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--labels", "150"], "percentage"),
+    (["--labels", "-1"], "percentage"),
+    (["--labels", "0", "--method", "regression"], "not supported"),
+    (["--category", "boat"], "no category 'boat'"),
+    (["--lam", "lots"], "--lam"),
+    (["--set", "nonsense=1", "--method", "mean_teacher"], "unknown method option"),
+    (["--views", "99"], "exceeds"),
+])
+def test_bad_run_values_exit_2_before_any_work(args, message):
+    out = bench("run", "--profile", "smoke", *args)
+    assert out.returncode == 2, out.stderr
+    assert message in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_lambda_auto_and_its_per_batch_weight():
+    assert config.paper_lambda("auto", 10, 90) == pytest.approx(10 / 90)
+    assert config.paper_lambda("2*auto", 10, 90) == pytest.approx(20 / 90)
+    assert config.paper_lambda("auto", 100, 0) == 1.0
+    assert config.recon_weight("auto", 10, 90) == pytest.approx(100 / 90)
+    assert config.recon_weight("auto", 100, 0) == 1.0
+    assert config.recon_weight("0", 10, 90) == 0.0
+    assert config.recon_weight("auto", 0, 100) == 1.0  # unsupervised: reconstruction only
