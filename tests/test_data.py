@@ -1,0 +1,234 @@
+import json
+import zipfile
+
+import numpy as np
+import pytest
+import trimesh
+
+from bench.config import ConfigError
+from bench.data import cache, sources, splits
+from bench.data.spec import load_spec
+from tests.helpers import bench
+
+
+def test_splits_are_disjoint_by_model_and_cover_all(smoke_spec, smoke_car):
+    split = splits.split_models(smoke_spec, "car", smoke_car.model_names)
+    sets = [set(split[k]) for k in ("train", "val", "test")]
+    assert not (sets[0] & sets[1]) and not (sets[0] & sets[2]) and not (sets[1] & sets[2])
+    assert set().union(*sets) == set(smoke_car.model_names)
+    assert [len(s) for s in sets] == [14, 2, 4]
+
+
+def test_splits_are_fixed_by_the_dataset_seed(smoke_spec, smoke_car):
+    import dataclasses
+
+    again = splits.split_models(smoke_spec, "car", smoke_car.model_names)
+    assert again == splits.split_models(smoke_spec, "car", smoke_car.model_names)
+    other = dataclasses.replace(smoke_spec, seed=1)
+    assert splits.split_models(other, "car", smoke_car.model_names) != again
+
+
+def test_labelled_subsets_are_nested():
+    for seed in range(3):
+        previous = set()
+        for percent in (1, 5, 10, 25, 100):
+            labelled = set(splits.labelled_models(504, percent, seed, "car"))
+            assert previous <= labelled
+            previous = labelled
+        assert len(splits.labelled_models(504, 1, seed, "car")) == 5
+        assert len(splits.labelled_models(504, 100, seed, "car")) == 504
+    assert set(splits.labelled_models(504, 10, 0, "car")) != set(
+        splits.labelled_models(504, 10, 1, "car"))
+
+
+def test_default_dataset_keeps_five_labelled_models_per_category_at_1_percent():
+    spec = load_spec("default")
+    train = round(spec.split[0] * spec.models_per_category)
+    assert splits.labelled_count(1, train) >= 5
+
+
+def test_equal_training_size_across_view_counts(smoke_spec, smoke_car):
+    sizes = {}
+    for views in (2, 3, 4):
+        s = splits.make_splits(smoke_spec, smoke_car, 50, 0, views, truncate_to_views=2)
+        sizes[views] = s.train.num_images
+        assert s.train.images.shape[1] == views
+        assert s.val.images.shape[1] == s.test.images.shape[1] == 4  # evaluation unchanged
+    assert max(sizes.values()) - min(sizes.values()) <= 3  # up to rounding by one model
+    assert sizes[2] == 14 * 2
+
+
+def test_the_committed_split_manifest_is_checked(smoke_spec, smoke_car, tmp_path, monkeypatch):
+    import dataclasses
+
+    spec = dataclasses.replace(smoke_spec, name="tmp_manifest_check")
+    monkeypatch.setattr(type(spec), "splits_path", lambda self: tmp_path / "m.json")
+    first = splits.manifest_splits(spec, "car", smoke_car.model_names)
+    stored = json.loads((tmp_path / "m.json").read_text())
+    assert stored["categories"]["car"] == first
+    stored["categories"]["car"]["train"].reverse()
+    (tmp_path / "m.json").write_text(json.dumps(stored))
+    with pytest.raises(ConfigError, match="differs"):
+        splits.manifest_splits(spec, "car", smoke_car.model_names)
+
+
+def test_rerender_is_bit_identical(smoke_spec, smoke_car, tmp_path):
+    folder = cache.render_category(smoke_spec, tmp_path, "car", workers=2, quiet=True)
+    again = np.load(folder / "images.npy")
+    assert np.array_equal(again, smoke_car.images)
+    assert smoke_car.images.shape == (20, 4, 32, 32, 3)
+    assert smoke_car.images.std() > 10  # not blank
+
+
+def test_views_record_the_convention(smoke_car, smoke_spec):
+    from bench import geometry
+
+    np.testing.assert_allclose(smoke_car.positions,
+                               geometry.camera_position(smoke_car.azimuth, smoke_car.elevation),
+                               atol=1e-6)
+    low, high = smoke_spec.elevation
+    assert smoke_car.elevation.min() >= low and smoke_car.elevation.max() <= high
+
+
+def test_a_flipped_byte_is_caught_and_rerendered(smoke_spec, tmp_path):
+    folder = cache.render_category(smoke_spec, tmp_path, "chair", workers=1, quiet=True)
+    images = folder / "images.npy"
+    original = images.read_bytes()
+    data = bytearray(original)
+    data[len(data) // 2] ^= 0xFF
+    images.write_bytes(bytes(data))
+    with pytest.raises(cache.CacheError, match="hash does not match"):
+        cache.load_category(smoke_spec, tmp_path, "chair")
+    cache.render_category(smoke_spec, tmp_path, "chair", workers=1, quiet=True)
+    assert images.read_bytes() == original
+
+
+def test_an_interrupted_render_leaves_no_finished_looking_cache(smoke_spec, tmp_path,
+                                                                monkeypatch):
+    def explode(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cache, "_sha256", explode)  # dies while writing the manifest
+    with pytest.raises(KeyboardInterrupt):
+        cache.render_category(smoke_spec, tmp_path, "aeroplane", workers=1, quiet=True)
+    monkeypatch.undo()
+    with pytest.raises(cache.CacheError):
+        cache.verify(cache.category_dir(smoke_spec, tmp_path, "aeroplane"))
+
+
+def _write_meshes(root):
+    """A plain layout, a ShapeNet layout and a zip, each with one broken file."""
+    box = trimesh.creation.box(extents=(2, 1, 0.5))
+    cone = trimesh.creation.cone(radius=0.5, height=2.0)
+    plain = root / "plain"
+    (plain / "widget").mkdir(parents=True)
+    box.export(plain / "widget" / "a.obj")
+    cone.export(plain / "widget" / "b.ply")
+    box.export(plain / "widget" / "c.stl")
+    cone.export(plain / "widget" / "d.glb")
+    (plain / "widget" / "broken.off").write_text("OFF\nthis is not a mesh\n")
+    shapenet = root / "shapenet"
+    for i, mesh in enumerate([box, cone, box]):
+        model = shapenet / "02958343" / f"model{i}" / "models"
+        model.mkdir(parents=True)
+        mesh.export(model / "model_normalized.obj")
+    # a textured material without UVs must not crash the renderer
+    textured = shapenet / "02958343" / "model_tex" / "models"
+    textured.mkdir(parents=True)
+    (textured / "model_normalized.obj").write_text(
+        "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nusemtl skin\n"
+        "f 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    (textured / "m.mtl").write_text("newmtl skin\nKd 0.8 0.2 0.2\nmap_Kd missing.png\n")
+    broken = shapenet / "02958343" / "model_bad" / "models"
+    broken.mkdir(parents=True)
+    (broken / "model_normalized.obj").write_text("v 0 0\nf 1 2 9\n")
+    with zipfile.ZipFile(root / "meshes.zip", "w") as zf:
+        for path in sorted((plain / "widget").iterdir()):
+            zf.write(path, f"widget/{path.name}")
+    return plain, shapenet, root / "meshes.zip"
+
+
+@pytest.mark.parametrize("layout", ["plain", "shapenet", "zip"])
+def test_importer_renders_real_collections_and_skips_broken_models(tmp_path, layout):
+    plain, shapenet, archive = _write_meshes(tmp_path)
+    root = {"plain": plain, "shapenet": shapenet, "zip": archive}[layout]
+    category = "car" if layout == "shapenet" else "widget"
+    spec_file = tmp_path / f"{layout}.toml"
+    spec_file.write_text(f'source = "collection"\npath = "{root}"\nup = "y"\n'
+                         f'categories = ["{category}"]\nmodels_per_category = 10\nviews = 2\n'
+                         f'image_size = 32\n')
+    spec = load_spec(str(spec_file))
+    found = sources.discover(str(root), "y")
+    assert category in found
+    with pytest.warns(UserWarning, match="skipped 1 unreadable"):
+        folder = cache.render_category(spec, tmp_path / "cache", category, workers=1,
+                                       quiet=True)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["skipped_models"] == 1
+    assert manifest["models"] == len(found[category]) - 1
+    images = np.load(folder / "images.npy")
+    assert images.std() > 5
+
+
+def test_normalisation_puts_models_in_the_unit_sphere():
+    mesh = trimesh.creation.box(extents=(10, 4, 2))
+    mesh.apply_translation((5, 5, 5))
+    (out,) = sources.normalize_collection([mesh], "y")
+    radius = np.linalg.norm(out.vertices, axis=1).max()
+    assert radius == pytest.approx(1.0)
+    np.testing.assert_allclose(out.bounds.mean(axis=0), 0, atol=1e-9)
+    assert out.extents[1] == pytest.approx(2 / np.linalg.norm([10, 4, 2]) * 2, rel=1e-6)
+
+
+@pytest.mark.parametrize("family", ["aeroplane", "car", "chair", "car_symmetric"])
+def test_procedural_families_vary_and_are_deterministic(family):
+    from bench.registry import FAMILIES
+
+    make = FAMILIES.load(family)
+    a, b = make(1), make(2)
+    assert np.array_equal(make(1).vertices, a.vertices)
+    assert a.vertices.shape != b.vertices.shape or not np.allclose(a.vertices, b.vertices)
+    assert 50 <= len(a.faces) <= 5000
+
+
+def test_symmetric_cars_are_mirror_symmetric_front_to_back():
+    from bench.data import procedural
+
+    mesh = procedural.car_symmetric(3)
+    mirrored = mesh.vertices * np.array([1, -1, 1])
+    dists = np.linalg.norm(mesh.vertices[:, None] - mirrored[None], axis=-1).min(axis=1)
+    assert dists.max() < 1e-6
+    regular = procedural.car(3).vertices
+    dists = np.linalg.norm(regular[:, None] - regular[None] * np.array([1, -1, 1]), axis=-1)
+    assert dists.min(axis=1).max() > 0.01
+
+
+@pytest.mark.parametrize("spec_text, message", [
+    ('categories = ["car"]\nmodels_per_category = 5\nimage_size = 0\n', "image_size"),
+    ('categories = ["car"]\nmodels_per_category = 5\nelevation = [40.0, -20.0]\n',
+     "elevation"),
+    ('categories = ["boat"]\nmodels_per_category = 5\n', "unknown dataset family"),
+    ('categories = ["car"]\nmodels_per_category = 5\nviews = 1\n', "views"),
+    ('source = "collection"\npath = "/nonexistent/meshes"\ncategories = ["car"]\n'
+     'models_per_category = 5\n', "does not exist"),
+])
+def test_render_rejects_bad_specs_with_exit_2(tmp_path, spec_text, message):
+    spec = tmp_path / "bad.toml"
+    spec.write_text(spec_text)
+    out = bench("render", "--dataset", spec, "--cache-dir", tmp_path / "c")
+    assert out.returncode == 2, out.stderr
+    assert message in out.stderr
+
+
+def test_render_rejects_unknown_dataset_and_category(tmp_path):
+    out = bench("render", "--dataset", "nope")
+    assert out.returncode == 2 and "unknown dataset" in out.stderr
+    out = bench("render", "--dataset", "smoke", "--category", "boat")
+    assert out.returncode == 2 and "no category" in out.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    spec = tmp_path / "empty.toml"
+    spec.write_text(f'source = "collection"\npath = "{empty}"\ncategories = ["x"]\n'
+                    'models_per_category = 5\n')
+    out = bench("render", "--dataset", spec, "--cache-dir", tmp_path / "c")
+    assert out.returncode == 2 and "no meshes found" in out.stderr
