@@ -40,7 +40,7 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
             on_step=lambda step, losses: tracker.log_metrics(
                 {f"train_{k}": v for k, v in losses.items()}, step) if step % 10 == 0 else None,
             on_eval=lambda step, val: tracker.log_metrics(
-                {"val_acc30": val.acc30, "val_mederr": val.mederr}, step))
+                {"val_acc30": val.acc30, "val_mederr": val.mederr}, step, flush=True))
         metrics = tracking.summary_metrics(result)
         metrics["total_wall_s"] = time.perf_counter() - started
         tracker.log_metrics(metrics, result.steps)

@@ -94,12 +94,12 @@ class RunTracker:
         self.store.log_batch(self.run_id, params=[mlflow.entities.Param(k, v)
                                                   for k, v in params.items()])
 
-    def log_metrics(self, metrics: dict[str, float], step: int) -> None:
+    def log_metrics(self, metrics: dict[str, float], step: int, flush: bool = False) -> None:
         mlflow = _mlflow()
         stamp = int(1000 * __import__("time").time())
         self._pending += [mlflow.entities.Metric(k, float(v), stamp, step)
                           for k, v in metrics.items()]
-        if len(self._pending) >= 200:
+        if flush or len(self._pending) >= 200:
             self.flush()
 
     def flush(self) -> None:

@@ -56,6 +56,10 @@ class Method:
     def load_state(self, state: Any) -> None:
         raise NotImplementedError
 
+    def gradient_norms(self, batch: Batch) -> dict[str, float]:
+        """Norm of the loss gradient for every trainable parameter (no update is made)."""
+        raise NotImplementedError
+
     def images_per_step(self, batch: Batch) -> int:
         """Input images one step consumes (for training images/s)."""
         return len(batch.images) + len(batch.pair_source) + len(batch.pair_target)

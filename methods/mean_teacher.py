@@ -134,6 +134,10 @@ class MeanTeacher(Method):
     def images_per_step(self, batch: Batch) -> int:
         return len(batch.images) + len(batch.pair_source)  # pair targets go unused
 
+    def gradient_norms(self, batch: Batch) -> dict[str, float]:
+        self.student.train()
+        return nets.gradient_norms(self.student, self.losses(batch)["loss"])
+
     def flops_per_step(self, batch: Batch) -> float:
         self.student.train()
         return nets.count_training_flops(lambda: self.losses(batch)["loss"].backward())

@@ -101,3 +101,12 @@ def count_training_flops(step, *args) -> float:
     with FlopCounterMode(display=False) as counter:
         step(*args)
     return float(counter.get_total_flops())
+
+
+def gradient_norms(module: nn.Module, loss: torch.Tensor) -> dict[str, float]:
+    module.zero_grad(set_to_none=True)
+    loss.backward()
+    norms = {name: 0.0 if p.grad is None else p.grad.norm().item()
+             for name, p in module.named_parameters() if p.requires_grad}
+    module.zero_grad(set_to_none=True)
+    return norms

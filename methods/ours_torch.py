@@ -86,6 +86,10 @@ class Ours(Method):
     def load_state(self, state) -> None:
         self.networks.load_state_dict(state)
 
+    def gradient_norms(self, batch: Batch) -> dict[str, float]:
+        self.networks.train()
+        return nets.gradient_norms(self.networks, self.losses(batch)["loss"])
+
     def flops_per_step(self, batch: Batch) -> float:
         self.networks.train()
         return nets.count_training_flops(lambda: self.losses(batch)["loss"].backward())

@@ -51,6 +51,10 @@ class Regression(Method):
     def load_state(self, state) -> None:
         self.model.load_state_dict(state)
 
+    def gradient_norms(self, batch: Batch) -> dict[str, float]:
+        self.model.train()
+        return nets.gradient_norms(self.model, self._loss(batch))
+
     def flops_per_step(self, batch: Batch) -> float:
         self.model.train()
         return nets.count_training_flops(lambda: self._loss(batch).backward())
