@@ -64,7 +64,8 @@ class ConvDecoder(nn.Module):
 
 def to_nchw(images: np.ndarray, device) -> torch.Tensor:
     """NHWC numpy -> NCHW tensor whose memory stays NHWC (channels_last, fast on CPU)."""
-    tensor = torch.from_numpy(np.ascontiguousarray(images, dtype=np.float32)).to(device)
+    dtype = np.float64 if images.dtype == np.float64 else np.float32  # float64: parity tests
+    tensor = torch.from_numpy(np.ascontiguousarray(images, dtype=dtype)).to(device)
     return tensor.permute(0, 3, 1, 2)
 
 

@@ -1,0 +1,139 @@
+"""PyTorch <-> JAX parity for 'ours': same weights, same outputs, same step.
+
+One tolerance, PARITY_ATOL, absolute, for every comparison. In float32 the networks
+agree to ~1e-8 with running batch-norm statistics (evaluation mode). With batch
+statistics (training mode) the two convolution libraries' rounding differences are
+amplified by up to 1/sqrt(var + eps) per batch-norm layer, reaching ~1e-3 after ten
+layers at batch 64; in float64 the same comparison agrees to ~1e-12, so that gap is
+rounding, not a difference in the method. Training-mode outputs, the loss and one Adam
+step are therefore compared in float64, against the same tolerance.
+"""
+
+import numpy as np
+import pytest
+
+from bench.config import resolve
+from bench.sampling import BatchSampler
+
+PARITY_ATOL = 1e-5
+
+
+def _close(a, b):
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=PARITY_ATOL)
+
+
+def make_pair(smoke_splits, double: bool):
+    import jax
+    import optax
+    from flax import nnx
+
+    from methods.convert import copy_ours
+    from methods.ours_jax import OursJax
+    from methods.ours_torch import Ours
+
+    cfg = resolve({"method": "ours", "profile": "smoke", "width": 4, "points": 8})
+    batch = BatchSampler(smoke_splits, 16, 0.7, 0).next(0.5)
+    torch_method, jax_method = Ours(cfg, None), OursJax(cfg, None)
+    torch_method.init(batch, 0)
+    jax_method.init(batch, 1)  # a different init, overwritten by the copy
+    if double:
+        torch_method.networks.double()
+    copy_ours(torch_method, jax_method)
+    jax_method.optimizer = nnx.Optimizer(jax_method.model, optax.adam(cfg.lr), wrt=nnx.Param)
+    del jax
+    return torch_method, jax_method, batch
+
+
+def _torch_outputs(torch_method, images, codes, dtype):
+    import torch
+
+    from methods.nets_torch import to_nchw
+
+    x = to_nchw(images, "cpu").to(dtype)
+    with torch.no_grad():
+        return (torch_method.viewpoint(x).numpy(), torch_method.encoder(x).numpy(),
+                torch_method.decoder(torch.from_numpy(codes).to(dtype))
+                .permute(0, 2, 3, 1).numpy())
+
+
+def _jax_outputs(jax_method, images, codes):
+    model = jax_method.model
+    return model.viewpoint(images), model.encoder(images), model.decoder(codes)
+
+
+def test_networks_agree_in_float32_with_running_statistics(smoke_splits):
+    import torch
+
+    torch_method, jax_method, batch = make_pair(smoke_splits, double=False)
+    torch_method.networks.eval()
+    jax_method.model.eval()
+    codes = np.random.default_rng(0).normal(size=(16, 24)).astype(np.float32)
+    for t, j in zip(_torch_outputs(torch_method, batch.pair_source, codes, torch.float32),
+                    _jax_outputs(jax_method, batch.pair_source, codes), strict=True):
+        _close(j, t)
+
+
+def test_training_mode_loss_and_one_adam_step_agree_in_float64(smoke_splits):
+    import jax
+    import torch
+
+    from methods import nets_jax
+    from methods.convert import copy_ours
+    from methods.ours_jax import ours_losses
+
+    with jax.enable_x64(True):
+        torch_method, jax_method, batch = make_pair(smoke_splits, double=True)
+        as64 = {k: getattr(batch, k).astype(np.float64) for k in
+                ("images", "positions", "pair_source", "pair_target")}
+        batch64 = type(batch)(**as64, recon_weight=batch.recon_weight, progress=0.5)
+        torch_method.networks.train()
+        jax_method.model.train()
+        codes = np.random.default_rng(0).normal(size=(16, 24))
+        for t, j in zip(_torch_outputs(torch_method, batch64.pair_source, codes, torch.float64),
+                        _jax_outputs(jax_method, batch64.pair_source, codes), strict=True):
+            _close(j, t)
+        copy_ours(torch_method, jax_method)  # undo the running-statistics updates above
+
+        t_losses = torch_method.losses(batch64)
+        j_loss, j_parts = ours_losses(jax_method.model, *as64.values(),
+                                      batch.recon_weight, nets_jax.l2)
+        _close(j_loss, t_losses["loss"].item())
+        _close(j_parts["reconstruction"], t_losses["reconstruction"].item())
+        _close(j_parts["supervised"], t_losses["supervised"].item())
+
+        # One step from the same state: the torch method's own step, and the jitted JAX one.
+        copy_ours(torch_method, jax_method)
+        torch_method.train_step(batch64)
+        jax_method.train_step(batch64)
+        # Copy the stepped torch weights into a third model and compare every leaf,
+        # parameters and running statistics, with the stepped JAX model.
+        _, reference, _ = make_pair(smoke_splits, double=True)
+        copy_ours(torch_method, reference)
+        from flax import nnx
+
+        stepped = nnx.to_flat_state(nnx.state(jax_method.model))
+        expected = dict(nnx.to_flat_state(nnx.state(reference.model)))
+        assert len(stepped) == len(expected) > 50
+        moved = 0
+        for path, leaf in stepped:
+            _close(leaf[...], expected[path][...])
+            moved += path[-1] == "kernel"
+        assert moved > 20
+
+
+def test_jax_and_torch_inits_share_distributions():
+    """Same initialisation bounds: the spread of every layer's weights matches."""
+    import torch
+    from flax import nnx
+
+    from methods import nets_jax, nets_torch
+
+    torch.manual_seed(0)
+    t_net = nets_torch.ConvEncoder(32, 8, 3)
+    j_net = nets_jax.ConvEncoder(32, 8, 3, nnx.Rngs(0))
+    t_convs = [m.weight for m in t_net.features if isinstance(m, torch.nn.Conv2d)]
+    for t_w, layer in zip(t_convs, j_net.layers, strict=True):
+        j_w = np.asarray(layer.conv.kernel[...])
+        assert t_w.shape[0] == j_w.shape[-1]
+        assert abs(t_w.detach().abs().max().item() - np.abs(j_w).max()) < 0.1 * np.abs(j_w).max()
+        assert abs(t_w.detach().std().item() - j_w.std()) < 0.15 * j_w.std()
