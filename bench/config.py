@@ -38,7 +38,7 @@ class RunConfig:
     profile: str = _opt("default", "smoke | default | paper")
     batch_size: int = _opt(64, "images per labelled batch and pairs per pair batch")
     lr: float = _opt(1e-3, "Adam learning rate (other Adam parameters at their defaults)")
-    width: int = _opt(16, "channels of the first convolution block (doubles per block)")
+    width: int = _opt(8, "channels of the first convolution block (doubles per block)")
     points: int = _opt(64, "k, number of 3D points in the embedding of 'ours'")
     recon_loss: str = _opt("l2", "reconstruction loss: l2 | perceptual | ssim")
     vgg_weights: str = _opt("", "path to VGG16 weights for the perceptual loss")
@@ -66,14 +66,14 @@ class RunConfig:
 PROFILES: dict[str, dict] = {
     "smoke": dict(dataset="smoke", batch_size=8, width=4, points=8, max_steps=6,
                   eval_every=3, patience=2, workers=1),
-    "default": dict(dataset="default", batch_size=64, width=16, points=64, max_steps=2000,
+    "default": dict(dataset="default", batch_size=64, width=8, points=64, max_steps=2000,
                     eval_every=100, patience=5),
     "paper": dict(dataset="paper", batch_size=64, width=32, points=256, max_steps=200000,
                   eval_every=1000, patience=30, recon_loss="perceptual"),
 }
 PROFILE_HELP = {
     "smoke": "tiny dataset and nets; seconds; for tests",
-    "default": "32x32 images, C=16; minutes per run on a 2-core CPU",
+    "default": "32x32 images, C=8, k=64; a few minutes per run on a 2-core CPU",
     "paper": "the paper's scale (64x64, C=32, ShapeNet-sized counts, perceptual loss); a GPU",
 }
 
@@ -104,6 +104,9 @@ def resolve(overrides: dict | None = None, config_file: str | None = None) -> Ru
     options.update(dict(values.get("method_options", ())))
     values["method_options"] = tuple(sorted(options.items()))
     values["lam"] = str(values.get("lam", "auto"))
+    for key, kind in (("labels", float), ("lr", float), ("views", int)):
+        if key in values:  # 10 and 10.0 must give the same config (and sweep cell id)
+            values[key] = kind(values[key])
     return RunConfig(**values)
 
 

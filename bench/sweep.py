@@ -1,0 +1,227 @@
+"""`bench sweep`: grids of runs as child MLflow runs of one parent, resumable.
+
+A cell's identity is a hash of its fully resolved config (without settings that do not
+change results, such as the tracking URI or thread count). Rerunning a sweep skips cells
+that already have a FINISHED run, marks runs left RUNNING by a killed sweep as KILLED and
+runs those cells again; a finished cell is never run twice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import sys
+import time
+from itertools import product
+
+from bench.config import ConfigError, RunConfig, resolve
+
+CATEGORIES = ("aeroplane", "car", "chair")
+NOT_IN_IDENTITY = ("tracking_uri", "threads", "workers", "device", "cache_dir", "experiment")
+SWEEP_TAG, CELL_TAG = "viewbench.sweep", "viewbench.cell"
+
+
+def preset_grid(preset: str) -> dict:
+    """Axes of a preset; every combination is one cell (before --seeds)."""
+    grids = {
+        "table1": dict(method=["regression", "ours"], labels=[100, 25, 10, 5, 1],
+                       category=list(CATEGORIES)),
+        "table2": dict(method=["mean_teacher", "ours"], labels=[10, 1],
+                       category=list(CATEGORIES)),
+        "table3": dict(method=["ours"], labels=[10], views=[2, 5, 10], truncate_to_views=[2],
+                       category=list(CATEGORIES)),
+        "lambda": dict(method=["ours"], labels=[10, 1], category=list(CATEGORIES),
+                       lam=["0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto"]),
+        "unsupervised": dict(method=["ours"], labels=[0], dataset=["octahedron"],
+                             category=["octahedron"]),
+        "smoke": dict(method=["regression", "mean_teacher", "ours", "ours_jax"],
+                      labels=[50, 10], category=["car"], profile=["smoke"]),
+    }
+    if preset not in grids:
+        raise ConfigError(f"unknown sweep preset {preset!r}; known: {', '.join(grids)}")
+    return grids[preset]
+
+
+def expand(preset: str, seeds: int, base: dict, keep: dict) -> list[RunConfig]:
+    """All cells of a preset, narrowed by ``keep`` (axis -> allowed values)."""
+    if seeds < 1:
+        raise ConfigError(f"--seeds must be >= 1, got {seeds}")
+    grid = dict(preset_grid(preset))
+    for axis, allowed in keep.items():
+        if axis not in grid:
+            grid[axis] = allowed
+            continue
+        grid[axis] = [v for v in grid[axis] if any(_same(v, a) for a in allowed)]
+        if not grid[axis]:
+            raise ConfigError(f"--{axis} leaves no cells in preset {preset}")
+    grid["seed"] = list(range(seeds))
+    axes = list(grid)
+    cells = []
+    for values in product(*(grid[a] for a in axes)):
+        overrides = {**{k: v for k, v in base.items() if v is not None},
+                     **dict(zip(axes, values, strict=True))}
+        cells.append(resolve(overrides))
+    return cells
+
+
+def _same(a, b) -> bool:
+    try:
+        return float(a) == float(b)
+    except (TypeError, ValueError):
+        return str(a) == str(b)
+
+
+def cell_id(cfg: RunConfig) -> str:
+    identity = {k: v for k, v in cfg.to_dict().items() if k not in NOT_IN_IDENTITY}
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, threads: int) -> dict:
+    """Run one cell in this process; returns a small status record (never raises)."""
+    from bench.experiment import run_experiment
+
+    cfg_dict = dict(cfg_dict)
+    cfg_dict["method_options"] = tuple(sorted(cfg_dict["method_options"].items()))
+    cfg = dataclasses.replace(RunConfig(**cfg_dict), threads=threads or cfg_dict["threads"])
+    try:
+        result = run_experiment(cfg, parent_run_id=parent_id, progress=False,
+                                extra_tags={SWEEP_TAG: sweep, CELL_TAG: cell_id(cfg)})
+        return {"cell": cell_id(cfg), "status": "FINISHED", "test": result["test"]}
+    except Exception as err:  # recorded as FAILED in MLflow by run_experiment
+        return {"cell": cell_id(cfg), "status": "FAILED", "reason": f"{type(err).__name__}: "
+                f"{err}"}
+
+
+class SweepStore:
+    """The sweep's parent run and its children in MLflow."""
+
+    def __init__(self, uri: str, experiment: str, sweep: str, command: str):
+        from bench import tracking
+
+        self.store = tracking.client(uri)
+        self.experiment = tracking.experiment_id(self.store, experiment, uri)
+        self.sweep = sweep
+        found = self.store.search_runs(
+            [self.experiment], f"tags.`{SWEEP_TAG}` = '{sweep}' and tags.kind = 'sweep'")
+        if found:
+            self.parent = found[0].info.run_id
+            self.store.update_run(self.parent, "RUNNING")
+        else:
+            run = self.store.create_run(self.experiment, run_name=f"sweep-{sweep}",
+                                        tags={SWEEP_TAG: sweep, "kind": "sweep",
+                                              "command": command,
+                                              "git_commit": tracking.git_commit()})
+            self.parent = run.info.run_id
+
+    def finished_cells(self) -> set[str]:
+        done, stale = set(), []
+        for run in self.store.search_runs([self.experiment],
+                                          f"tags.`{SWEEP_TAG}` = '{self.sweep}'",
+                                          max_results=50000):
+            cell = run.data.tags.get(CELL_TAG)
+            if cell is None:
+                continue
+            if run.info.status == "FINISHED":
+                done.add(cell)
+            elif run.info.status == "RUNNING":
+                stale.append(run.info.run_id)
+        for run_id in stale:  # left behind by a killed sweep; their cells run again
+            self.store.set_tag(run_id, "failure_reason", "sweep interrupted")
+            self.store.set_terminated(run_id, "KILLED")
+        return done
+
+    def close(self, failed: int, total: int) -> None:
+        self.store.set_tag(self.parent, "cells_total", str(total))
+        self.store.set_tag(self.parent, "cells_failed", str(failed))
+        self.store.set_terminated(self.parent, "FAILED" if failed else "FINISHED")
+
+
+def _progress(done, total, running, started, failed):
+    elapsed = time.perf_counter() - started
+    eta = elapsed / done * (total - done) if done else float("nan")
+    print(f"sweep: {done}/{total} cells done, {running} running, {failed} failed, "
+          f"elapsed {elapsed / 60:.1f} min, about {eta / 60:.1f} min left", file=sys.stderr,
+          flush=True)
+
+
+def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: int,
+            address: str | None) -> tuple[int, int]:
+    """Run the cells not finished yet; returns (ran, failed)."""
+    done = store.finished_cells()
+    todo = [c for c in cells if cell_id(c) not in done]
+    print(f"sweep {store.sweep}: {len(cells)} cells, {len(cells) - len(todo)} already "
+          f"finished, {len(todo)} to run (parent run {store.parent})", file=sys.stderr)
+    started, failed, finished = time.perf_counter(), 0, 0
+    jobs = [(c.to_dict(), store.parent, store.sweep) for c in todo]
+
+    def record(result):
+        nonlocal failed, finished
+        finished += 1
+        if result["status"] != "FINISHED":
+            failed += 1
+            print(f"sweep: cell {result['cell']} FAILED: {result['reason']}", file=sys.stderr)
+
+    if executor == "ray":
+        from bench.ray_executor import run_on_ray
+
+        for result in run_on_ray(jobs, address, _run_cell,
+                                 lambda n: _progress(finished, len(todo), n, started, failed)):
+            record(result)
+            _progress(finished, len(todo), 0, started, failed)
+    elif parallel > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        threads = max(1, len(os.sched_getaffinity(0)) // parallel)
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(parallel, mp_context=context) as pool:
+            futures = [pool.submit(_run_cell, *job, threads) for job in jobs]
+            for future in as_completed(futures):
+                record(future.result())
+                _progress(finished, len(todo), min(parallel, len(todo) - finished), started,
+                          failed)
+    else:
+        for job in jobs:
+            record(_run_cell(*job, 0))
+            _progress(finished, len(todo), 0, started, failed)
+    return len(todo), failed
+
+
+def sweep_command(args, overrides: dict) -> int:
+    from bench import tracking
+
+    if args.executor not in ("local", "ray"):
+        raise ConfigError(f"--executor must be local or ray, got {args.executor!r}")
+    base = {k: v for k, v in overrides.items() if k not in ("method", "seed")}
+    keep = {}
+    if args.methods:
+        keep["method"] = args.methods.split(",")
+    if args.labels_list:
+        keep["labels"] = args.labels_list.split(",")
+    for axis in ("category", "labels", "lam", "views", "profile", "dataset"):
+        if base.get(axis) is not None:  # a run flag narrows that axis to one value
+            keep[axis] = [base.pop(axis)]
+    cells = expand(args.preset, args.seeds, base, keep)
+    for cfg in cells:  # every cell must at least parse before anything runs
+        from bench.config import validate
+
+        validate(cfg)
+    name = args.name or args.preset
+    if args.dry_run:
+        for cfg in cells:
+            print(cell_id(cfg), cfg.method, cfg.category, cfg.labels, cfg.views, cfg.lam,
+                  cfg.seed, cfg.profile)
+        return 0
+    uri = tracking.tracking_uri(cells[0])
+    store = SweepStore(uri, cells[0].experiment, name, " ".join(["bench", *sys.argv[1:]]))
+    try:
+        ran, failed = execute(cells, store, args.executor, args.parallel, args.address)
+    except KeyboardInterrupt:
+        store.store.set_terminated(store.parent, "KILLED")
+        raise
+    store.close(failed, len(cells))
+    print(f"sweep {name}: {len(cells)} cells, ran {ran}, {failed} failed; "
+          f"report with: bench report {name}")
+    return 1 if failed else 0
