@@ -1,0 +1,210 @@
+"""Sweeps (expansion, resume after kill -9, failures), reports and the MLflow UI server."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bench import sweep
+from bench.config import ConfigError
+from tests.helpers import REPO, bench
+
+GOLDEN = Path(__file__).parent / "golden"
+
+
+def store_env(tmp_path):
+    env = dict(os.environ)
+    env["MLFLOW_TRACKING_URI"] = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    return env
+
+
+def finished_children(uri, name):
+    from bench import tracking
+
+    store = tracking.client(uri)
+    exp = store.get_experiment_by_name("viewbench")
+    if exp is None:
+        return []
+    runs = store.search_runs([exp.experiment_id], f"tags.`{sweep.SWEEP_TAG}` = '{name}'",
+                             max_results=1000)
+    return [r for r in runs if r.data.tags.get("kind") != "sweep"]
+
+
+def test_presets_expand_to_the_papers_grids():
+    cells = sweep.expand("table1", 3, {}, {})
+    assert len(cells) == 2 * 5 * 3 * 3
+    assert {c.labels for c in cells} == {100.0, 25.0, 10.0, 5.0, 1.0}
+    narrowed = sweep.expand("table1", 3, {}, {"category": ["car"], "labels": ["10", "1"]})
+    assert len(narrowed) == 12 and {c.category for c in narrowed} == {"car"}
+    views = sweep.expand("table3", 1, {}, {"category": ["car"]})
+    assert [c.views for c in views] == [2, 5, 10] and {c.truncate_to_views for c in views} == {2}
+    assert len(sweep.expand("lambda", 1, {}, {"category": ["car"]})) == 12
+    assert {c.labels for c in sweep.expand("unsupervised", 2, {}, {})} == {0.0}
+    ids = {sweep.cell_id(c) for c in cells}
+    assert len(ids) == len(cells)  # distinct configs, distinct cells
+    again = sweep.expand("table1", 3, {"tracking_uri": "http://elsewhere"}, {})
+    assert {sweep.cell_id(c) for c in again} == ids  # where results go is not identity
+    with pytest.raises(ConfigError, match="unknown sweep preset"):
+        sweep.expand("table9", 1, {}, {})
+    with pytest.raises(ConfigError, match="leaves no cells"):
+        sweep.expand("table1", 1, {}, {"labels": ["3"]})
+
+
+@pytest.mark.slow
+def test_a_sweep_killed_midway_resumes_without_duplicates_or_losses(tmp_path):
+    env = store_env(tmp_path)
+    uri = env["MLFLOW_TRACKING_URI"]
+    args = [sys.executable, "-m", "bench.cli", "sweep", "smoke", "--seeds", "2",
+            "--methods", "regression,ours", "--name", "killed"]
+    subprocess.run([sys.executable, "-c", "from bench import tracking; import os;"
+                    "tracking.client(os.environ['MLFLOW_TRACKING_URI'])"], env=env, check=True)
+    process = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        done = [r for r in finished_children(uri, "killed") if r.info.status == "FINISHED"]
+        if len(done) >= 2:
+            break
+        time.sleep(0.5)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    before = {r.info.run_id: r.data.tags[sweep.CELL_TAG]
+              for r in finished_children(uri, "killed") if r.info.status == "FINISHED"}
+    assert 2 <= len(before) < 8
+    out = subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert f"{len(before)} already finished" in out.stderr
+    runs = finished_children(uri, "killed")
+    finished = [r for r in runs if r.info.status == "FINISHED"]
+    cells = [r.data.tags[sweep.CELL_TAG] for r in finished]
+    assert len(cells) == len(set(cells)) == 8  # every cell once, none twice
+    assert set(before) <= {r.info.run_id for r in finished}  # nothing finished was lost
+    assert all(r.info.status in ("FINISHED", "KILLED") for r in runs)
+    out = subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert "8 already finished, 0 to run" in out.stderr
+
+
+def test_a_failing_cell_is_marked_failed_and_the_sweep_goes_on(tmp_path):
+    env = store_env(tmp_path)
+    out = bench("sweep", "smoke", "--seeds", "1", "--methods", "regression",
+                "--labels-list", "50", "--lr", "1e30", "--name", "nan", env=env)
+    assert out.returncode == 1
+    assert "FAILED" in out.stderr and "1 failed" in out.stdout
+    runs = finished_children(env["MLFLOW_TRACKING_URI"], "nan")
+    assert [r.info.status for r in runs] == ["FAILED"]
+    assert "non-finite" in runs[0].data.tags["failure_reason"]
+
+
+def _frame():
+    rows = []
+    rng = np.random.default_rng(0)
+    for method, base in (("regression", 50.0), ("ours", 60.0)):
+        for labels in (10.0, 1.0):
+            for category in ("car", "chair"):
+                for seed in range(3):
+                    acc = round(base - (10 - labels) * 2 + rng.normal(0, 2), 3)
+                    rows.append(dict(run_id=f"{method}{labels}{category}{seed}", cell=f"c{len(rows)}",
+                                     method=method, category=category, labels=labels, views=10,
+                                     lam="auto", seed=seed, profile="default", dataset_hash="ab",
+                                     git_commit="x", test_acc30=acc, test_mederr=round(
+                                         80 - acc, 3), wall_s=100.0 + seed,
+                                     train_flops=5e12, stopped_by="early_stopping",
+                                     start_time=len(rows)))
+    return pd.DataFrame(rows)
+
+
+def test_table_text_matches_the_golden_file():
+    from bench.report import markdown_table
+
+    assert markdown_table(_frame()) == (GOLDEN / "table1.md").read_text()
+
+
+def test_compute_table_counts_stopping_reasons():
+    from bench.report import compute_table
+
+    frame = _frame()
+    frame.loc[0, "stopped_by"] = "step_cap"
+    text = compute_table(frame)
+    assert "| regression | 12 | 101 | 5000 | 11 | 1 |" in text
+
+
+@pytest.mark.slow
+def test_smoke_sweep_report_and_mlflow_server(tmp_path):
+    env = store_env(tmp_path)
+    out = bench("sweep", "smoke", "--seeds", "2", "--methods", "regression,ours,mean_teacher",
+                "--name", "ci", env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    out = bench("report", "ci", "--out", tmp_path / "reports", env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    text = (tmp_path / "reports" / "ci.md").read_text()
+    assert "| mean_teacher | 50 |" in text and "| ours | 10 |" in text
+    assert "(2)" in text and "**" in text
+    assert "bench sweep smoke" in text and "Compute" in text
+    for figure in ("ci_vs_labels.png", "ci_novel_views.png"):
+        assert f"]({figure})" in text and (tmp_path / "reports" / figure).stat().st_size > 1000
+    _check_mlflow_server(env, tmp_path)
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _check_mlflow_server(env, tmp_path):
+    port = _free_port()
+    env = {**env, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+    server = subprocess.Popen(
+        [str(Path(sys.executable).parent / "mlflow"), "server", "--backend-store-uri",
+         env["MLFLOW_TRACKING_URI"], "--host", "127.0.0.1", "--port", str(port),
+         "--workers", "1"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.time() + 90
+        while time.time() < deadline:
+            try:
+                urllib.request.urlopen(f"{base}/health", timeout=2)
+                break
+            except OSError:
+                time.sleep(0.5)
+        else:
+            pytest.fail("MLflow server did not come up")
+
+        def post(path, body):
+            request = urllib.request.Request(f"{base}{path}", json.dumps(body).encode(),
+                                             {"Content-Type": "application/json"})
+            return json.loads(urllib.request.urlopen(request, timeout=10).read())
+
+        experiment = json.loads(urllib.request.urlopen(
+            f"{base}/api/2.0/mlflow/experiments/get-by-name?experiment_name=viewbench",
+            timeout=10).read())["experiment"]
+        runs = post("/api/2.0/mlflow/runs/search",
+                    {"experiment_ids": [experiment["experiment_id"]],
+                     "filter": f"tags.`{sweep.SWEEP_TAG}` = 'ci'", "max_results": 100})["runs"]
+        parents = [r for r in runs if any(t["key"] == "kind" and t["value"] == "sweep"
+                                          for t in r["data"].get("tags", []))]
+        assert len(parents) == 1
+        parent_id = parents[0]["info"]["run_id"]
+        children = [r for r in runs if r not in parents]
+        assert len(children) == 12
+        for child in children:
+            tags = {t["key"]: t["value"] for t in child["data"]["tags"]}
+            assert tags["mlflow.parentRunId"] == parent_id
+            metrics = {m["key"] for m in child["data"]["metrics"]}
+            assert {"test_acc30", "test_mederr", "val_acc30"} <= metrics
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        try:
+            server.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(server.pid, signal.SIGKILL)
