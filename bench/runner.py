@@ -18,7 +18,9 @@ import numpy as np
 
 from bench import geometry
 from bench.config import ConfigError, RunConfig, method_config, recon_weight, validate
-from bench.data import cache, spec as specs, splits as splitting
+from bench.data import cache
+from bench.data import spec as specs
+from bench.data import splits as splitting
 from bench.registry import METHODS
 from bench.sampling import BatchSampler, as_float
 

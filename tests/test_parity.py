@@ -10,7 +10,6 @@ step are therefore compared in float64, against the same tolerance.
 """
 
 import numpy as np
-import pytest
 
 from bench.config import resolve
 from bench.sampling import BatchSampler

@@ -18,12 +18,13 @@ def test_scores_angles_and_vectors_the_same(tmp_path):
     pred_az, pred_el = gt_az + rng.normal(0, 25, 50), gt_el + rng.normal(0, 10, 50)
     expected = geometry.summarize(geometry.viewpoint_error_deg(
         geometry.camera_position(gt_az, gt_el), geometry.camera_position(pred_az, pred_el)))
+    columns = zip(gt_az, gt_el, pred_az, pred_el, strict=True)
     angles = write(tmp_path / "a.csv", ["gt_azimuth", "gt_elevation", "pred_azimuth",
-                                        "pred_elevation"], zip(gt_az, gt_el, pred_az, pred_el))
+                                        "pred_elevation"], columns)
     vectors = write(tmp_path / "v.csv", ["gt_azimuth", "gt_elevation", "pred_x", "pred_y",
                                          "pred_z"],
                     [(a, e, *(3 * geometry.camera_position(pa, pe))) for a, e, pa, pe in
-                     zip(gt_az, gt_el, pred_az, pred_el)])
+                     zip(gt_az, gt_el, pred_az, pred_el, strict=True)])
     for file in (angles, vectors):
         out = bench("score", file, "--json")
         assert out.returncode == 0, out.stderr

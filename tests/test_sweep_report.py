@@ -112,7 +112,8 @@ def _frame():
             for category in ("car", "chair"):
                 for seed in range(3):
                     acc = round(base - (10 - labels) * 2 + rng.normal(0, 2), 3)
-                    rows.append(dict(run_id=f"{method}{labels}{category}{seed}", cell=f"c{len(rows)}",
+                    rows.append(dict(run_id=f"{method}{labels}{category}{seed}",
+                                     cell=f"c{len(rows)}",
                                      method=method, category=category, labels=labels, views=10,
                                      lam="auto", seed=seed, profile="default", dataset_hash="ab",
                                      git_commit="x", test_acc30=acc, test_mederr=round(

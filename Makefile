@@ -1,0 +1,24 @@
+# The two commands of the README: `make demo` (set up, run the main job) and `make test`.
+VENV := .venv
+STAMP := $(VENV)/.installed
+
+.PHONY: setup demo test lint perf
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml scripts/setup.sh
+	bash scripts/setup.sh
+	touch $(STAMP)
+
+demo: setup
+	$(VENV)/bin/bench run --method ours --labels 1
+
+test: setup
+	$(VENV)/bin/python -m pytest
+
+lint: setup
+	$(VENV)/bin/ruff check .
+
+perf: setup
+	$(VENV)/bin/python -m pytest benchmarks --benchmark-enable --benchmark-only \
+		--benchmark-json=reports/benchmarks.json

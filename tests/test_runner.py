@@ -1,0 +1,115 @@
+"""The runner and `bench run`: determinism, the test split, failures, tracking."""
+
+import json
+
+import numpy as np
+import pytest
+
+from bench import runner
+from bench.config import resolve
+from tests.helpers import bench
+
+
+def smoke_cfg(**overrides):
+    return resolve({"profile": "smoke", "category": "car", "labels": 50, **overrides})
+
+
+@pytest.mark.parametrize("method", ["regression", "ours"])
+def test_same_seed_same_numbers(method):
+    results = [runner.train(runner.prepare(smoke_cfg(method=method), True), progress=False)
+               for _ in range(2)]
+    assert results[0].test.acc30 == results[1].test.acc30
+    assert results[0].test.mederr == results[1].test.mederr
+    np.testing.assert_array_equal(results[0].test.predicted, results[1].test.predicted)
+    other = runner.train(runner.prepare(smoke_cfg(method=method, seed=1), True), progress=False)
+    assert not np.array_equal(other.test.predicted, results[0].test.predicted)
+
+
+def test_method_code_never_sees_test_images(monkeypatch):
+    prepared = runner.prepare(smoke_cfg(method="regression", max_steps=9), True)
+    test_images = prepared.splits.test.images.reshape(-1, 32, 32, 3).astype(np.float32) / 255
+    calls = {"train": 0, "predict_test": 0}
+    cls = prepared.method_cls
+    original_step, original_predict = cls.train_step, cls.predict
+
+    def spy_step(self, batch):
+        for images in (batch.images, batch.pair_source, batch.pair_target):
+            assert not any((img == test_images).all(axis=(1, 2, 3)).any() for img in images)
+        calls["train"] += 1
+        return original_step(self, batch)
+
+    def spy_predict(self, images):
+        if any((img == test_images).all(axis=(1, 2, 3)).any() for img in images[:1]):
+            calls["predict_test"] += 1
+        return original_predict(self, images)
+
+    monkeypatch.setattr(cls, "train_step", spy_step)
+    monkeypatch.setattr(cls, "predict", spy_predict)
+    result = runner.train(prepared, progress=False)
+    assert calls["train"] == 9
+    assert calls["predict_test"] == 1  # scored exactly once, at the end
+    assert result.steps == 9
+
+
+def test_early_stopping_restores_the_best_validation_state():
+    cfg = smoke_cfg(method="regression", max_steps=60, eval_every=2, patience=2, lr=0.05)
+    result = runner.train(runner.prepare(cfg, True), progress=False)
+    best = max(result.history, key=lambda h: (h["val_acc30"], -h["val_mederr"]))
+    assert result.val.acc30 == pytest.approx(best["val_acc30"])
+    assert result.val.mederr == pytest.approx(best["val_mederr"])
+    if result.stopped_by == "early_stopping":
+        assert result.steps < 60
+
+
+def test_bench_run_json_and_mlflow_artifacts():
+    out = bench("run", "--method", "ours", "--profile", "smoke", "--labels", "25", "--json",
+                "--quiet")
+    assert out.returncode == 0, out.stderr[-2000:]
+    summary = json.loads(out.stdout.strip().splitlines()[-1])
+    expected = {"method", "framework", "category", "labels", "views", "lam", "seed", "profile",
+                "val", "test", "epochs", "steps", "wall_s", "train_images_per_s", "run_id",
+                "tracking_uri"}
+    assert expected <= set(summary)
+    assert set(summary["test"]) == {"acc30", "mederr"} and summary["framework"] == "torch"
+    assert "test Acc@30" in out.stdout.splitlines()[-2]
+
+    from bench import tracking
+
+    store = tracking.client(summary["tracking_uri"])
+    run = store.get_run(summary["run_id"])
+    assert run.info.status == "FINISHED"
+    assert run.data.tags["method"] == "ours" and run.data.tags["profile"] == "smoke"
+    assert len(run.data.tags["dataset_hash"]) == 64 and "git_commit" in run.data.tags
+    assert run.data.params["width"] == "4" and run.data.params["recon_loss"] == "l2"
+    for metric in ("test_acc30", "test_mederr", "wall_s", "train_images_per_s", "train_flops",
+                   "val_acc30"):
+        assert metric in run.data.metrics
+    names = {a.path for a in store.list_artifacts(summary["run_id"])}
+    assert {"config.json", "predictions.csv", "azimuth_scatter.png", "contact_sheet.png",
+            "novel_views.png", "state.pkl"} <= names
+
+
+def test_a_nan_loss_ends_the_run_failed_with_a_one_line_error():
+    out = bench("run", "--method", "regression", "--profile", "smoke", "--labels", "50",
+                "--lr", "1e30", "--quiet")
+    assert out.returncode == 1
+    assert out.stderr.strip().splitlines()[-1].startswith("bench: failed: NonFiniteLoss")
+    from bench import tracking
+
+    store = tracking.client(tracking.tracking_uri())
+    runs = store.search_runs([store.get_experiment_by_name("viewbench").experiment_id],
+                             "attributes.status = 'FAILED'", max_results=5)
+    assert any("non-finite" in r.data.tags.get("failure_reason", "") for r in runs)
+
+
+def test_unsupervised_mode_aligns_and_says_so():
+    out = bench("run", "--method", "ours", "--profile", "smoke", "--labels", "0",
+                "--category", "octahedron", "--quiet", "--json")
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "aligned to truth by a rotation fitted on val" in out.stdout
+    assert json.loads(out.stdout.splitlines()[-1])["aligned"] is True
+
+
+def test_semi_supervised_runs_are_never_aligned():
+    result = runner.train(runner.prepare(smoke_cfg(method="ours"), True), progress=False)
+    assert result.aligned is False
