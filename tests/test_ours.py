@@ -1,0 +1,134 @@
+"""The paper's method in PyTorch: gradient paths, rotations, losses, outputs."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from bench.config import resolve
+from bench.sampling import BatchSampler
+from methods import losses_torch
+from methods import nets_torch as nets
+from methods.ours_torch import Ours
+
+
+@pytest.fixture()
+def ours(smoke_splits):
+    cfg = resolve({"method": "ours", "profile": "smoke"})
+    method = Ours(cfg, None)
+    batch = BatchSampler(smoke_splits, 8, 1.0, 0).next(0.5)
+    method.init(batch, 0)
+    return method, batch
+
+
+def viewpoint_grad_from_reconstruction(method, batch, weight):
+    """Gradient reaching f_v from the reconstruction term alone (no labels in the batch)."""
+    unlabelled = dataclasses.replace(batch, images=batch.images[:0],
+                                     positions=batch.positions[:0], recon_weight=weight)
+    method.networks.train()
+    method.optimizer.zero_grad(set_to_none=True)
+    method.losses(unlabelled)["loss"].backward()
+    grads = [p.grad for p in method.viewpoint.parameters()]
+    return sum(0.0 if g is None else g.abs().sum().item() for g in grads)
+
+
+def test_lambda_zero_gives_fv_no_gradient_from_reconstruction(ours):
+    method, batch = ours
+    assert viewpoint_grad_from_reconstruction(method, batch, 0.0) == 0.0
+
+
+def test_lambda_positive_sends_reconstruction_gradient_into_fv(ours):
+    method, batch = ours
+    assert viewpoint_grad_from_reconstruction(method, batch, 1.0) > 0.0
+
+
+def test_rotating_by_r_then_r_transpose_gives_the_embedding_back():
+    torch.manual_seed(0)
+    points = torch.randn(5, 16, 3, dtype=torch.float64)
+    cams = torch.randn(5, 3, dtype=torch.float64)
+    rotated = nets.rotate_points(points, cams)  # R(v)ᵀ x
+    rotation = nets.torch_look_at_rotation(cams)
+    back = torch.einsum("bij,bkj->bki", rotation, rotated)  # R(v) (R(v)ᵀ x)
+    torch.testing.assert_close(back, points)
+    assert not torch.allclose(rotated, points)
+    # norms are preserved: a rotation, not a scaling
+    torch.testing.assert_close(rotated.norm(dim=-1), points.norm(dim=-1))
+
+
+def test_unsupervised_batches_train_on_reconstruction_only(ours):
+    method, batch = ours
+    empty = dataclasses.replace(batch, images=batch.images[:0], positions=batch.positions[:0])
+    losses = method.train_step(empty)
+    assert losses["supervised"] == 0.0 and losses["reconstruction"] > 0
+
+
+def test_synthesize_decodes_every_requested_view(ours):
+    method, batch = ours
+    from bench import geometry
+
+    for _ in range(10):  # untrained batch-norm statistics decode everything to grey
+        method.train_step(batch)
+    cams = geometry.camera_position(np.arange(0, 360, 30), np.full(12, 20.0)).astype(np.float32)
+    out = method.synthesize(batch.pair_source[:3], cams)
+    assert out.shape == (3, 12, 32, 32, 3)
+    assert out.min() >= 0 and out.max() <= 1
+    assert not np.allclose(out[:, 0], out[:, 6])  # a different viewpoint decodes differently
+
+
+def test_ssim_is_zero_for_identical_images_and_grows_with_noise():
+    images = torch.rand(2, 3, 32, 32)
+    assert losses_torch.ssim_loss(images, images).item() == pytest.approx(0.0, abs=1e-5)
+    noisy = (images + 0.2 * torch.randn_like(images)).clamp(0, 1)
+    assert losses_torch.ssim_loss(noisy, images).item() > 0.05
+
+
+def test_perceptual_loss_loads_user_weights_and_gives_gradients(tmp_path):
+    torch.manual_seed(0)
+    # a torchvision-layout VGG16 state dict, made here (nothing is downloaded)
+    reference = losses_torch.vgg16_relu2_2()
+    state = {f"features.{k}": v for k, v in reference.state_dict().items()}
+    state["classifier.0.weight"] = torch.zeros(2, 2)  # the rest of VGG16 is ignored
+    path = tmp_path / "vgg16.pth"
+    torch.save(state, path)
+    loss = losses_torch.Perceptual(str(path))
+    for (name, param), ref in zip(loss.features.state_dict().items(),
+                                  reference.state_dict().values(), strict=True):
+        torch.testing.assert_close(param, ref, msg=name)
+    target = torch.rand(2, 3, 32, 32)
+    image = torch.rand(2, 3, 32, 32, requires_grad=True)
+    value = loss(image, target)
+    value.backward()
+    assert value.item() > 0 and image.grad.abs().sum() > 0
+    assert loss(target, target).item() == pytest.approx(0.0, abs=1e-7)
+    assert not any(p.requires_grad for p in loss.features.parameters())
+
+
+def test_perceptual_loss_without_weights_says_what_to_provide(tmp_path, monkeypatch):
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+    with pytest.raises(FileNotFoundError, match="--vgg-weights"):
+        losses_torch.Perceptual("")
+    from tests.helpers import bench
+
+    out = bench("run", "--method", "ours", "--profile", "smoke", "--recon-loss", "perceptual",
+                "--vgg-weights", tmp_path / "none.pth", env={"TORCH_HOME": str(tmp_path),
+                                                            **__import__("os").environ})
+    assert out.returncode == 2 and "vgg16-397923af.pth" in out.stderr
+
+
+def test_bench_synth_rebuilds_a_run(tmp_path):
+    import json
+
+    from tests.helpers import bench
+
+    out = bench("run", "--method", "ours", "--profile", "smoke", "--labels", "50", "--json",
+                "--quiet")
+    run_id = json.loads(out.stdout.splitlines()[-1])["run_id"]
+    target = tmp_path / "grid.png"
+    out = bench("synth", "--run", run_id, "--out", target)
+    assert out.returncode == 0, out.stderr[-2000:]
+    from PIL import Image
+
+    assert Image.open(target).size == (13 * 32 * 3, 4 * 32 * 3)
+    out = bench("synth", "--run", "nope")
+    assert out.returncode == 2 and "no run" in out.stderr
