@@ -209,3 +209,17 @@ def _check_mlflow_server(env, tmp_path):
             server.wait(timeout=20)
         except subprocess.TimeoutExpired:
             os.killpg(server.pid, signal.SIGKILL)
+
+
+@pytest.mark.slow
+def test_sweep_on_a_real_local_ray_cluster(tmp_path):
+    env = store_env(tmp_path)
+    subprocess.run([sys.executable, "-c", "from bench import tracking; import os;"
+                    "tracking.client(os.environ['MLFLOW_TRACKING_URI'])"], env=env, check=True)
+    out = bench("sweep", "smoke", "--seeds", "2", "--methods", "regression",
+                "--labels-list", "50", "--executor", "ray", "--name", "ray", env=env)
+    assert out.returncode == 0, out.stderr[-3000:]
+    runs = finished_children(env["MLFLOW_TRACKING_URI"], "ray")
+    assert sorted(r.info.status for r in runs) == ["FINISHED", "FINISHED"]
+    assert {r.data.params["seed"] for r in runs} == {"0", "1"}
+    assert all(r.data.params["threads"] == "1" for r in runs)  # one CPU per Ray task

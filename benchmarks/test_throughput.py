@@ -1,0 +1,78 @@
+"""Throughput of rendering, training steps and a matmul reference (`make perf`)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bench.config import resolve
+from bench.registry import METHODS
+
+
+def _mean(benchmark) -> float:
+    return benchmark.stats.stats.mean
+
+
+@pytest.mark.parametrize("size", [32, 64], ids=["default-32px", "paper-64px"])
+def test_render(benchmark, record, size):
+    from bench.data import render, sources
+
+    backend = render.pick_backend()
+    renderer = render.Renderer(render.RenderSettings(size, backend=backend))
+    meshes = sources.load_meshes(("procedural", "car", 0))
+    azimuth, elevation = np.linspace(0, 360, 50), np.linspace(-20, 40, 50)
+    benchmark.pedantic(renderer.render, args=(meshes, azimuth, elevation), rounds=5,
+                       warmup_rounds=1)
+    record(f"render {size}px ({backend}, 1 process)", _mean(benchmark),
+           images_per_s=50 / _mean(benchmark), note="50 views of a 340-triangle car")
+
+
+def test_matmul_fp32(benchmark, record):
+    import torch
+
+    a, b = torch.randn(1024, 1024), torch.randn(1024, 1024)
+    benchmark.pedantic(torch.mm, args=(a, b), rounds=30, warmup_rounds=3)
+    record("matmul_fp32", _mean(benchmark), gflops=2 * 1024**3 / _mean(benchmark) / 1e9,
+           note="torch.mm 1024x1024")
+
+
+@pytest.fixture(scope="module")
+def default_splits():
+    from bench import runner
+
+    return runner.prepare(resolve({"method": "regression", "labels": 10}), True).splits
+
+
+@pytest.mark.parametrize("name", METHODS.names())
+def test_train_step(benchmark, record, default_splits, name):
+    from bench.config import method_config
+    from bench.sampling import BatchSampler
+
+    cfg = resolve({"method": name, "labels": 10})
+    cls = METHODS.load(name)
+    method = cls(cfg, method_config(cls.Config, cfg.method_options))
+    sampler = BatchSampler(default_splits, cfg.batch_size, 1.0, 0, draw_pairs=cls.uses_pairs)
+    batch = sampler.next(0.5)
+    method.init(batch, 0)
+    for _ in range(3):  # compile (JAX) and warm caches
+        method.train_step(batch)
+    benchmark.pedantic(method.train_step, args=(batch,), rounds=15, warmup_rounds=2)
+    seconds = _mean(benchmark)
+    flops = method.flops_per_step(batch)
+    record(f"train_step[{name}]", seconds, images_per_s=method.images_per_step(batch) / seconds,
+           gflops=flops / seconds / 1e9,
+           note=f"{flops / 1e9:.2f} GFLOP/step ({cls.framework}), default profile")
+
+
+def test_cli_help_startup(benchmark, record):
+    def run_help():
+        subprocess.run([sys.executable, "-m", "bench.cli", "--help"], check=True,
+                       capture_output=True)
+
+    benchmark.pedantic(run_help, rounds=5, warmup_rounds=1)
+    record("bench --help (new process)", _mean(benchmark), note="includes Python start-up")
+
+
