@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import random
 import time
 from dataclasses import dataclass, field
 
@@ -137,6 +138,8 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
                           len(splits.unlabelled) * splits.train.images.shape[1])
     sampler = BatchSampler(splits, cfg.batch_size, weight, cfg.seed,
                            draw_pairs=prepared.method_cls.uses_pairs)
+    random.seed(cfg.seed)  # torch and JAX are seeded by the method from the same seed
+    np.random.seed(cfg.seed)
     method = prepared.method_cls(cfg, prepared.options)
     example = sampler.next(0.0)
     method.init(example, cfg.seed)

@@ -64,8 +64,7 @@ class MeanTeacher(Method):
     Config = MeanTeacherConfig
 
     def init(self, example: Batch, seed: int) -> None:
-        torch.manual_seed(seed)
-        self.device = nets.pick_device(self.run.device)
+        self.device = nets.start(self.run, seed)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         size = example.images.shape[1]
         self.student = nets.ConvEncoder(size, self.run.width, 3).to(self.device)

@@ -87,8 +87,12 @@ def pick_device(requested: str) -> torch.device:
     return torch.device(requested)
 
 
-def set_threads(threads: int) -> None:
-    torch.set_num_threads(threads or len(os.sched_getaffinity(0)))
+def start(run, seed: int) -> torch.device:
+    """Seed torch, set its CPU threads (the cores this process may use unless the run says
+    otherwise, so parallel sweep workers do not oversubscribe) and pick the device."""
+    torch.manual_seed(seed)
+    torch.set_num_threads(run.threads or len(os.sched_getaffinity(0)))
+    return pick_device(run.device)
 
 
 def snapshot(module: nn.Module) -> dict:

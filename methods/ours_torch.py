@@ -26,8 +26,7 @@ class Ours(Method):
     supports_unsupervised = True
 
     def init(self, example: Batch, seed: int) -> None:
-        torch.manual_seed(seed)
-        self.device = nets.pick_device(self.run.device)
+        self.device = nets.start(self.run, seed)
         size, width, k = example.pair_source.shape[1], self.run.width, self.run.points
         self.viewpoint = nets.ConvEncoder(size, width, 3)
         self.encoder = nets.ConvEncoder(size, width, 3 * k)

@@ -20,8 +20,7 @@ class Regression(Method):
     uses_pairs = False
 
     def init(self, example: Batch, seed: int) -> None:
-        torch.manual_seed(seed)
-        self.device = nets.pick_device(self.run.device)
+        self.device = nets.start(self.run, seed)
         size = example.images.shape[1]
         self.model = nets.ConvEncoder(size, self.run.width, 3).to(self.device)
         self.model = self.model.to(memory_format=torch.channels_last)

@@ -113,3 +113,19 @@ def test_unsupervised_mode_aligns_and_says_so():
 def test_semi_supervised_runs_are_never_aligned():
     result = runner.train(runner.prepare(smoke_cfg(method="ours"), True), progress=False)
     assert result.aligned is False
+
+
+@pytest.mark.parametrize("method, absent", [("ours_jax", "torch"), ("ours", "jax"),
+                                            ("regression", "jax")])
+def test_a_run_never_imports_the_other_framework(method, absent):
+    import subprocess
+    import sys
+
+    from tests.helpers import REPO
+
+    code = (f"import sys; from bench.cli import main; rc = main(['run', '--method', '{method}',"
+            f" '--profile', 'smoke', '--labels', '50', '--quiet']);"
+            f"print('RC', rc, 'LOADED', '{absent}' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=REPO, timeout=600)
+    assert "RC 0 LOADED False" in out.stdout, out.stderr[-2000:]
