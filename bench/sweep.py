@@ -105,9 +105,12 @@ class SweepStore:
         self.sweep = sweep
         found = self.store.search_runs(
             [self.experiment], f"tags.`{SWEEP_TAG}` = '{sweep}' and tags.kind = 'sweep'")
-        if found:
+        if found:  # a resumed or extended sweep: same parent, every command recorded
             self.parent = found[0].info.run_id
             self.store.update_run(self.parent, "RUNNING")
+            previous = found[0].data.tags.get("command", "")
+            if command not in previous.split(" ; "):
+                self.store.set_tag(self.parent, "command", f"{previous} ; {command}")
         else:
             run = self.store.create_run(self.experiment, run_name=f"sweep-{sweep}",
                                         tags={SWEEP_TAG: sweep, "kind": "sweep",
