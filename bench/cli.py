@@ -165,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="run a preset grid of experiments, resumable")
     p.add_argument("preset", help="table1 | table2 | table3 | lambda | unsupervised | smoke")
     p.add_argument("--seeds", type=int, default=3, help="seeds per cell (default: 3)")
-    p.add_argument("--methods", help="comma-separated methods to keep")
+    p.add_argument("--methods", help="comma-separated methods to run instead of the preset's")
     p.add_argument("--labels-list", help="comma-separated label percents to keep")
     p.add_argument("--executor", default="local", help="local | ray")
     p.add_argument("--parallel", type=int, default=1, help="local worker processes")

@@ -50,7 +50,7 @@ def expand(preset: str, seeds: int, base: dict, keep: dict) -> list[RunConfig]:
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
     grid = dict(preset_grid(preset))
     for axis, allowed in keep.items():
-        if axis not in grid:
+        if axis not in grid or axis == "method":  # --methods may also swap in ours_jax
             grid[axis] = allowed
             continue
         grid[axis] = [v for v in grid[axis] if any(_same(v, a) for a in allowed)]

@@ -49,6 +49,8 @@ def test_presets_expand_to_the_papers_grids():
     assert [c.views for c in views] == [2, 5, 10] and {c.truncate_to_views for c in views} == {2}
     assert len(sweep.expand("lambda", 1, {}, {"category": ["car"]})) == 12
     assert {c.labels for c in sweep.expand("unsupervised", 2, {}, {})} == {0.0}
+    jax_cells = sweep.expand("table1", 3, {}, {"category": ["car"], "method": ["ours_jax"]})
+    assert {c.method for c in jax_cells} == {"ours_jax"} and len(jax_cells) == 15
     ids = {sweep.cell_id(c) for c in cells}
     assert len(ids) == len(cells)  # distinct configs, distinct cells
     again = sweep.expand("table1", 3, {"tracking_uri": "http://elsewhere"}, {})
