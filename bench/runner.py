@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bench import geometry
+from bench import config, geometry
 from bench.config import ConfigError, RunConfig, method_config, recon_weight, validate
 from bench.data import cache
 from bench.data import spec as specs
@@ -90,18 +90,12 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
                           f"dataset {spec.name}")
     if cfg.views == 0:
         cfg = dataclasses.replace(cfg, views=spec.views)
-    root = cache_root(cfg)
+    root = config.cache_dir(cfg)
     cache.render_category(spec, root, cfg.category, cfg.workers, quiet=render_quiet)
     rendered = cache.load_category(spec, root, cfg.category)
     splits = splitting.make_splits(spec, rendered, cfg.labels, cfg.seed, cfg.views,
                                    cfg.truncate_to_views)
     return Prepared(cfg, method_cls, options, spec, rendered, splits)
-
-
-def cache_root(cfg: RunConfig):
-    from bench.config import cache_dir
-
-    return cache_dir(cfg)
 
 
 def predict_all(method, images: np.ndarray) -> np.ndarray:
