@@ -145,8 +145,9 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]
             4 * frame.category.nunique(), 6), squeeze=False, dpi=110)
         for j, (category, rows) in enumerate(frame.groupby("category")):
             for i, metric in enumerate(("test_acc30", "test_mederr")):
+                dodge = 0.2 if rows.method.nunique() > 1 else False  # seaborn needs 2+ hues
                 sns.pointplot(rows, x="labels", y=metric, hue="method", errorbar="sd",
-                              dodge=0.2, ax=axes[i, j], native_scale=False)
+                              dodge=dodge, ax=axes[i, j], native_scale=False)
                 axes[i, j].set(title=category if i == 0 else "", xlabel="labels (%)",
                                ylabel="Acc@30 (%)" if i == 0 else "MedErr (°)")
         fig.tight_layout()

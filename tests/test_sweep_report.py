@@ -131,6 +131,16 @@ def test_table_text_matches_the_golden_file():
     assert markdown_table(_frame()) == (GOLDEN / "table1.md").read_text()
 
 
+def test_figures_work_when_a_category_has_one_method(tmp_path):
+    from bench.report import write_figures
+
+    frame = _frame()
+    frame = frame[(frame.category == "car") | (frame.method == "regression")]
+    written = write_figures(frame, store=None, out=tmp_path, name="partial")
+    assert written == ["partial_vs_labels.png"]  # no store: no artifacts to copy
+    assert (tmp_path / "partial_vs_labels.png").stat().st_size > 1000
+
+
 def test_compute_table_counts_stopping_reasons():
     from bench.report import compute_table
 
