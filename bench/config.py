@@ -58,6 +58,13 @@ class RunConfig:
         out["method_options"] = dict(self.method_options)
         return out
 
+    @classmethod
+    def from_dict(cls, values: dict) -> RunConfig:
+        """The inverse of :meth:`to_dict` (used for configs read back from JSON)."""
+        values = dict(values)
+        values["method_options"] = tuple(sorted(dict(values["method_options"]).items()))
+        return cls(**values)
+
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
 

@@ -16,7 +16,7 @@ import sys
 import time
 from itertools import product
 
-from bench.config import ConfigError, RunConfig, resolve
+from bench.config import ConfigError, RunConfig, resolve, validate
 
 CATEGORIES = ("aeroplane", "car", "chair")
 NOT_IN_IDENTITY = ("tracking_uri", "threads", "workers", "device", "cache_dir", "experiment")
@@ -82,9 +82,8 @@ def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, threads: int) -> dict:
     """Run one cell in this process; returns a small status record (never raises)."""
     from bench.experiment import run_experiment
 
-    cfg_dict = dict(cfg_dict)
-    cfg_dict["method_options"] = tuple(sorted(cfg_dict["method_options"].items()))
-    cfg = dataclasses.replace(RunConfig(**cfg_dict), threads=threads or cfg_dict["threads"])
+    cfg = RunConfig.from_dict(cfg_dict)
+    cfg = dataclasses.replace(cfg, threads=threads or cfg.threads)
     try:
         result = run_experiment(cfg, parent_run_id=parent_id, progress=False,
                                 extra_tags={SWEEP_TAG: sweep, CELL_TAG: cell_id(cfg)})
@@ -208,8 +207,6 @@ def sweep_command(args, overrides: dict) -> int:
             keep[axis] = [base.pop(axis)]
     cells = expand(args.preset, args.seeds, base, keep)
     for cfg in cells:  # every cell must at least parse before anything runs
-        from bench.config import validate
-
         validate(cfg)
     name = args.name or args.preset
     if args.dry_run:

@@ -44,9 +44,7 @@ def synth_from_run(run_id: str, tracking_uri: str, out_path: str) -> str:
             state_file = store.download_artifacts(run_id, "state.pkl", tmp)
         except Exception:
             raise ConfigError(f"run {run_id} has no config.json/state.pkl artifacts") from None
-        raw = json.loads(Path(config_file).read_text())
-        raw["method_options"] = tuple(sorted(raw["method_options"].items()))
-        cfg = RunConfig(**raw)
+        cfg = RunConfig.from_dict(json.loads(Path(config_file).read_text()))
         with open(state_file, "rb") as handle:
             state = pickle.load(handle)
     prepared = runner.prepare(cfg, render_quiet=True)

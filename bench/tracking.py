@@ -10,6 +10,7 @@ import os
 import pickle
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 from bench import geometry
@@ -96,7 +97,7 @@ class RunTracker:
 
     def log_metrics(self, metrics: dict[str, float], step: int, flush: bool = False) -> None:
         mlflow = _mlflow()
-        stamp = int(1000 * __import__("time").time())
+        stamp = int(1000 * time.time())
         self._pending += [mlflow.entities.Metric(k, float(v), stamp, step)
                           for k, v in metrics.items()]
         if flush or len(self._pending) >= 200:

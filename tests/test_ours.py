@@ -108,11 +108,14 @@ def test_perceptual_loss_without_weights_says_what_to_provide(tmp_path, monkeypa
     monkeypatch.setenv("TORCH_HOME", str(tmp_path))
     with pytest.raises(FileNotFoundError, match="--vgg-weights"):
         losses_torch.Perceptual("")
+    import os
+
     from tests.helpers import bench
 
+    # TORCH_HOME last, so a hub cache of the caller's cannot satisfy the loader
     out = bench("run", "--method", "ours", "--profile", "smoke", "--recon-loss", "perceptual",
-                "--vgg-weights", tmp_path / "none.pth", env={"TORCH_HOME": str(tmp_path),
-                                                            **__import__("os").environ})
+                "--vgg-weights", tmp_path / "none.pth",
+                env={**os.environ, "TORCH_HOME": str(tmp_path)})
     assert out.returncode == 2 and "vgg16-397923af.pth" in out.stderr
 
 

@@ -22,7 +22,6 @@ def _close(a, b):
 
 
 def make_pair(smoke_splits, double: bool):
-    import jax
     import optax
     from flax import nnx
 
@@ -39,7 +38,6 @@ def make_pair(smoke_splits, double: bool):
         torch_method.networks.double()
     copy_ours(torch_method, jax_method)
     jax_method.optimizer = nnx.Optimizer(jax_method.model, optax.adam(cfg.lr), wrt=nnx.Param)
-    del jax
     return torch_method, jax_method, batch
 
 
