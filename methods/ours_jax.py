@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bench.config import ConfigError
+from bench.config import ConfigError, cache_dir
 from methods.base import Batch, Method
 
 
@@ -25,6 +25,7 @@ class OursModel:
 
     @staticmethod
     def build(image_size: int, width: int, points: int, seed: int):
+        import jax
         from flax import nnx
 
         from methods import nets_jax as nets
@@ -40,7 +41,10 @@ class OursModel:
                 return self.decoder(nets.rotate_points(code, camera_positions)
                                     .reshape(source.shape[0], -1))
 
-        return Model(nnx.Rngs(seed))
+        # JAX's default threefry generator costs seconds of XLA compilation per distinct
+        # weight shape on a CPU (about 30 s for this model); "rbg" draws from the same
+        # distributions and compiles in a fraction of a second.
+        return Model(nnx.Rngs(jax.random.key(seed, impl="rbg")))
 
 
 def ours_losses(model, images, positions, source, target, weight, recon_fn):
@@ -71,6 +75,10 @@ class OursJax(Method):
         if self.run.recon_loss not in nets.RECON_LOSSES:
             raise ConfigError(f"ours_jax supports --recon-loss {', '.join(nets.RECON_LOSSES)}"
                               f"; the perceptual loss is PyTorch-only (use --method ours)")
+        if not jax.config.jax_compilation_cache_dir:
+            # Every run of a sweep compiles the same step for the same shapes; XLA's
+            # persistent cache lets the second and later runs skip that compilation.
+            jax.config.update("jax_compilation_cache_dir", str(cache_dir(self.run) / "xla"))
         if self.run.device == "cuda" and jax.default_backend() != "gpu":
             raise RuntimeError("--device cuda was asked for but JAX sees no GPU "
                                "(install jax[cuda12])")
@@ -142,7 +150,7 @@ class OursJax(Method):
                 for path, leaf in flat}
 
     def flops_per_step(self, batch: Batch) -> float:
-        """XLA's count for the compiled forward and backward pass."""
+        """XLA's count for the forward and backward pass."""
         from flax import nnx
 
         jax, loss_fn = _jax(), self._loss_fn
@@ -151,6 +159,8 @@ class OursJax(Method):
         def gradients(state, *arrays):
             return jax.grad(lambda s: loss_fn(nnx.merge(graph, s), *arrays)[0])(state)
 
-        cost = jax.jit(gradients).lower(state, *self._arrays(batch)).compile().cost_analysis()
+        # The count of the lowered (not yet optimised) graph: compiling it just to count
+        # would cost as long as compiling the training step itself.
+        cost = jax.jit(gradients).lower(state, *self._arrays(batch)).cost_analysis()
         cost = cost[0] if isinstance(cost, list) else cost
         return float(cost.get("flops", float("nan")))
