@@ -39,6 +39,10 @@ def pytest_sessionfinish(session, exitstatus):
         ratio = by_name["train_step[ours_jax]"]["images_per_s"] / \
             by_name["train_step[ours]"]["images_per_s"]
         ratios.append(f"- JAX / PyTorch training throughput for ours: **{ratio:.2f}**")
+    cold, warm = (by_name.get(f"ours_jax start-up, {s} XLA cache") for s in ("empty", "warm"))
+    if cold and warm:
+        ratios.append(f"- ours_jax start-up with a warm / an empty XLA cache: "
+                      f"**{warm['seconds'] / cold['seconds']:.2f}**")
     if "matmul_fp32" in by_name:
         for name in ("train_step[ours]", "train_step[ours_jax]", "train_step[regression]"):
             if name in by_name and "gflops" in by_name[name]:

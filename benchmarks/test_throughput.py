@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -76,3 +77,37 @@ def test_cli_help_startup(benchmark, record):
     record("bench --help (new process)", _mean(benchmark), note="includes Python start-up")
 
 
+
+
+# A new process up to the end of ours_jax's first training step on the default profile.
+# XLA compilation dominates it, and the persistent cache set by ours_jax skips it on the
+# second and later runs of a sweep.
+JAX_START_UP = """
+import sys
+import jax
+jax.config.update("jax_compilation_cache_dir", sys.argv[1])
+from bench import runner
+from bench.config import method_config, resolve
+from bench.registry import METHODS
+from bench.sampling import BatchSampler
+cfg = resolve({"method": "ours_jax", "labels": 10})
+splits = runner.prepare(cfg, True).splits
+cls = METHODS.load("ours_jax")
+method = cls(cfg, method_config(cls.Config, cfg.method_options))
+batch = BatchSampler(splits, cfg.batch_size, 1.0, 0, draw_pairs=True).next(0.5)
+method.init(batch, 0)
+method.flops_per_step(batch)
+method.train_step(batch)
+"""
+
+
+def test_ours_jax_start_up(benchmark, record, default_splits, tmp_path):
+    command = [sys.executable, "-c", JAX_START_UP, str(tmp_path / "xla")]
+    tick = time.perf_counter()
+    subprocess.run(command, check=True, capture_output=True)  # fills the cache
+    cold = time.perf_counter() - tick
+    benchmark.pedantic(subprocess.run, args=(command,),
+                       kwargs=dict(check=True, capture_output=True), rounds=2)
+    note = "new process to the end of the first training step"
+    record("ours_jax start-up, empty XLA cache", cold, note=note)
+    record("ours_jax start-up, warm XLA cache", _mean(benchmark), note=note)
