@@ -39,6 +39,13 @@ def pytest_sessionfinish(session, exitstatus):
         ratio = by_name["train_step[ours_jax]"]["images_per_s"] / \
             by_name["train_step[ours]"]["images_per_s"]
         ratios.append(f"- JAX / PyTorch training throughput for ours: **{ratio:.2f}**")
+    for name, row in by_name.items():
+        if name.startswith("conv ") and name.endswith("[jax]"):
+            torch_row = by_name.get(name.replace("[jax]", "[torch]"))
+            if torch_row:
+                layer = name[len("conv "):-len(" [jax]")]
+                ratios.append(f"- {layer} convolution, JAX / PyTorch time: "
+                              f"**{row['seconds'] / torch_row['seconds']:.2f}**")
     cold, warm = (by_name.get(f"ours_jax start-up, {s} XLA cache") for s in ("empty", "warm"))
     if cold and warm:
         ratios.append(f"- ours_jax start-up with a warm / an empty XLA cache: "
