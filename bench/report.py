@@ -154,6 +154,17 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]
         fig.savefig(out / f"{name}_vs_labels.png")
         plt.close(fig)
         written.append(f"{name}_vs_labels.png")
+    curves = validation_curves(store, frame) if store is not None else pd.DataFrame()
+    if not curves.empty:  # were runs still improving when they stopped?
+        grid = sns.relplot(curves, x="step", y="val_acc30", hue="method", kind="line",
+                           col="labels", row="category", errorbar="sd", height=2.4,
+                           col_order=[f"{v:g}%" for v in sorted(frame["labels"].unique(),
+                                                                 reverse=True)],
+                           facet_kws=dict(margin_titles=True))
+        grid.set_axis_labels("training step", "val Acc@30 (%)")
+        grid.savefig(out / f"{name}_val_curves.png", dpi=110)
+        plt.close(grid.figure)
+        written.append(f"{name}_val_curves.png")
     # predicted-vs-true azimuth of seed 0 at 1% and 10%, per method and category
     for (method, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
             ["method", "category", "labels"]):
@@ -168,6 +179,23 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]
                                          out / f"{name}_novel_views.png"):
         written.append(f"{name}_novel_views.png")
     return written
+
+
+def validation_curves(store, frame: pd.DataFrame) -> pd.DataFrame:
+    """Validation Acc@30 at every evaluation of every run in ``frame`` (long format)."""
+    rows = []
+    for run in frame.itertuples():
+        seen = set()
+        # the last step is logged twice: during training, then after the best state is
+        # restored; the curve keeps the first
+        for metric in sorted(store.get_metric_history(run.run_id, "val_acc30"),
+                             key=lambda m: m.timestamp):
+            if metric.step not in seen:
+                seen.add(metric.step)
+                rows.append({"method": run.method, "category": run.category,
+                             "labels": f"{run.labels:g}%", "step": metric.step,
+                             "val_acc30": metric.value})
+    return pd.DataFrame(rows)
 
 
 def _copy_artifact(store, run_id: str, artifact: str, target: Path) -> bool:
