@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bench import config, geometry
-from bench.config import ConfigError, RunConfig, method_config, recon_weight, validate
+from bench import geometry
+from bench.config import ConfigError, RunConfig, cache_dir, method_config, recon_weight, validate
 from bench.data import cache
 from bench.data import spec as specs
 from bench.data import splits as splitting
@@ -90,7 +90,7 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
                           f"dataset {spec.name}")
     if cfg.views == 0:
         cfg = dataclasses.replace(cfg, views=spec.views)
-    root = config.cache_dir(cfg)
+    root = cache_dir(cfg)
     cache.render_category(spec, root, cfg.category, cfg.workers, quiet=render_quiet)
     rendered = cache.load_category(spec, root, cfg.category)
     splits = splitting.make_splits(spec, rendered, cfg.labels, cfg.seed, cfg.views,

@@ -21,6 +21,7 @@ from bench.config import ConfigError, RunConfig, resolve, validate
 CATEGORIES = ("aeroplane", "car", "chair")
 NOT_IN_IDENTITY = ("tracking_uri", "threads", "workers", "device", "cache_dir", "experiment")
 SWEEP_TAG, CELL_TAG = "viewbench.sweep", "viewbench.cell"
+COMMANDS_SEPARATOR = " ; "  # between the commands of an extended sweep, in its tag
 
 
 def preset_grid(preset: str) -> dict:
@@ -108,8 +109,9 @@ class SweepStore:
             self.parent = found[0].info.run_id
             self.store.update_run(self.parent, "RUNNING")
             previous = found[0].data.tags.get("command", "")
-            if command not in previous.split(" ; "):
-                self.store.set_tag(self.parent, "command", f"{previous} ; {command}")
+            if command not in previous.split(COMMANDS_SEPARATOR):
+                self.store.set_tag(self.parent, "command",
+                                   f"{previous}{COMMANDS_SEPARATOR}{command}")
         else:
             run = self.store.create_run(self.experiment, run_name=f"sweep-{sweep}",
                                         tags={SWEEP_TAG: sweep, "kind": "sweep",

@@ -76,9 +76,6 @@ def test_cli_help_startup(benchmark, record):
     benchmark.pedantic(run_help, rounds=5, warmup_rounds=1)
     record("bench --help (new process)", _mean(benchmark), note="includes Python start-up")
 
-
-
-
 # A new process up to the end of ours_jax's first training step on the default profile.
 # XLA compilation dominates it, and the persistent cache set by ours_jax skips it on the
 # second and later runs of a sweep.

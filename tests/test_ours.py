@@ -1,6 +1,7 @@
 """The paper's method in PyTorch: gradient paths, rotations, losses, outputs."""
 
 import dataclasses
+import os
 
 import numpy as np
 import pytest
@@ -108,8 +109,6 @@ def test_perceptual_loss_without_weights_says_what_to_provide(tmp_path, monkeypa
     monkeypatch.setenv("TORCH_HOME", str(tmp_path))
     with pytest.raises(FileNotFoundError, match="--vgg-weights"):
         losses_torch.Perceptual("")
-    import os
-
     from tests.helpers import bench
 
     # TORCH_HOME last, so a hub cache of the caller's cannot satisfy the loader
