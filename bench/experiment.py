@@ -17,6 +17,7 @@ def summary(result, run_id: str, uri: str) -> dict:
         "val": {"acc30": round(result.val.acc30, 3), "mederr": round(result.val.mederr, 3)},
         "test": {"acc30": round(result.test.acc30, 3), "mederr": round(result.test.mederr, 3)},
         "epochs": round(result.epochs, 2), "steps": result.steps, "stopped_by": result.stopped_by,
+        "lr_cuts": result.lr_cuts,
         "aligned": result.aligned, "wall_s": round(result.wall_s, 2),
         "train_images_per_s": round(result.train_images_per_s, 1),
         "train_flops": result.train_flops, "run_id": run_id, "tracking_uri": uri,
@@ -39,8 +40,9 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
             prepared, progress=progress,
             on_step=lambda step, losses: tracker.log_metrics(
                 {f"train_{k}": v for k, v in losses.items()}, step) if step % 10 == 0 else None,
-            on_eval=lambda step, val: tracker.log_metrics(
-                {"val_acc30": val.acc30, "val_mederr": val.mederr}, step, flush=True))
+            on_eval=lambda step, val, learning_rate: tracker.log_metrics(
+                {"val_acc30": val.acc30, "val_mederr": val.mederr, "lr": learning_rate}, step,
+                flush=True))
         metrics = tracking.summary_metrics(result)
         metrics["total_wall_s"] = time.perf_counter() - started
         tracker.log_metrics(metrics, result.steps)

@@ -2,9 +2,12 @@
 
 An *epoch* is one pass over the training images (labelled and unlabelled together) at the
 profile's batch size, so a method that only uses labels sees as many steps as the rest.
-Validation runs every ``eval_every`` steps; after ``patience`` evaluations without a better
-validation Acc@30 (ties broken by MedErr) training stops, the best state is restored and
-the test split is scored exactly once. Method code never sees the test split.
+Validation runs every ``eval_every`` steps. After ``patience`` evaluations without a better
+validation Acc@30 (ties broken by MedErr) the learning rate is multiplied by
+``lr_drop_factor``; the plateau after the ``lr_drops``-th cut ends training (early
+stopping). Cutting first lets a slowly rising curve settle, so that the plateau, not the
+step cap, ends most runs. Then the best state is restored and the test split is scored
+exactly once. Method code never sees the test split.
 """
 
 from __future__ import annotations
@@ -66,6 +69,7 @@ class RunResult:
     flops_per_step: float
     recon_weight: float
     aligned: bool
+    lr_cuts: int = 0
     history: list = field(default_factory=list)
 
     @property
@@ -140,6 +144,7 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
     flops = method.flops_per_step(example)
     steps_per_epoch = math.ceil(splits.train.num_images / cfg.batch_size)
     best, best_state, bad, history = None, None, 0, []
+    learning_rate, cuts = cfg.lr, 0
     stopped_by, step, train_seconds = "step_cap", 0, 0.0
     started = time.perf_counter()
     bar = tqdm(total=cfg.max_steps, desc=f"{cfg.method} {cfg.category} {cfg.labels:g}%",
@@ -159,16 +164,20 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
             alignment = fit_alignment(method, splits.val) if unsupervised else None
             val = evaluate(method, splits.val, alignment)
             history.append({"step": step, "epoch": step / steps_per_epoch, "val_acc30": val.acc30,
-                            "val_mederr": val.mederr, **losses})
+                            "val_mederr": val.mederr, "lr": learning_rate, **losses})
             if on_eval:
-                on_eval(step, val)
+                on_eval(step, val, learning_rate)
             if val.better_than(best):
                 best, best_state, bad = val, method.state(), 0
             else:
                 bad += 1
             bar.set_postfix(epoch=f"{step / steps_per_epoch:.1f}", loss=f"{losses['loss']:.4f}",
                             val_acc=f"{val.acc30:.1f}", val_err=f"{val.mederr:.1f}")
-            if bad >= cfg.patience:
+            if bad >= cfg.patience and cuts < cfg.lr_drops:
+                cuts, bad = cuts + 1, 0
+                learning_rate *= cfg.lr_drop_factor
+                method.set_learning_rate(learning_rate)
+            elif bad >= cfg.patience:
                 stopped_by = "early_stopping"
                 break
     bar.close()
@@ -180,6 +189,6 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
     images_per_step = method.images_per_step(example)
     result = RunResult(cfg, val, test, step, step / steps_per_epoch, stopped_by, wall,
                        images_per_step * step / max(train_seconds, 1e-9), flops, weight,
-                       unsupervised, history)
+                       unsupervised, cuts, history)
     result.method = method
     return result

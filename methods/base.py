@@ -46,6 +46,10 @@ class Method:
     def train_step(self, batch: Batch) -> dict[str, float]:
         raise NotImplementedError
 
+    def set_learning_rate(self, learning_rate: float) -> None:
+        """Use this learning rate from the next step on (the runner cuts it on plateaus)."""
+        raise NotImplementedError
+
     def predict(self, images: np.ndarray) -> np.ndarray:
         """Camera positions (N, 3) for images (N, H, W, 3); need not be unit length."""
         raise NotImplementedError

@@ -118,6 +118,9 @@ class MeanTeacher(Method):
         self.update_teacher()
         return {name: value.item() for name, value in losses.items()}
 
+    def set_learning_rate(self, learning_rate: float) -> None:
+        nets.set_learning_rate(self.optimizer, learning_rate)
+
     @torch.no_grad()
     def predict(self, images: np.ndarray) -> np.ndarray:
         self.teacher.eval()

@@ -95,6 +95,11 @@ def start(run, seed: int) -> torch.device:
     return pick_device(run.device)
 
 
+def set_learning_rate(optimizer: torch.optim.Optimizer, learning_rate: float) -> None:
+    for group in optimizer.param_groups:
+        group["lr"] = learning_rate
+
+
 def snapshot(module: nn.Module) -> dict:
     return copy.deepcopy(module.state_dict())
 

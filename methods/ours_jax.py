@@ -84,7 +84,10 @@ class OursJax(Method):
                                "(install jax[cuda12])")
         size = example.pair_source.shape[1]
         self.model = OursModel.build(size, self.run.width, self.run.points, seed)
-        self.optimizer = nnx.Optimizer(self.model, optax.adam(self.run.lr), wrt=nnx.Param)
+        # The learning rate is a leaf of the optimizer state, so the runner can cut it
+        # without recompiling the step.
+        adam = optax.inject_hyperparams(optax.adam)(learning_rate=self.run.lr)
+        self.optimizer = nnx.Optimizer(self.model, adam, wrt=nnx.Param)
         recon_fn = nets.RECON_LOSSES[self.run.recon_loss]
 
         def loss_fn(model, images, positions, source, target, weight):
@@ -114,6 +117,10 @@ class OursJax(Method):
         self.model.train()
         out = self._train_step(self.model, self.optimizer, *self._arrays(batch))
         return {name: float(value) for name, value in out.items()}
+
+    def set_learning_rate(self, learning_rate: float) -> None:
+        variable = self.optimizer.opt_state.hyperparams["learning_rate"]
+        variable.value = _jax().numpy.asarray(learning_rate, variable.value.dtype)
 
     def predict(self, images: np.ndarray) -> np.ndarray:
         self.model.eval()

@@ -66,6 +66,9 @@ class Ours(Method):
         self.optimizer.step()
         return {name: value.item() for name, value in losses.items()}
 
+    def set_learning_rate(self, learning_rate: float) -> None:
+        nets.set_learning_rate(self.optimizer, learning_rate)
+
     @torch.no_grad()
     def predict(self, images: np.ndarray) -> np.ndarray:
         self.networks.eval()

@@ -39,6 +39,9 @@ class Regression(Method):
         self.optimizer.step()
         return {"loss": loss.item(), "supervised": loss.item()}
 
+    def set_learning_rate(self, learning_rate: float) -> None:
+        nets.set_learning_rate(self.optimizer, learning_rate)
+
     @torch.no_grad()
     def predict(self, images: np.ndarray) -> np.ndarray:
         self.model.eval()
