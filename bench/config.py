@@ -44,8 +44,11 @@ class RunConfig:
     vgg_weights: str = _opt("", "path to VGG16 weights for the perceptual loss")
     max_steps: int = _opt(5000, "step cap; early stopping should end most runs first")
     eval_every: int = _opt(100, "steps between validation evaluations")
-    patience: int = _opt(4, "evaluations without validation improvement before the learning "
-                         "rate is cut or, once it has been cut lr_drops times, training stops")
+    patience: int = _opt(4, "evaluations without a validation gain of more than min_delta "
+                         "before the learning rate is cut or, once it has been cut lr_drops "
+                         "times, training stops")
+    min_delta: float = _opt(1.0, "validation Acc@30 points a gain must exceed to reset patience "
+                            "(the best state is kept whatever the gain)")
     lr_drops: int = _opt(1, "times the learning rate is cut on a validation plateau before a "
                          "plateau ends the run (0: the first plateau ends it)")
     lr_drop_factor: float = _opt(0.1, "what each cut multiplies the learning rate by")
@@ -76,11 +79,12 @@ class RunConfig:
 # Profiles change scale, never method behaviour. `default` is sized for a 2-core CPU.
 PROFILES: dict[str, dict] = {
     "smoke": dict(dataset="smoke", batch_size=8, width=4, points=8, max_steps=6,
-                  eval_every=3, patience=2, workers=1),
+                  eval_every=3, patience=2, min_delta=0.0, workers=1),
     "default": dict(dataset="default", batch_size=64, width=8, points=64, max_steps=5000,
                     eval_every=100, patience=4, lr_drops=1),
     "paper": dict(dataset="paper", batch_size=64, width=32, points=256, max_steps=200000,
-                  eval_every=1000, patience=30, lr_drops=0, recon_loss="perceptual"),
+                  eval_every=1000, patience=30, lr_drops=0, min_delta=0.0,
+                  recon_loss="perceptual"),
 }
 PROFILE_HELP = {
     "smoke": "tiny dataset and nets; seconds; for tests",
@@ -116,7 +120,7 @@ def resolve(overrides: dict | None = None, config_file: str | None = None) -> Ru
     values["method_options"] = tuple(sorted(options.items()))
     values["lam"] = str(values.get("lam", "auto"))
     for key, kind in (("labels", float), ("lr", float), ("lr_drop_factor", float),
-                      ("views", int)):
+                      ("min_delta", float), ("views", int)):
         if key in values:  # 10 and 10.0 must give the same config (and sweep cell id)
             values[key] = kind(values[key])
     return RunConfig(**values)
@@ -189,6 +193,8 @@ def validate(cfg: RunConfig) -> None:
         raise ConfigError(f"--views must be >= 2 (pairs need two views), got {cfg.views}")
     if cfg.batch_size < 1 or cfg.max_steps < 1 or cfg.eval_every < 1 or cfg.patience < 1:
         raise ConfigError("batch_size, max_steps, eval_every and patience must be >= 1")
+    if cfg.min_delta < 0:
+        raise ConfigError(f"--min-delta must be >= 0, got {cfg.min_delta:g}")
     if cfg.lr_drops < 0 or not 0 < cfg.lr_drop_factor < 1:
         raise ConfigError(f"--lr-drops must be >= 0 and --lr-drop-factor in (0, 1), got "
                           f"{cfg.lr_drops} and {cfg.lr_drop_factor:g}")

@@ -2,12 +2,14 @@
 
 An *epoch* is one pass over the training images (labelled and unlabelled together) at the
 profile's batch size, so a method that only uses labels sees as many steps as the rest.
-Validation runs every ``eval_every`` steps. After ``patience`` evaluations without a better
-validation Acc@30 (ties broken by MedErr) the learning rate is multiplied by
-``lr_drop_factor``; the plateau after the ``lr_drops``-th cut ends training (early
-stopping). Cutting first lets a slowly rising curve settle, so that the plateau, not the
-step cap, ends most runs. Then the best state is restored and the test split is scored
-exactly once. Method code never sees the test split.
+Validation runs every ``eval_every`` steps and the best state (validation Acc@30, ties
+broken by MedErr) is kept. A *plateau* is ``patience`` evaluations in a row in which
+validation Acc@30 has not risen more than ``min_delta`` points above its level at the last
+reset; gains of a fraction of a point are noise on a validation split of a few hundred
+images, and counting them as progress kept slowly creeping runs going to the step cap. A
+plateau multiplies the learning rate by ``lr_drop_factor``; the plateau after the
+``lr_drops``-th cut ends training (early stopping). Then the best state is restored and the
+test split is scored exactly once. Method code never sees the test split.
 """
 
 from __future__ import annotations
@@ -144,7 +146,7 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
     flops = method.flops_per_step(example)
     steps_per_epoch = math.ceil(splits.train.num_images / cfg.batch_size)
     best, best_state, bad, history = None, None, 0, []
-    learning_rate, cuts = cfg.lr, 0
+    learning_rate, cuts, reference = cfg.lr, 0, -math.inf
     stopped_by, step, train_seconds = "step_cap", 0, 0.0
     started = time.perf_counter()
     bar = tqdm(total=cfg.max_steps, desc=f"{cfg.method} {cfg.category} {cfg.labels:g}%",
@@ -168,7 +170,9 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
             if on_eval:
                 on_eval(step, val, learning_rate)
             if val.better_than(best):
-                best, best_state, bad = val, method.state(), 0
+                best, best_state = val, method.state()
+            if val.acc30 > reference + cfg.min_delta:
+                reference, bad = val.acc30, 0
             else:
                 bad += 1
             bar.set_postfix(epoch=f"{step / steps_per_epoch:.1f}", loss=f"{losses['loss']:.4f}",

@@ -120,7 +120,7 @@ class OursJax(Method):
 
     def set_learning_rate(self, learning_rate: float) -> None:
         variable = self.optimizer.opt_state.hyperparams["learning_rate"]
-        variable.value = _jax().numpy.asarray(learning_rate, variable.value.dtype)
+        variable[...] = _jax().numpy.asarray(learning_rate, variable[...].dtype)
 
     def predict(self, images: np.ndarray) -> np.ndarray:
         self.model.eval()

@@ -84,6 +84,9 @@ def test_print_config_shows_the_resolved_config():
     (["--lam", "lots"], "--lam"),
     (["--set", "nonsense=1", "--method", "mean_teacher"], "unknown method option"),
     (["--views", "99"], "exceeds"),
+    (["--lr-drop-factor", "1.5"], "--lr-drop-factor"),
+    (["--lr-drops", "-1"], "--lr-drops"),
+    (["--patience", "0"], "patience"),
 ])
 def test_bad_run_values_exit_2_before_any_work(args, message):
     out = bench("run", "--profile", "smoke", *args)

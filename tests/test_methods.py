@@ -46,6 +46,31 @@ def test_a_few_steps_lower_the_loss_on_a_fixed_batch(name, smoke_splits):
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:3]), losses
 
 
+def trainable_arrays(method) -> list[np.ndarray]:
+    """Copies of the parameters the method's optimizer updates."""
+    if method.framework == "torch":
+        return [p.detach().cpu().numpy().copy() for group in method.optimizer.param_groups
+                for p in group["params"]]
+    import jax
+    from flax import nnx
+
+    return [np.array(leaf) for leaf in jax.tree.leaves(nnx.state(method.model, nnx.Param))]
+
+
+@pytest.mark.parametrize("name", METHODS.names())
+def test_set_learning_rate_takes_effect_on_the_next_step(name, smoke_splits):
+    method, batch = make_method(name, smoke_splits)
+    method.train_step(batch)
+    method.set_learning_rate(0.0)
+    before = trainable_arrays(method)
+    method.train_step(batch)
+    after = trainable_arrays(method)
+    assert all(np.array_equal(a, b) for a, b in zip(before, after))
+    method.set_learning_rate(1e-3)
+    method.train_step(batch)
+    assert not all(np.array_equal(a, b) for a, b in zip(after, trainable_arrays(method)))
+
+
 @pytest.mark.parametrize("name", METHODS.names())
 def test_state_round_trip_restores_predictions(name, smoke_splits):
     method, batch = make_method(name, smoke_splits)

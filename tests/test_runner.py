@@ -61,6 +61,28 @@ def test_early_stopping_restores_the_best_validation_state():
         assert result.steps < 60
 
 
+@pytest.mark.parametrize("lr_drops", [0, 2])
+def test_plateaus_cut_the_learning_rate_then_stop(monkeypatch, lr_drops):
+    prepared = runner.prepare(smoke_cfg(method="regression", max_steps=200, eval_every=1,
+                                        patience=1, lr_drops=lr_drops, lr_drop_factor=0.5,
+                                        lr=0.01), True)
+    cuts = []
+    original = prepared.method_cls.set_learning_rate
+
+    def spy(self, learning_rate):
+        cuts.append(learning_rate)
+        original(self, learning_rate)
+
+    monkeypatch.setattr(prepared.method_cls, "set_learning_rate", spy)
+    result = runner.train(prepared, progress=False)
+    assert result.stopped_by == "early_stopping"  # patience 1 on a tiny val split
+    assert cuts == pytest.approx([0.01 * 0.5**k for k in range(1, lr_drops + 1)])
+    assert result.lr_cuts == lr_drops
+    logged = [h["lr"] for h in result.history]
+    assert logged[0] == 0.01 and sorted(set(logged), reverse=True) == pytest.approx(
+        [0.01, *cuts])
+
+
 def test_bench_run_json_and_mlflow_artifacts():
     out = bench("run", "--method", "ours", "--profile", "smoke", "--labels", "25", "--json",
                 "--quiet")
