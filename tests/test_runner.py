@@ -83,6 +83,15 @@ def test_plateaus_cut_the_learning_rate_then_stop(monkeypatch, lr_drops):
         [0.01, *cuts])
 
 
+def test_gains_below_min_delta_do_not_reset_patience():
+    # No gain can exceed 200 points: the first evaluation sets the level, `patience` more
+    # end the run, however validation moves.
+    cfg = smoke_cfg(method="regression", max_steps=200, eval_every=2, patience=3, lr_drops=0,
+                    min_delta=200.0)
+    result = runner.train(runner.prepare(cfg, True), progress=False)
+    assert result.stopped_by == "early_stopping" and result.steps == 2 * (1 + 3)
+
+
 def test_bench_run_json_and_mlflow_artifacts():
     out = bench("run", "--method", "ours", "--profile", "smoke", "--labels", "25", "--json",
                 "--quiet")
