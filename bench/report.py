@@ -18,7 +18,7 @@ from bench.config import ConfigError
 SETTING_AXES = ("labels", "views", "lam")  # what a table row varies besides the method
 COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "seed", "profile",
            "dataset_hash", "git_commit", "test_acc30", "test_mederr", "wall_s", "train_flops",
-           "stopped_by", "start_time"]
+           "steps", "lr_cuts", "stopped_by", "start_time"]
 
 
 def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
@@ -42,6 +42,7 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
             "test_acc30": metrics["test_acc30"], "test_mederr": metrics["test_mederr"],
             "wall_s": metrics.get("wall_s", math.nan),
             "train_flops": metrics.get("train_flops", math.nan),
+            "steps": metrics.get("steps", math.nan), "lr_cuts": metrics.get("lr_cuts", 0.0),
             "stopped_by": tags.get("stopped_by", "?"), "start_time": run.info.start_time})
     frame = pd.DataFrame(rows, columns=COLUMNS)
     return frame.sort_values("start_time").drop_duplicates("cell", keep="last")
@@ -106,14 +107,17 @@ def markdown_table(frame: pd.DataFrame) -> str:
 
 
 def compute_table(frame: pd.DataFrame) -> str:
-    lines = ["| Method | Runs | Median wall time (s) | Median training GFLOPs | "
-             "Early-stopped | Hit step cap |", "|---|---:|---:|---:|---:|---:|"]
+    lines = ["| Method | Runs | Median wall time (s) | Total wall time (min) | Median steps | "
+             "Median training GFLOPs | Early-stopped | Hit step cap | Cut the learning rate |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for method in sorted(frame["method"].unique(), key=_method_rank):
         rows = frame[frame.method == method]
         stopped = int((rows.stopped_by == "early_stopping").sum())
         capped = int((rows.stopped_by == "step_cap").sum())
+        cut = int((rows.lr_cuts > 0).sum())
         lines.append(f"| {method} | {len(rows)} | {rows.wall_s.median():.0f} | "
-                     f"{rows.train_flops.median() / 1e9:.0f} | {stopped} | {capped} |")
+                     f"{rows.wall_s.sum() / 60:.0f} | {rows.steps.median():.0f} | "
+                     f"{rows.train_flops.median() / 1e9:.0f} | {stopped} | {capped} | {cut} |")
     return "\n".join(lines) + "\n"
 
 

@@ -120,7 +120,8 @@ def _frame():
                                      lam="auto", seed=seed, profile="default", dataset_hash="ab",
                                      git_commit="x", test_acc30=acc, test_mederr=round(
                                          80 - acc, 3), wall_s=100.0 + seed,
-                                     train_flops=5e12, stopped_by="early_stopping",
+                                     train_flops=5e12, steps=1000 + 100 * seed,
+                                     lr_cuts=float(seed > 0), stopped_by="early_stopping",
                                      start_time=len(rows)))
     return pd.DataFrame(rows)
 
@@ -147,7 +148,8 @@ def test_compute_table_counts_stopping_reasons():
     frame = _frame()
     frame.loc[0, "stopped_by"] = "step_cap"
     text = compute_table(frame)
-    assert "| regression | 12 | 101 | 5000 | 11 | 1 |" in text
+    # 12 runs of 100-102 s: 20 min in all; seeds 1 and 2 made a cut
+    assert "| regression | 12 | 101 | 20 | 1100 | 5000 | 11 | 1 | 8 |" in text
 
 
 @pytest.mark.slow
