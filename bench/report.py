@@ -18,7 +18,18 @@ from bench.config import ConfigError
 SETTING_AXES = ("labels", "views", "lam")  # what a table row varies besides the method
 COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "seed", "profile",
            "dataset_hash", "git_commit", "test_acc30", "test_mederr", "wall_s", "train_flops",
-           "steps", "lr_cuts", "stopped_by", "start_time"]
+           "steps", "lr_cuts", "stopped_by", "stopping_rule", "start_time"]
+
+
+def stopping_rule(params: dict) -> str:
+    """How a run was told to end, in words (runs from before min_delta and lr_drops existed
+    stopped at the first plateau and counted any gain)."""
+    cuts = int(params.get("lr_drops", 0))
+    rule = (f"cap {params['max_steps']} steps; plateau = {params['patience']} evaluations "
+            f"(every {params['eval_every']} steps) without a val Acc@30 gain over "
+            f"{float(params.get('min_delta', 0)):g} points; ")
+    return rule + (f"{cuts} learning-rate cut(s) x{float(params['lr_drop_factor']):g}, then "
+                   "stop" if cuts else "stop at the first plateau")
 
 
 def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
@@ -43,7 +54,8 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
             "wall_s": metrics.get("wall_s", math.nan),
             "train_flops": metrics.get("train_flops", math.nan),
             "steps": metrics.get("steps", math.nan), "lr_cuts": metrics.get("lr_cuts", 0.0),
-            "stopped_by": tags.get("stopped_by", "?"), "start_time": run.info.start_time})
+            "stopped_by": tags.get("stopped_by", "?"), "stopping_rule": stopping_rule(params),
+            "start_time": run.info.start_time})
     frame = pd.DataFrame(rows, columns=COLUMNS)
     return frame.sort_values("start_time").drop_duplicates("cell", keep="last")
 
@@ -233,6 +245,7 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> Path:
         + " and ".join(f"`{c.strip()}`" for c in command.split(COMMANDS_SEPARATOR)) + ".\n",
         f"- profile: {', '.join(sorted(frame.profile.unique()))}; dataset spec hash: "
         f"{', '.join(h[:12] for h in sorted(frame.dataset_hash.unique()))}",
+        *[f"- stopping: {rule}" for rule in sorted(frame.stopping_rule.unique())],
         f"- code commit(s): {', '.join(sorted(frame.git_commit.unique()))}; "
         f"{len(frame)} finished runs",
         "- cells: test-split `mean ± std (n)` over seeds; best per column and setting in "

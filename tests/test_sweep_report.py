@@ -122,6 +122,7 @@ def _frame():
                                          80 - acc, 3), wall_s=100.0 + seed,
                                      train_flops=5e12, steps=1000 + 100 * seed,
                                      lr_cuts=float(seed > 0), stopped_by="early_stopping",
+                                     stopping_rule="r",
                                      start_time=len(rows)))
     return pd.DataFrame(rows)
 
@@ -140,6 +141,18 @@ def test_figures_work_when_a_category_has_one_method(tmp_path):
     written = write_figures(frame, store=None, out=tmp_path, name="partial")
     assert written == ["partial_vs_labels.png"]  # no store: no artifacts to copy
     assert (tmp_path / "partial_vs_labels.png").stat().st_size > 1000
+
+
+def test_stopping_rule_in_words_for_new_and_old_runs():
+    from bench.report import stopping_rule
+
+    new = dict(max_steps="5000", patience="4", eval_every="100", min_delta="1.0",
+               lr_drops="1", lr_drop_factor="0.1")
+    assert stopping_rule(new) == ("cap 5000 steps; plateau = 4 evaluations (every 100 steps) "
+                                  "without a val Acc@30 gain over 1 points; 1 learning-rate "
+                                  "cut(s) x0.1, then stop")
+    old = {k: new[k] for k in ("max_steps", "patience", "eval_every")}
+    assert stopping_rule(old).endswith("gain over 0 points; stop at the first plateau")
 
 
 def test_compute_table_counts_stopping_reasons():
