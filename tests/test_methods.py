@@ -65,10 +65,11 @@ def test_set_learning_rate_takes_effect_on_the_next_step(name, smoke_splits):
     before = trainable_arrays(method)
     method.train_step(batch)
     after = trainable_arrays(method)
-    assert all(np.array_equal(a, b) for a, b in zip(before, after))
+    assert all(np.array_equal(a, b) for a, b in zip(before, after, strict=True))
     method.set_learning_rate(1e-3)
     method.train_step(batch)
-    assert not all(np.array_equal(a, b) for a, b in zip(after, trainable_arrays(method)))
+    moved = trainable_arrays(method)
+    assert not all(np.array_equal(a, b) for a, b in zip(after, moved, strict=True))
 
 
 @pytest.mark.parametrize("name", METHODS.names())
