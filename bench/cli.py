@@ -8,8 +8,8 @@ import json
 import sys
 
 from bench import __version__
-from bench.config import PROFILE_HELP, ConfigError, RunConfig
-from bench.registry import RegistryError
+from bench.config import PROFILE_HELP, RunConfig
+from bench.errors import ConfigError, RegistryError
 
 RUN_FLAGS = [f for f in dataclasses.fields(RunConfig) if f.name != "method_options"]
 
@@ -25,6 +25,8 @@ def _add_run_flags(parser: argparse.ArgumentParser, skip=()) -> None:
                             help=f"{f.metadata['help']} (default: {f.default})")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="a method hyperparameter (see `bench ls --options METHOD`)")
+    parser.add_argument("--lam", default=None, help="the paper's λ for the methods that have "
+                        "it: 'auto', 'F*auto' or a number (the same as --set lam=VALUE)")
     parser.add_argument("--config", help="TOML file of run settings (below flags)")
 
 
@@ -32,14 +34,16 @@ def _overrides(args) -> dict:
     from bench.config import parse_assignments
 
     values = {f.name: getattr(args, f.name, None) for f in RUN_FLAGS}
+    values["lam"] = args.lam
     if args.set:
         values["method_options"] = parse_assignments(args.set)
     return values
 
 
 def cmd_ls(args) -> int:
+    from bench.data.procedural import FAMILIES
     from bench.data.spec import spec_names
-    from bench.registry import FAMILIES, METHODS
+    from bench.registry import METHODS
 
     if args.options:
         from bench.listing import method_options

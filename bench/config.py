@@ -1,20 +1,21 @@
 """Run configuration: one frozen dataclass, three profiles, one precedence rule.
 
 Precedence, lowest first: dataclass defaults < profile < config file (TOML) < flags.
-Method-specific hyperparameters live in each method's own ``Config`` and are set with
-``--set name=value`` (or a ``[method]`` table in the config file).
+Method-specific hyperparameters live in each method's own ``Options`` and are set with
+``--set name=value`` (or a ``[method]`` table in the config file); a profile may set the
+scale-type ones (k points) for the methods that have them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+from bench.errors import ConfigError
+from bench.paths import default_cache_dir
 
 
 def _opt(default, help: str, **kw):
@@ -32,16 +33,11 @@ class RunConfig:
     truncate_to_views: int = _opt(0, "if > 0, keep only as many training models as give the "
                                   "training set its size at this many views per model (the "
                                   "paper's multiview experiment uses 2)")
-    lam: str = _opt("auto", "the paper's λ: 'auto' (labelled/unlabelled ratio), 'F*auto' "
-                    "or a number")
     seed: int = _opt(0, "seed for numpy, torch and JAX, and for the labelled subset")
     profile: str = _opt("default", "smoke | default | paper")
     batch_size: int = _opt(64, "images per labelled batch and pairs per pair batch")
     lr: float = _opt(1e-3, "Adam learning rate (other Adam parameters at their defaults)")
     width: int = _opt(8, "channels of the first convolution block (doubles per block)")
-    points: int = _opt(64, "k, number of 3D points in the embedding of 'ours'")
-    recon_loss: str = _opt("l2", "reconstruction loss: l2 | perceptual | ssim")
-    vgg_weights: str = _opt("", "path to VGG16 weights for the perceptual loss")
     max_steps: int = _opt(5000, "step cap; early stopping should end most runs first")
     eval_every: int = _opt(100, "steps between validation evaluations")
     patience: int = _opt(4, "evaluations without a validation gain of more than min_delta "
@@ -77,24 +73,23 @@ class RunConfig:
 
 
 # Profiles change scale, never method behaviour. `default` is sized for a 2-core CPU.
+# "method" holds scale settings of the methods that have them (k, the points of ours).
 PROFILES: dict[str, dict] = {
-    "smoke": dict(dataset="smoke", batch_size=8, width=4, points=8, max_steps=6,
-                  eval_every=3, patience=2, min_delta=0.0, workers=1),
-    "default": dict(dataset="default", batch_size=64, width=8, points=64, max_steps=5000,
-                    eval_every=100, patience=4, lr_drops=1),
-    "paper": dict(dataset="paper", batch_size=64, width=32, points=256, max_steps=200000,
+    "smoke": dict(dataset="smoke", batch_size=8, width=4, max_steps=6, eval_every=3,
+                  patience=2, min_delta=0.0, workers=1, method={"points": 8}),
+    "default": dict(dataset="default", batch_size=64, width=8, max_steps=5000,
+                    eval_every=100, patience=4, lr_drops=1, method={"points": 64}),
+    "paper": dict(dataset="paper", batch_size=64, width=32, max_steps=200000,
                   eval_every=1000, patience=30, lr_drops=0, min_delta=0.0,
-                  recon_loss="perceptual"),
+                  method={"points": 256}),
 }
 PROFILE_HELP = {
     "smoke": "tiny dataset and nets; seconds; for tests",
     "default": "32x32 images, C=8, k=64; a few minutes per run on a 2-core CPU",
-    "paper": "the paper's scale (64x64, C=32, ShapeNet-sized counts, perceptual loss); a GPU",
+    "paper": "the paper's scale (64x64, C=32, k=256, ShapeNet-sized counts); a GPU",
 }
-
-
-class ConfigError(ValueError):
-    """A bad configuration value; the CLI prints it on one line and exits with 2."""
+# Flags that set a method option (the paper's λ is also a sweep axis): --lam X is --set lam=X.
+METHOD_OPTION_FLAGS = ("lam",)
 
 
 def resolve(overrides: dict | None = None, config_file: str | None = None) -> RunConfig:
@@ -112,13 +107,16 @@ def resolve(overrides: dict | None = None, config_file: str | None = None) -> Ru
         raise ConfigError(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
     known = {f.name for f in dataclasses.fields(RunConfig)}
     for key in list(from_file) + list(overrides):
-        if key not in known:
+        if key not in known and key not in METHOD_OPTION_FLAGS:
             raise ConfigError(f"unknown config key {key!r}")
-    values = {**PROFILES[profile], **from_file, **overrides, "profile": profile}
+    scale = {k: v for k, v in PROFILES[profile].items() if k != "method"}
+    values = {**scale, **from_file, **overrides, "profile": profile}
     options = dict(method_table)
+    for flag in METHOD_OPTION_FLAGS:  # lowest first: file, then the flag, then --set
+        if values.get(flag) is not None:
+            options[flag] = str(values.pop(flag))
     options.update(dict(values.get("method_options", ())))
     values["method_options"] = tuple(sorted(options.items()))
-    values["lam"] = str(values.get("lam", "auto"))
     for key, kind in (("labels", float), ("lr", float), ("lr_drop_factor", float),
                       ("min_delta", float), ("views", int)):
         if key in values:  # 10 and 10.0 must give the same config (and sweep cell id)
@@ -141,49 +139,40 @@ def parse_assignments(pairs: list[str]) -> tuple:
     return tuple(out)
 
 
-def method_config(config_cls, options: tuple):
-    """Build a method's own frozen Config from ``--set`` pairs, rejecting unknown names."""
-    names = {f.name: f for f in dataclasses.fields(config_cls)}
-    kwargs = {}
-    for key, value in options:
-        if key not in names:
-            raise ConfigError(f"unknown method option {key!r}; known: {', '.join(names)}")
-        kwargs[key] = type(names[key].default)(value)
-    return config_cls(**kwargs)
+def _coerce(name: str, default, value):
+    kind = type(default)
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"method option {name} takes true or false, got {value!r}")
+    if kind in (int, float) and (isinstance(value, bool) or not isinstance(value, int | float)
+                                 or (kind is int and value != int(value))):
+        wanted = "an integer" if kind is int else "a number"
+        raise ConfigError(f"method option {name} takes {wanted}, got {value!r}")
+    return kind(value)
 
 
-def paper_lambda(lam: str, labelled: int, unlabelled: int) -> float:
-    """λ of the paper's loss, whose two terms are sums over whole sets.
+def method_options(options_cls, cfg: RunConfig):
+    """A method's frozen Options: defaults < the profile's scale settings < ``--set``.
 
-    'auto' is the paper's choice, labelled / unlabelled images, so that summed over the
-    sets both terms weigh the same. With no unlabelled images (100% labels) the pair set
-    is the labelled set itself and equal weight means λ = 1. ``"3*auto"`` scales it.
-    """
-    scale, _, rest = lam.rpartition("*") if "*" in lam else ("1", "", lam)
+    Unknown names and values of the wrong type are ConfigErrors, as is whatever the
+    Options class itself rejects."""
+    fields = {f.name: f for f in dataclasses.fields(options_cls)}
+    values = {k: v for k, v in PROFILES[cfg.profile].get("method", {}).items() if k in fields}
+    for key, value in cfg.method_options:
+        if key not in fields:
+            known = ", ".join(fields) or "none"
+            raise ConfigError(f"unknown option {key!r} for method {cfg.method}; known: {known}")
+        values[key] = _coerce(key, fields[key].default, value)
     try:
-        factor = float(scale)
-        value = (1.0 if unlabelled == 0 else labelled / unlabelled) if rest == "auto" \
-            else float(rest)
-    except ValueError:
-        raise ConfigError(f"--lam must be 'auto', 'F*auto' or a number, got {lam!r}") from None
-    value *= factor
-    if not value >= 0:
-        raise ConfigError(f"--lam must be >= 0, got {lam!r}")
-    return value
+        return options_cls(**values)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"method {cfg.method}: {err}") from None
 
 
-def recon_weight(lam: str, labelled: int, unlabelled: int) -> float:
-    """The weight w on the per-batch *mean* reconstruction loss that reproduces the paper.
-
-    Sum form: Σ_T sup + λ Σ_{T∪U} rec = |T|·mean(sup) + λ(|T|+|U|)·mean(rec); divided by
-    |T| this is mean(sup) + w·mean(rec) with w = λ(|T|+|U|)/|T|. For 'auto' that gives
-    w = (|T|+|U|)/|U|: about 1 at 1-10% labels and 1 at 100%. Without labels (|T| = 0)
-    only the reconstruction term is left and w = 1.
-    """
-    value = paper_lambda(lam, labelled, unlabelled)
-    if labelled == 0:
-        return 1.0
-    return value * (labelled + unlabelled) / labelled
+def method_option(cfg: RunConfig, name: str, default=None):
+    """One explicitly set method option (e.g. lam, a sweep axis), or ``default``."""
+    return dict(cfg.method_options).get(name, default)
 
 
 def validate(cfg: RunConfig) -> None:
@@ -198,20 +187,11 @@ def validate(cfg: RunConfig) -> None:
     if cfg.lr_drops < 0 or not 0 < cfg.lr_drop_factor < 1:
         raise ConfigError(f"--lr-drops must be >= 0 and --lr-drop-factor in (0, 1), got "
                           f"{cfg.lr_drops} and {cfg.lr_drop_factor:g}")
-    if cfg.recon_loss not in ("l2", "perceptual", "ssim"):
-        raise ConfigError(f"--recon-loss must be l2, perceptual or ssim, got {cfg.recon_loss!r}")
     if cfg.device not in ("auto", "cpu", "cuda"):
         raise ConfigError(f"--device must be auto, cpu or cuda, got {cfg.device!r}")
-    paper_lambda(cfg.lam, 1, 1)
-
-
-def default_tracking_uri() -> str:
-    if os.environ.get("MLFLOW_TRACKING_URI"):
-        return os.environ["MLFLOW_TRACKING_URI"]
-    return f"sqlite:///{REPO_ROOT / 'results' / 'mlflow.db'}"
 
 
 def cache_dir(cfg: RunConfig | None = None) -> Path:
     if cfg is not None and cfg.cache_dir:
         return Path(cfg.cache_dir)
-    return Path(os.environ.get("VIEWBENCH_CACHE", REPO_ROOT / ".cache"))
+    return default_cache_dir()

@@ -20,7 +20,7 @@ def method_options(method: str) -> str:
     from bench.registry import METHODS
 
     cls = METHODS.load(method)
-    fields = dataclasses.fields(cls.Config)
+    fields = dataclasses.fields(cls.Options)
     if not fields:
         return f"{method}: no method options (shared settings are bench run flags)"
     return "\n".join(f"{f.name}={f.default!r}  {f.metadata.get('help', '')}" for f in fields)

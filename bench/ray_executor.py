@@ -7,14 +7,21 @@ run uses. With several machines, point every run at a shared MLflow server
 
 from __future__ import annotations
 
+import os
+
+from bench.registry import PLUGINS_VARIABLE
+
 
 def run_on_ray(jobs, address, run_cell, on_progress, cpus_per_cell: int = 1):
     import ray
 
     started_here = not ray.is_initialized()
     if started_here:
+        # Workers must know the same methods as the driver: plugins named by environment.
+        plugins = os.environ.get(PLUGINS_VARIABLE)
+        runtime_env = {"env_vars": {PLUGINS_VARIABLE: plugins}} if plugins else None
         ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                 ignore_reinit_error=True)
+                 ignore_reinit_error=True, runtime_env=runtime_env)
     try:
         gpus = 1 if ray.cluster_resources().get("GPU", 0) >= 1 else 0
         remote = ray.remote(num_cpus=cpus_per_cell, num_gpus=gpus)(run_cell)

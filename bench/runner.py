@@ -23,10 +23,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bench import geometry
-from bench.config import ConfigError, RunConfig, cache_dir, method_config, recon_weight, validate
+from bench.api import DataInfo
+from bench.config import RunConfig, cache_dir, method_options, validate
 from bench.data import cache
 from bench.data import spec as specs
 from bench.data import splits as splitting
+from bench.errors import ConfigError
 from bench.registry import METHODS
 from bench.sampling import BatchSampler, as_float
 
@@ -45,6 +47,9 @@ class Prepared:
     spec: specs.DatasetSpec
     rendered: cache.RenderedCategory
     splits: splitting.Splits
+
+    def build_method(self):
+        return self.method_cls(self.cfg, self.options, data_info(self.splits, self.cfg.seed))
 
 
 @dataclass
@@ -69,7 +74,6 @@ class RunResult:
     wall_s: float
     train_images_per_s: float
     flops_per_step: float
-    recon_weight: float
     aligned: bool
     lr_cuts: int = 0
     history: list = field(default_factory=list)
@@ -83,7 +87,7 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
     """Validate everything and load the data; raises ConfigError before any training."""
     validate(cfg)
     method_cls = METHODS.load(cfg.method)
-    options = method_config(method_cls.Config, cfg.method_options)
+    options = method_options(method_cls.Options, cfg)
     if cfg.labels == 0 and not method_cls.supports_unsupervised:
         raise ConfigError(f"--labels 0 (unsupervised) is not supported by {cfg.method}; "
                           f"use a percentage in (0, 100]")
@@ -102,6 +106,18 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
     splits = splitting.make_splits(spec, rendered, cfg.labels, cfg.seed, cfg.views,
                                    cfg.truncate_to_views)
     return Prepared(cfg, method_cls, options, spec, rendered, splits)
+
+
+def data_info(splits: splitting.Splits, seed: int) -> DataInfo:
+    views, size = splits.train.images.shape[1:3]
+    return DataInfo(labelled_images=len(splits.labelled) * views,
+                    unlabelled_images=len(splits.unlabelled) * views, image_size=size, seed=seed)
+
+
+def build_method(cfg: RunConfig, splits: splitting.Splits):
+    """The method of ``cfg`` with its options resolved, built for these splits."""
+    cls = METHODS.load(cfg.method)
+    return cls(cfg, method_options(cls.Options, cfg), data_info(splits, cfg.seed))
 
 
 def predict_all(method, images: np.ndarray) -> np.ndarray:
@@ -134,15 +150,12 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
 
     cfg, splits = prepared.cfg, prepared.splits
     unsupervised = cfg.labels == 0
-    weight = recon_weight(cfg.lam, len(splits.labelled) * splits.train.images.shape[1],
-                          len(splits.unlabelled) * splits.train.images.shape[1])
-    sampler = BatchSampler(splits, cfg.batch_size, weight, cfg.seed,
+    sampler = BatchSampler(splits, cfg.batch_size, cfg.seed,
                            draw_pairs=prepared.method_cls.uses_pairs)
     random.seed(cfg.seed)  # torch and JAX are seeded by the method from the same seed
     np.random.seed(cfg.seed)
-    method = prepared.method_cls(cfg, prepared.options)
-    example = sampler.next(0.0)
-    method.init(example, cfg.seed)
+    method = prepared.build_method()
+    example = sampler.next(0.0)  # for counting FLOPs and images per step
     flops = method.flops_per_step(example)
     steps_per_epoch = math.ceil(splits.train.num_images / cfg.batch_size)
     best, best_state, bad, history = None, None, 0, []
@@ -192,7 +205,7 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
     wall = time.perf_counter() - started
     images_per_step = method.images_per_step(example)
     result = RunResult(cfg, val, test, step, step / steps_per_epoch, stopped_by, wall,
-                       images_per_step * step / max(train_seconds, 1e-9), flops, weight,
+                       images_per_step * step / max(train_seconds, 1e-9), flops,
                        unsupervised, cuts, history)
     result.method = method
     return result

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from bench.api import Batch
 from bench.data.splits import Splits
-from methods.base import Batch
 
 
 def as_float(images: np.ndarray) -> np.ndarray:
@@ -16,9 +16,8 @@ class BatchSampler:
     """Draws with replacement: labelled (model, view) images, and pairs (I, I') of two
     different views of one model from all training models, labelled or not."""
 
-    def __init__(self, splits: Splits, batch_size: int, recon_weight: float, seed: int,
-                 draw_pairs: bool = True):
-        self.splits, self.batch_size, self.recon_weight = splits, batch_size, recon_weight
+    def __init__(self, splits: Splits, batch_size: int, seed: int, draw_pairs: bool = True):
+        self.splits, self.batch_size = splits, batch_size
         self.draw_pairs = draw_pairs
         self.rng = np.random.default_rng([seed, 4])
 
@@ -41,4 +40,4 @@ class BatchSampler:
                 train.images[models, second])
         else:
             source = target = np.zeros((0, *train.images.shape[2:]), np.float32)
-        return Batch(images, positions, source, target, self.recon_weight, progress)
+        return Batch(images, positions, source, target, progress)

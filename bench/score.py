@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from bench import geometry
-from bench.config import ConfigError
+from bench.errors import ConfigError
 
 ANGLE_COLUMNS = ("pred_azimuth", "pred_elevation")
 VECTOR_COLUMNS = ("pred_x", "pred_y", "pred_z")

@@ -16,24 +16,24 @@ import sys
 import time
 from itertools import product
 
-from bench.config import ConfigError, RunConfig, resolve, validate
+from bench import tracking
+from bench.config import RunConfig, method_option, resolve, validate
+from bench.errors import ConfigError
 
-CATEGORIES = ("aeroplane", "car", "chair")
 NOT_IN_IDENTITY = ("tracking_uri", "threads", "workers", "device", "cache_dir", "experiment")
-SWEEP_TAG, CELL_TAG = "viewbench.sweep", "viewbench.cell"
-COMMANDS_SEPARATOR = " ; "  # between the commands of an extended sweep, in its tag
+EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
 
 
 def preset_grid(preset: str) -> dict:
     """Axes of a preset; every combination is one cell (before --seeds)."""
+    every = [EVERY_CATEGORY]
     grids = {
         "table1": dict(method=["regression", "ours"], labels=[100, 25, 10, 5, 1],
-                       category=list(CATEGORIES)),
-        "table2": dict(method=["mean_teacher", "ours"], labels=[10, 1],
-                       category=list(CATEGORIES)),
+                       category=every),
+        "table2": dict(method=["mean_teacher", "ours"], labels=[10, 1], category=every),
         "table3": dict(method=["ours"], labels=[10], views=[2, 5, 10], truncate_to_views=[2],
-                       category=list(CATEGORIES)),
-        "lambda": dict(method=["ours"], labels=[10, 1], category=list(CATEGORIES),
+                       category=every),
+        "lambda": dict(method=["ours"], labels=[10, 1], category=every,
                        lam=["0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto"]),
         "unsupervised": dict(method=["ours"], labels=[0], dataset=["octahedron"],
                              category=["octahedron"]),
@@ -50,6 +50,10 @@ def expand(preset: str, seeds: int, base: dict, keep: dict) -> list[RunConfig]:
     if seeds < 1:
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
     grid = dict(preset_grid(preset))
+    if grid["category"] == [EVERY_CATEGORY]:
+        from bench.data.spec import load_spec
+
+        grid["category"] = list(load_spec(resolve(dict(base)).dataset).categories)
     for axis, allowed in keep.items():
         if axis not in grid or axis == "method":  # --methods may also swap in ours_jax
             grid[axis] = allowed
@@ -79,6 +83,11 @@ def cell_id(cfg: RunConfig) -> str:
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def describe_cell(cfg: RunConfig) -> str:
+    return " ".join(map(str, (cell_id(cfg), cfg.method, cfg.category, cfg.labels, cfg.views,
+                              method_option(cfg, "lam", "-"), cfg.seed, cfg.profile)))
+
+
 def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, threads: int) -> dict:
     """Run one cell in this process; returns a small status record (never raises)."""
     from bench.experiment import run_experiment
@@ -87,7 +96,8 @@ def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, threads: int) -> dict:
     cfg = dataclasses.replace(cfg, threads=threads or cfg.threads)
     try:
         result = run_experiment(cfg, parent_run_id=parent_id, progress=False,
-                                extra_tags={SWEEP_TAG: sweep, CELL_TAG: cell_id(cfg)})
+                                extra_tags={tracking.SWEEP_TAG: sweep,
+                                            tracking.CELL_TAG: cell_id(cfg)})
         return {"cell": cell_id(cfg), "status": "FINISHED", "test": result["test"]}
     except Exception as err:  # recorded as FAILED in MLflow by run_experiment
         return {"cell": cell_id(cfg), "status": "FAILED", "reason": f"{type(err).__name__}: "
@@ -97,34 +107,35 @@ def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, threads: int) -> dict:
 class SweepStore:
     """The sweep's parent run and its children in MLflow."""
 
-    def __init__(self, uri: str, experiment: str, sweep: str, command: str):
-        from bench import tracking
-
+    def __init__(self, uri: str, experiment: str, sweep: str, preset: str, command: str):
         self.store = tracking.client(uri)
         self.experiment = tracking.experiment_id(self.store, experiment, uri)
         self.sweep = sweep
-        found = self.store.search_runs(
-            [self.experiment], f"tags.`{SWEEP_TAG}` = '{sweep}' and tags.kind = 'sweep'")
+        found = tracking.sweep_parent(self.store, self.experiment, sweep)
         if found:  # a resumed or extended sweep: same parent, every command recorded
-            self.parent = found[0].info.run_id
+            self.parent = found.info.run_id
             self.store.update_run(self.parent, "RUNNING")
-            previous = found[0].data.tags.get("command", "")
-            if command not in previous.split(COMMANDS_SEPARATOR):
-                self.store.set_tag(self.parent, "command",
-                                   f"{previous}{COMMANDS_SEPARATOR}{command}")
+            previous = found.data.tags.get(tracking.COMMAND_TAG, "")
+            if command not in previous.split(tracking.COMMANDS_SEPARATOR):
+                self.store.set_tag(self.parent, tracking.COMMAND_TAG,
+                                   f"{previous}{tracking.COMMANDS_SEPARATOR}{command}")
+            if tracking.PRESET_TAG not in found.data.tags:
+                self.store.set_tag(self.parent, tracking.PRESET_TAG, preset)
         else:
             run = self.store.create_run(self.experiment, run_name=f"sweep-{sweep}",
-                                        tags={SWEEP_TAG: sweep, "kind": "sweep",
-                                              "command": command,
+                                        tags={tracking.SWEEP_TAG: sweep,
+                                              tracking.KIND_TAG: "sweep",
+                                              tracking.PRESET_TAG: preset,
+                                              tracking.COMMAND_TAG: command,
                                               "git_commit": tracking.git_commit()})
             self.parent = run.info.run_id
 
     def finished_cells(self) -> set[str]:
         done, stale = set(), []
         for run in self.store.search_runs([self.experiment],
-                                          f"tags.`{SWEEP_TAG}` = '{self.sweep}'",
+                                          f"tags.`{tracking.SWEEP_TAG}` = '{self.sweep}'",
                                           max_results=50000):
-            cell = run.data.tags.get(CELL_TAG)
+            cell = run.data.tags.get(tracking.CELL_TAG)
             if cell is None:
                 continue
             if run.info.status == "FINISHED":
@@ -194,8 +205,6 @@ def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: 
 
 
 def sweep_command(args, overrides: dict) -> int:
-    from bench import tracking
-
     if args.executor not in ("local", "ray"):
         raise ConfigError(f"--executor must be local or ray, got {args.executor!r}")
     base = {k: v for k, v in overrides.items() if k not in ("method", "seed")}
@@ -213,11 +222,11 @@ def sweep_command(args, overrides: dict) -> int:
     name = args.name or args.preset
     if args.dry_run:
         for cfg in cells:
-            print(cell_id(cfg), cfg.method, cfg.category, cfg.labels, cfg.views, cfg.lam,
-                  cfg.seed, cfg.profile)
+            print(describe_cell(cfg))
         return 0
     uri = tracking.tracking_uri(cells[0])
-    store = SweepStore(uri, cells[0].experiment, name, " ".join(["bench", *sys.argv[1:]]))
+    store = SweepStore(uri, cells[0].experiment, name, args.preset,
+                       " ".join(["bench", *sys.argv[1:]]))
     try:
         ran, failed = execute(cells, store, args.executor, args.parallel, args.address)
     except KeyboardInterrupt:

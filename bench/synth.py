@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import json
+import tempfile
+from pathlib import Path
+
 import numpy as np
 
 from bench import geometry
+from bench.errors import ConfigError
 from bench.sampling import as_float
 
 SYNTH_ELEVATION = 20.0
@@ -24,14 +29,8 @@ def novel_view_rows(method, viewset, models: int = 4):
 
 def synth_from_run(run_id: str, tracking_uri: str, out_path: str) -> str:
     """Rebuild a finished run's model from its artifacts and write its novel-view grid."""
-    import json
-    import pickle
-    import tempfile
-    from pathlib import Path
-
     from bench import plots, runner, tracking
-    from bench.config import ConfigError, RunConfig
-    from bench.sampling import BatchSampler
+    from bench.config import RunConfig
 
     store = tracking.client(tracking_uri)
     try:
@@ -41,16 +40,19 @@ def synth_from_run(run_id: str, tracking_uri: str, out_path: str) -> str:
     with tempfile.TemporaryDirectory() as tmp:
         try:
             config_file = store.download_artifacts(run_id, "config.json", tmp)
-            state_file = store.download_artifacts(run_id, "state.pkl", tmp)
+            state_file = store.download_artifacts(run_id, tracking.STATE_FILE, tmp)
         except Exception:
-            raise ConfigError(f"run {run_id} has no config.json/state.pkl artifacts") from None
+            raise ConfigError(f"run {run_id} has no config.json/{tracking.STATE_FILE} "
+                              "artifacts (runs logged before model state was saved as arrays "
+                              "cannot be rebuilt)") from None
         cfg = RunConfig.from_dict(json.loads(Path(config_file).read_text()))
-        with open(state_file, "rb") as handle:
-            state = pickle.load(handle)
+        try:
+            state = tracking.load_state(state_file)
+        except ValueError as err:
+            raise ConfigError(f"run {run_id}: {tracking.STATE_FILE} is not a plain array "
+                              f"file, refused ({err})") from None
     prepared = runner.prepare(cfg, render_quiet=True)
-    method = prepared.method_cls(cfg, prepared.options)
-    example = BatchSampler(prepared.splits, cfg.batch_size, 1.0, cfg.seed).next(0.0)
-    method.init(example, cfg.seed)
+    method = prepared.build_method()
     method.load_state(state)
     rows = novel_view_rows(method, prepared.splits.test)
     if rows is None:

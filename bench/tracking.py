@@ -1,20 +1,30 @@
-"""Everything MLflow: the local store, one run per `bench run`, its params and artifacts."""
+"""Everything MLflow: the local store, one run per `bench run`, its params and tags.
+
+The tag names every writer and reader of the store uses are defined here, once.
+"""
 
 from __future__ import annotations
 
 import contextlib
-import csv
 import fcntl
-import json
 import os
-import pickle
 import subprocess
 import tempfile
 import time
 from pathlib import Path
 
-from bench import geometry
-from bench.config import REPO_ROOT, RunConfig, default_tracking_uri
+import numpy as np
+
+from bench.config import RunConfig
+from bench.paths import REPO_ROOT, default_tracking_uri
+
+SWEEP_TAG = "viewbench.sweep"  # the sweep a run (or a sweep's parent run) belongs to
+CELL_TAG = "viewbench.cell"  # a cell's identity: hash of its resolved config
+PRESET_TAG = "viewbench.preset"  # on a sweep's parent run: the preset it expanded
+KIND_TAG = "kind"  # "sweep" on a sweep's parent run
+COMMAND_TAG = "command"  # on a sweep's parent run: every command that ran it
+COMMANDS_SEPARATOR = " ; "  # between the commands of an extended sweep, in its tag
+STATE_FILE = "state.npz"  # model arrays for `bench synth --run`; never a pickle
 
 
 def _mlflow():
@@ -57,6 +67,13 @@ def experiment_id(store, name: str, uri: str) -> str:
         return store.get_experiment_by_name(name).experiment_id
 
 
+def sweep_parent(store, experiment: str, sweep: str):
+    """The parent run of a sweep, or None."""
+    found = store.search_runs([experiment], f"tags.`{SWEEP_TAG}` = '{sweep}' and "
+                              f"tags.{KIND_TAG} = 'sweep'")
+    return found[0] if found else None
+
+
 def git_commit() -> str:
     try:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO_ROOT,
@@ -80,7 +97,7 @@ class RunTracker:
     """One MLflow run; metrics are batched to keep the sqlite store fast."""
 
     def __init__(self, cfg: RunConfig, tags: dict, parent_run_id: str | None = None,
-                 run_name: str | None = None):
+                 run_name: str | None = None, options: dict | None = None):
         self.uri = tracking_uri(cfg)
         self.store = client(self.uri)
         exp = experiment_id(self.store, cfg.experiment, self.uri)
@@ -90,7 +107,8 @@ class RunTracker:
         run = self.store.create_run(exp, tags=tags, run_name=run_name)
         self.run_id = run.info.run_id
         self._pending: list = []
-        params = flatten(cfg.to_dict())
+        # the method's resolved options, not only those set on the command line
+        params = flatten({**cfg.to_dict(), "method_options": options or {}})
         mlflow = _mlflow()
         self.store.log_batch(self.run_id, params=[mlflow.entities.Param(k, v)
                                                   for k, v in params.items()])
@@ -122,43 +140,14 @@ class RunTracker:
         self.store.set_terminated(self.run_id, status)
 
 
-def write_predictions(path, viewset, evaluation) -> None:
-    truth_az, truth_el = viewset.azimuth.ravel(), viewset.elevation.ravel()
-    pred_az, pred_el = geometry.angles_from_position(evaluation.predicted)
-    views = viewset.images.shape[1]
-    with open(path, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["model_id", "view", "gt_azimuth", "gt_elevation", "pred_azimuth",
-                         "pred_elevation", "pred_x", "pred_y", "pred_z", "error_deg"])
-        for i, error in enumerate(evaluation.errors):
-            writer.writerow([viewset.model_names[i // views], i % views,
-                             f"{truth_az[i]:.4f}", f"{truth_el[i]:.4f}", f"{pred_az[i]:.4f}",
-                             f"{pred_el[i]:.4f}", *(f"{x:.6f}" for x in evaluation.predicted[i]),
-                             f"{error:.4f}"])
+def save_state(state: dict, path: Path) -> None:
+    np.savez(path, **state)
 
 
-def run_artifacts(result, prepared, folder: Path) -> None:
-    """Config, predictions, the azimuth scatter, the contact sheet and novel views."""
-    import shutil
-
-    from bench import plots
-    from bench.synth import novel_view_rows
-
-    cfg, test = result.cfg, result.test
-    (folder / "config.json").write_text(cfg.to_json())
-    write_predictions(folder / "predictions.csv", prepared.splits.test, test)
-    pred_az, _ = geometry.angles_from_position(test.predicted)
-    plots.azimuth_scatter(prepared.splits.test.azimuth.ravel(), pred_az,
-                          prepared.splits.test.elevation.ravel(),
-                          f"{cfg.method}, {cfg.category}, {cfg.labels:g}% labels",
-                          folder / "azimuth_scatter.png")
-    shutil.copy(prepared.rendered.folder / "contact_sheet.png", folder / "contact_sheet.png")
-    rows = novel_view_rows(result.method, prepared.splits.test)
-    if rows is not None:
-        plots.image_grid(rows, folder / "novel_views.png")
-    (folder / "history.json").write_text(json.dumps(result.history, indent=1))
-    with open(folder / "state.pkl", "wb") as handle:  # for `bench synth --run`
-        pickle.dump(result.method.state(), handle)
+def load_state(path) -> dict:
+    """Arrays only: a file that would need pickle to load is refused, never executed."""
+    with np.load(path, allow_pickle=False) as arrays:
+        return {name: arrays[name] for name in arrays.files}
 
 
 def summary_metrics(result) -> dict[str, float]:
@@ -167,8 +156,8 @@ def summary_metrics(result) -> dict[str, float]:
         "test_acc30": result.test.acc30, "test_mederr": result.test.mederr,
         "wall_s": result.wall_s, "train_images_per_s": result.train_images_per_s,
         "flops_per_step": result.flops_per_step, "train_flops": result.train_flops,
-        "epochs": result.epochs, "steps": result.steps, "recon_weight": result.recon_weight,
-        "lr_cuts": result.lr_cuts,
+        "epochs": result.epochs, "steps": result.steps, "lr_cuts": result.lr_cuts,
+        **result.method.run_metrics(),
     }
 
 

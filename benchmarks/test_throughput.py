@@ -49,15 +49,14 @@ def default_splits():
 
 @pytest.mark.parametrize("name", METHODS.names())
 def test_train_step(benchmark, record, default_splits, name):
-    from bench.config import method_config
+    from bench.runner import build_method
     from bench.sampling import BatchSampler
 
     cfg = resolve({"method": name, "labels": 10})
     cls = METHODS.load(name)
-    method = cls(cfg, method_config(cls.Config, cfg.method_options))
-    sampler = BatchSampler(default_splits, cfg.batch_size, 1.0, 0, draw_pairs=cls.uses_pairs)
+    method = build_method(cfg, default_splits)
+    sampler = BatchSampler(default_splits, cfg.batch_size, 0, draw_pairs=cls.uses_pairs)
     batch = sampler.next(0.5)
-    method.init(batch, 0)
     for _ in range(3):  # compile (JAX) and warm caches
         method.train_step(batch)
     benchmark.pedantic(method.train_step, args=(batch,), rounds=15, warmup_rounds=2)
@@ -84,15 +83,12 @@ import sys
 import jax
 jax.config.update("jax_compilation_cache_dir", sys.argv[1])
 from bench import runner
-from bench.config import method_config, resolve
-from bench.registry import METHODS
+from bench.config import resolve
 from bench.sampling import BatchSampler
 cfg = resolve({"method": "ours_jax", "labels": 10})
 splits = runner.prepare(cfg, True).splits
-cls = METHODS.load("ours_jax")
-method = cls(cfg, method_config(cls.Config, cfg.method_options))
-batch = BatchSampler(splits, cfg.batch_size, 1.0, 0, draw_pairs=True).next(0.5)
-method.init(batch, 0)
+method = runner.build_method(cfg, splits)
+batch = BatchSampler(splits, cfg.batch_size, 0, draw_pairs=True).next(0.5)
 method.flops_per_step(batch)
 method.train_step(batch)
 """

@@ -56,6 +56,6 @@ def copy_decoder(torch_net, jax_net) -> None:
 
 def copy_ours(torch_method, jax_method) -> None:
     """Make ``jax_method``'s networks equal to ``torch_method``'s (optimiser left fresh)."""
-    copy_encoder(torch_method.viewpoint, jax_method.model.viewpoint)
-    copy_encoder(torch_method.encoder, jax_method.model.encoder)
-    copy_decoder(torch_method.decoder, jax_method.model.decoder)
+    copy_encoder(torch_method.networks.viewpoint, jax_method.model.viewpoint)
+    copy_encoder(torch_method.networks.encoder, jax_method.model.encoder)
+    copy_decoder(torch_method.networks.decoder, jax_method.model.decoder)

@@ -100,11 +100,11 @@ class Perceptual(nn.Module):
         return ((a - b) ** 2).mean()
 
 
-def make_recon_loss(name: str, vgg_weights: str = ""):
+def make_recon_loss(name: str, vgg_weights: str = "", device="cpu"):
     if name == "l2":
         return l2
     if name == "ssim":
         return ssim_loss
     if name == "perceptual":
-        return Perceptual(vgg_weights)
+        return Perceptual(vgg_weights).to(device)
     raise ValueError(f"unknown reconstruction loss {name!r}")

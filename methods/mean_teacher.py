@@ -12,17 +12,15 @@ import copy
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
 import torch
 from torch.nn import functional as F
 
 from methods import nets_torch as nets
-from methods.base import Batch, Method
-from methods.regression import position_loss
+from methods.torch_base import TorchMethod
 
 
 @dataclass(frozen=True)
-class MeanTeacherConfig:
+class MeanTeacherOptions:
     consistency: float = field(default=10.0, metadata={
         "help": "weight of the consistency MSE once ramped up"})
     rampup: float = field(default=0.3, metadata={
@@ -41,7 +39,7 @@ def rampup_weight(progress: float, rampup: float) -> float:
     return math.exp(-5.0 * (1.0 - t) ** 2)
 
 
-def perturb(images: torch.Tensor, options: MeanTeacherConfig, generator) -> torch.Tensor:
+def perturb(images: torch.Tensor, options: MeanTeacherOptions, generator) -> torch.Tensor:
     """Noise, colour jitter and a small zoom: none of them changes the viewpoint."""
     n = images.shape[0]
 
@@ -58,88 +56,57 @@ def perturb(images: torch.Tensor, options: MeanTeacherConfig, generator) -> torc
     return (out * gain + noise).clamp(0, 1)
 
 
-class MeanTeacher(Method):
+class MeanTeacher(TorchMethod):
     name = "mean_teacher"
-    framework = "torch"
-    Config = MeanTeacherConfig
+    report_order = 10
+    Options = MeanTeacherOptions
 
-    def init(self, example: Batch, seed: int) -> None:
-        self.device = nets.start(self.run, seed)
-        self.generator = torch.Generator(device=self.device).manual_seed(seed)
-        size = example.images.shape[1]
-        self.student = nets.ConvEncoder(size, self.run.width, 3).to(self.device)
-        self.student = self.student.to(memory_format=torch.channels_last)
-        self.teacher = copy.deepcopy(self.student)
-        for parameter in self.teacher.parameters():
-            parameter.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.student.parameters(), lr=self.run.lr)
-        self.steps = 0
-        self.last_progress = 0.0
+    def build(self, data):
+        self.generator = torch.Generator(device=self.device).manual_seed(data.seed)
+        self.steps, self.last_progress = 0, 0.0
+        student = nets.ConvEncoder(data.image_size, self.run.width, 3)
+        teacher = copy.deepcopy(student)
+        for parameter in teacher.parameters():
+            parameter.requires_grad_(False)  # so the optimiser leaves the teacher alone
+        return {"student": student, "teacher": teacher}
 
     def ema_alpha(self) -> float:
         ramping = self.last_progress < self.options.rampup
         alpha = self.options.ema_rampup if ramping else self.options.ema
         return min(1.0 - 1.0 / (self.steps + 1), alpha)
 
-    @torch.no_grad()
-    def update_teacher(self) -> None:
-        alpha = self.ema_alpha()
-        for t, s in zip(self.teacher.parameters(), self.student.parameters(), strict=True):
-            t.mul_(alpha).add_(s, alpha=1 - alpha)
-        for t, s in zip(self.teacher.buffers(), self.student.buffers(), strict=True):
-            t.copy_(s)  # batch-norm statistics follow the student
-
-    def losses(self, batch: Batch) -> dict[str, torch.Tensor]:
-        labelled = nets.to_nchw(batch.images, self.device)
-        target = torch.from_numpy(batch.positions).to(self.device)
+    def losses(self, batch):
+        student, teacher = self.networks.student, self.networks.teacher
+        labelled = self.tensor(batch.images)
         # Consistency on labelled and unlabelled images alike.
-        pool = torch.cat([labelled, nets.to_nchw(batch.pair_source, self.device)])
+        pool = torch.cat([labelled, self.tensor(batch.pair_source)])
         student_view = perturb(pool, self.options, self.generator)
         teacher_view = perturb(pool, self.options, self.generator)
-        student_out = self.student(torch.cat([labelled, student_view]))
-        supervised = position_loss(student_out[: len(labelled)], target)
+        student_out = student(torch.cat([labelled, student_view]))
+        supervised = nets.position_loss(student_out[: len(labelled)],
+                                        self.tensor(batch.positions))
         with torch.no_grad():
-            self.teacher.train()
-            teacher_out = self.teacher(teacher_view)
+            teacher.train()
+            teacher_out = teacher(teacher_view)
         consistency = ((nets.unit(student_out[len(labelled):]) - nets.unit(teacher_out)) ** 2
                        ).sum(dim=-1).mean()
         weight = self.options.consistency * rampup_weight(batch.progress, self.options.rampup)
         return {"loss": supervised + weight * consistency, "supervised": supervised,
                 "consistency": consistency}
 
-    def train_step(self, batch: Batch) -> dict[str, float]:
-        self.student.train()
-        self.last_progress = batch.progress
-        losses = self.losses(batch)
-        self.optimizer.zero_grad(set_to_none=True)
-        losses["loss"].backward()
-        self.optimizer.step()
-        self.steps += 1
-        self.update_teacher()
-        return {name: value.item() for name, value in losses.items()}
-
-    def set_learning_rate(self, learning_rate: float) -> None:
-        nets.set_learning_rate(self.optimizer, learning_rate)
-
     @torch.no_grad()
-    def predict(self, images: np.ndarray) -> np.ndarray:
-        self.teacher.eval()
-        return self.teacher(nets.to_nchw(images, self.device)).cpu().numpy()
+    def after_step(self, batch):
+        self.last_progress = batch.progress
+        self.steps += 1
+        alpha = self.ema_alpha()
+        teacher, student = self.networks.teacher, self.networks.student
+        for t, s in zip(teacher.parameters(), student.parameters(), strict=True):
+            t.mul_(alpha).add_(s, alpha=1 - alpha)
+        for t, s in zip(teacher.buffers(), student.buffers(), strict=True):
+            t.copy_(s)  # batch-norm statistics follow the student
 
-    def state(self):
-        return {"teacher": nets.snapshot(self.teacher), "student": nets.snapshot(self.student)}
+    def predict_positions(self, images):
+        return self.networks.teacher(images)
 
-    def load_state(self, state) -> None:
-        self.teacher.load_state_dict(state["teacher"])
-        self.student.load_state_dict(state["student"])
-
-    def images_per_step(self, batch: Batch) -> int:
+    def images_per_step(self, batch):
         return len(batch.images) + len(batch.pair_source)  # pair targets go unused
-
-    def gradient_norms(self, batch: Batch) -> dict[str, float]:
-        self.student.train()
-        return nets.gradient_norms(self.student, self.losses(batch)["loss"])
-
-    def flops_per_step(self, batch: Batch) -> float:
-        self.student.train()
-        return nets.count_training_flops(lambda: self.losses(batch)["loss"].backward())

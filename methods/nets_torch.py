@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import os
 
 import numpy as np
@@ -69,6 +68,11 @@ def to_nchw(images: np.ndarray, device) -> torch.Tensor:
     return tensor.permute(0, 3, 1, 2)
 
 
+def position_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Per-batch mean of the squared distance between camera positions."""
+    return ((predicted - target) ** 2).sum(dim=-1).mean()
+
+
 def unit(positions: torch.Tensor) -> torch.Tensor:
     return positions / positions.norm(dim=-1, keepdim=True).clamp_min(1e-7)
 
@@ -93,15 +97,6 @@ def start(run, seed: int) -> torch.device:
     torch.manual_seed(seed)
     torch.set_num_threads(run.threads or len(os.sched_getaffinity(0)))
     return pick_device(run.device)
-
-
-def set_learning_rate(optimizer: torch.optim.Optimizer, learning_rate: float) -> None:
-    for group in optimizer.param_groups:
-        group["lr"] = learning_rate
-
-
-def snapshot(module: nn.Module) -> dict:
-    return copy.deepcopy(module.state_dict())
 
 
 def count_training_flops(step, *args) -> float:

@@ -9,6 +9,11 @@ import pytest
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 
+def pytest_addoption(parser):
+    parser.addoption("--update-golden", action="store_true",
+                     help="rewrite tests/golden/ from the current code (review the diff!)")
+
+
 @pytest.fixture(scope="session", autouse=True)
 def isolated_store(tmp_path_factory):
     root = tmp_path_factory.mktemp("viewbench")

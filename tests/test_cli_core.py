@@ -5,8 +5,9 @@ import sys
 import pytest
 
 from bench import config
-from bench.config import ConfigError, resolve
-from bench.registry import METHODS, Registry, RegistryError
+from bench.config import resolve
+from bench.errors import ConfigError, RegistryError
+from bench.registry import METHODS, Registry
 from tests.helpers import REPO, bench
 
 
@@ -81,8 +82,12 @@ def test_print_config_shows_the_resolved_config():
     (["--labels", "-1"], "percentage"),
     (["--labels", "0", "--method", "regression"], "not supported"),
     (["--category", "boat"], "no category 'boat'"),
-    (["--lam", "lots"], "--lam"),
-    (["--set", "nonsense=1", "--method", "mean_teacher"], "unknown method option"),
+    (["--lam", "lots"], "lam must be"),
+    (["--set", "lam=lots"], "lam must be"),
+    (["--set", "nonsense=1", "--method", "mean_teacher"], "unknown option 'nonsense'"),
+    (["--set", "consistency=abc", "--method", "mean_teacher"], "takes a number"),
+    (["--set", "points=2.5"], "takes an integer"),
+    (["--lam", "1", "--method", "regression"], "unknown option 'lam'"),
     (["--views", "99"], "exceeds"),
     (["--lr-drop-factor", "1.5"], "--lr-drop-factor"),
     (["--lr-drops", "-1"], "--lr-drops"),
@@ -95,10 +100,36 @@ def test_bad_run_values_exit_2_before_any_work(args, message):
 
 
 def test_lambda_auto_and_its_per_batch_weight():
-    assert config.paper_lambda("auto", 10, 90) == pytest.approx(10 / 90)
-    assert config.paper_lambda("2*auto", 10, 90) == pytest.approx(20 / 90)
-    assert config.paper_lambda("auto", 100, 0) == 1.0
-    assert config.recon_weight("auto", 10, 90) == pytest.approx(100 / 90)
-    assert config.recon_weight("auto", 100, 0) == 1.0
-    assert config.recon_weight("0", 10, 90) == 0.0
-    assert config.recon_weight("auto", 0, 100) == 1.0  # unsupervised: reconstruction only
+    from methods.ours_options import paper_lambda, recon_weight
+
+    assert paper_lambda("auto", 10, 90) == pytest.approx(10 / 90)
+    assert paper_lambda("2*auto", 10, 90) == pytest.approx(20 / 90)
+    assert paper_lambda("auto", 100, 0) == 1.0
+    assert recon_weight("auto", 10, 90) == pytest.approx(100 / 90)
+    assert recon_weight("auto", 100, 0) == 1.0
+    assert recon_weight("0", 10, 90) == 0.0
+    assert recon_weight("auto", 0, 100) == 1.0  # unsupervised: reconstruction only
+
+
+def test_lam_is_a_method_option_set_by_flag_file_or_set(tmp_path):
+    cfg = resolve({"lam": "3*auto"})
+    assert dict(cfg.method_options) == {"lam": "3*auto"}
+    assert not hasattr(cfg, "lam")
+    toml = tmp_path / "run.toml"
+    toml.write_text('[method]\nlam = "0.5"\n')
+    assert dict(resolve({}, str(toml)).method_options) == {"lam": "0.5"}
+    assert dict(resolve({"lam": "2"}, str(toml)).method_options) == {"lam": "2"}  # flag wins
+    both = resolve({"lam": "2", "method_options": (("lam", "7"),)})
+    assert dict(both.method_options) == {"lam": "7"}  # --set is the most specific
+
+
+def test_profiles_set_scale_options_only_where_a_method_has_them():
+    from bench.config import method_options
+    from methods.mean_teacher import MeanTeacherOptions
+    from methods.ours_options import OursOptions
+
+    assert method_options(OursOptions, resolve({"profile": "smoke"})).points == 8
+    assert method_options(OursOptions, resolve({"profile": "paper"})).points == 256
+    assert method_options(OursOptions, resolve({"profile": "paper"})).recon_loss == "l2"
+    mt = resolve({"profile": "smoke", "method": "mean_teacher"})
+    assert method_options(MeanTeacherOptions, mt) == MeanTeacherOptions()

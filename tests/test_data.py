@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from bench.config import ConfigError
 from bench.data import cache, sources, splits
 from bench.data.spec import load_spec
+from bench.errors import ConfigError
 from tests.helpers import bench
 
 
@@ -182,7 +182,7 @@ def test_normalisation_puts_models_in_the_unit_sphere():
 
 @pytest.mark.parametrize("family", ["aeroplane", "car", "chair", "car_symmetric"])
 def test_procedural_families_vary_and_are_deterministic(family):
-    from bench.registry import FAMILIES
+    from bench.data.procedural import FAMILIES
 
     make = FAMILIES.load(family)
     a, b = make(1), make(2)

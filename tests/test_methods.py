@@ -5,19 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bench.config import method_config, resolve
 from bench.registry import METHODS
-from bench.sampling import BatchSampler
-
-
-def make_method(name, smoke_splits, **overrides):
-    cfg = resolve({"method": name, "profile": "smoke", **overrides})
-    cls = METHODS.load(name)
-    method = cls(cfg, method_config(cls.Config, cfg.method_options))
-    sampler = BatchSampler(smoke_splits, cfg.batch_size, 1.0, 0, draw_pairs=cls.uses_pairs)
-    batch = sampler.next(0.5)
-    method.init(batch, seed=0)
-    return method, batch
+from tests.helpers import make_method
 
 
 @pytest.mark.parametrize("name", METHODS.names())
@@ -46,29 +35,19 @@ def test_a_few_steps_lower_the_loss_on_a_fixed_batch(name, smoke_splits):
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:3]), losses
 
 
-def trainable_arrays(method) -> list[np.ndarray]:
-    """Copies of the parameters the method's optimizer updates."""
-    if method.framework == "torch":
-        return [p.detach().cpu().numpy().copy() for group in method.optimizer.param_groups
-                for p in group["params"]]
-    import jax
-    from flax import nnx
-
-    return [np.array(leaf) for leaf in jax.tree.leaves(nnx.state(method.model, nnx.Param))]
-
-
 @pytest.mark.parametrize("name", METHODS.names())
 def test_set_learning_rate_takes_effect_on_the_next_step(name, smoke_splits):
     method, batch = make_method(name, smoke_splits)
     method.train_step(batch)
     method.set_learning_rate(0.0)
-    before = trainable_arrays(method)
+    before = method.trainable_arrays()
+    assert before and all(isinstance(a, np.ndarray) for a in before)
     method.train_step(batch)
-    after = trainable_arrays(method)
+    after = method.trainable_arrays()
     assert all(np.array_equal(a, b) for a, b in zip(before, after, strict=True))
     method.set_learning_rate(1e-3)
     method.train_step(batch)
-    moved = trainable_arrays(method)
+    moved = method.trainable_arrays()
     assert not all(np.array_equal(a, b) for a, b in zip(after, moved, strict=True))
 
 
@@ -76,6 +55,7 @@ def test_set_learning_rate_takes_effect_on_the_next_step(name, smoke_splits):
 def test_state_round_trip_restores_predictions(name, smoke_splits):
     method, batch = make_method(name, smoke_splits)
     saved = method.state()
+    assert saved and all(isinstance(v, np.ndarray) for v in saved.values())
     before = method.predict(batch.images)
     for _ in range(3):
         method.train_step(batch)
@@ -96,19 +76,21 @@ def test_mean_teacher_consistency_is_nonzero_and_teacher_follows_the_ema(smoke_s
     import torch
 
     method, batch = make_method("mean_teacher", smoke_splits)
-    teacher_before = [p.detach().clone() for p in method.teacher.parameters()]
+    teacher_before = [p.detach().clone() for p in method.networks.teacher.parameters()]
     losses = method.train_step(batch)
     assert losses["consistency"] > 0
     assert losses["loss"] > losses["supervised"]
     # step 1: alpha_eff = min(1 - 1/2, 0.99) = 0.5
-    student = [p.detach() for p in method.student.parameters()]
-    for before, s, t in zip(teacher_before, student, method.teacher.parameters(), strict=True):
+    student = [p.detach() for p in method.networks.student.parameters()]
+    teacher = method.networks.teacher.parameters()
+    for before, s, t in zip(teacher_before, student, teacher, strict=True):
         torch.testing.assert_close(t, 0.5 * before + 0.5 * s)
     for _ in range(4):
         method.train_step(batch)
     assert method.ema_alpha() == pytest.approx(min(1 - 1 / 6, 0.99))
     differs = [not torch.allclose(s, t) for s, t in
-               zip(method.student.parameters(), method.teacher.parameters(), strict=True)]
+               zip(method.networks.student.parameters(), method.networks.teacher.parameters(),
+                   strict=True)]
     assert all(differs)
 
 
@@ -131,11 +113,11 @@ def test_consistency_weight_ramp():
 def test_perturbations_keep_images_close_but_not_equal(smoke_splits):
     import torch
 
-    from methods.mean_teacher import MeanTeacherConfig, perturb
+    from methods.mean_teacher import MeanTeacherOptions, perturb
     from methods.nets_torch import to_nchw
 
     images = to_nchw(smoke_splits.train.images[:4, 0].astype(np.float32) / 255, "cpu")
-    out = perturb(images, MeanTeacherConfig(), torch.Generator().manual_seed(0))
+    out = perturb(images, MeanTeacherOptions(), torch.Generator().manual_seed(0))
     assert out.shape == images.shape
     difference = (out - images).abs().mean().item()
     assert 0.005 < difference < 0.15

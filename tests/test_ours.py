@@ -7,41 +7,44 @@ import numpy as np
 import pytest
 import torch
 
-from bench.config import resolve
-from bench.sampling import BatchSampler
 from methods import losses_torch
 from methods import nets_torch as nets
-from methods.ours_torch import Ours
+from tests.helpers import make_method
 
 
 @pytest.fixture()
 def ours(smoke_splits):
-    cfg = resolve({"method": "ours", "profile": "smoke"})
-    method = Ours(cfg, None)
-    batch = BatchSampler(smoke_splits, 8, 1.0, 0).next(0.5)
-    method.init(batch, 0)
-    return method, batch
+    return make_method("ours", smoke_splits)
 
 
-def viewpoint_grad_from_reconstruction(method, batch, weight):
+def viewpoint_grad_from_reconstruction(smoke_splits, lam):
     """Gradient reaching f_v from the reconstruction term alone (no labels in the batch)."""
+    method, batch = make_method("ours", smoke_splits, lam=lam)
     unlabelled = dataclasses.replace(batch, images=batch.images[:0],
-                                     positions=batch.positions[:0], recon_weight=weight)
+                                     positions=batch.positions[:0])
     method.networks.train()
     method.optimizer.zero_grad(set_to_none=True)
     method.losses(unlabelled)["loss"].backward()
-    grads = [p.grad for p in method.viewpoint.parameters()]
+    grads = [p.grad for p in method.networks.viewpoint.parameters()]
     return sum(0.0 if g is None else g.abs().sum().item() for g in grads)
 
 
-def test_lambda_zero_gives_fv_no_gradient_from_reconstruction(ours):
-    method, batch = ours
-    assert viewpoint_grad_from_reconstruction(method, batch, 0.0) == 0.0
+def test_lambda_zero_gives_fv_no_gradient_from_reconstruction(smoke_splits):
+    assert viewpoint_grad_from_reconstruction(smoke_splits, "0") == 0.0
 
 
-def test_lambda_positive_sends_reconstruction_gradient_into_fv(ours):
-    method, batch = ours
-    assert viewpoint_grad_from_reconstruction(method, batch, 1.0) > 0.0
+def test_lambda_positive_sends_reconstruction_gradient_into_fv(smoke_splits):
+    assert viewpoint_grad_from_reconstruction(smoke_splits, "auto") > 0.0
+
+
+def test_the_method_derives_its_loss_weight_from_the_data(smoke_splits):
+    from methods.ours_options import recon_weight
+
+    method, _ = make_method("ours", smoke_splits, lam="2*auto")
+    data = method.data
+    assert data.labelled_images > 0 and data.unlabelled_images > 0
+    assert method.run_metrics()["recon_weight"] == pytest.approx(
+        recon_weight("2*auto", data.labelled_images, data.unlabelled_images))
 
 
 def test_rotating_by_r_then_r_transpose_gives_the_embedding_back():
@@ -112,8 +115,8 @@ def test_perceptual_loss_without_weights_says_what_to_provide(tmp_path, monkeypa
     from tests.helpers import bench
 
     # TORCH_HOME last, so a hub cache of the caller's cannot satisfy the loader
-    out = bench("run", "--method", "ours", "--profile", "smoke", "--recon-loss", "perceptual",
-                "--vgg-weights", tmp_path / "none.pth",
+    out = bench("run", "--method", "ours", "--profile", "smoke", "--set",
+                "recon_loss=perceptual", "--set", f"vgg_weights={tmp_path / 'none.pth'}",
                 env={**os.environ, "TORCH_HOME": str(tmp_path)})
     assert out.returncode == 2 and "vgg16-397923af.pth" in out.stderr
 

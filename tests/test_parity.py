@@ -9,9 +9,12 @@ rounding, not a difference in the method. Training-mode outputs, the loss and on
 step are therefore compared in float64, against the same tolerance.
 """
 
+import dataclasses
+
 import numpy as np
 
-from bench.config import resolve
+from bench.api import DataInfo
+from bench.config import method_options, resolve
 from bench.sampling import BatchSampler
 
 PARITY_ATOL = 1e-5
@@ -29,11 +32,12 @@ def make_pair(smoke_splits, double: bool):
     from methods.ours_jax import OursJax
     from methods.ours_torch import Ours
 
-    cfg = resolve({"method": "ours", "profile": "smoke", "width": 4, "points": 8})
-    batch = BatchSampler(smoke_splits, 16, 0.7, 0).next(0.5)
-    torch_method, jax_method = Ours(cfg, None), OursJax(cfg, None)
-    torch_method.init(batch, 0)
-    jax_method.init(batch, 1)  # a different init, overwritten by the copy
+    cfg = resolve({"method": "ours", "profile": "smoke", "width": 4})
+    options = method_options(Ours.Options, cfg)
+    batch = BatchSampler(smoke_splits, 16, 0).next(0.5)
+    data = DataInfo(labelled_images=30, unlabelled_images=70, image_size=32, seed=0)
+    torch_method = Ours(cfg, options, data)
+    jax_method = OursJax(cfg, options, dataclasses.replace(data, seed=1))  # overwritten below
     if double:
         torch_method.networks.double()
     copy_ours(torch_method, jax_method)
@@ -47,10 +51,10 @@ def _torch_outputs(torch_method, images, codes, dtype):
     from methods.nets_torch import to_nchw
 
     x = to_nchw(images, "cpu").to(dtype)
+    networks = torch_method.networks
     with torch.no_grad():
-        return (torch_method.viewpoint(x).numpy(), torch_method.encoder(x).numpy(),
-                torch_method.decoder(torch.from_numpy(codes).to(dtype))
-                .permute(0, 2, 3, 1).numpy())
+        return (networks.viewpoint(x).numpy(), networks.encoder(x).numpy(),
+                networks.decoder(torch.from_numpy(codes).to(dtype)).permute(0, 2, 3, 1).numpy())
 
 
 def _jax_outputs(jax_method, images, codes):
@@ -82,7 +86,7 @@ def test_training_mode_loss_and_one_adam_step_agree_in_float64(smoke_splits):
         torch_method, jax_method, batch = make_pair(smoke_splits, double=True)
         as64 = {k: getattr(batch, k).astype(np.float64) for k in
                 ("images", "positions", "pair_source", "pair_target")}
-        batch64 = type(batch)(**as64, recon_weight=batch.recon_weight, progress=0.5)
+        batch64 = type(batch)(**as64, progress=0.5)
         torch_method.networks.train()
         jax_method.model.train()
         codes = np.random.default_rng(0).normal(size=(16, 24))
@@ -93,7 +97,7 @@ def test_training_mode_loss_and_one_adam_step_agree_in_float64(smoke_splits):
 
         t_losses = torch_method.losses(batch64)
         j_loss, j_parts = ours_losses(jax_method.model, *as64.values(),
-                                      batch.recon_weight, nets_jax.l2)
+                                      torch_method.recon_weight, nets_jax.l2)
         _close(j_loss, t_losses["loss"].item())
         _close(j_parts["reconstruction"], t_losses["reconstruction"].item())
         _close(j_parts["supervised"], t_losses["supervised"].item())

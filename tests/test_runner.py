@@ -97,11 +97,13 @@ def test_bench_run_json_and_mlflow_artifacts():
                 "--quiet")
     assert out.returncode == 0, out.stderr[-2000:]
     summary = json.loads(out.stdout.strip().splitlines()[-1])
-    expected = {"method", "framework", "category", "labels", "views", "lam", "seed", "profile",
+    expected = {"method", "framework", "category", "labels", "views", "options", "seed", "profile",
                 "val", "test", "epochs", "steps", "wall_s", "train_images_per_s", "run_id",
                 "tracking_uri"}
     assert expected <= set(summary)
     assert set(summary["test"]) == {"acc30", "mederr"} and summary["framework"] == "torch"
+    assert summary["options"] == {"lam": "auto", "points": 8, "recon_loss": "l2",
+                                  "vgg_weights": ""}
     assert "test Acc@30" in out.stdout.splitlines()[-2]
 
     from bench import tracking
@@ -111,13 +113,16 @@ def test_bench_run_json_and_mlflow_artifacts():
     assert run.info.status == "FINISHED"
     assert run.data.tags["method"] == "ours" and run.data.tags["profile"] == "smoke"
     assert len(run.data.tags["dataset_hash"]) == 64 and "git_commit" in run.data.tags
-    assert run.data.params["width"] == "4" and run.data.params["recon_loss"] == "l2"
+    params = run.data.params
+    assert params["width"] == "4" and params["method_options.recon_loss"] == "l2"
+    assert params["method_options.points"] == "8"  # resolved options, not only those set
+    assert run.data.metrics["recon_weight"] > 1
     for metric in ("test_acc30", "test_mederr", "wall_s", "train_images_per_s", "train_flops",
                    "val_acc30"):
         assert metric in run.data.metrics
     names = {a.path for a in store.list_artifacts(summary["run_id"])}
     assert {"config.json", "predictions.csv", "azimuth_scatter.png", "contact_sheet.png",
-            "novel_views.png", "state.pkl"} <= names
+            "novel_views.png", "state.npz"} <= names
 
 
 def test_a_nan_loss_ends_the_run_failed_with_a_one_line_error():

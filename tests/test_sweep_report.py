@@ -14,11 +14,22 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bench import sweep
-from bench.config import ConfigError
+from bench import sweep, tracking
+from bench.errors import ConfigError
 from tests.helpers import REPO, bench
 
 GOLDEN = Path(__file__).parent / "golden"
+
+
+@pytest.fixture()
+def golden(request):
+    """Compare text with a golden file; `pytest --update-golden` rewrites it on purpose."""
+    def check(path: Path, text: str) -> None:
+        if request.config.getoption("--update-golden"):
+            path.write_text(text)
+        assert text == path.read_text()
+
+    return check
 
 
 def store_env(tmp_path):
@@ -28,13 +39,11 @@ def store_env(tmp_path):
 
 
 def finished_children(uri, name):
-    from bench import tracking
-
     store = tracking.client(uri)
     exp = store.get_experiment_by_name("viewbench")
     if exp is None:
         return []
-    runs = store.search_runs([exp.experiment_id], f"tags.`{sweep.SWEEP_TAG}` = '{name}'",
+    runs = store.search_runs([exp.experiment_id], f"tags.`{tracking.SWEEP_TAG}` = '{name}'",
                              max_results=1000)
     return [r for r in runs if r.data.tags.get("kind") != "sweep"]
 
@@ -79,7 +88,7 @@ def test_a_sweep_killed_midway_resumes_without_duplicates_or_losses(tmp_path):
         time.sleep(0.5)
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
-    before = {r.info.run_id: r.data.tags[sweep.CELL_TAG]
+    before = {r.info.run_id: r.data.tags[tracking.CELL_TAG]
               for r in finished_children(uri, "killed") if r.info.status == "FINISHED"}
     assert 2 <= len(before) < 8
     out = subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
@@ -87,7 +96,7 @@ def test_a_sweep_killed_midway_resumes_without_duplicates_or_losses(tmp_path):
     assert f"{len(before)} already finished" in out.stderr
     runs = finished_children(uri, "killed")
     finished = [r for r in runs if r.info.status == "FINISHED"]
-    cells = [r.data.tags[sweep.CELL_TAG] for r in finished]
+    cells = [r.data.tags[tracking.CELL_TAG] for r in finished]
     assert len(cells) == len(set(cells)) == 8  # every cell once, none twice
     assert set(before) <= {r.info.run_id for r in finished}  # nothing finished was lost
     assert all(r.info.status in ("FINISHED", "KILLED") for r in runs)
@@ -127,14 +136,14 @@ def _frame():
     return pd.DataFrame(rows)
 
 
-def test_table_text_matches_the_golden_file():
-    from bench.report import markdown_table
+def test_table_text_matches_the_golden_file(golden):
+    from bench.tables import markdown_table
 
-    assert markdown_table(_frame()) == (GOLDEN / "table1.md").read_text()
+    golden(GOLDEN / "table1.md", markdown_table(_frame()))
 
 
 def test_figures_work_when_a_category_has_one_method(tmp_path):
-    from bench.report import write_figures
+    from bench.figures import write_figures
 
     frame = _frame()
     frame = frame[(frame.category == "car") | (frame.method == "regression")]
@@ -143,8 +152,27 @@ def test_figures_work_when_a_category_has_one_method(tmp_path):
     assert (tmp_path / "partial_vs_labels.png").stat().st_size > 1000
 
 
+def test_methods_follow_the_registry_order_and_categories_the_spec_order():
+    from bench.tables import markdown_table
+
+    frame = _frame()
+    frame.loc[frame.method == "ours", "method"] = "mean_teacher"
+    rows = [line.split(" | ")[0] for line in markdown_table(frame).splitlines()[2:]]
+    assert rows[:2] == ["| regression", "| mean_teacher"]  # baselines first (report_order)
+    header = markdown_table(frame, categories=["chair", "car"]).splitlines()[0]
+    assert header.index("chair Acc@30") < header.index("car Acc@30")
+
+
+def test_the_preset_of_a_sweep_made_before_the_preset_tag_is_read_from_its_command():
+    from bench.report import legacy_preset
+
+    assert legacy_preset("bench sweep --seeds 3 table1 --category car", "x") == "table1"
+    assert legacy_preset("bench sweep table3 ; bench sweep table3 --seeds 5", "x") == "table3"
+    assert legacy_preset("?", "lambda") == "lambda"
+
+
 def test_stopping_rule_in_words_for_new_and_old_runs():
-    from bench.report import stopping_rule
+    from bench.tables import stopping_rule
 
     new = dict(max_steps="5000", patience="4", eval_every="100", min_delta="1.0",
                lr_drops="1", lr_drop_factor="0.1")
@@ -155,12 +183,13 @@ def test_stopping_rule_in_words_for_new_and_old_runs():
     assert stopping_rule(old).endswith("gain over 0 points; stop at the first plateau")
 
 
-def test_compute_table_counts_stopping_reasons():
-    from bench.report import compute_table
+def test_compute_table_counts_stopping_reasons(golden):
+    from bench.tables import compute_table
 
     frame = _frame()
     frame.loc[0, "stopped_by"] = "step_cap"
     text = compute_table(frame)
+    golden(GOLDEN / "compute.md", text)
     # 12 runs of 100-102 s: 20 min in all; seeds 1 and 2 made a cut
     assert "| regression | 12 | 101 | 20 | 1100 | 5000 | 11 | 1 | 8 |" in text
 
@@ -218,7 +247,7 @@ def _check_mlflow_server(env, tmp_path):
             timeout=10).read())["experiment"]
         runs = post("/api/2.0/mlflow/runs/search",
                     {"experiment_ids": [experiment["experiment_id"]],
-                     "filter": f"tags.`{sweep.SWEEP_TAG}` = 'ci'", "max_results": 100})["runs"]
+                     "filter": f"tags.`{tracking.SWEEP_TAG}` = 'ci'", "max_results": 100})["runs"]
         parents = [r for r in runs if any(t["key"] == "kind" and t["value"] == "sweep"
                                           for t in r["data"].get("tags", []))]
         assert len(parents) == 1

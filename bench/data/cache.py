@@ -54,7 +54,7 @@ def model_sources(spec: DatasetSpec, category: str) -> list[tuple[str, tuple]]:
                 for i in range(spec.models_per_category)]
     found = sources.discover(spec.path, spec.up)
     if category not in found:
-        from bench.config import ConfigError
+        from bench.errors import ConfigError
         raise ConfigError(f"category {category!r} not in {spec.path}; found: "
                           f"{', '.join(sorted(found))}")
     return found[category][: spec.models_per_category]

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from bench.registry import Registry
+
 DARK_GLASS = (40, 50, 70)
 TYRE = (25, 25, 25)
 
@@ -196,3 +198,16 @@ def _octahedron_geometry():
                     face = [x, z, y]
                 faces.append(face)
     return vertices, np.array(faces)
+
+
+FAMILIES = Registry("dataset family")
+FAMILIES.add("aeroplane", "bench.data.procedural:aeroplane",
+             "procedural aeroplanes: fuselage, swept wings, tail, engines")
+FAMILIES.add("car", "bench.data.procedural:car",
+             "procedural cars: body, offset cabin, wheels, lights")
+FAMILIES.add("chair", "bench.data.procedural:chair",
+             "procedural chairs: seat, backrest, 3-5 legs, optional arms")
+FAMILIES.add("car_symmetric", "bench.data.procedural:car_symmetric",
+             "cars that are exactly front/back symmetric (degenerate-solution studies)")
+FAMILIES.add("octahedron", "bench.data.procedural:octahedron",
+             "one octahedron with a colour per face (unsupervised toy experiment)")

@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from bench.config import ConfigError, cache_dir
 from bench.data import cache, splits
 from bench.data.spec import load_spec
+from bench.errors import ConfigError
+from bench.paths import default_cache_dir
 
 
 def render_dataset(dataset: str, category: str | None, workers: int, backend: str = "auto",
@@ -18,7 +19,7 @@ def render_dataset(dataset: str, category: str | None, workers: int, backend: st
     if category and category not in spec.categories:
         raise ConfigError(f"dataset {spec.name} has no category {category!r}; it has "
                           f"{', '.join(spec.categories)}")
-    root = Path(cache_folder) if cache_folder else cache_dir()
+    root = Path(cache_folder) if cache_folder else default_cache_dir()
     folders = []
     for name in [category] if category else spec.categories:
         folder = cache.render_category(spec, root, name, workers, backend, force)

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from bench.registry import FAMILIES
+from bench.data.procedural import FAMILIES
 
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".off", ".stl")
 SHAPENET_FILE = "model_normalized.obj"

@@ -9,10 +9,10 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from bench.config import REPO_ROOT, ConfigError
-from bench.registry import FAMILIES
+from bench.data.procedural import FAMILIES
+from bench.errors import ConfigError
+from bench.paths import SPEC_DIR
 
-SPEC_DIR = REPO_ROOT / "datasets"
 # Bump when rendering or mesh generation changes, so old caches are never reused.
 RENDER_VERSION = 1
 

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.config import ConfigError
 from bench.data.cache import RenderedCategory, _stable_int
 from bench.data.spec import DatasetSpec
+from bench.errors import ConfigError
 
 
 @dataclass

@@ -1,0 +1,109 @@
+"""Methods are plugins: entry points and VIEWBENCH_PLUGINS, seen by every process."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from tests.helpers import REPO, bench
+
+TOY_METHOD = '''
+"""A throwaway plugin: regression on the pair source images of the labelled set."""
+
+from methods import nets_torch as nets
+from methods.torch_base import TorchMethod
+
+
+class Toy(TorchMethod):
+    """Toy regression written outside the package."""
+
+    name = "toy_regression"
+    uses_pairs = False
+
+    def build(self, data):
+        return {"viewpoint": nets.ConvEncoder(data.image_size, self.run.width, 3)}
+
+    def losses(self, batch):
+        loss = nets.position_loss(self.networks.viewpoint(self.tensor(batch.images)),
+                                  self.tensor(batch.positions))
+        return {"loss": loss}
+
+    def predict_positions(self, images):
+        return self.networks.viewpoint(images)
+'''
+
+
+def plugin_env(tmp_path, mode: str) -> dict:
+    """An environment in which `toy_regression` is known, by entry point or by name."""
+    folder = tmp_path / "plugins"
+    folder.mkdir()
+    (folder / "toy_plugin.py").write_text(TOY_METHOD)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(folder), str(REPO)]),
+           "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}"}
+    if mode == "entry_point":  # what `pip install` of a plugin package leaves behind
+        info = folder / "toy_plugin-0.1.dist-info"
+        info.mkdir()
+        (info / "METADATA").write_text("Metadata-Version: 2.1\nName: toy-plugin\nVersion: 0.1\n")
+        (info / "entry_points.txt").write_text(
+            "[viewbench.methods]\ntoy_regression = toy_plugin:Toy\n")
+    else:
+        env["VIEWBENCH_PLUGINS"] = "toy_plugin"
+    return env
+
+
+@pytest.mark.parametrize("mode", ["entry_point", "environment"])
+def test_a_plugin_is_listed_and_runs(tmp_path, mode):
+    env = plugin_env(tmp_path, mode)
+    out = bench("ls", env=env)
+    assert out.returncode == 0, out.stderr
+    assert "toy_regression" in out.stdout and "Toy regression written outside" in out.stdout
+    out = bench("run", "--method", "toy_regression", "--profile", "smoke", "--labels", "50",
+                "--json", "--quiet", env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    summary = json.loads(out.stdout.splitlines()[-1])
+    assert summary["method"] == "toy_regression" and summary["steps"] > 0
+
+
+@pytest.mark.slow
+def test_spawned_sweep_workers_see_the_plugin(tmp_path):
+    env = plugin_env(tmp_path, "environment")
+    out = bench("sweep", "smoke", "--methods", "toy_regression", "--labels-list", "50",
+                "--seeds", "2", "--parallel", "2", "--name", "toy", env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "2 cells, ran 2, 0 failed" in out.stdout
+
+
+def test_a_plugin_module_without_a_method_is_a_clear_error(tmp_path):
+    (tmp_path / "empty_plugin.py").write_text("x = 1\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(REPO)]),
+           "VIEWBENCH_PLUGINS": "empty_plugin"}
+    out = bench("ls", env=env)
+    assert out.returncode == 2 and "defines no bench.api.Method" in out.stderr
+    out = bench("ls", env={**env, "VIEWBENCH_PLUGINS": "no_such_module"})
+    assert out.returncode == 2 and "cannot be imported" in out.stderr
+
+
+def test_the_core_imports_no_method():
+    code = textwrap.dedent("""
+        import sys
+        import bench.api, bench.runner, bench.sweep, bench.report, bench.experiment
+        import bench.cli, bench.synth, bench.tracking, bench.registry
+        from bench.registry import METHODS
+        METHODS.names()  # listing reads entry points and docstrings, imports no method
+        loaded = sorted(m for m in sys.modules if m == "methods" or m.startswith("methods."))
+        print("LOADED", loaded, "torch" in sys.modules, "jax" in sys.modules)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    assert "LOADED [] False False" in out.stdout
+
+
+def test_builtin_descriptions_and_order_come_from_the_source():
+    from bench.registry import METHODS
+
+    assert METHODS.entry("regression").description.startswith("Supervised regression")
+    assert METHODS.ordered(["ours_jax", "ours", "mean_teacher", "regression", "zzz"]) == [
+        "regression", "mean_teacher", "ours", "ours_jax", "zzz"]
