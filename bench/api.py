@@ -94,9 +94,9 @@ class Method:
         """Constants of this run worth logging once (e.g. a loss weight it derived)."""
         return {}
 
-    def synthesize(self, images: np.ndarray, positions: np.ndarray) -> np.ndarray | None:
-        """Decode each image's embedding at each camera position: (N, K, H, W, 3).
+    has_decoder = False  # True: decode() renders an image's embedding from a camera
 
-        Only methods with a decoder implement it; others return None.
-        """
-        return None
+    def decode(self, images: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """Image i's embedding decoded as seen from camera position i: (N, H, W, 3) in
+        [0, 1], in evaluation mode. Only methods with ``has_decoder`` implement it."""
+        raise NotImplementedError

@@ -172,7 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", help="comma-separated methods to run instead of the preset's")
     p.add_argument("--labels-list", help="comma-separated label percents to keep")
     p.add_argument("--executor", default="local", help="local | ray")
-    p.add_argument("--parallel", type=int, default=1, help="local worker processes")
+    p.add_argument("--parallel", default="auto", help="local worker processes: a number, or "
+                   "auto (default): one per core, one thread each, as memory allows")
     p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray)")
     p.add_argument("--name", help="sweep name (default: the preset)")
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")

@@ -175,18 +175,32 @@ def method_option(cfg: RunConfig, name: str, default=None):
     return dict(cfg.method_options).get(name, default)
 
 
+# Every numeric setting's valid range: (test, what the flag must be).
+RANGES = {
+    "labels": (lambda v: 0 <= v <= 100, "a percentage in [0, 100] (0: unsupervised)"),
+    "views": (lambda v: v == 0 or v >= 2, ">= 2 (pairs need two views), or 0 for all"),
+    "truncate_to_views": (lambda v: v >= 0, ">= 0"),
+    "seed": (lambda v: v >= 0, ">= 0"),
+    "batch_size": (lambda v: v >= 1, ">= 1"),
+    "lr": (lambda v: 0 < v < float("inf"), "a positive number"),
+    "width": (lambda v: v >= 1, ">= 1"),
+    "max_steps": (lambda v: v >= 1, ">= 1"),
+    "eval_every": (lambda v: v >= 1, ">= 1"),
+    "patience": (lambda v: v >= 1, ">= 1"),
+    "min_delta": (lambda v: 0 <= v < float("inf"), ">= 0"),
+    "lr_drops": (lambda v: v >= 0, ">= 0"),
+    "lr_drop_factor": (lambda v: 0 < v < 1, "in (0, 1)"),
+    "threads": (lambda v: v >= 0, ">= 0 (0: the cores this process may use)"),
+    "workers": (lambda v: v >= 1, ">= 1"),
+}
+
+
 def validate(cfg: RunConfig) -> None:
-    if not (0 <= cfg.labels <= 100):
-        raise ConfigError(f"--labels is a percentage in (0, 100], got {cfg.labels:g}")
-    if cfg.views < 0 or cfg.views == 1:
-        raise ConfigError(f"--views must be >= 2 (pairs need two views), got {cfg.views}")
-    if cfg.batch_size < 1 or cfg.max_steps < 1 or cfg.eval_every < 1 or cfg.patience < 1:
-        raise ConfigError("batch_size, max_steps, eval_every and patience must be >= 1")
-    if cfg.min_delta < 0:
-        raise ConfigError(f"--min-delta must be >= 0, got {cfg.min_delta:g}")
-    if cfg.lr_drops < 0 or not 0 < cfg.lr_drop_factor < 1:
-        raise ConfigError(f"--lr-drops must be >= 0 and --lr-drop-factor in (0, 1), got "
-                          f"{cfg.lr_drops} and {cfg.lr_drop_factor:g}")
+    """Every setting in range, or a ConfigError naming its flag (before anything runs)."""
+    for name, (ok, wanted) in RANGES.items():
+        value = getattr(cfg, name)
+        if not ok(value):
+            raise ConfigError(f"--{name.replace('_', '-')} must be {wanted}, got {value:g}")
     if cfg.device not in ("auto", "cpu", "cuda"):
         raise ConfigError(f"--device must be auto, cpu or cuda, got {cfg.device!r}")
 

@@ -26,7 +26,9 @@ def summary(result, options, run_id: str, uri: str) -> dict:
         "lr_cuts": result.lr_cuts,
         "aligned": result.aligned, "wall_s": round(result.wall_s, 2),
         "train_images_per_s": round(result.train_images_per_s, 1),
-        "train_flops": result.train_flops, "run_id": run_id, "tracking_uri": uri,
+        "train_flops": result.train_flops,
+        "diagnostics": {k: round(v, 4) for k, v in result.diagnostics.items()},
+        "run_id": run_id, "tracking_uri": uri,
     }
 
 

@@ -51,10 +51,21 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]
         target = f"{name}_azimuth_{method}_{category}_{labels:g}.png"
         if _copy_artifact(store, run_id, "azimuth_scatter.png", out / target):
             written.append(target)
-    ours = frame[frame.method.str.startswith("ours")].sort_values("labels", ascending=False)
-    if not ours.empty and _copy_artifact(store, ours.iloc[0].run_id, "novel_views.png",
-                                         out / f"{name}_novel_views.png"):
-        written.append(f"{name}_novel_views.png")
+    written += novel_view_figures(frame, store, out, name)
+    return written
+
+
+def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]:
+    """Per decoder method and category, the novel views of one run (lowest seed, the
+    label percent closest to 10%): 4 test inputs, each beside its 12 decoded views."""
+    written = []
+    decoders = frame[frame.identity_ratio.notna()] if "identity_ratio" in frame else frame[:0]
+    for (method, category), rows in decoders.groupby(["method", "category"]):
+        run = rows.assign(distance=(rows.labels - 10).abs()).sort_values(
+            ["distance", "seed"]).iloc[0]
+        target = f"{name}_novel_views_{method}_{category}_{run.labels:g}.png"
+        if _copy_artifact(store, run.run_id, "novel_views.png", out / target):
+            written.append(target)
     return written
 
 

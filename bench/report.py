@@ -14,11 +14,18 @@ import pandas as pd
 from bench import tracking
 from bench.errors import ConfigError
 from bench.figures import write_figures
-from bench.tables import compute_table, markdown_table, published_table, stopping_rule
+from bench.tables import (
+    compute_table,
+    diagnostics_table,
+    markdown_table,
+    published_table,
+    stopping_rule,
+)
 
 COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "seed", "profile",
            "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr", "wall_s",
-           "train_flops", "steps", "lr_cuts", "stopped_by", "stopping_rule", "start_time"]
+           "train_flops", "identity_ratio", "pose_ratio", "steps", "lr_cuts", "stopped_by",
+           "stopping_rule", "start_time"]
 
 
 def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
@@ -42,6 +49,8 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
             "test_acc30": metrics["test_acc30"], "test_mederr": metrics["test_mederr"],
             "wall_s": metrics.get("wall_s", math.nan),
             "train_flops": metrics.get("train_flops", math.nan),
+            "identity_ratio": metrics.get("identity_ratio", math.nan),
+            "pose_ratio": metrics.get("pose_ratio", math.nan),
             "steps": metrics.get("steps", math.nan), "lr_cuts": metrics.get("lr_cuts", 0.0),
             "stopped_by": tags.get("stopped_by", "?"), "stopping_rule": stopping_rule(params),
             "start_time": run.info.start_time})
@@ -66,6 +75,7 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> Path:
     frame = runs_frame(store, experiment_id, sweep)
     if frame.empty:
         raise ConfigError(f"no finished runs of sweep {sweep!r} in the tracking store")
+    categories = dataset_categories(frame)
     parent = tracking.sweep_parent(store, experiment_id, sweep)
     tags = parent.data.tags if parent else {}
     command = tags.get(tracking.COMMAND_TAG, "?")
@@ -84,9 +94,17 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> Path:
         f"{len(frame)} finished runs",
         "- cells: test-split `mean ± std (n)` over seeds; best per column and setting in "
         "bold; Acc@30 in %, MedErr in degrees (geodesic error of the look-at rotation)\n",
-        "## Results\n", markdown_table(frame, dataset_categories(frame)),
+        "## Results\n", markdown_table(frame, categories),
         "## Compute\n", compute_table(frame),
     ]
+    diagnostics = diagnostics_table(frame, categories)
+    if diagnostics:
+        parts += ["## Does the decoder generate conditionally?\n",
+                  "On the validation split, at the best state: the reconstruction error of "
+                  "I' decoded from f_e(I) at the predicted camera, divided by the error with "
+                  "the embedding of another model's view (identity ratio) or at another "
+                  "view's camera (pose ratio). About 1: that input is ignored.\n",
+                  diagnostics]
     published = published_table(preset)
     if published:
         parts += ["## Published ShapeNet numbers (for reference only)\n",
@@ -95,10 +113,23 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> Path:
                   published]
     if figures:
         parts.append("## Figures\n")
-        parts += [f"![{f}]({f})\n" for f in figures]
+        parts += [f"![{f}]({f})\n{figure_caption(frame, f)}" for f in figures]
     path = out / f"{sweep}.md"
     path.write_text("\n".join(parts))
     return path
+
+
+def figure_caption(frame: pd.DataFrame, figure: str) -> str:
+    """Under a novel-view grid: what it shows and the identity ratio of its cell."""
+    if "_novel_views_" not in figure:
+        return ""
+    method, category, labels = figure.rsplit("_novel_views_", 1)[1][:-4].rsplit("_", 2)
+    cell = frame[(frame.method == method) & (frame.category == category)
+                 & (frame.labels == float(labels))]
+    return (f"\n{method}, {category}, {labels}% labels: each row is a test input, then its "
+            "embedding decoded every 30° of azimuth at 20° elevation. Identity ratio of "
+            f"this cell over seeds: {cell.identity_ratio.mean():.2f} "
+            f"(n = {cell.identity_ratio.notna().sum()}).\n")
 
 
 def legacy_preset(command: str, sweep: str) -> str:

@@ -28,6 +28,7 @@ from bench.config import RunConfig, cache_dir, method_options, validate
 from bench.data import cache
 from bench.data import spec as specs
 from bench.data import splits as splitting
+from bench.diagnostics import decoder_ratios
 from bench.errors import ConfigError
 from bench.registry import METHODS
 from bench.sampling import BatchSampler, as_float
@@ -77,6 +78,7 @@ class RunResult:
     aligned: bool
     lr_cuts: int = 0
     history: list = field(default_factory=list)
+    diagnostics: dict = field(default_factory=dict)  # decoder ratios (bench/diagnostics.py)
 
     @property
     def train_flops(self) -> float:
@@ -202,10 +204,11 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
     alignment = fit_alignment(method, splits.val) if unsupervised else None
     val = evaluate(method, splits.val, alignment)
     test = evaluate(method, splits.test, alignment)  # the only time test is touched
+    diagnostics = decoder_ratios(method, splits.val, cfg.seed) if method.has_decoder else {}
     wall = time.perf_counter() - started
     images_per_step = method.images_per_step(example)
     result = RunResult(cfg, val, test, step, step / steps_per_epoch, stopped_by, wall,
                        images_per_step * step / max(train_seconds, 1e-9), flops,
-                       unsupervised, cuts, history)
+                       unsupervised, cuts, history, diagnostics)
     result.method = method
     return result

@@ -15,10 +15,12 @@ import os
 import sys
 import time
 from itertools import product
+from pathlib import Path
 
 from bench import tracking
-from bench.config import RunConfig, method_option, resolve, validate
+from bench.config import RunConfig, method_option, method_options, resolve, validate
 from bench.errors import ConfigError
+from bench.registry import METHODS
 
 NOT_IN_IDENTITY = ("tracking_uri", "threads", "workers", "device", "cache_dir", "experiment")
 EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
@@ -161,13 +163,45 @@ def _progress(done, total, running, started, failed):
           flush=True)
 
 
-def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: int,
+CELL_MEMORY_GB = 2.0  # peak resident memory of one default-profile cell, with headroom
+
+
+def local_workers(parallel: str, cells: int) -> int:
+    """--parallel: a number of worker processes, or "auto": one per core (one thread
+    each, since a second thread speeds a cell up far less than a second cell does),
+    no more than the free memory holds and no more than there are cells."""
+    if parallel != "auto":
+        try:
+            workers = int(parallel)
+        except ValueError:
+            workers = 0
+        if workers < 1:
+            raise ConfigError(f"--parallel must be auto or a number >= 1, got {parallel!r}")
+        return workers
+    cores = len(os.sched_getaffinity(0))
+    free_gb = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 2**30
+    return max(1, min(cores, int(free_gb // CELL_MEMORY_GB), cells))
+
+
+def _die_with_parent() -> None:
+    """In a local worker: if the sweep's process is killed, stop too (Linux), so no cell
+    finishes behind a resumed sweep's back."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: str,
             address: str | None) -> tuple[int, int]:
     """Run the cells not finished yet; returns (ran, failed)."""
     done = store.finished_cells()
     todo = [c for c in cells if cell_id(c) not in done]
+    parallel = local_workers(parallel, len(todo)) if executor == "local" else 1
     print(f"sweep {store.sweep}: {len(cells)} cells, {len(cells) - len(todo)} already "
-          f"finished, {len(todo)} to run (parent run {store.parent})", file=sys.stderr)
+          f"finished, {len(todo)} to run (parent run {store.parent}"
+          f"{f', {parallel} at a time' if parallel > 1 else ''})", file=sys.stderr)
     started, failed, finished = time.perf_counter(), 0, 0
     jobs = [(c.to_dict(), store.parent, store.sweep) for c in todo]
 
@@ -191,7 +225,8 @@ def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: 
 
         threads = max(1, len(os.sched_getaffinity(0)) // parallel)
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(parallel, mp_context=context) as pool:
+        with ProcessPoolExecutor(parallel, mp_context=context,
+                                 initializer=_die_with_parent) as pool:
             futures = [pool.submit(_run_cell, *job, threads) for job in jobs]
             for future in as_completed(futures):
                 record(future.result())
@@ -201,7 +236,37 @@ def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: 
         for job in jobs:
             record(_run_cell(*job, 0))
             _progress(finished, len(todo), 0, started, failed)
+    hours = (time.perf_counter() - started) / 3600
+    if todo:
+        print(f"sweep {store.sweep}: {len(todo)} cells in {hours * 60:.1f} min, "
+              f"{len(todo) / hours:.1f} cells per hour", file=sys.stderr)
     return len(todo), failed
+
+
+def own_options_only(cells: list[RunConfig]) -> list[RunConfig]:
+    """A sweep's --set options go to the cells whose method has them (--set points=128
+    changes ours, not regression); an option no method of the sweep has is an error."""
+    fields = {}
+    for method in {c.method for c in cells}:
+        fields[method] = {f.name for f in dataclasses.fields(METHODS.load(method).Options)}
+    given = {name for c in cells for name, _ in c.method_options}
+    unknown = given - set().union(*fields.values())
+    if unknown:
+        raise ConfigError(f"no method of this sweep has the option(s) {', '.join(sorted(unknown))}")
+    return [dataclasses.replace(c, method_options=tuple(
+        (k, v) for k, v in c.method_options if k in fields[c.method])) for c in cells]
+
+
+def render_needed(cells: list[RunConfig]) -> None:
+    """Render every category the cells need once, here, before any cell is dispatched
+    (cells of one category would otherwise wait on each other's render lock)."""
+    from bench.config import cache_dir
+    from bench.data import cache
+    from bench.data.spec import load_spec
+
+    for dataset, category, root in sorted({(c.dataset, c.category, str(cache_dir(c)))
+                                           for c in cells}):
+        cache.render_category(load_spec(dataset), Path(root), category, cells[0].workers)
 
 
 def sweep_command(args, overrides: dict) -> int:
@@ -216,14 +281,17 @@ def sweep_command(args, overrides: dict) -> int:
     for axis in ("category", "labels", "lam", "views", "profile", "dataset"):
         if base.get(axis) is not None:  # a run flag narrows that axis to one value
             keep[axis] = [base.pop(axis)]
-    cells = expand(args.preset, args.seeds, base, keep)
-    for cfg in cells:  # every cell must at least parse before anything runs
+    cells = own_options_only(expand(args.preset, args.seeds, base, keep))
+    local_workers(args.parallel, len(cells))  # a bad --parallel fails before anything runs
+    for cfg in cells:  # every cell must parse, method options included, before any runs
         validate(cfg)
+        method_options(METHODS.load(cfg.method).Options, cfg)
     name = args.name or args.preset
     if args.dry_run:
         for cfg in cells:
             print(describe_cell(cfg))
         return 0
+    render_needed(cells)
     uri = tracking.tracking_uri(cells[0])
     store = SweepStore(uri, cells[0].experiment, name, args.preset,
                        " ".join(["bench", *sys.argv[1:]]))

@@ -18,13 +18,15 @@ SYNTH_AZIMUTHS = np.arange(0.0, 360.0, 30.0)
 
 def novel_view_rows(method, viewset, models: int = 4):
     """Rows [source image, 12 decoded views] for the first test models, or None."""
-    sources = as_float(viewset.images[:models, 0])
+    if not method.has_decoder:
+        return None
     positions = geometry.camera_position(SYNTH_AZIMUTHS, np.full(len(SYNTH_AZIMUTHS),
                                                                  SYNTH_ELEVATION))
-    decoded = method.synthesize(sources, positions.astype(np.float32))
-    if decoded is None:
-        return None
-    return [[sources[i], *decoded[i]] for i in range(len(sources))]
+    rows = []
+    for source in as_float(viewset.images[:models, 0]):
+        sources = np.repeat(source[None], len(positions), axis=0)
+        rows.append([source, *method.decode(sources, positions.astype(np.float32))])
+    return rows
 
 
 def synth_from_run(run_id: str, tracking_uri: str, out_path: str) -> str:

@@ -47,11 +47,11 @@ def setting_axes(frame: pd.DataFrame) -> list[str]:
     return varying or ["labels"]
 
 
-def _fmt(values: pd.Series) -> str:
+def _fmt(values: pd.Series, digits: int = 1) -> str:
     if len(values) == 0:
         return "–"
     std = values.std(ddof=1) if len(values) > 1 else 0.0
-    return f"{values.mean():.1f} ± {std:.1f} ({len(values)})"
+    return f"{values.mean():.{digits}f} ± {std:.{digits}f} ({len(values)})"
 
 
 def markdown_table(frame: pd.DataFrame, categories=None) -> str:
@@ -101,6 +101,29 @@ def compute_table(frame: pd.DataFrame) -> str:
         lines.append(f"| {method} | {len(rows)} | {rows.wall_s.median():.0f} | "
                      f"{rows.wall_s.sum() / 60:.0f} | {rows.steps.median():.0f} | "
                      f"{rows.train_flops.median() / 1e9:.0f} | {stopped} | {capped} | {cut} |")
+    return "\n".join(lines) + "\n"
+
+
+DIAGNOSTICS = ("identity_ratio", "pose_ratio")
+
+
+def diagnostics_table(frame: pd.DataFrame, categories=None) -> str | None:
+    """Decoder ratios per method, category and label percent, over seeds (lower is
+    better; about 1 means the decoder ignores the embedding or the pose)."""
+    if not set(DIAGNOSTICS) <= set(frame.columns):
+        return None
+    rows = frame[frame.identity_ratio.notna()]
+    if rows.empty:
+        return None
+    lines = ["| Method | Category | Labels | Identity ratio ↓ | Pose ratio ↓ |",
+             "|---|---|---|---:|---:|"]
+    for method in method_order(rows["method"].unique()):
+        for category in category_order(rows, categories):
+            sub = rows[(rows.method == method) & (rows.category == category)]
+            for labels in sorted(sub["labels"].unique(), reverse=True):
+                cell = sub[sub.labels == labels]
+                lines.append(f"| {method} | {category} | {labels:g} | "
+                             f"{_fmt(cell.identity_ratio, 2)} | {_fmt(cell.pose_ratio, 2)} |")
     return "\n".join(lines) + "\n"
 
 

@@ -157,7 +157,7 @@ def summary_metrics(result) -> dict[str, float]:
         "wall_s": result.wall_s, "train_images_per_s": result.train_images_per_s,
         "flops_per_step": result.flops_per_step, "train_flops": result.train_flops,
         "epochs": result.epochs, "steps": result.steps, "lr_cuts": result.lr_cuts,
-        **result.method.run_metrics(),
+        **result.method.run_metrics(), **result.diagnostics,
     }
 
 

@@ -9,6 +9,8 @@ imports torch.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -49,18 +51,28 @@ def flat_keys(state) -> list[tuple[str, object]]:
     return [(".".join(map(str, path)), leaf) for path, leaf in nnx.to_flat_state(state)]
 
 
+@dataclass(frozen=True)
+class OursJaxOptions(OursOptions):
+    """The options of ours; the perceptual loss is PyTorch-only (its weights are a PyTorch
+    file and this method never imports torch)."""
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.recon_loss not in nets.RECON_LOSSES:
+            raise ConfigError(f"ours_jax supports recon_loss {', '.join(nets.RECON_LOSSES)}; "
+                              f"the perceptual loss is PyTorch-only (use --method ours)")
+
+
 class OursJax(Method):
     name = "ours_jax"
     report_order = 21
     framework = "jax"
     supports_unsupervised = True
-    Options = OursOptions
+    has_decoder = True
+    Options = OursJaxOptions
 
     def __init__(self, run, options, data: DataInfo):
         super().__init__(run, options, data)
-        if options.recon_loss not in nets.RECON_LOSSES:
-            raise ConfigError(f"ours_jax supports recon_loss {', '.join(nets.RECON_LOSSES)}; "
-                              f"the perceptual loss is PyTorch-only (use --method ours)")
         if not jax.config.jax_compilation_cache_dir:
             # Every run of a sweep compiles the same step for the same shapes; XLA's
             # persistent cache lets the second and later runs skip that compilation.
@@ -98,7 +110,7 @@ class OursJax(Method):
 
         self._train_step, self._grads, self._loss_fn = train_step, grads_fn, loss_fn
         self._predict = nnx.jit(lambda model, images: model.viewpoint(images))
-        self._synth = nnx.jit(lambda model, images, cams: model.reconstruct(images, cams))
+        self._decode = nnx.jit(lambda model, images, cams: model.reconstruct(images, cams))
 
     def _arrays(self, batch: Batch):
         return (batch.images, batch.positions, batch.pair_source, batch.pair_target,
@@ -120,11 +132,9 @@ class OursJax(Method):
     def run_metrics(self) -> dict[str, float]:
         return {"recon_weight": self.recon_weight}
 
-    def synthesize(self, images: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    def decode(self, images: np.ndarray, positions: np.ndarray) -> np.ndarray:
         self.model.eval()
-        out = [self._synth(self.model, images, jnp.broadcast_to(cam, (len(images), 3)))
-               for cam in np.asarray(positions, np.float32)]
-        return np.stack([np.asarray(o) for o in out], axis=1)
+        return np.asarray(self._decode(self.model, images, np.asarray(positions, np.float32)))
 
     def state(self) -> dict[str, np.ndarray]:
         return {key: np.array(leaf[...]) for key, leaf in flat_keys(nnx.state(self.model))}

@@ -24,6 +24,7 @@ class Ours(TorchMethod):
     name = "ours"
     report_order = 20
     supports_unsupervised = True
+    has_decoder = True
     Options = OursOptions
 
     def build(self, data):
@@ -61,9 +62,7 @@ class Ours(TorchMethod):
         return {"recon_weight": self.recon_weight}
 
     @torch.no_grad()
-    def synthesize(self, images, positions):
+    def decode(self, images, positions):
         self.networks.eval()
-        source = self.tensor(images)
         cams = self.tensor(np.asarray(positions, np.float32))
-        out = [self.reconstruct(source, cam.expand(len(source), 3)) for cam in cams]
-        return torch.stack(out, 1).permute(0, 1, 3, 4, 2).cpu().numpy()
+        return self.reconstruct(self.tensor(images), cams).permute(0, 2, 3, 1).cpu().numpy()

@@ -232,3 +232,38 @@ def test_render_rejects_unknown_dataset_and_category(tmp_path):
                     'models_per_category = 5\n')
     out = bench("render", "--dataset", spec, "--cache-dir", tmp_path / "c")
     assert out.returncode == 2 and "no meshes found" in out.stderr
+
+
+RENDER_ONCE = """
+import hashlib, sys
+from pathlib import Path
+from bench.data import cache
+from bench.data.spec import load_spec
+
+rendered = cache._render
+def counting_render(*args, **kwargs):
+    print("RENDERED", flush=True)
+    return rendered(*args, **kwargs)
+cache._render = counting_render
+spec, root = load_spec("smoke"), Path(sys.argv[1])
+cache.render_category(spec, root, "chair", workers=1, quiet=True)
+loaded = cache.load_category(spec, root, "chair")
+print("HASH", hashlib.sha256(loaded.images.tobytes()).hexdigest())
+"""
+
+
+def test_two_processes_on_a_cold_category_render_it_once(tmp_path):
+    import subprocess
+    import sys
+
+    from tests.helpers import REPO
+
+    processes = [subprocess.Popen([sys.executable, "-c", RENDER_ONCE, str(tmp_path)], cwd=REPO,
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                 for _ in range(2)]
+    outputs = [p.communicate(timeout=600) for p in processes]
+    assert all(p.returncode == 0 for p in processes), [err[-2000:] for _, err in outputs]
+    texts = [out for out, _ in outputs]
+    assert sum(text.count("RENDERED") for text in texts) == 1
+    hashes = {line for text in texts for line in text.splitlines() if line.startswith("HASH")}
+    assert len(hashes) == 1  # both read the same verified arrays

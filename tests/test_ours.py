@@ -67,17 +67,21 @@ def test_unsupervised_batches_train_on_reconstruction_only(ours):
     assert losses["supervised"] == 0.0 and losses["reconstruction"] > 0
 
 
-def test_synthesize_decodes_every_requested_view(ours):
+def test_novel_views_decode_every_requested_view(ours, smoke_splits):
     method, batch = ours
     from bench import geometry
 
     for _ in range(10):  # untrained batch-norm statistics decode everything to grey
         method.train_step(batch)
     cams = geometry.camera_position(np.arange(0, 360, 30), np.full(12, 20.0)).astype(np.float32)
-    out = method.synthesize(batch.pair_source[:3], cams)
-    assert out.shape == (3, 12, 32, 32, 3)
-    assert out.min() >= 0 and out.max() <= 1
-    assert not np.allclose(out[:, 0], out[:, 6])  # a different viewpoint decodes differently
+    out = method.decode(batch.pair_source[:3], cams[:3])
+    assert out.shape == (3, 32, 32, 3) and out.min() >= 0 and out.max() <= 1
+    turned = method.decode(batch.pair_source[:3], cams[6:9])
+    assert not np.allclose(out, turned)  # a different viewpoint decodes differently
+    from bench.synth import novel_view_rows
+
+    rows = novel_view_rows(method, smoke_splits.test, models=2)
+    assert len(rows) == 2 and len(rows[0]) == 13 and rows[0][5].shape == (32, 32, 3)
 
 
 def test_ssim_is_zero_for_identical_images_and_grows_with_noise():

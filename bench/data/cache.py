@@ -4,7 +4,9 @@ Layout: ``<cache>/<spec name>-<spec hash[:12]>/<category>/`` holding ``images.np
 (M, V, H, W, 3) uint8, ``views.npz`` (model names, angles, camera positions),
 ``contact_sheet.png`` and ``manifest.json`` (file hashes, backend, library versions).
 A category is written into a temporary folder and renamed into place, so an interrupted
-render leaves nothing that looks finished. Loading re-hashes every file.
+render leaves nothing that looks finished. Loading re-hashes every file. Rendering holds a
+file lock per category (``.<category>.lock`` beside it), so of several processes that
+find a category missing at once one renders and the others wait, then load its arrays.
 """
 
 from __future__ import annotations
@@ -83,14 +85,33 @@ def _sha256(path: Path) -> str:
 def render_category(spec: DatasetSpec, cache_root: Path, category: str, workers: int = 1,
                     backend: str = "auto", force: bool = False, quiet: bool = False) -> Path:
     """Render one category into the cache (unless a verified copy is there)."""
+    from filelock import FileLock
+
     target = category_dir(spec, cache_root, category)
-    if target.exists() and not force:
-        try:
-            verify(target)
+    if not force and _verified(target):
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(target.parent / f".{category}.lock")):
+        # Another process may have rendered it while this one waited for the lock.
+        if not force and _verified(target, quiet):
             return target
-        except CacheError:
-            if not quiet:
-                print(f"cache at {target} failed verification; re-rendering", file=sys.stderr)
+        return _render(spec, target, category, workers, backend, quiet)
+
+
+def _verified(target: Path, quiet: bool = True) -> bool:
+    if not target.exists():
+        return False
+    try:
+        verify(target)
+        return True
+    except CacheError:
+        if not quiet:
+            print(f"cache at {target} failed verification; re-rendering", file=sys.stderr)
+        return False
+
+
+def _render(spec: DatasetSpec, target: Path, category: str, workers: int, backend: str,
+            quiet: bool) -> Path:
     from tqdm.auto import tqdm
 
     models = model_sources(spec, category)

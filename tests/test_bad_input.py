@@ -1,0 +1,98 @@
+"""Bad input anywhere: exit 2, one line naming the problem, nothing written anywhere."""
+
+import hashlib
+from pathlib import Path
+
+import pytest
+
+from bench.cli import main
+
+RUN = ["run", "--profile", "smoke", "--quiet"]
+SWEEP = ["sweep", "smoke", "--seeds", "1"]
+BAD_INPUTS = [
+    (RUN + ["--lr", "-1"], "--lr must be"),
+    (RUN + ["--lr", "0"], "--lr must be"),
+    (RUN + ["--batch-size", "0"], "--batch-size"),
+    (RUN + ["--width", "0"], "--width"),
+    (RUN + ["--eval-every", "0"], "--eval-every"),
+    (RUN + ["--max-steps", "0"], "--max-steps"),
+    (RUN + ["--threads", "-1"], "--threads"),
+    (RUN + ["--workers", "0"], "--workers"),
+    (RUN + ["--min-delta", "-1"], "--min-delta"),
+    (RUN + ["--seed", "-3"], "--seed"),
+    (RUN + ["--labels", "150"], "--labels"),
+    (RUN + ["--views", "1"], "--views"),
+    (RUN + ["--lr-drop-factor", "1.5"], "--lr-drop-factor"),
+    (RUN + ["--device", "tpu"], "--device"),
+    (RUN + ["--profile", "huge"], "unknown profile"),
+    (RUN + ["--method", "ourz"], "did you mean 'ours'"),
+    (RUN + ["--category", "boat"], "no category 'boat'"),
+    (RUN + ["--dataset", "nope"], "nope"),
+    (RUN + ["--config", "missing.toml"], "cannot read config file"),
+    (RUN + ["--method", "mean_teacher", "--set", "consistency=abc"], "takes a number"),
+    (RUN + ["--set", "points=0"], "points must be"),
+    (RUN + ["--set", "points=2.5"], "takes an integer"),
+    (RUN + ["--set", "recon_loss=fancy"], "recon_loss must be"),
+    (RUN + ["--set", "nonsense=1"], "unknown option 'nonsense'"),
+    (RUN + ["--set", "no_equals_sign"], "name=value"),
+    (RUN + ["--lam", "lots"], "lam must be"),
+    (RUN + ["--method", "ours_jax", "--set", "recon_loss=perceptual"], "PyTorch-only"),
+    (SWEEP + ["--lr", "-1"], "--lr must be"),
+    (SWEEP + ["--set", "points=-1"], "points must be"),
+    (SWEEP + ["--parallel", "0"], "--parallel"),
+    (SWEEP + ["--executor", "slurm"], "--executor"),
+    (["sweep", "table9"], "unknown sweep preset"),
+    (["sweep", "smoke", "--seeds", "0"], "--seeds"),
+    (["sweep", "smoke", "--labels-list", "3"], "leaves no cells"),
+    (["render", "--dataset", "nope"], "nope"),
+    (["render", "--dataset", "smoke", "--category", "boat"], "no category 'boat'"),
+    (["render", "--dataset", "smoke", "--workers", "0"], "--workers"),
+    (["report", "no_such_sweep"], "no finished runs"),
+    (["report", "x", "--experiment", "nope"], "no experiment"),
+    (["score", "missing.csv"], "cannot read"),
+    (["score", "{tmp}/bad.csv"], "missing column"),
+    (["synth", "--run", "nope"], "no run"),
+]
+
+
+def snapshot(folder: Path) -> dict[str, str]:
+    """Every file below ``folder`` with a hash of its bytes."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture()
+def written_store(tmp_path, monkeypatch):
+    """A store that already holds an experiment, and a cache that holds a category."""
+    from bench import tracking
+    from bench.data import cache
+    from bench.data.spec import load_spec
+
+    store, cache_root = tmp_path / "store", tmp_path / "cache"
+    uri = f"sqlite:///{store / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    monkeypatch.setenv("VIEWBENCH_CACHE", str(cache_root))
+    client = tracking.client(uri)
+    tracking.experiment_id(client, "viewbench", uri)
+    cache.render_category(load_spec("smoke"), cache_root, "car", quiet=True)
+    (tmp_path / "bad.csv").write_text("gt_azimuth,pred_azimuth\n1,2\n")
+    return tmp_path
+
+
+@pytest.mark.parametrize("argv, message", BAD_INPUTS, ids=[" ".join(a) for a, _ in BAD_INPUTS])
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(argv, message, written_store,
+                                                           capsys, monkeypatch):
+    monkeypatch.chdir(written_store)
+    before = snapshot(written_store)
+    argv = [a.replace("{tmp}", str(written_store)) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert snapshot(written_store) == before  # store and cache untouched, nothing added
+
+
+def test_there_are_at_least_thirty_bad_inputs_over_six_commands():
+    assert len(BAD_INPUTS) >= 30
+    assert {argv[0] for argv, _ in BAD_INPUTS} == {"run", "sweep", "render", "report", "score",
+                                                   "synth"}
