@@ -8,7 +8,7 @@ import json
 import sys
 
 from bench import __version__
-from bench.config import PROFILE_HELP, RunConfig
+from bench.config import RunConfig
 from bench.errors import ConfigError, RegistryError
 
 RUN_FLAGS = [f for f in dataclasses.fields(RunConfig) if f.name != "method_options"]
@@ -40,30 +40,26 @@ def _overrides(args) -> dict:
     return values
 
 
+def emit(args, text: str, data) -> None:
+    """With --json, stdout carries exactly one JSON document and the text goes to stderr."""
+    if getattr(args, "json", False):
+        if text:
+            print(text, file=sys.stderr)
+        print(json.dumps(data, default=str))
+    elif text:
+        print(text)
+
+
 def cmd_ls(args) -> int:
-    from bench.data.procedural import FAMILIES
-    from bench.data.spec import spec_names
-    from bench.registry import METHODS
+    from bench import listing
 
     if args.options:
-        from bench.listing import method_options
-
-        print(method_options(args.options))
+        options = listing.method_options(args.options)
+        emit(args, "" if args.json else listing.method_options_text(args.options, options),
+             {"method": args.options, "options": options})
         return 0
-    print("methods:")
-    for e in METHODS.entries():
-        print(f"  {e.name:<14} {e.description}")
-    print("dataset families:")
-    for e in FAMILIES.entries():
-        print(f"  {e.name:<14} {e.description}")
-    print("datasets (datasets/*.toml):")
-    from bench.listing import dataset_line
-
-    for name in spec_names():
-        print(f"  {name:<14} {dataset_line(name)}")
-    print("profiles:")
-    for name, text in PROFILE_HELP.items():
-        print(f"  {name:<14} {text}")
+    data = listing.listing()
+    emit(args, "" if args.json else listing.listing_text(data), data)
     return 0
 
 
@@ -88,12 +84,11 @@ def cmd_run(args) -> int:
     test, val = result["test"], result["val"]
     aligned = " (predictions aligned to truth by a rotation fitted on val)" \
         if result["aligned"] else ""
-    print(f"{result['method']} {result['category']} {result['labels']:g}% labels seed "
-          f"{result['seed']}: test Acc@30 {test['acc30']:.1f}%  MedErr {test['mederr']:.1f}°"
-          f" | val {val['acc30']:.1f}% {val['mederr']:.1f}° | {result['steps']} steps "
-          f"({result['stopped_by']}), {result['wall_s']:.0f}s{aligned}; run {result['run_id']}")
-    if args.json:
-        print(json.dumps(result))
+    emit(args, f"{result['method']} {result['category']} {result['labels']:g}% labels seed "
+         f"{result['seed']}: test Acc@30 {test['acc30']:.1f}%  MedErr {test['mederr']:.1f}°"
+         f" | val {val['acc30']:.1f}% {val['mederr']:.1f}° | {result['steps']} steps "
+         f"({result['stopped_by']}), {result['wall_s']:.0f}s{aligned}; run {result['run_id']}",
+         result)
     return 0
 
 
@@ -101,10 +96,8 @@ def cmd_score(args) -> int:
     from bench.score import score_file
 
     result = score_file(args.file)
-    print(f"{result['n']} predictions: Acc@30 {result['acc30']:.2f}%  "
-          f"MedErr {result['mederr']:.2f}°")
-    if args.json:
-        print(json.dumps(result))
+    emit(args, f"{result['n']} predictions: Acc@30 {result['acc30']:.2f}%  "
+         f"MedErr {result['mederr']:.2f}°", result)
     return 0
 
 
@@ -120,13 +113,17 @@ def cmd_synth(args) -> int:
 def cmd_sweep(args) -> int:
     from bench.sweep import sweep_command
 
-    return sweep_command(args, _overrides(args))
+    code, summary = sweep_command(args, _overrides(args))
+    emit(args, summary.pop("text"), summary)
+    return code
 
 
 def cmd_report(args) -> int:
     from bench.report import report_command
 
-    return report_command(args)
+    summary = report_command(args)
+    emit(args, "\n".join(summary["written"]), summary)
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -137,6 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("ls", help="list methods, dataset families, datasets and profiles")
     p.add_argument("--options", metavar="METHOD", help="list one method's hyperparameters")
+    p.add_argument("--json", action="store_true", help="print one JSON document instead")
     p.set_defaults(func=cmd_ls)
 
     p = sub.add_parser("render", help="render a dataset into the cache")
@@ -151,13 +149,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="train and evaluate one method (tracked in MLflow)")
     _add_run_flags(p)
     p.add_argument("--print-config", action="store_true", help="print the resolved config")
-    p.add_argument("--json", action="store_true", help="end with one JSON line of results")
+    p.add_argument("--json", action="store_true", help="stdout: one JSON document of results "
+                   "(the summary line goes to stderr)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("score", help="score a predictions CSV with the harness metric")
     p.add_argument("file")
-    p.add_argument("--json", action="store_true", help="end with one JSON line")
+    p.add_argument("--json", action="store_true", help="stdout: one JSON document")
     p.set_defaults(func=cmd_score)
 
     p = sub.add_parser("synth", help="novel-view grid from a finished run of 'ours'")
@@ -174,9 +173,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", default="local", help="local | ray")
     p.add_argument("--parallel", default="auto", help="local worker processes: a number, or "
                    "auto (default): one per core, one thread each, as memory allows")
-    p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray)")
+    p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray; "
+                   "default: start a local one)")
+    p.add_argument("--cpus-per-cell", type=int, default=1, help="CPUs (and torch/XLA threads) "
+                   "each Ray task asks for (default: 1, one cell per core)")
     p.add_argument("--name", help="sweep name (default: the preset)")
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
+    p.add_argument("--json", action="store_true", help="stdout: one JSON document (cells, "
+                   "counts, parent run id)")
     _add_run_flags(p, skip=("method", "seed"))
     p.set_defaults(func=cmd_sweep)
 
@@ -185,6 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="reports", help="output folder (default: reports/)")
     p.add_argument("--tracking-uri", default="", help="MLflow tracking URI")
     p.add_argument("--experiment", default="viewbench", help="MLflow experiment name")
+    p.add_argument("--json", action="store_true", help="stdout: one JSON document (files "
+                   "written, the tables as data)")
     p.set_defaults(func=cmd_report)
     return parser
 

@@ -42,7 +42,9 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
     tracker = tracking.RunTracker(cfg, tags, parent_run_id,
                                   run_name=f"{cfg.method}-{cfg.category}-{cfg.labels:g}pct-"
                                            f"s{cfg.seed}",
-                                  options=dataclasses.asdict(prepared.options))
+                                  options=dataclasses.asdict(prepared.options),
+                                  inputs=[tracking.dataset_input(prepared.spec, cfg.category,
+                                                                 prepared.splits)])
     started = time.perf_counter()
     try:
         result = runner.train(

@@ -20,6 +20,7 @@ from bench.tables import (
     markdown_table,
     published_table,
     stopping_rule,
+    summary_rows,
 )
 
 COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "seed", "profile",
@@ -30,8 +31,8 @@ COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "se
 
 def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
     """One row per finished cell (the latest run of a cell wins)."""
-    runs = store.search_runs([experiment_id], f"tags.`{tracking.SWEEP_TAG}` = '{sweep}' and "
-                             "attributes.status = 'FINISHED'", max_results=50000)
+    runs = tracking.search_all(store, [experiment_id], f"tags.`{tracking.SWEEP_TAG}` = "
+                               f"'{sweep}' and attributes.status = 'FINISHED'")
     rows = []
     for run in runs:
         tags, params, metrics = run.data.tags, run.data.params, run.data.metrics
@@ -71,7 +72,8 @@ def dataset_categories(frame: pd.DataFrame) -> list[str]:
     return categories
 
 
-def build_report(store, experiment_id: str, sweep: str, out: Path) -> Path:
+def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
+    """Write reports/SWEEP.md and its figures; returns the files written and the tables."""
     frame = runs_frame(store, experiment_id, sweep)
     if frame.empty:
         raise ConfigError(f"no finished runs of sweep {sweep!r} in the tracking store")
@@ -116,7 +118,8 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> Path:
         parts += [f"![{f}]({f})\n{figure_caption(frame, f)}" for f in figures]
     path = out / f"{sweep}.md"
     path.write_text("\n".join(parts))
-    return path
+    return {"written": [str(path), *(str(out / f) for f in figures)],
+            "tables": {"results": summary_rows(frame)}}
 
 
 def figure_caption(frame: pd.DataFrame, figure: str) -> str:
@@ -141,12 +144,10 @@ def legacy_preset(command: str, sweep: str) -> str:
     return positional[0] if positional else sweep
 
 
-def report_command(args) -> int:
+def report_command(args) -> dict:
     uri = args.tracking_uri or tracking.tracking_uri()
     store = tracking.client(uri)
     experiment = store.get_experiment_by_name(args.experiment)
     if experiment is None:
         raise ConfigError(f"no experiment {args.experiment!r} in {uri}")
-    path = build_report(store, experiment.experiment_id, args.sweep, Path(args.out))
-    print(path)
-    return 0
+    return build_report(store, experiment.experiment_id, args.sweep, Path(args.out))

@@ -80,9 +80,15 @@ def _same(a, b) -> bool:
         return str(a) == str(b)
 
 
-def cell_id(cfg: RunConfig) -> str:
-    identity = {k: v for k, v in cfg.to_dict().items() if k not in NOT_IN_IDENTITY}
+def cell_id(cfg: RunConfig, without: tuple = ()) -> str:
+    identity = {k: v for k, v in cfg.to_dict().items()
+                if k not in NOT_IN_IDENTITY and k not in without}
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def group_id(cfg: RunConfig) -> str:
+    """The cell without its seed: the runs that a table averages."""
+    return cell_id(cfg, without=("seed",))
 
 
 def describe_cell(cfg: RunConfig) -> str:
@@ -90,20 +96,38 @@ def describe_cell(cfg: RunConfig) -> str:
                               method_option(cfg, "lam", "-"), cfg.seed, cfg.profile)))
 
 
-def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, threads: int) -> dict:
+def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, cell: str, threads: int) -> dict:
     """Run one cell in this process; returns a small status record (never raises)."""
     from bench.experiment import run_experiment
 
     cfg = RunConfig.from_dict(cfg_dict)
     cfg = dataclasses.replace(cfg, threads=threads or cfg.threads)
+    tags = {tracking.SWEEP_TAG: sweep, tracking.CELL_TAG: cell, tracking.HOST_TAG: host(),
+            tracking.GROUP_TAG: group_id(cfg)}
+    print(f"[{cell}] {describe_cell(cfg)}: started on {tags[tracking.HOST_TAG]}",
+          file=sys.stderr, flush=True)
     try:
-        result = run_experiment(cfg, parent_run_id=parent_id, progress=False,
-                                extra_tags={tracking.SWEEP_TAG: sweep,
-                                            tracking.CELL_TAG: cell_id(cfg)})
-        return {"cell": cell_id(cfg), "status": "FINISHED", "test": result["test"]}
+        result = run_experiment(cfg, parent_run_id=parent_id, progress=False, extra_tags=tags)
+        print(f"[{cell}] test Acc@30 {result['test']['acc30']:.1f}%", file=sys.stderr,
+              flush=True)
+        return {"cell": cell, "status": "FINISHED", "test": result["test"],
+                "wall_s": result["wall_s"]}
     except Exception as err:  # recorded as FAILED in MLflow by run_experiment
-        return {"cell": cell_id(cfg), "status": "FAILED", "reason": f"{type(err).__name__}: "
-                f"{err}"}
+        return {"cell": cell, "status": "FAILED", "reason": f"{type(err).__name__}: {err}"}
+
+
+def host() -> str:
+    """Where a cell runs: the Ray node id inside a Ray task, else the host name."""
+    try:
+        import ray
+
+        if ray.is_initialized():
+            return f"ray-node-{ray.get_runtime_context().get_node_id()[:12]}"
+    except ImportError:
+        pass
+    import socket
+
+    return socket.gethostname()
 
 
 class SweepStore:
@@ -134,9 +158,8 @@ class SweepStore:
 
     def finished_cells(self) -> set[str]:
         done, stale = set(), []
-        for run in self.store.search_runs([self.experiment],
-                                          f"tags.`{tracking.SWEEP_TAG}` = '{self.sweep}'",
-                                          max_results=50000):
+        for run in tracking.search_all(self.store, [self.experiment],
+                                       f"tags.`{tracking.SWEEP_TAG}` = '{self.sweep}'"):
             cell = run.data.tags.get(tracking.CELL_TAG)
             if cell is None:
                 continue
@@ -155,12 +178,41 @@ class SweepStore:
         self.store.set_terminated(self.parent, "FAILED" if failed else "FINISHED")
 
 
-def _progress(done, total, running, started, failed):
-    elapsed = time.perf_counter() - started
-    eta = elapsed / done * (total - done) if done else float("nan")
-    print(f"sweep: {done}/{total} cells done, {running} running, {failed} failed, "
-          f"elapsed {elapsed / 60:.1f} min, about {eta / 60:.1f} min left", file=sys.stderr,
-          flush=True)
+class Progress:
+    """A tqdm bar over the cells to run: done/total, failed, and an ETA from the wall
+    times of the finished cells of each method (methods differ by up to 5x)."""
+
+    def __init__(self, todo: list[RunConfig], workers: int, label: str):
+        from tqdm.auto import tqdm
+
+        self.remaining = [c.method for c in todo]
+        self.seconds: dict[str, list[float]] = {}
+        self.workers, self.failed, self.started = workers, 0, time.perf_counter()
+        self.bar = tqdm(total=len(todo), desc=f"sweep {label}", unit="cell", file=sys.stderr,
+                        disable=not todo, dynamic_ncols=True)
+
+    def finished(self, method: str, result: dict) -> None:
+        self.remaining.remove(method)
+        if result["status"] == "FINISHED":
+            self.seconds.setdefault(method, []).append(result.get("wall_s", 0.0))
+        else:
+            self.failed += 1
+            self.bar.write(f"sweep: cell {result['cell']} FAILED: {result['reason']}",
+                           file=sys.stderr)
+        self.bar.update(1)
+        self.bar.set_postfix(failed=self.failed, eta=f"{self.eta() / 60:.0f} min")
+
+    def eta(self) -> float:
+        every = [s for values in self.seconds.values() for s in values]
+        if not every:
+            return float("nan")
+        mean = {m: sum(v) / len(v) for m, v in self.seconds.items()}
+        fallback = sum(every) / len(every)
+        return sum(mean.get(m, fallback) for m in self.remaining) / self.workers
+
+    def close(self) -> float:
+        self.bar.close()
+        return time.perf_counter() - self.started
 
 
 CELL_MEMORY_GB = 2.0  # peak resident memory of one default-profile cell, with headroom
@@ -194,7 +246,7 @@ def _die_with_parent() -> None:
 
 
 def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: str,
-            address: str | None) -> tuple[int, int]:
+            address: str | None, cpus_per_cell: int = 1) -> tuple[int, int]:
     """Run the cells not finished yet; returns (ran, failed)."""
     done = store.finished_cells()
     todo = [c for c in cells if cell_id(c) not in done]
@@ -202,23 +254,19 @@ def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: 
     print(f"sweep {store.sweep}: {len(cells)} cells, {len(cells) - len(todo)} already "
           f"finished, {len(todo)} to run (parent run {store.parent}"
           f"{f', {parallel} at a time' if parallel > 1 else ''})", file=sys.stderr)
-    started, failed, finished = time.perf_counter(), 0, 0
-    jobs = [(c.to_dict(), store.parent, store.sweep) for c in todo]
+    jobs = [(c.to_dict(), store.parent, store.sweep, cell_id(c)) for c in todo]
+    method_of = {cell_id(c): c.method for c in todo}
+    progress = Progress(todo, parallel, store.sweep)
 
     def record(result):
-        nonlocal failed, finished
-        finished += 1
-        if result["status"] != "FINISHED":
-            failed += 1
-            print(f"sweep: cell {result['cell']} FAILED: {result['reason']}", file=sys.stderr)
+        progress.finished(method_of[result["cell"]], result)
 
     if executor == "ray":
         from bench.ray_executor import run_on_ray
 
-        for result in run_on_ray(jobs, address, _run_cell,
-                                 lambda n: _progress(finished, len(todo), n, started, failed)):
+        for result in run_on_ray(jobs, address, _run_cell, cpus_per_cell,
+                                 use_gpu=any(c.device != "cpu" for c in todo)):
             record(result)
-            _progress(finished, len(todo), 0, started, failed)
     elif parallel > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -230,17 +278,14 @@ def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: 
             futures = [pool.submit(_run_cell, *job, threads) for job in jobs]
             for future in as_completed(futures):
                 record(future.result())
-                _progress(finished, len(todo), min(parallel, len(todo) - finished), started,
-                          failed)
     else:
         for job in jobs:
             record(_run_cell(*job, 0))
-            _progress(finished, len(todo), 0, started, failed)
-    hours = (time.perf_counter() - started) / 3600
+    seconds = progress.close()
     if todo:
-        print(f"sweep {store.sweep}: {len(todo)} cells in {hours * 60:.1f} min, "
-              f"{len(todo) / hours:.1f} cells per hour", file=sys.stderr)
-    return len(todo), failed
+        print(f"sweep {store.sweep}: {len(todo)} cells in {seconds / 60:.1f} min, "
+              f"{len(todo) * 3600 / seconds:.1f} cells per hour", file=sys.stderr)
+    return len(todo), progress.failed
 
 
 def own_options_only(cells: list[RunConfig]) -> list[RunConfig]:
@@ -287,20 +332,44 @@ def sweep_command(args, overrides: dict) -> int:
         validate(cfg)
         method_options(METHODS.load(cfg.method).Options, cfg)
     name = args.name or args.preset
+    listed = [{"cell": cell_id(c), "method": c.method, "category": c.category,
+               "labels": c.labels, "views": c.views, "lam": method_option(c, "lam"),
+               "seed": c.seed, "profile": c.profile} for c in cells]
     if args.dry_run:
-        for cfg in cells:
-            print(describe_cell(cfg))
-        return 0
-    render_needed(cells)
+        return 0, {"text": "\n".join(describe_cell(c) for c in cells), "sweep": name,
+                   "cells": listed, "counts": {"total": len(cells)}}
+    from bench.config import cache_dir
+    from bench.ray_executor import LOCAL_ADDRESSES
+
     uri = tracking.tracking_uri(cells[0])
+    if args.executor == "ray" and args.address not in LOCAL_ADDRESSES \
+            and tracking.is_local_store(uri):
+        raise ConfigError(f"a Ray cluster needs a tracking server every node reaches: pass "
+                          f"--tracking-uri http://HOST:PORT (the store is {uri}, which only "
+                          f"this machine can open)")
+    if args.cpus_per_cell < 1:
+        raise ConfigError(f"--cpus-per-cell must be >= 1, got {args.cpus_per_cell}")
+    # Resolved once, here: a worker must not fall back to its own node's defaults.
+    cells = [dataclasses.replace(c, tracking_uri=uri, cache_dir=str(cache_dir(c)))
+             for c in cells]
+    render_needed(cells)
     store = SweepStore(uri, cells[0].experiment, name, args.preset,
                        " ".join(["bench", *sys.argv[1:]]))
     try:
-        ran, failed = execute(cells, store, args.executor, args.parallel, args.address)
+        ran, failed = execute(cells, store, args.executor, args.parallel, args.address,
+                              args.cpus_per_cell)
     except KeyboardInterrupt:
         store.store.set_terminated(store.parent, "KILLED")
         raise
     store.close(failed, len(cells))
-    print(f"sweep {name}: {len(cells)} cells, ran {ran}, {failed} failed; "
-          f"report with: bench report {name}")
-    return 1 if failed else 0
+    status = {r.data.tags.get(tracking.CELL_TAG): r.info.status for r in tracking.search_all(
+        store.store, [store.experiment], f"tags.`{tracking.SWEEP_TAG}` = '{name}' and "
+        "attributes.status = 'FINISHED'")}
+    for cell in listed:
+        cell["status"] = status.get(cell["cell"], "FAILED")
+    return (1 if failed else 0), {
+        "text": f"sweep {name}: {len(cells)} cells, ran {ran}, {failed} failed; "
+                f"report with: bench report {name}",
+        "sweep": name, "parent_run_id": store.parent, "cells": listed,
+        "counts": {"total": len(cells), "already_finished": len(cells) - ran, "ran": ran,
+                   "failed": failed}}

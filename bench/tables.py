@@ -89,6 +89,22 @@ def markdown_table(frame: pd.DataFrame, categories=None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def summary_rows(frame: pd.DataFrame) -> list[dict]:
+    """The results table as data: one record per method, category and setting."""
+    axes = setting_axes(frame)
+    rows = []
+    for keys, group in frame.groupby(["method", "category", *axes], sort=False):
+        record = dict(zip(["method", "category", *axes], keys, strict=True))
+        for column in ("test_acc30", "test_mederr"):
+            values = group[column]
+            record[f"{column}_mean"] = float(values.mean())
+            record[f"{column}_std"] = float(values.std(ddof=1)) if len(values) > 1 else 0.0
+        record["n"], record["seeds"] = len(group), sorted(int(s) for s in group.seed)
+        rows.append(record)
+    order = {m: i for i, m in enumerate(method_order(frame["method"].unique()))}
+    return sorted(rows, key=lambda r: (order[r["method"]], r["category"]))
+
+
 def compute_table(frame: pd.DataFrame) -> str:
     lines = ["| Method | Runs | Median wall time (s) | Total wall time (min) | Median steps | "
              "Median training GFLOPs | Early-stopped | Hit step cap | Cut the learning rate |",

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import json
 import os
 import subprocess
 import tempfile
@@ -22,6 +23,12 @@ SWEEP_TAG = "viewbench.sweep"  # the sweep a run (or a sweep's parent run) belon
 CELL_TAG = "viewbench.cell"  # a cell's identity: hash of its resolved config
 PRESET_TAG = "viewbench.preset"  # on a sweep's parent run: the preset it expanded
 KIND_TAG = "kind"  # "sweep" on a sweep's parent run
+HOST_TAG = "viewbench.host"  # where a sweep cell ran (Ray node id or host name)
+GROUP_TAG = "viewbench.group"  # a cell without its seed: "Group by" it to average seeds
+# MLflow 3's UI opens an experiment of this kind on its runs table (model training), not
+# on the GenAI traces page; the value is the one its own experiment-kind selector writes.
+EXPERIMENT_KIND_TAG, MODEL_TRAINING = "mlflow.experimentKind", "custom_model_development"
+PAGE = 1000  # runs per search request; searches page through all of them
 COMMAND_TAG = "command"  # on a sweep's parent run: every command that ran it
 COMMANDS_SEPARATOR = " ; "  # between the commands of an extended sweep, in its tag
 STATE_FILE = "state.npz"  # model arrays for `bench synth --run`; never a pickle
@@ -29,6 +36,8 @@ STATE_FILE = "state.npz"  # model arrays for `bench synth --run`; never a pickle
 
 def _mlflow():
     os.environ.setdefault("MLFLOW_ENABLE_ASYNC_LOGGING", "false")
+    # `bench report` and `bench synth` download artifacts: no progress bar per file.
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
     import mlflow
 
     return mlflow
@@ -36,6 +45,11 @@ def _mlflow():
 
 def tracking_uri(cfg: RunConfig | None = None) -> str:
     return (cfg.tracking_uri if cfg and cfg.tracking_uri else "") or default_tracking_uri()
+
+
+def is_local_store(uri: str) -> bool:
+    """A store only this machine can open (a sqlite file or a folder), not a server."""
+    return not uri.startswith(("http://", "https://", "databricks"))
 
 
 def client(uri: str):
@@ -55,16 +69,32 @@ def client(uri: str):
 
 
 def experiment_id(store, name: str, uri: str) -> str:
+    """The experiment's id, created (as a model-training experiment) if need be."""
     found = store.get_experiment_by_name(name)
-    if found is not None:
-        return found.experiment_id
-    location = None
-    if uri.startswith("sqlite:///"):
-        location = (Path(uri.removeprefix("sqlite:///")).parent / "artifacts").as_uri()
-    try:
-        return store.create_experiment(name, artifact_location=location)
-    except Exception:  # another process created it in between
-        return store.get_experiment_by_name(name).experiment_id
+    if found is None:
+        location = None
+        if uri.startswith("sqlite:///"):
+            location = (Path(uri.removeprefix("sqlite:///")).parent / "artifacts").as_uri()
+        try:
+            return store.create_experiment(name, artifact_location=location,
+                                           tags={EXPERIMENT_KIND_TAG: MODEL_TRAINING})
+        except Exception:  # another process created it in between
+            found = store.get_experiment_by_name(name)
+    if EXPERIMENT_KIND_TAG not in found.tags:  # made before the tag was set
+        store.set_experiment_tag(found.experiment_id, EXPERIMENT_KIND_TAG, MODEL_TRAINING)
+    return found.experiment_id
+
+
+def search_all(store, experiment_ids: list[str], filter_string: str = "") -> list:
+    """Every run that matches, page after page (a single search stops at max_results)."""
+    runs, token = [], None
+    while True:
+        page = store.search_runs(experiment_ids, filter_string, max_results=PAGE,
+                                 page_token=token)
+        runs += list(page)
+        token = page.token
+        if not token:
+            return runs
 
 
 def sweep_parent(store, experiment: str, sweep: str):
@@ -74,9 +104,30 @@ def sweep_parent(store, experiment: str, sweep: str):
     return found[0] if found else None
 
 
-def git_commit() -> str:
+def source_tags(entry_point: str) -> dict[str, str]:
+    """MLflow's standard source tags, so its UI shows who ran what from which commit."""
+    import getpass
+
+    return {"mlflow.source.name": entry_point, "mlflow.source.type": "LOCAL",
+            "mlflow.source.git.commit": git_commit(short=False),
+            "mlflow.user": getpass.getuser()}
+
+
+def dataset_input(spec, category: str, splits):
+    """The rendered dataset as an MLflow run input: name, spec hash, split sizes."""
+    entities = _mlflow().entities
+    sizes = {name: int(getattr(splits, name).num_images) for name in ("train", "val", "test")}
+    sizes["labelled_models"] = int(len(splits.labelled))
+    dataset = entities.Dataset(name=f"{spec.name}/{category}", digest=spec.digest()[:36],
+                               source_type="local", source=json.dumps({"spec": spec.name}),
+                               profile=json.dumps(sizes))
+    return entities.DatasetInput(dataset, [entities.InputTag("mlflow.data.context", "training")])
+
+
+def git_commit(short: bool = True) -> str:
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO_ROOT,
+        out = subprocess.run(["git", "rev-parse", *(["--short"] if short else []), "HEAD"],
+                             cwd=REPO_ROOT,
                              capture_output=True, text=True, timeout=5)
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.TimeoutExpired):
@@ -97,11 +148,11 @@ class RunTracker:
     """One MLflow run; metrics are batched to keep the sqlite store fast."""
 
     def __init__(self, cfg: RunConfig, tags: dict, parent_run_id: str | None = None,
-                 run_name: str | None = None, options: dict | None = None):
+                 run_name: str | None = None, options: dict | None = None, inputs=()):
         self.uri = tracking_uri(cfg)
         self.store = client(self.uri)
         exp = experiment_id(self.store, cfg.experiment, self.uri)
-        tags = {**tags, "git_commit": git_commit()}
+        tags = {**source_tags("bench"), **tags, "git_commit": git_commit()}
         if parent_run_id:
             tags["mlflow.parentRunId"] = parent_run_id
         run = self.store.create_run(exp, tags=tags, run_name=run_name)
@@ -112,6 +163,8 @@ class RunTracker:
         mlflow = _mlflow()
         self.store.log_batch(self.run_id, params=[mlflow.entities.Param(k, v)
                                                   for k, v in params.items()])
+        if inputs:
+            self.store.log_inputs(self.run_id, datasets=list(inputs))
 
     def log_metrics(self, metrics: dict[str, float], step: int, flush: bool = False) -> None:
         mlflow = _mlflow()
@@ -151,8 +204,10 @@ def load_state(path) -> dict:
 
 
 def summary_metrics(result) -> dict[str, float]:
+    # The restored best state's validation numbers get their own names: logged as val_*
+    # they would add a second point at the last step of the validation curve.
     return {
-        "val_acc30": result.val.acc30, "val_mederr": result.val.mederr,
+        "best_val_acc30": result.val.acc30, "best_val_mederr": result.val.mederr,
         "test_acc30": result.test.acc30, "test_mederr": result.test.mederr,
         "wall_s": result.wall_s, "train_images_per_s": result.train_images_per_s,
         "flops_per_step": result.flops_per_step, "train_flops": result.train_flops,

@@ -9,6 +9,7 @@ imports torch.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import jax
@@ -22,6 +23,8 @@ from bench.config import cache_dir
 from bench.errors import ConfigError
 from methods import nets_jax as nets
 from methods.ours_options import OursOptions, recon_weight
+
+ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
 
 class OursModel(nnx.Module):
@@ -73,6 +76,11 @@ class OursJax(Method):
 
     def __init__(self, run, options, data: DataInfo):
         super().__init__(run, options, data)
+        flags = os.environ.get("XLA_FLAGS", "")
+        if run.threads == 1 and "xla_cpu_multi_thread_eigen" not in flags:
+            # One thread, as torch gets: read when XLA's CPU backend starts (the first
+            # computation of this process), so a sweep's one-thread cells stay one thread.
+            os.environ["XLA_FLAGS"] = f"{flags} {ONE_THREAD_XLA_FLAGS}".strip()
         if not jax.config.jax_compilation_cache_dir:
             # Every run of a sweep compiles the same step for the same shapes; XLA's
             # persistent cache lets the second and later runs skip that compilation.

@@ -141,3 +141,38 @@ def test_bench_synth_rebuilds_a_run(tmp_path):
     assert Image.open(target).size == (13 * 32 * 3, 4 * 32 * 3)
     out = bench("synth", "--run", "nope")
     assert out.returncode == 2 and "no run" in out.stderr
+
+
+class Payload:
+    """Unpickling this writes a file: what a malicious state artifact would do."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+@pytest.mark.parametrize("kind", ["pickle", "npz with an object array"])
+def test_bench_synth_refuses_a_state_artifact_that_needs_pickle(tmp_path, kind):
+    import json
+    import pickle
+
+    from bench import tracking
+    from tests.helpers import bench
+
+    out = bench("run", "--method", "ours", "--profile", "smoke", "--labels", "50", "--json",
+                "--quiet")
+    summary = json.loads(out.stdout.splitlines()[-1])
+    marker = tmp_path / "payload-ran"
+    planted = tmp_path / "planted" / tracking.STATE_FILE
+    planted.parent.mkdir()
+    if kind == "pickle":
+        planted.write_bytes(pickle.dumps(Payload(marker)))
+    else:
+        np.savez(planted, weights=np.array([Payload(marker)], dtype=object))
+    assert not marker.exists()
+    tracking.client(summary["tracking_uri"]).log_artifact(summary["run_id"], str(planted))
+    out = bench("synth", "--run", summary["run_id"], "--out", tmp_path / "grid.png")
+    assert out.returncode == 2 and "refused" in out.stderr, out.stderr[-2000:]
+    assert not marker.exists() and not (tmp_path / "grid.png").exists()

@@ -3,7 +3,6 @@
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,7 +15,7 @@ import pytest
 
 from bench import sweep, tracking
 from bench.errors import ConfigError
-from tests.helpers import REPO, bench
+from tests.helpers import REPO, bench, mlflow_server
 
 GOLDEN = Path(__file__).parent / "golden"
 
@@ -212,32 +211,8 @@ def test_smoke_sweep_report_and_mlflow_server(tmp_path):
     _check_mlflow_server(env, tmp_path)
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _check_mlflow_server(env, tmp_path):
-    port = _free_port()
-    env = {**env, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
-    server = subprocess.Popen(
-        [str(Path(sys.executable).parent / "mlflow"), "server", "--backend-store-uri",
-         env["MLFLOW_TRACKING_URI"], "--host", "127.0.0.1", "--port", str(port),
-         "--workers", "1"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        start_new_session=True)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.time() + 90
-        while time.time() < deadline:
-            try:
-                urllib.request.urlopen(f"{base}/health", timeout=2)
-                break
-            except OSError:
-                time.sleep(0.5)
-        else:
-            pytest.fail("MLflow server did not come up")
-
+    with mlflow_server(env["MLFLOW_TRACKING_URI"], tmp_path / "served", env) as base:
         def post(path, body):
             request = urllib.request.Request(f"{base}{path}", json.dumps(body).encode(),
                                              {"Content-Type": "application/json"})
@@ -260,12 +235,6 @@ def _check_mlflow_server(env, tmp_path):
             assert tags["mlflow.parentRunId"] == parent_id
             metrics = {m["key"] for m in child["data"]["metrics"]}
             assert {"test_acc30", "test_mederr", "val_acc30"} <= metrics
-    finally:
-        os.killpg(server.pid, signal.SIGTERM)
-        try:
-            server.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(server.pid, signal.SIGKILL)
 
 
 @pytest.mark.slow

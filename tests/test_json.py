@@ -1,0 +1,46 @@
+"""`--json` means JSON: stdout is exactly one JSON document, for every command."""
+
+import json
+import os
+
+from tests.helpers import bench
+
+
+def one_document(out):
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout)  # the whole of stdout, nothing before or after
+
+
+def test_ls_and_options_as_json():
+    listing = one_document(bench("ls", "--json"))
+    assert {m["name"] for m in listing["methods"]} >= {"regression", "ours", "ours_jax"}
+    assert "smoke" in {d["name"] for d in listing["datasets"]} and "paper" in listing["profiles"]
+    options = one_document(bench("ls", "--options", "ours", "--json"))
+    assert {o["name"] for o in options["options"]} == {"lam", "points", "recon_loss",
+                                                       "vgg_weights"}
+
+
+def test_run_score_sweep_and_report_as_json(tmp_path):
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}"}
+    run = one_document(bench("run", "--method", "regression", "--profile", "smoke", "--labels",
+                             "50", "--json", "--quiet", env=env))
+    assert run["method"] == "regression" and set(run["test"]) == {"acc30", "mederr"}
+
+    csv = tmp_path / "p.csv"
+    csv.write_text("gt_azimuth,gt_elevation,pred_azimuth,pred_elevation\n10,0,12,0\n")
+    score = one_document(bench("score", csv, "--json"))
+    assert score["n"] == 1 and score["acc30"] == 100.0
+
+    sweep = one_document(bench("sweep", "smoke", "--methods", "regression", "--labels-list",
+                               "50", "--seeds", "2", "--name", "j", "--json", env=env))
+    assert sweep["counts"] == {"total": 2, "already_finished": 0, "ran": 2, "failed": 0}
+    assert [c["status"] for c in sweep["cells"]] == ["FINISHED", "FINISHED"]
+    assert sweep["parent_run_id"]
+    dry = one_document(bench("sweep", "smoke", "--dry-run", "--json"))
+    assert dry["counts"]["total"] == len(dry["cells"]) == 4 * 2 * 3  # methods, labels, seeds
+
+    report = one_document(bench("report", "j", "--out", tmp_path / "reports", "--json",
+                                env=env))
+    assert report["written"][0].endswith("j.md") and os.path.exists(report["written"][0])
+    (row,) = report["tables"]["results"]
+    assert row["method"] == "regression" and row["n"] == 2 and row["seeds"] == [0, 1]
