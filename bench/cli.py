@@ -127,8 +127,11 @@ def cmd_report(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="bench", description="viewbench: semi-supervised "
-                                     "viewpoint estimation benchmark")
+    parser = argparse.ArgumentParser(
+        prog="bench", description="viewbench: semi-supervised viewpoint estimation benchmark",
+        epilog="Rendered datasets are cached in ./.cache/ and runs tracked in "
+               "./results/mlflow.db, in the current folder ($VIEWBENCH_CACHE and "
+               "$MLFLOW_TRACKING_URI override them).")
     parser.add_argument("--version", action="version", version=f"viewbench {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 

@@ -5,6 +5,19 @@ class ConfigError(ValueError):
     """A bad configuration value or argument, found before anything is written."""
 
 
+# Optional dependencies and the extra of viewbench that installs each.
+EXTRAS = {"jax": "jax", "jaxlib": "jax", "flax": "jax", "optax": "jax", "ray": "ray"}
+
+
+def missing_extra(err: ModuleNotFoundError, what: str) -> ConfigError:
+    """The error for a missing optional dependency, naming the extra to install."""
+    top = (err.name or "").split(".")[0]
+    if top in EXTRAS:
+        return ConfigError(f"{what} needs {top}, which is not installed: pip install "
+                           f"'viewbench[{EXTRAS[top]}]'")
+    return ConfigError(f"{what} cannot be imported: {err}")
+
+
 class RegistryError(KeyError):
     """An unknown or duplicate method, dataset family or plugin."""
 

@@ -1,19 +1,37 @@
-"""Where things live: the repository, the dataset specs, the cache and the tracking store."""
+"""Where things live: the dataset specs, the cache and the tracking store.
+
+The cache and the store default to ``.cache/`` and ``results/`` in the current folder
+(``$VIEWBENCH_CACHE`` and ``$MLFLOW_TRACKING_URI`` override them), so an installed
+`bench` writes next to the user's work, never into site-packages.
+"""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-SPEC_DIR = REPO_ROOT / "datasets"
+REPO_ROOT = Path(__file__).resolve().parents[1]  # a source checkout, or site-packages
+
+
+def spec_dir() -> Path:
+    """datasets/ of a source checkout, else the specs installed as package data."""
+    checkout = REPO_ROOT / "datasets"
+    if (checkout / "default.toml").is_file():
+        return checkout
+    installed = importlib.util.find_spec("viewbench_datasets")
+    folders = [Path(p) for p in (installed.submodule_search_locations or [])] if installed else []
+    return next((f for f in folders if (f / "default.toml").is_file()), checkout)
+
+
+SPEC_DIR = spec_dir()
 
 
 def default_tracking_uri() -> str:
     if os.environ.get("MLFLOW_TRACKING_URI"):
         return os.environ["MLFLOW_TRACKING_URI"]
-    return f"sqlite:///{REPO_ROOT / 'results' / 'mlflow.db'}"
+    return f"sqlite:///{Path.cwd() / 'results' / 'mlflow.db'}"
 
 
 def default_cache_dir() -> Path:
-    return Path(os.environ.get("VIEWBENCH_CACHE", REPO_ROOT / ".cache"))
+    return Path(os.environ.get("VIEWBENCH_CACHE", Path.cwd() / ".cache"))

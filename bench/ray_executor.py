@@ -14,13 +14,17 @@ from __future__ import annotations
 
 import os
 
+from bench.errors import missing_extra
 from bench.registry import PLUGINS_VARIABLE
 
 LOCAL_ADDRESSES = (None, "", "local")  # a cluster this process starts for itself
 
 
 def run_on_ray(jobs, address, run_cell, cpus_per_cell: int = 1, use_gpu: bool = False):
-    import ray
+    try:
+        import ray
+    except ModuleNotFoundError as err:
+        raise missing_extra(err, "--executor ray") from None
 
     started_here = not ray.is_initialized()
     if started_here:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from importlib.metadata import entry_points
 from pathlib import Path
 
-from bench.errors import RegistryError
+from bench.errors import RegistryError, missing_extra
 
 METHODS_GROUP = "viewbench.methods"
 PLUGINS_VARIABLE = "VIEWBENCH_PLUGINS"
@@ -70,7 +70,11 @@ class Registry:
 
     def load(self, name: str):
         module_name, attr = self.entry(name).target.split(":")
-        return getattr(importlib.import_module(module_name), attr)
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as err:
+            raise missing_extra(err, f"{self.kind} {name}") from None
+        return getattr(module, attr)
 
 
 def module_source(module_name: str) -> Path:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from bench import tracking
 from bench.config import RunConfig, method_option, method_options, resolve, validate
-from bench.errors import ConfigError
+from bench.errors import ConfigError, missing_extra
 from bench.registry import METHODS
 
 NOT_IN_IDENTITY = ("tracking_uri", "threads", "workers", "device", "cache_dir", "experiment")
@@ -104,12 +104,14 @@ def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, cell: str, threads: in
     cfg = dataclasses.replace(cfg, threads=threads or cfg.threads)
     tags = {tracking.SWEEP_TAG: sweep, tracking.CELL_TAG: cell, tracking.HOST_TAG: host(),
             tracking.GROUP_TAG: group_id(cfg)}
-    print(f"[{cell}] {describe_cell(cfg)}: started on {tags[tracking.HOST_TAG]}",
-          file=sys.stderr, flush=True)
+    # On Ray these lines reach the driver's terminal; locally the progress bar says it all.
+    remote = tags[tracking.HOST_TAG].startswith("ray-node")
+    say = (lambda text: print(f"[{cell}] {text}", file=sys.stderr, flush=True)) if remote \
+        else (lambda text: None)
+    say(f"{describe_cell(cfg)}: started on {tags[tracking.HOST_TAG]}")
     try:
         result = run_experiment(cfg, parent_run_id=parent_id, progress=False, extra_tags=tags)
-        print(f"[{cell}] test Acc@30 {result['test']['acc30']:.1f}%", file=sys.stderr,
-              flush=True)
+        say(f"test Acc@30 {result['test']['acc30']:.1f}%")
         return {"cell": cell, "status": "FINISHED", "test": result["test"],
                 "wall_s": result["wall_s"]}
     except Exception as err:  # recorded as FAILED in MLflow by run_experiment
@@ -347,6 +349,11 @@ def sweep_command(args, overrides: dict) -> int:
         raise ConfigError(f"a Ray cluster needs a tracking server every node reaches: pass "
                           f"--tracking-uri http://HOST:PORT (the store is {uri}, which only "
                           f"this machine can open)")
+    if args.executor == "ray":
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise missing_extra(ModuleNotFoundError(name="ray"), "--executor ray")
     if args.cpus_per_cell < 1:
         raise ConfigError(f"--cpus-per-cell must be >= 1, got {args.cpus_per_cell}")
     # Resolved once, here: a worker must not fall back to its own node's defaults.

@@ -25,7 +25,7 @@ PYTHON="${PYTHON:-python3}"
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
 # torch first and pinned: a looser request would pull a multi-GB CUDA build.
 .venv/bin/pip install -q --disable-pip-version-check torch==2.13.0
-.venv/bin/pip install -q --disable-pip-version-check -e '.[test]'
+.venv/bin/pip install -q --disable-pip-version-check -c constraints.txt -e '.[test,jax,ray]'
 # pyrender 0.1.45 pins PyOpenGL 3.1.0, whose OSMesa/EGL support is broken on Python 3.11;
 # 3.1.10 works. Installed in its own step so pip does not fall back to an old pyrender.
 .venv/bin/pip install -q --disable-pip-version-check --no-deps PyOpenGL==3.1.10

@@ -1,0 +1,217 @@
+"""Command line: argument parsing and dispatch only; the work lives in the modules."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+
+from bench import __version__
+from bench.config import RunConfig
+from bench.errors import ConfigError, RegistryError
+
+RUN_FLAGS = [f for f in dataclasses.fields(RunConfig) if f.name != "method_options"]
+
+
+def _add_run_flags(parser: argparse.ArgumentParser, skip=()) -> None:
+    """One flag per RunConfig field; unset flags stay None so profiles can fill them."""
+    for f in RUN_FLAGS:
+        if f.name in skip:
+            continue
+        kind = f.type if f.type in ("int", "float") else "str"
+        parser.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, default=None,
+                            type={"int": int, "float": float}.get(kind, str),
+                            help=f"{f.metadata['help']} (default: {f.default})")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="a method hyperparameter (see `bench ls --options METHOD`)")
+    parser.add_argument("--lam", default=None, help="the paper's λ for the methods that have "
+                        "it: 'auto', 'F*auto' or a number (the same as --set lam=VALUE)")
+    parser.add_argument("--config", help="TOML file of run settings (below flags)")
+
+
+def _overrides(args) -> dict:
+    from bench.config import parse_assignments
+
+    values = {f.name: getattr(args, f.name, None) for f in RUN_FLAGS}
+    values["lam"] = args.lam
+    if args.set:
+        values["method_options"] = parse_assignments(args.set)
+    return values
+
+
+def emit(args, text: str, data) -> None:
+    """With --json, stdout carries exactly one JSON document and the text goes to stderr."""
+    if getattr(args, "json", False):
+        if text:
+            print(text, file=sys.stderr)
+        print(json.dumps(data, default=str))
+    elif text:
+        print(text)
+
+
+def cmd_ls(args) -> int:
+    from bench import listing
+
+    if args.options:
+        options = listing.method_options(args.options)
+        emit(args, "" if args.json else listing.method_options_text(args.options, options),
+             {"method": args.options, "options": options})
+        return 0
+    data = listing.listing()
+    emit(args, "" if args.json else listing.listing_text(data), data)
+    return 0
+
+
+def cmd_render(args) -> int:
+    from bench.data.render_command import render_dataset
+
+    render_dataset(args.dataset, args.category, args.workers, args.backend, args.force,
+                   args.cache_dir)
+    return 0
+
+
+def cmd_run(args) -> int:
+    from bench.config import resolve
+
+    cfg = resolve(_overrides(args), args.config)
+    if args.print_config:
+        print(cfg.to_json())
+        return 0
+    from bench.experiment import run_experiment
+
+    result = run_experiment(cfg, progress=not args.quiet)
+    test, val = result["test"], result["val"]
+    aligned = " (predictions aligned to truth by a rotation fitted on val)" \
+        if result["aligned"] else ""
+    emit(args, f"{result['method']} {result['category']} {result['labels']:g}% labels seed "
+         f"{result['seed']}: test Acc@30 {test['acc30']:.1f}%  MedErr {test['mederr']:.1f}°"
+         f" | val {val['acc30']:.1f}% {val['mederr']:.1f}° | {result['steps']} steps "
+         f"({result['stopped_by']}), {result['wall_s']:.0f}s{aligned}; run {result['run_id']}",
+         result)
+    return 0
+
+
+def cmd_score(args) -> int:
+    from bench.score import score_file
+
+    result = score_file(args.file)
+    emit(args, f"{result['n']} predictions: Acc@30 {result['acc30']:.2f}%  "
+         f"MedErr {result['mederr']:.2f}°", result)
+    return 0
+
+
+def cmd_synth(args) -> int:
+    from bench.synth import synth_from_run
+    from bench.tracking import tracking_uri
+
+    uri = args.tracking_uri or tracking_uri()
+    print(synth_from_run(args.run, uri, args.out or f"novel_views_{args.run[:8]}.png"))
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from bench.sweep import sweep_command
+
+    code, summary = sweep_command(args, _overrides(args))
+    emit(args, summary.pop("text"), summary)
+    return code
+
+
+def cmd_report(args) -> int:
+    from bench.report import report_command
+
+    summary = report_command(args)
+    emit(args, "\n".join(summary["written"]), summary)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="bench", description="viewbench: semi-supervised viewpoint estimation benchmark",
+        epilog="Rendered datasets are cached in ./.cache/ and runs tracked in "
+               "./results/mlflow.db, in the current folder ($VIEWBENCH_CACHE and "
+               "$MLFLOW_TRACKING_URI override them).")
+    parser.add_argument("--version", action="version", version=f"viewbench {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("ls", help="list methods, dataset families, datasets and profiles")
+    p.add_argument("--options", metavar="METHOD", help="list one method's hyperparameters")
+    p.add_argument("--json", action="store_true", help="print one JSON document instead")
+    p.set_defaults(func=cmd_ls)
+
+    p = sub.add_parser("render", help="render a dataset into the cache")
+    p.add_argument("--dataset", default="default", help="spec name or path (default: default)")
+    p.add_argument("--category", help="render only this category")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
+    p.add_argument("--backend", default="auto", help="auto | egl | osmesa")
+    p.add_argument("--force", action="store_true", help="re-render even if cached")
+    p.add_argument("--cache-dir", default="", help="cache folder (default: .cache/)")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("run", help="train and evaluate one method (tracked in MLflow)")
+    _add_run_flags(p)
+    p.add_argument("--print-config", action="store_true", help="print the resolved config")
+    p.add_argument("--json", action="store_true", help="stdout: one JSON document of results "
+                   "(the summary line goes to stderr)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("score", help="score a predictions CSV with the harness metric")
+    p.add_argument("file")
+    p.add_argument("--json", action="store_true", help="stdout: one JSON document")
+    p.set_defaults(func=cmd_score)
+
+    p = sub.add_parser("synth", help="novel-view grid from a finished run of 'ours'")
+    p.add_argument("--run", required=True, help="MLflow run id")
+    p.add_argument("--out", help="PNG path (default: novel_views_<run>.png)")
+    p.add_argument("--tracking-uri", default="", help="MLflow tracking URI")
+    p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("sweep", help="run a preset grid of experiments, resumable")
+    p.add_argument("preset", help="table1 | table2 | table3 | lambda | unsupervised | smoke")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per cell (default: 3)")
+    p.add_argument("--methods", help="comma-separated methods to run instead of the preset's")
+    p.add_argument("--labels-list", help="comma-separated label percents to keep")
+    p.add_argument("--executor", default="local", help="local | ray")
+    p.add_argument("--parallel", default="auto", help="local worker processes: a number, or "
+                   "auto (default): one per core, one thread each, as memory allows")
+    p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray; "
+                   "default: start a local one)")
+    p.add_argument("--cpus-per-cell", type=int, default=1, help="CPUs (and torch/XLA threads) "
+                   "each Ray task asks for (default: 1, one cell per core)")
+    p.add_argument("--name", help="sweep name (default: the preset)")
+    p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
+    p.add_argument("--json", action="store_true", help="stdout: one JSON document (cells, "
+                   "counts, parent run id)")
+    _add_run_flags(p, skip=("method", "seed"))
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("report", help="Markdown tables and figures from the tracking store")
+    p.add_argument("sweep", help="sweep name (as given to bench sweep)")
+    p.add_argument("--out", default="reports", help="output folder (default: reports/)")
+    p.add_argument("--tracking-uri", default="", help="MLflow tracking URI")
+    p.add_argument("--experiment", default="viewbench", help="MLflow experiment name")
+    p.add_argument("--json", action="store_true", help="stdout: one JSON document (files "
+                   "written, the tables as data)")
+    p.set_defaults(func=cmd_report)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, RegistryError, FileNotFoundError) as err:
+        print(f"bench: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("bench: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:  # a failed run: one line, non-zero, details in MLflow
+        print(f"bench: failed: {type(err).__name__}: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,211 @@
+"""Run configuration: one frozen dataclass, three profiles, one precedence rule.
+
+Precedence, lowest first: dataclass defaults < profile < config file (TOML) < flags.
+Method-specific hyperparameters live in each method's own ``Options`` and are set with
+``--set name=value`` (or a ``[method]`` table in the config file); a profile may set the
+scale-type ones (k points) for the methods that have them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from bench.errors import ConfigError
+from bench.paths import default_cache_dir
+
+
+def _opt(default, help: str, **kw):
+    return field(default=default, metadata={"help": help, **kw})
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    method: str = _opt("ours", "method name from the registry (bench ls)")
+    dataset: str = _opt("default", "dataset spec name in datasets/ or a path to a TOML spec")
+    category: str = _opt("car", "object family inside the dataset")
+    labels: float = _opt(10.0, "percent of training models with viewpoint labels, 0 < x <= 100"
+                         " (0: unsupervised, only for methods that support it)")
+    views: int = _opt(0, "views per model used for training (0: all the dataset has)")
+    truncate_to_views: int = _opt(0, "if > 0, keep only as many training models as give the "
+                                  "training set its size at this many views per model (the "
+                                  "paper's multiview experiment uses 2)")
+    seed: int = _opt(0, "seed for numpy, torch and JAX, and for the labelled subset")
+    profile: str = _opt("default", "smoke | default | paper")
+    batch_size: int = _opt(64, "images per labelled batch and pairs per pair batch")
+    lr: float = _opt(1e-3, "Adam learning rate (other Adam parameters at their defaults)")
+    width: int = _opt(8, "channels of the first convolution block (doubles per block)")
+    max_steps: int = _opt(5000, "step cap; early stopping should end most runs first")
+    eval_every: int = _opt(100, "steps between validation evaluations")
+    patience: int = _opt(4, "evaluations without a validation gain of more than min_delta "
+                         "before the learning rate is cut or, once it has been cut lr_drops "
+                         "times, training stops")
+    min_delta: float = _opt(1.0, "validation Acc@30 points a gain must exceed to reset patience "
+                            "(the best state is kept whatever the gain)")
+    lr_drops: int = _opt(1, "times the learning rate is cut on a validation plateau before a "
+                         "plateau ends the run (0: the first plateau ends it)")
+    lr_drop_factor: float = _opt(0.1, "what each cut multiplies the learning rate by")
+    device: str = _opt("auto", "auto | cpu | cuda")
+    threads: int = _opt(0, "CPU threads for torch/XLA (0: the cores this process may use)")
+    tracking_uri: str = _opt("", "MLflow tracking URI (default: sqlite store in results/)")
+    experiment: str = _opt("viewbench", "MLflow experiment name")
+    cache_dir: str = _opt("", "rendered-dataset cache (default: $VIEWBENCH_CACHE or .cache/)")
+    workers: int = _opt(2, "render worker processes")
+    method_options: tuple = _opt((), "method hyperparameters as (name, value) pairs")
+
+    def to_dict(self) -> dict:
+        out = dataclasses.asdict(self)
+        out["method_options"] = dict(self.method_options)
+        return out
+
+    @classmethod
+    def from_dict(cls, values: dict) -> RunConfig:
+        """The inverse of :meth:`to_dict` (used for configs read back from JSON)."""
+        values = dict(values)
+        values["method_options"] = tuple(sorted(dict(values["method_options"]).items()))
+        return cls(**values)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+
+# Profiles change scale, never method behaviour. `default` is sized for a 2-core CPU.
+# "method" holds scale settings of the methods that have them (k, the points of ours).
+PROFILES: dict[str, dict] = {
+    "smoke": dict(dataset="smoke", batch_size=8, width=4, max_steps=6, eval_every=3,
+                  patience=2, min_delta=0.0, workers=1, method={"points": 8}),
+    "default": dict(dataset="default", batch_size=64, width=8, max_steps=5000,
+                    eval_every=100, patience=4, lr_drops=1, method={"points": 64}),
+    "paper": dict(dataset="paper", batch_size=64, width=32, max_steps=200000,
+                  eval_every=1000, patience=30, lr_drops=0, min_delta=0.0,
+                  method={"points": 256}),
+}
+PROFILE_HELP = {
+    "smoke": "tiny dataset and nets; seconds; for tests",
+    "default": "32x32 images, C=8, k=64; a few minutes per run on a 2-core CPU",
+    "paper": "the paper's scale (64x64, C=32, k=256, ShapeNet-sized counts); a GPU",
+}
+# Flags that set a method option (the paper's λ is also a sweep axis): --lam X is --set lam=X.
+METHOD_OPTION_FLAGS = ("lam",)
+
+
+def resolve(overrides: dict | None = None, config_file: str | None = None) -> RunConfig:
+    """Apply defaults < profile < config file < overrides (flags)."""
+    overrides = {k: v for k, v in (overrides or {}).items() if v is not None}
+    from_file: dict = {}
+    if config_file:
+        try:
+            from_file = tomllib.loads(Path(config_file).read_text())
+        except (OSError, tomllib.TOMLDecodeError) as err:
+            raise ConfigError(f"cannot read config file {config_file}: {err}") from None
+    method_table = from_file.pop("method", {})
+    profile = overrides.get("profile", from_file.get("profile", "default"))
+    if profile not in PROFILES:
+        raise ConfigError(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
+    known = {f.name for f in dataclasses.fields(RunConfig)}
+    for key in list(from_file) + list(overrides):
+        if key not in known and key not in METHOD_OPTION_FLAGS:
+            raise ConfigError(f"unknown config key {key!r}")
+    scale = {k: v for k, v in PROFILES[profile].items() if k != "method"}
+    values = {**scale, **from_file, **overrides, "profile": profile}
+    options = dict(method_table)
+    for flag in METHOD_OPTION_FLAGS:  # lowest first: file, then the flag, then --set
+        if values.get(flag) is not None:
+            options[flag] = str(values.pop(flag))
+    options.update(dict(values.get("method_options", ())))
+    values["method_options"] = tuple(sorted(options.items()))
+    for key, kind in (("labels", float), ("lr", float), ("lr_drop_factor", float),
+                      ("min_delta", float), ("views", int)):
+        if key in values:  # 10 and 10.0 must give the same config (and sweep cell id)
+            values[key] = kind(values[key])
+    return RunConfig(**values)
+
+
+def parse_assignments(pairs: list[str]) -> tuple:
+    """``["ema=0.99", "noise=0.1"]`` -> (("ema", 0.99), ("noise", 0.1))."""
+    out = []
+    for pair in pairs or []:
+        if "=" not in pair:
+            raise ConfigError(f"--set expects name=value, got {pair!r}")
+        key, raw = pair.split("=", 1)
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out.append((key.strip(), value))
+    return tuple(out)
+
+
+def _coerce(name: str, default, value):
+    kind = type(default)
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"method option {name} takes true or false, got {value!r}")
+    if kind in (int, float) and (isinstance(value, bool) or not isinstance(value, int | float)
+                                 or (kind is int and value != int(value))):
+        wanted = "an integer" if kind is int else "a number"
+        raise ConfigError(f"method option {name} takes {wanted}, got {value!r}")
+    return kind(value)
+
+
+def method_options(options_cls, cfg: RunConfig):
+    """A method's frozen Options: defaults < the profile's scale settings < ``--set``.
+
+    Unknown names and values of the wrong type are ConfigErrors, as is whatever the
+    Options class itself rejects."""
+    fields = {f.name: f for f in dataclasses.fields(options_cls)}
+    values = {k: v for k, v in PROFILES[cfg.profile].get("method", {}).items() if k in fields}
+    for key, value in cfg.method_options:
+        if key not in fields:
+            known = ", ".join(fields) or "none"
+            raise ConfigError(f"unknown option {key!r} for method {cfg.method}; known: {known}")
+        values[key] = _coerce(key, fields[key].default, value)
+    try:
+        return options_cls(**values)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"method {cfg.method}: {err}") from None
+
+
+def method_option(cfg: RunConfig, name: str, default=None):
+    """One explicitly set method option (e.g. lam, a sweep axis), or ``default``."""
+    return dict(cfg.method_options).get(name, default)
+
+
+# Every numeric setting's valid range: (test, what the flag must be).
+RANGES = {
+    "labels": (lambda v: 0 <= v <= 100, "a percentage in [0, 100] (0: unsupervised)"),
+    "views": (lambda v: v == 0 or v >= 2, ">= 2 (pairs need two views), or 0 for all"),
+    "truncate_to_views": (lambda v: v >= 0, ">= 0"),
+    "seed": (lambda v: v >= 0, ">= 0"),
+    "batch_size": (lambda v: v >= 1, ">= 1"),
+    "lr": (lambda v: 0 < v < float("inf"), "a positive number"),
+    "width": (lambda v: v >= 1, ">= 1"),
+    "max_steps": (lambda v: v >= 1, ">= 1"),
+    "eval_every": (lambda v: v >= 1, ">= 1"),
+    "patience": (lambda v: v >= 1, ">= 1"),
+    "min_delta": (lambda v: 0 <= v < float("inf"), ">= 0"),
+    "lr_drops": (lambda v: v >= 0, ">= 0"),
+    "lr_drop_factor": (lambda v: 0 < v < 1, "in (0, 1)"),
+    "threads": (lambda v: v >= 0, ">= 0 (0: the cores this process may use)"),
+    "workers": (lambda v: v >= 1, ">= 1"),
+}
+
+
+def validate(cfg: RunConfig) -> None:
+    """Every setting in range, or a ConfigError naming its flag (before anything runs)."""
+    for name, (ok, wanted) in RANGES.items():
+        value = getattr(cfg, name)
+        if not ok(value):
+            raise ConfigError(f"--{name.replace('_', '-')} must be {wanted}, got {value:g}")
+    if cfg.device not in ("auto", "cpu", "cuda"):
+        raise ConfigError(f"--device must be auto, cpu or cuda, got {cfg.device!r}")
+
+
+def cache_dir(cfg: RunConfig | None = None) -> Path:
+    if cfg is not None and cfg.cache_dir:
+        return Path(cfg.cache_dir)
+    return default_cache_dir()

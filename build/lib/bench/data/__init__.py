@@ -1,0 +1,1 @@
+"""The dataset module: mesh sources, renderer, splits and the content-addressed cache."""

@@ -1,0 +1,195 @@
+"""Content-addressed cache of rendered categories, with verified manifests.
+
+Layout: ``<cache>/<spec name>-<spec hash[:12]>/<category>/`` holding ``images.npy``
+(M, V, H, W, 3) uint8, ``views.npz`` (model names, angles, camera positions),
+``contact_sheet.png`` and ``manifest.json`` (file hashes, backend, library versions).
+A category is written into a temporary folder and renamed into place, so an interrupted
+render leaves nothing that looks finished. Loading re-hashes every file. Rendering holds a
+file lock per category (``.<category>.lock`` beside it), so of several processes that
+find a category missing at once one renders and the others wait, then load its arrays.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import shutil
+import sys
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bench import geometry
+from bench.data import render, sources
+from bench.data.spec import DatasetSpec
+
+
+class CacheError(RuntimeError):
+    pass
+
+
+@dataclass
+class RenderedCategory:
+    category: str
+    model_names: list[str]
+    images: np.ndarray  # (M, V, H, W, 3) uint8
+    azimuth: np.ndarray  # (M, V) degrees
+    elevation: np.ndarray  # (M, V) degrees
+    positions: np.ndarray  # (M, V, 3) camera positions, harness convention
+    manifest: dict
+    folder: Path
+
+
+def category_dir(spec: DatasetSpec, cache_root: Path, category: str) -> Path:
+    return Path(cache_root) / f"{spec.name}-{spec.digest()[:12]}" / category
+
+
+def model_sources(spec: DatasetSpec, category: str) -> list[tuple[str, tuple]]:
+    """(model name, source) for every model of a category, in a fixed order."""
+    if spec.source == "procedural":
+        return [(f"{category}-{i:05d}", ("procedural", category, i))
+                for i in range(spec.models_per_category)]
+    found = sources.discover(spec.path, spec.up)
+    if category not in found:
+        from bench.errors import ConfigError
+        raise ConfigError(f"category {category!r} not in {spec.path}; found: "
+                          f"{', '.join(sorted(found))}")
+    return found[category][: spec.models_per_category]
+
+
+def draw_views(spec: DatasetSpec, category: str, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Azimuth and elevation (count, views), uniform in the spec's ranges."""
+    rng = np.random.default_rng([spec.seed, _stable_int(category), 1])
+    azimuth = rng.uniform(*spec.azimuth, size=(count, spec.views)) % 360.0
+    elevation = rng.uniform(*spec.elevation, size=(count, spec.views))
+    return azimuth, elevation
+
+
+def _stable_int(text: str) -> int:
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def render_category(spec: DatasetSpec, cache_root: Path, category: str, workers: int = 1,
+                    backend: str = "auto", force: bool = False, quiet: bool = False) -> Path:
+    """Render one category into the cache (unless a verified copy is there)."""
+    from filelock import FileLock
+
+    target = category_dir(spec, cache_root, category)
+    if not force and _verified(target):
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(target.parent / f".{category}.lock")):
+        # Another process may have rendered it while this one waited for the lock.
+        if not force and _verified(target, quiet):
+            return target
+        return _render(spec, target, category, workers, backend, quiet)
+
+
+def _verified(target: Path, quiet: bool = True) -> bool:
+    if not target.exists():
+        return False
+    try:
+        verify(target)
+        return True
+    except CacheError:
+        if not quiet:
+            print(f"cache at {target} failed verification; re-rendering", file=sys.stderr)
+        return False
+
+
+def _render(spec: DatasetSpec, target: Path, category: str, workers: int, backend: str,
+            quiet: bool) -> Path:
+    from tqdm.auto import tqdm
+
+    models = model_sources(spec, category)
+    azimuth, elevation = draw_views(spec, category, len(models))
+    backend = render.pick_backend(backend)
+    settings = render.RenderSettings(spec.image_size, spec.background, backend)
+    tasks = [(src, azimuth[i], elevation[i]) for i, (_, src) in enumerate(models)]
+    started = time.perf_counter()
+    with tqdm(total=len(tasks), desc=f"render {category}", unit="model", disable=quiet,
+              mininterval=1.0) as bar:
+        images, errors = render.render_models(settings, tasks, workers, bar)
+    seconds = time.perf_counter() - started
+    keep = [i for i, imgs in enumerate(images) if imgs is not None]
+    if errors:
+        warnings.warn(f"{category}: skipped {len(errors)} unreadable of {len(models)} models "
+                      f"(first: {next(iter(errors.values()))})", stacklevel=2)
+    if len(keep) < 3:
+        raise CacheError(f"{category}: only {len(keep)} readable models; need at least 3")
+    stacked = np.stack([images[i] for i in keep])
+    names = [models[i][0] for i in keep]
+    positions = geometry.camera_position(azimuth[keep], elevation[keep]).astype(np.float32)
+    _write(target, spec, category, stacked, names, azimuth[keep], elevation[keep], positions,
+           backend, seconds, len(errors))
+    return target
+
+
+def _write(target, spec, category, images, names, azimuth, elevation, positions, backend,
+           seconds, skipped):
+    from bench.data.contact import contact_sheet
+
+    tmp = target.parent / f".{target.name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    np.save(tmp / "images.npy", images)
+    np.savez(tmp / "views.npz", model_names=np.array(names), azimuth=azimuth,
+             elevation=elevation, positions=positions)
+    contact_sheet(images, azimuth, elevation, names).save(tmp / "contact_sheet.png")
+    manifest = {
+        "spec": asdict(spec), "spec_hash": spec.digest(), "category": category,
+        "models": len(names), "views": int(images.shape[1]), "skipped_models": skipped,
+        "backend": backend, "render_seconds": round(seconds, 2),
+        "images_per_second": round(images.shape[0] * images.shape[1] / max(seconds, 1e-9), 1),
+        "versions": _versions(),
+        "files": {name: _sha256(tmp / name) for name in ("images.npy", "views.npz")},
+    }
+    (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2))
+    if target.exists():
+        shutil.rmtree(target)
+    os.replace(tmp, target)
+
+
+def _versions() -> dict:
+    from importlib.metadata import version
+
+    out = {"python": platform.python_version()}
+    for package in ("numpy", "trimesh", "pyrender", "PyOpenGL"):
+        out[package] = version(package)
+    return out
+
+
+def verify(folder: Path) -> dict:
+    """The manifest, if every file is there with its recorded hash; else CacheError."""
+    manifest_path = Path(folder) / "manifest.json"
+    if not manifest_path.exists():
+        raise CacheError(f"{folder}: no manifest (incomplete render)")
+    manifest = json.loads(manifest_path.read_text())
+    for name, expected in manifest["files"].items():
+        path = Path(folder) / name
+        if not path.exists() or _sha256(path) != expected:
+            raise CacheError(f"{path}: missing or its hash does not match the manifest; the "
+                             f"cache is corrupt: run `bench render --force` to rebuild it")
+    return manifest
+
+
+def load_category(spec: DatasetSpec, cache_root: Path, category: str) -> RenderedCategory:
+    folder = category_dir(spec, cache_root, category)
+    manifest = verify(folder)
+    views = np.load(folder / "views.npz")
+    return RenderedCategory(category, [str(n) for n in views["model_names"]],
+                            np.load(folder / "images.npy"), views["azimuth"],
+                            views["elevation"], views["positions"], manifest, folder)

@@ -1,0 +1,156 @@
+"""Headless pyrender rendering of views, in worker processes (one renderer each).
+
+The backend (EGL, else OSMesa) is picked once per command by probing in a child
+process, because PyOpenGL fixes its platform at import time. Workers are spawned, never
+forked: a child forked after a GL context exists hangs.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from bench import geometry
+
+CAMERA_DISTANCE = 2.6
+SUPERSAMPLE = 2  # render at 2x and box-filter down: smoother edges at 32x32
+# The key light shines from the upper left of the camera (azimuth -25°, elevation 30° in
+# the camera's own frame) so that faces facing the viewer are shaded differently.
+LIGHT_IN_CAMERA = geometry.rotation_from_angles(-25.0, 30.0)
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    image_size: int
+    background: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    backend: str = "egl"
+
+
+def _prepare_gl(backend: str) -> None:
+    os.environ["PYOPENGL_PLATFORM"] = backend
+    os.environ.setdefault("LP_NUM_THREADS", "0")  # one llvmpipe thread per worker
+    if not hasattr(np, "infty"):  # pyrender 0.1.45 still uses this NumPy 1 alias
+        np.infty = np.inf
+
+
+_PROBE = ("import os, sys; os.environ['PYOPENGL_PLATFORM']=sys.argv[1]; import numpy as np;"
+          "np.infty=np.inf; import pyrender; pyrender.OffscreenRenderer(8, 8).delete()")
+
+
+def pick_backend(requested: str = "auto") -> str:
+    """'egl' or 'osmesa': the requested one, or the first that renders here."""
+    requested = os.environ.get("VIEWBENCH_GL", requested)
+    candidates = ["egl", "osmesa"] if requested == "auto" else [requested]
+    for backend in candidates:
+        probe = subprocess.run([sys.executable, "-c", _PROBE, backend], capture_output=True,
+                               timeout=120)
+        if probe.returncode == 0:
+            return backend
+    raise RuntimeError(f"no working OpenGL backend among {candidates}; install Mesa EGL or "
+                       "OSMesa: apt-get install -y libegl1 libegl-mesa0 libosmesa6")
+
+
+class Renderer:
+    """One offscreen renderer; call :meth:`render` with a mesh and view angles."""
+
+    def __init__(self, settings: RenderSettings):
+        _prepare_gl(settings.backend)
+        import pyrender
+
+        self._pyrender = pyrender
+        self.settings = settings
+        side = settings.image_size * SUPERSAMPLE
+        self._renderer = pyrender.OffscreenRenderer(side, side)
+        self._camera = pyrender.PerspectiveCamera(
+            yfov=2 * np.arcsin(1.0 / CAMERA_DISTANCE) * 1.08, znear=0.1, zfar=10.0)
+
+    def render(self, meshes, azimuths, elevations) -> np.ndarray:
+        """Images (V, H, W, 3) uint8 of trimesh meshes seen from each (azimuth, elevation)."""
+        pyrender = self._pyrender
+        scene = pyrender.Scene(bg_color=[*self.settings.background, 1.0],
+                               ambient_light=[0.45, 0.45, 0.45])
+        for mesh in meshes:
+            scene.add(pyrender.Mesh.from_trimesh(mesh, smooth=False))
+        camera_node = scene.add(self._camera)
+        light = pyrender.DirectionalLight(color=np.ones(3), intensity=2.5)
+        light_node = scene.add(light)
+        out = []
+        for azimuth, elevation in zip(azimuths, elevations, strict=True):
+            position = geometry.camera_position(azimuth, elevation)
+            pose = np.eye(4)
+            pose[:3, :3] = geometry.look_at_rotation(position)
+            pose[:3, 3] = CAMERA_DISTANCE * position
+            scene.set_pose(camera_node, pose)
+            # The light comes from above the camera's left shoulder, fixed to the camera.
+            light_pose = pose.copy()
+            light_pose[:3, :3] = pose[:3, :3] @ LIGHT_IN_CAMERA
+            scene.set_pose(light_node, light_pose)
+            colour, _ = self._renderer.render(scene)
+            out.append(_downsample(colour[..., :3]))
+        return np.stack(out)
+
+    def close(self) -> None:
+        self._renderer.delete()
+
+
+def _downsample(image: np.ndarray) -> np.ndarray:
+    h, w, c = image.shape
+    blocks = image.reshape(h // SUPERSAMPLE, SUPERSAMPLE, w // SUPERSAMPLE, SUPERSAMPLE, c)
+    return np.round(blocks.mean(axis=(1, 3))).astype(np.uint8)
+
+
+# --- worker pool ------------------------------------------------------------------------
+
+_WORKER: dict = {}
+
+
+def _init_worker(settings: RenderSettings) -> None:
+    _WORKER["renderer"] = Renderer(settings)
+
+
+def _render_task(task):
+    from bench.data import sources
+
+    index, source, azimuths, elevations = task
+    try:
+        meshes = sources.load_meshes(source)
+    except sources.UnreadableMesh as err:
+        return index, None, str(err)
+    return index, _WORKER["renderer"].render(meshes, azimuths, elevations), None
+
+
+def render_models(settings: RenderSettings, tasks, workers: int = 1, progress=None):
+    """Render ``tasks`` = [(source, azimuths, elevations)], in order.
+
+    Returns (images list with None for unreadable models, errors by task index).
+    """
+    jobs = [(i, source, az, el) for i, (source, az, el) in enumerate(tasks)]
+    images: list = [None] * len(jobs)
+    errors: dict[int, str] = {}
+
+    def collect(result):
+        index, imgs, error = result
+        images[index] = imgs
+        if error:
+            errors[index] = error
+        if progress is not None:
+            progress.update(1)
+
+    if workers <= 1:
+        _init_worker(settings)
+        try:
+            for job in jobs:
+                collect(_render_task(job))
+        finally:
+            _WORKER.pop("renderer").close()
+    else:
+        context = multiprocessing.get_context("spawn")
+        with context.Pool(workers, initializer=_init_worker, initargs=(settings,)) as pool:
+            for result in pool.imap_unordered(_render_task, jobs, chunksize=4):
+                collect(result)
+    return images, errors

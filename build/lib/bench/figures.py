@@ -1,0 +1,96 @@
+"""Figures of a report: accuracy against labels, validation curves, run artifacts."""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+
+
+def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]:
+    """Write every figure of a report into ``out``; returns the file names written."""
+    from bench import plots
+
+    plt = plots._pyplot()
+    import seaborn as sns
+
+    written = []
+    if frame["labels"].nunique() > 1:
+        fig, axes = plt.subplots(2, frame.category.nunique(), figsize=(
+            4 * frame.category.nunique(), 6), squeeze=False, dpi=110)
+        for j, (category, rows) in enumerate(frame.groupby("category")):
+            for i, metric in enumerate(("test_acc30", "test_mederr")):
+                dodge = 0.2 if rows.method.nunique() > 1 else False  # seaborn needs 2+ hues
+                sns.pointplot(rows, x="labels", y=metric, hue="method", errorbar="sd",
+                              dodge=dodge, ax=axes[i, j], native_scale=False)
+                axes[i, j].set(title=category if i == 0 else "", xlabel="labels (%)",
+                               ylabel="Acc@30 (%)" if i == 0 else "MedErr (°)")
+        fig.tight_layout()
+        fig.savefig(out / f"{name}_vs_labels.png")
+        plt.close(fig)
+        written.append(f"{name}_vs_labels.png")
+    curves = validation_curves(store, frame) if store is not None else pd.DataFrame()
+    if not curves.empty:  # were runs still improving when they stopped?
+        grid = sns.relplot(curves, x="step", y="val_acc30", hue="method", kind="line",
+                           col="labels", row="category", errorbar="sd", height=2.4,
+                           col_order=[f"{v:g}%" for v in sorted(frame["labels"].unique(),
+                                                                 reverse=True)],
+                           facet_kws=dict(margin_titles=True))
+        grid.set_axis_labels("training step", "val Acc@30 (%)")
+        grid.savefig(out / f"{name}_val_curves.png", dpi=110)
+        plt.close(grid.figure)
+        written.append(f"{name}_val_curves.png")
+    # predicted-vs-true azimuth of seed 0 at 1% and 10%, per method and category
+    for (method, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
+            ["method", "category", "labels"]):
+        if labels not in (1.0, 10.0) and frame["labels"].nunique() > 1:
+            continue
+        run_id = rows.iloc[-1].run_id
+        target = f"{name}_azimuth_{method}_{category}_{labels:g}.png"
+        if _copy_artifact(store, run_id, "azimuth_scatter.png", out / target):
+            written.append(target)
+    written += novel_view_figures(frame, store, out, name)
+    return written
+
+
+def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]:
+    """Per decoder method and category, the novel views of one run (lowest seed, the
+    label percent closest to 10%): 4 test inputs, each beside its 12 decoded views."""
+    written = []
+    decoders = frame[frame.identity_ratio.notna()] if "identity_ratio" in frame else frame[:0]
+    for (method, category), rows in decoders.groupby(["method", "category"]):
+        run = rows.assign(distance=(rows.labels - 10).abs()).sort_values(
+            ["distance", "seed"]).iloc[0]
+        target = f"{name}_novel_views_{method}_{category}_{run.labels:g}.png"
+        if _copy_artifact(store, run.run_id, "novel_views.png", out / target):
+            written.append(target)
+    return written
+
+
+def validation_curves(store, frame: pd.DataFrame) -> pd.DataFrame:
+    """Validation Acc@30 at every evaluation of every run in ``frame`` (long format)."""
+    rows = []
+    for run in frame.itertuples():
+        seen = set()
+        # the last step is logged twice: during training, then after the best state is
+        # restored; the curve keeps the first
+        for metric in sorted(store.get_metric_history(run.run_id, "val_acc30"),
+                             key=lambda m: m.timestamp):
+            if metric.step not in seen:
+                seen.add(metric.step)
+                rows.append({"method": run.method, "category": run.category,
+                             "labels": f"{run.labels:g}%", "step": metric.step,
+                             "val_acc30": metric.value})
+    return pd.DataFrame(rows)
+
+
+def _copy_artifact(store, run_id: str, artifact: str, target: Path) -> bool:
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            path = store.download_artifacts(run_id, artifact, tmp)
+        except Exception:
+            return False
+        shutil.copy(path, target)
+    return True

@@ -1,0 +1,61 @@
+"""What `bench ls` lists, as data (for --json) and as text."""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+def dataset_info(name: str) -> dict:
+    from bench.data.spec import load_spec
+
+    try:
+        spec = load_spec(name)
+    except Exception as err:
+        return {"name": name, "error": str(err)}
+    return {"name": name, "description": spec.description, "categories": list(spec.categories),
+            "models_per_category": spec.models_per_category, "views": spec.views,
+            "image_size": spec.image_size, "hash": spec.digest()}
+
+
+def listing() -> dict:
+    """Methods, dataset families, datasets and profiles; imports no framework."""
+    from bench.config import PROFILE_HELP
+    from bench.data.procedural import FAMILIES
+    from bench.data.spec import spec_names
+    from bench.registry import METHODS
+
+    def entries(registry):
+        return [{"name": e.name, "description": e.description, "target": e.target}
+                for e in registry.entries()]
+
+    return {"methods": entries(METHODS), "families": entries(FAMILIES),
+            "datasets": [dataset_info(name) for name in spec_names()],
+            "profiles": dict(PROFILE_HELP)}
+
+
+def listing_text(data: dict) -> str:
+    lines = ["methods:", *[f"  {e['name']:<14} {e['description']}" for e in data["methods"]],
+             "dataset families:",
+             *[f"  {e['name']:<14} {e['description']}" for e in data["families"]],
+             "datasets (datasets/*.toml):"]
+    for d in data["datasets"]:
+        text = (f"(unreadable: {d['error']})" if "error" in d else
+                f"{d['description']} [{', '.join(d['categories'])}; "
+                f"{d['models_per_category']} models x {d['views']} views]")
+        lines.append(f"  {d['name']:<14} {text}")
+    lines += ["profiles:", *[f"  {name:<14} {text}" for name, text in data["profiles"].items()]]
+    return "\n".join(lines)
+
+
+def method_options(method: str) -> list[dict]:
+    from bench.registry import METHODS
+
+    cls = METHODS.load(method)
+    return [{"name": f.name, "default": f.default, "help": f.metadata.get("help", "")}
+            for f in dataclasses.fields(cls.Options)]
+
+
+def method_options_text(method: str, options: list[dict]) -> str:
+    if not options:
+        return f"{method}: no method options (shared settings are bench run flags)"
+    return "\n".join(f"{o['name']}={o['default']!r}  {o['help']}" for o in options)

@@ -1,0 +1,214 @@
+"""The one training loop: every method gets the same budget and stopping rule.
+
+An *epoch* is one pass over the training images (labelled and unlabelled together) at the
+profile's batch size, so a method that only uses labels sees as many steps as the rest.
+Validation runs every ``eval_every`` steps and the best state (validation Acc@30, ties
+broken by MedErr) is kept. A *plateau* is ``patience`` evaluations in a row in which
+validation Acc@30 has not risen more than ``min_delta`` points above its level at the last
+reset; gains of a fraction of a point are noise on a validation split of a few hundred
+images, and counting them as progress kept slowly creeping runs going to the step cap. A
+plateau multiplies the learning rate by ``lr_drop_factor``; the plateau after the
+``lr_drops``-th cut ends training (early stopping). Then the best state is restored and the
+test split is scored exactly once. Method code never sees the test split.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bench import geometry
+from bench.api import DataInfo
+from bench.config import RunConfig, cache_dir, method_options, validate
+from bench.data import cache
+from bench.data import spec as specs
+from bench.data import splits as splitting
+from bench.diagnostics import decoder_ratios
+from bench.errors import ConfigError
+from bench.registry import METHODS
+from bench.sampling import BatchSampler, as_float
+
+EVAL_BATCH = 256
+
+
+class NonFiniteLoss(RuntimeError):
+    pass
+
+
+@dataclass
+class Prepared:
+    cfg: RunConfig
+    method_cls: type
+    options: object
+    spec: specs.DatasetSpec
+    rendered: cache.RenderedCategory
+    splits: splitting.Splits
+
+    def build_method(self):
+        return self.method_cls(self.cfg, self.options, data_info(self.splits, self.cfg.seed))
+
+
+@dataclass
+class Evaluation:
+    acc30: float
+    mederr: float
+    errors: np.ndarray
+    predicted: np.ndarray  # (N, 3) unit camera positions, aligned if unsupervised
+
+    def better_than(self, other: Evaluation | None) -> bool:
+        return other is None or (self.acc30, -self.mederr) > (other.acc30, -other.mederr)
+
+
+@dataclass
+class RunResult:
+    cfg: RunConfig
+    val: Evaluation
+    test: Evaluation
+    steps: int
+    epochs: float
+    stopped_by: str  # "early_stopping" or "step_cap"
+    wall_s: float
+    train_images_per_s: float
+    flops_per_step: float
+    aligned: bool
+    lr_cuts: int = 0
+    history: list = field(default_factory=list)
+    diagnostics: dict = field(default_factory=dict)  # decoder ratios (bench/diagnostics.py)
+
+    @property
+    def train_flops(self) -> float:
+        return self.flops_per_step * self.steps
+
+
+def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
+    """Validate everything and load the data; raises ConfigError before any training."""
+    validate(cfg)
+    method_cls = METHODS.load(cfg.method)
+    options = method_options(method_cls.Options, cfg)
+    if cfg.labels == 0 and not method_cls.supports_unsupervised:
+        raise ConfigError(f"--labels 0 (unsupervised) is not supported by {cfg.method}; "
+                          f"use a percentage in (0, 100]")
+    spec = specs.load_spec(cfg.dataset)
+    if cfg.category not in spec.categories:
+        raise ConfigError(f"dataset {spec.name} has no category {cfg.category!r}; it has "
+                          f"{', '.join(spec.categories)}")
+    if cfg.views > spec.views:
+        raise ConfigError(f"--views {cfg.views} exceeds the {spec.views} views per model of "
+                          f"dataset {spec.name}")
+    if cfg.views == 0:
+        cfg = dataclasses.replace(cfg, views=spec.views)
+    root = cache_dir(cfg)
+    cache.render_category(spec, root, cfg.category, cfg.workers, quiet=render_quiet)
+    rendered = cache.load_category(spec, root, cfg.category)
+    splits = splitting.make_splits(spec, rendered, cfg.labels, cfg.seed, cfg.views,
+                                   cfg.truncate_to_views)
+    return Prepared(cfg, method_cls, options, spec, rendered, splits)
+
+
+def data_info(splits: splitting.Splits, seed: int) -> DataInfo:
+    views, size = splits.train.images.shape[1:3]
+    return DataInfo(labelled_images=len(splits.labelled) * views,
+                    unlabelled_images=len(splits.unlabelled) * views, image_size=size, seed=seed)
+
+
+def build_method(cfg: RunConfig, splits: splitting.Splits):
+    """The method of ``cfg`` with its options resolved, built for these splits."""
+    cls = METHODS.load(cfg.method)
+    return cls(cfg, method_options(cls.Options, cfg), data_info(splits, cfg.seed))
+
+
+def predict_all(method, images: np.ndarray) -> np.ndarray:
+    flat = images.reshape(-1, *images.shape[-3:])
+    out = [method.predict(as_float(flat[i:i + EVAL_BATCH])) for i in
+           range(0, len(flat), EVAL_BATCH)]
+    return np.concatenate(out).astype(np.float64)
+
+
+def evaluate(method, viewset: splitting.ViewSet, alignment: np.ndarray | None = None):
+    predicted = predict_all(method, viewset.images)
+    predicted /= np.maximum(np.linalg.norm(predicted, axis=-1, keepdims=True), geometry.EPS)
+    if alignment is not None:
+        predicted = predicted @ alignment.T
+    truth = viewset.positions.reshape(-1, 3)
+    errors = geometry.viewpoint_error_deg(truth, predicted)
+    summary = geometry.summarize(errors)
+    return Evaluation(summary["acc30"], summary["mederr"], errors, predicted)
+
+
+def fit_alignment(method, viewset: splitting.ViewSet) -> np.ndarray:
+    """Unsupervised mode only: the rotation that best maps predictions onto truth on the
+    validation split (the learned frame is arbitrary)."""
+    return geometry.align_rotation(predict_all(method, viewset.images),
+                                   viewset.positions.reshape(-1, 3))
+
+
+def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True) -> RunResult:
+    from tqdm.auto import tqdm
+
+    cfg, splits = prepared.cfg, prepared.splits
+    unsupervised = cfg.labels == 0
+    sampler = BatchSampler(splits, cfg.batch_size, cfg.seed,
+                           draw_pairs=prepared.method_cls.uses_pairs)
+    random.seed(cfg.seed)  # torch and JAX are seeded by the method from the same seed
+    np.random.seed(cfg.seed)
+    method = prepared.build_method()
+    example = sampler.next(0.0)  # for counting FLOPs and images per step
+    flops = method.flops_per_step(example)
+    steps_per_epoch = math.ceil(splits.train.num_images / cfg.batch_size)
+    best, best_state, bad, history = None, None, 0, []
+    learning_rate, cuts, reference = cfg.lr, 0, -math.inf
+    stopped_by, step, train_seconds = "step_cap", 0, 0.0
+    started = time.perf_counter()
+    bar = tqdm(total=cfg.max_steps, desc=f"{cfg.method} {cfg.category} {cfg.labels:g}%",
+               unit="step", disable=not progress, mininterval=1.0)
+    for step in range(1, cfg.max_steps + 1):
+        batch = sampler.next((step - 1) / cfg.max_steps)
+        tick = time.perf_counter()
+        losses = method.train_step(batch)
+        train_seconds += time.perf_counter() - tick
+        bad_losses = {k: v for k, v in losses.items() if not math.isfinite(v)}
+        if bad_losses:
+            raise NonFiniteLoss(f"non-finite loss at step {step}: {bad_losses}")
+        if on_step:
+            on_step(step, losses)
+        bar.update(1)
+        if step % cfg.eval_every == 0 or step == cfg.max_steps:
+            alignment = fit_alignment(method, splits.val) if unsupervised else None
+            val = evaluate(method, splits.val, alignment)
+            history.append({"step": step, "epoch": step / steps_per_epoch, "val_acc30": val.acc30,
+                            "val_mederr": val.mederr, "lr": learning_rate, **losses})
+            if on_eval:
+                on_eval(step, val, learning_rate)
+            if val.better_than(best):
+                best, best_state = val, method.state()
+            if val.acc30 > reference + cfg.min_delta:
+                reference, bad = val.acc30, 0
+            else:
+                bad += 1
+            bar.set_postfix(epoch=f"{step / steps_per_epoch:.1f}", loss=f"{losses['loss']:.4f}",
+                            val_acc=f"{val.acc30:.1f}", val_err=f"{val.mederr:.1f}")
+            if bad >= cfg.patience and cuts < cfg.lr_drops:
+                cuts, bad = cuts + 1, 0
+                learning_rate *= cfg.lr_drop_factor
+                method.set_learning_rate(learning_rate)
+            elif bad >= cfg.patience:
+                stopped_by = "early_stopping"
+                break
+    bar.close()
+    method.load_state(best_state)
+    alignment = fit_alignment(method, splits.val) if unsupervised else None
+    val = evaluate(method, splits.val, alignment)
+    test = evaluate(method, splits.test, alignment)  # the only time test is touched
+    diagnostics = decoder_ratios(method, splits.val, cfg.seed) if method.has_decoder else {}
+    wall = time.perf_counter() - started
+    images_per_step = method.images_per_step(example)
+    result = RunResult(cfg, val, test, step, step / steps_per_epoch, stopped_by, wall,
+                       images_per_step * step / max(train_seconds, 1e-9), flops,
+                       unsupervised, cuts, history, diagnostics)
+    result.method = method
+    return result

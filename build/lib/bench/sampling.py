@@ -1,0 +1,43 @@
+"""Batches for the runner: labelled images and pairs of views of one training model."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bench.api import Batch
+from bench.data.splits import Splits
+
+
+def as_float(images: np.ndarray) -> np.ndarray:
+    return images.astype(np.float32) / 255.0
+
+
+class BatchSampler:
+    """Draws with replacement: labelled (model, view) images, and pairs (I, I') of two
+    different views of one model from all training models, labelled or not."""
+
+    def __init__(self, splits: Splits, batch_size: int, seed: int, draw_pairs: bool = True):
+        self.splits, self.batch_size = splits, batch_size
+        self.draw_pairs = draw_pairs
+        self.rng = np.random.default_rng([seed, 4])
+
+    def next(self, progress: float) -> Batch:
+        train, rng, n = self.splits.train, self.rng, self.batch_size
+        views = train.images.shape[1]
+        if len(self.splits.labelled):
+            models = self.splits.labelled[rng.integers(len(self.splits.labelled), size=n)]
+            view = rng.integers(views, size=n)
+            images = as_float(train.images[models, view])
+            positions = train.positions[models, view].astype(np.float32)
+        else:  # unsupervised mode
+            images = np.zeros((0, *train.images.shape[2:]), np.float32)
+            positions = np.zeros((0, 3), np.float32)
+        if self.draw_pairs:
+            models = rng.integers(train.num_models, size=n)
+            first = rng.integers(views, size=n)
+            second = (first + rng.integers(1, views, size=n)) % views  # always another view
+            source, target = as_float(train.images[models, first]), as_float(
+                train.images[models, second])
+        else:
+            source = target = np.zeros((0, *train.images.shape[2:]), np.float32)
+        return Batch(images, positions, source, target, progress)

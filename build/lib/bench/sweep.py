@@ -1,0 +1,380 @@
+"""`bench sweep`: grids of runs as child MLflow runs of one parent, resumable.
+
+A cell's identity is a hash of its fully resolved config (without settings that do not
+change results, such as the tracking URI or thread count). Rerunning a sweep skips cells
+that already have a FINISHED run, marks runs left RUNNING by a killed sweep as KILLED and
+runs those cells again; a finished cell is never run twice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import sys
+import time
+from itertools import product
+from pathlib import Path
+
+from bench import tracking
+from bench.config import RunConfig, method_option, method_options, resolve, validate
+from bench.errors import ConfigError, missing_extra
+from bench.registry import METHODS
+
+NOT_IN_IDENTITY = ("tracking_uri", "threads", "workers", "device", "cache_dir", "experiment")
+EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
+
+
+def preset_grid(preset: str) -> dict:
+    """Axes of a preset; every combination is one cell (before --seeds)."""
+    every = [EVERY_CATEGORY]
+    grids = {
+        "table1": dict(method=["regression", "ours"], labels=[100, 25, 10, 5, 1],
+                       category=every),
+        "table2": dict(method=["mean_teacher", "ours"], labels=[10, 1], category=every),
+        "table3": dict(method=["ours"], labels=[10], views=[2, 5, 10], truncate_to_views=[2],
+                       category=every),
+        "lambda": dict(method=["ours"], labels=[10, 1], category=every,
+                       lam=["0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto"]),
+        "unsupervised": dict(method=["ours"], labels=[0], dataset=["octahedron"],
+                             category=["octahedron"]),
+        "smoke": dict(method=["regression", "mean_teacher", "ours", "ours_jax"],
+                      labels=[50, 10], category=["car"], profile=["smoke"]),
+    }
+    if preset not in grids:
+        raise ConfigError(f"unknown sweep preset {preset!r}; known: {', '.join(grids)}")
+    return grids[preset]
+
+
+def expand(preset: str, seeds: int, base: dict, keep: dict) -> list[RunConfig]:
+    """All cells of a preset, narrowed by ``keep`` (axis -> allowed values)."""
+    if seeds < 1:
+        raise ConfigError(f"--seeds must be >= 1, got {seeds}")
+    grid = dict(preset_grid(preset))
+    if grid["category"] == [EVERY_CATEGORY]:
+        from bench.data.spec import load_spec
+
+        grid["category"] = list(load_spec(resolve(dict(base)).dataset).categories)
+    for axis, allowed in keep.items():
+        if axis not in grid or axis == "method":  # --methods may also swap in ours_jax
+            grid[axis] = allowed
+            continue
+        grid[axis] = [v for v in grid[axis] if any(_same(v, a) for a in allowed)]
+        if not grid[axis]:
+            raise ConfigError(f"--{axis} leaves no cells in preset {preset}")
+    grid["seed"] = list(range(seeds))
+    axes = list(grid)
+    cells = []
+    for values in product(*(grid[a] for a in axes)):
+        overrides = {**{k: v for k, v in base.items() if v is not None},
+                     **dict(zip(axes, values, strict=True))}
+        cells.append(resolve(overrides))
+    return cells
+
+
+def _same(a, b) -> bool:
+    try:
+        return float(a) == float(b)
+    except (TypeError, ValueError):
+        return str(a) == str(b)
+
+
+def cell_id(cfg: RunConfig, without: tuple = ()) -> str:
+    identity = {k: v for k, v in cfg.to_dict().items()
+                if k not in NOT_IN_IDENTITY and k not in without}
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def group_id(cfg: RunConfig) -> str:
+    """The cell without its seed: the runs that a table averages."""
+    return cell_id(cfg, without=("seed",))
+
+
+def describe_cell(cfg: RunConfig) -> str:
+    return " ".join(map(str, (cell_id(cfg), cfg.method, cfg.category, cfg.labels, cfg.views,
+                              method_option(cfg, "lam", "-"), cfg.seed, cfg.profile)))
+
+
+def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, cell: str, threads: int) -> dict:
+    """Run one cell in this process; returns a small status record (never raises)."""
+    from bench.experiment import run_experiment
+
+    cfg = RunConfig.from_dict(cfg_dict)
+    cfg = dataclasses.replace(cfg, threads=threads or cfg.threads)
+    tags = {tracking.SWEEP_TAG: sweep, tracking.CELL_TAG: cell, tracking.HOST_TAG: host(),
+            tracking.GROUP_TAG: group_id(cfg)}
+    print(f"[{cell}] {describe_cell(cfg)}: started on {tags[tracking.HOST_TAG]}",
+          file=sys.stderr, flush=True)
+    try:
+        result = run_experiment(cfg, parent_run_id=parent_id, progress=False, extra_tags=tags)
+        print(f"[{cell}] test Acc@30 {result['test']['acc30']:.1f}%", file=sys.stderr,
+              flush=True)
+        return {"cell": cell, "status": "FINISHED", "test": result["test"],
+                "wall_s": result["wall_s"]}
+    except Exception as err:  # recorded as FAILED in MLflow by run_experiment
+        return {"cell": cell, "status": "FAILED", "reason": f"{type(err).__name__}: {err}"}
+
+
+def host() -> str:
+    """Where a cell runs: the Ray node id inside a Ray task, else the host name."""
+    try:
+        import ray
+
+        if ray.is_initialized():
+            return f"ray-node-{ray.get_runtime_context().get_node_id()[:12]}"
+    except ImportError:
+        pass
+    import socket
+
+    return socket.gethostname()
+
+
+class SweepStore:
+    """The sweep's parent run and its children in MLflow."""
+
+    def __init__(self, uri: str, experiment: str, sweep: str, preset: str, command: str):
+        self.store = tracking.client(uri)
+        self.experiment = tracking.experiment_id(self.store, experiment, uri)
+        self.sweep = sweep
+        found = tracking.sweep_parent(self.store, self.experiment, sweep)
+        if found:  # a resumed or extended sweep: same parent, every command recorded
+            self.parent = found.info.run_id
+            self.store.update_run(self.parent, "RUNNING")
+            previous = found.data.tags.get(tracking.COMMAND_TAG, "")
+            if command not in previous.split(tracking.COMMANDS_SEPARATOR):
+                self.store.set_tag(self.parent, tracking.COMMAND_TAG,
+                                   f"{previous}{tracking.COMMANDS_SEPARATOR}{command}")
+            if tracking.PRESET_TAG not in found.data.tags:
+                self.store.set_tag(self.parent, tracking.PRESET_TAG, preset)
+        else:
+            run = self.store.create_run(self.experiment, run_name=f"sweep-{sweep}",
+                                        tags={tracking.SWEEP_TAG: sweep,
+                                              tracking.KIND_TAG: "sweep",
+                                              tracking.PRESET_TAG: preset,
+                                              tracking.COMMAND_TAG: command,
+                                              "git_commit": tracking.git_commit()})
+            self.parent = run.info.run_id
+
+    def finished_cells(self) -> set[str]:
+        done, stale = set(), []
+        for run in tracking.search_all(self.store, [self.experiment],
+                                       f"tags.`{tracking.SWEEP_TAG}` = '{self.sweep}'"):
+            cell = run.data.tags.get(tracking.CELL_TAG)
+            if cell is None:
+                continue
+            if run.info.status == "FINISHED":
+                done.add(cell)
+            elif run.info.status == "RUNNING":
+                stale.append(run.info.run_id)
+        for run_id in stale:  # left behind by a killed sweep; their cells run again
+            self.store.set_tag(run_id, "failure_reason", "sweep interrupted")
+            self.store.set_terminated(run_id, "KILLED")
+        return done
+
+    def close(self, failed: int, total: int) -> None:
+        self.store.set_tag(self.parent, "cells_total", str(total))
+        self.store.set_tag(self.parent, "cells_failed", str(failed))
+        self.store.set_terminated(self.parent, "FAILED" if failed else "FINISHED")
+
+
+class Progress:
+    """A tqdm bar over the cells to run: done/total, failed, and an ETA from the wall
+    times of the finished cells of each method (methods differ by up to 5x)."""
+
+    def __init__(self, todo: list[RunConfig], workers: int, label: str):
+        from tqdm.auto import tqdm
+
+        self.remaining = [c.method for c in todo]
+        self.seconds: dict[str, list[float]] = {}
+        self.workers, self.failed, self.started = workers, 0, time.perf_counter()
+        self.bar = tqdm(total=len(todo), desc=f"sweep {label}", unit="cell", file=sys.stderr,
+                        disable=not todo, dynamic_ncols=True)
+
+    def finished(self, method: str, result: dict) -> None:
+        self.remaining.remove(method)
+        if result["status"] == "FINISHED":
+            self.seconds.setdefault(method, []).append(result.get("wall_s", 0.0))
+        else:
+            self.failed += 1
+            self.bar.write(f"sweep: cell {result['cell']} FAILED: {result['reason']}",
+                           file=sys.stderr)
+        self.bar.update(1)
+        self.bar.set_postfix(failed=self.failed, eta=f"{self.eta() / 60:.0f} min")
+
+    def eta(self) -> float:
+        every = [s for values in self.seconds.values() for s in values]
+        if not every:
+            return float("nan")
+        mean = {m: sum(v) / len(v) for m, v in self.seconds.items()}
+        fallback = sum(every) / len(every)
+        return sum(mean.get(m, fallback) for m in self.remaining) / self.workers
+
+    def close(self) -> float:
+        self.bar.close()
+        return time.perf_counter() - self.started
+
+
+CELL_MEMORY_GB = 2.0  # peak resident memory of one default-profile cell, with headroom
+
+
+def local_workers(parallel: str, cells: int) -> int:
+    """--parallel: a number of worker processes, or "auto": one per core (one thread
+    each, since a second thread speeds a cell up far less than a second cell does),
+    no more than the free memory holds and no more than there are cells."""
+    if parallel != "auto":
+        try:
+            workers = int(parallel)
+        except ValueError:
+            workers = 0
+        if workers < 1:
+            raise ConfigError(f"--parallel must be auto or a number >= 1, got {parallel!r}")
+        return workers
+    cores = len(os.sched_getaffinity(0))
+    free_gb = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 2**30
+    return max(1, min(cores, int(free_gb // CELL_MEMORY_GB), cells))
+
+
+def _die_with_parent() -> None:
+    """In a local worker: if the sweep's process is killed, stop too (Linux), so no cell
+    finishes behind a resumed sweep's back."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: str,
+            address: str | None, cpus_per_cell: int = 1) -> tuple[int, int]:
+    """Run the cells not finished yet; returns (ran, failed)."""
+    done = store.finished_cells()
+    todo = [c for c in cells if cell_id(c) not in done]
+    parallel = local_workers(parallel, len(todo)) if executor == "local" else 1
+    print(f"sweep {store.sweep}: {len(cells)} cells, {len(cells) - len(todo)} already "
+          f"finished, {len(todo)} to run (parent run {store.parent}"
+          f"{f', {parallel} at a time' if parallel > 1 else ''})", file=sys.stderr)
+    jobs = [(c.to_dict(), store.parent, store.sweep, cell_id(c)) for c in todo]
+    method_of = {cell_id(c): c.method for c in todo}
+    progress = Progress(todo, parallel, store.sweep)
+
+    def record(result):
+        progress.finished(method_of[result["cell"]], result)
+
+    if executor == "ray":
+        from bench.ray_executor import run_on_ray
+
+        for result in run_on_ray(jobs, address, _run_cell, cpus_per_cell,
+                                 use_gpu=any(c.device != "cpu" for c in todo)):
+            record(result)
+    elif parallel > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        threads = max(1, len(os.sched_getaffinity(0)) // parallel)
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(parallel, mp_context=context,
+                                 initializer=_die_with_parent) as pool:
+            futures = [pool.submit(_run_cell, *job, threads) for job in jobs]
+            for future in as_completed(futures):
+                record(future.result())
+    else:
+        for job in jobs:
+            record(_run_cell(*job, 0))
+    seconds = progress.close()
+    if todo:
+        print(f"sweep {store.sweep}: {len(todo)} cells in {seconds / 60:.1f} min, "
+              f"{len(todo) * 3600 / seconds:.1f} cells per hour", file=sys.stderr)
+    return len(todo), progress.failed
+
+
+def own_options_only(cells: list[RunConfig]) -> list[RunConfig]:
+    """A sweep's --set options go to the cells whose method has them (--set points=128
+    changes ours, not regression); an option no method of the sweep has is an error."""
+    fields = {}
+    for method in {c.method for c in cells}:
+        fields[method] = {f.name for f in dataclasses.fields(METHODS.load(method).Options)}
+    given = {name for c in cells for name, _ in c.method_options}
+    unknown = given - set().union(*fields.values())
+    if unknown:
+        raise ConfigError(f"no method of this sweep has the option(s) {', '.join(sorted(unknown))}")
+    return [dataclasses.replace(c, method_options=tuple(
+        (k, v) for k, v in c.method_options if k in fields[c.method])) for c in cells]
+
+
+def render_needed(cells: list[RunConfig]) -> None:
+    """Render every category the cells need once, here, before any cell is dispatched
+    (cells of one category would otherwise wait on each other's render lock)."""
+    from bench.config import cache_dir
+    from bench.data import cache
+    from bench.data.spec import load_spec
+
+    for dataset, category, root in sorted({(c.dataset, c.category, str(cache_dir(c)))
+                                           for c in cells}):
+        cache.render_category(load_spec(dataset), Path(root), category, cells[0].workers)
+
+
+def sweep_command(args, overrides: dict) -> int:
+    if args.executor not in ("local", "ray"):
+        raise ConfigError(f"--executor must be local or ray, got {args.executor!r}")
+    base = {k: v for k, v in overrides.items() if k not in ("method", "seed")}
+    keep = {}
+    if args.methods:
+        keep["method"] = args.methods.split(",")
+    if args.labels_list:
+        keep["labels"] = args.labels_list.split(",")
+    for axis in ("category", "labels", "lam", "views", "profile", "dataset"):
+        if base.get(axis) is not None:  # a run flag narrows that axis to one value
+            keep[axis] = [base.pop(axis)]
+    cells = own_options_only(expand(args.preset, args.seeds, base, keep))
+    local_workers(args.parallel, len(cells))  # a bad --parallel fails before anything runs
+    for cfg in cells:  # every cell must parse, method options included, before any runs
+        validate(cfg)
+        method_options(METHODS.load(cfg.method).Options, cfg)
+    name = args.name or args.preset
+    listed = [{"cell": cell_id(c), "method": c.method, "category": c.category,
+               "labels": c.labels, "views": c.views, "lam": method_option(c, "lam"),
+               "seed": c.seed, "profile": c.profile} for c in cells]
+    if args.dry_run:
+        return 0, {"text": "\n".join(describe_cell(c) for c in cells), "sweep": name,
+                   "cells": listed, "counts": {"total": len(cells)}}
+    from bench.config import cache_dir
+    from bench.ray_executor import LOCAL_ADDRESSES
+
+    uri = tracking.tracking_uri(cells[0])
+    if args.executor == "ray" and args.address not in LOCAL_ADDRESSES \
+            and tracking.is_local_store(uri):
+        raise ConfigError(f"a Ray cluster needs a tracking server every node reaches: pass "
+                          f"--tracking-uri http://HOST:PORT (the store is {uri}, which only "
+                          f"this machine can open)")
+    if args.executor == "ray":
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise missing_extra(ModuleNotFoundError(name="ray"), "--executor ray")
+    if args.cpus_per_cell < 1:
+        raise ConfigError(f"--cpus-per-cell must be >= 1, got {args.cpus_per_cell}")
+    # Resolved once, here: a worker must not fall back to its own node's defaults.
+    cells = [dataclasses.replace(c, tracking_uri=uri, cache_dir=str(cache_dir(c)))
+             for c in cells]
+    render_needed(cells)
+    store = SweepStore(uri, cells[0].experiment, name, args.preset,
+                       " ".join(["bench", *sys.argv[1:]]))
+    try:
+        ran, failed = execute(cells, store, args.executor, args.parallel, args.address,
+                              args.cpus_per_cell)
+    except KeyboardInterrupt:
+        store.store.set_terminated(store.parent, "KILLED")
+        raise
+    store.close(failed, len(cells))
+    status = {r.data.tags.get(tracking.CELL_TAG): r.info.status for r in tracking.search_all(
+        store.store, [store.experiment], f"tags.`{tracking.SWEEP_TAG}` = '{name}' and "
+        "attributes.status = 'FINISHED'")}
+    for cell in listed:
+        cell["status"] = status.get(cell["cell"], "FAILED")
+    return (1 if failed else 0), {
+        "text": f"sweep {name}: {len(cells)} cells, ran {ran}, {failed} failed; "
+                f"report with: bench report {name}",
+        "sweep": name, "parent_run_id": store.parent, "cells": listed,
+        "counts": {"total": len(cells), "already_finished": len(cells) - ran, "ran": ran,
+                   "failed": failed}}

@@ -1,0 +1,223 @@
+"""Everything MLflow: the local store, one run per `bench run`, its params and tags.
+
+The tag names every writer and reader of the store uses are defined here, once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bench.config import RunConfig
+from bench.paths import REPO_ROOT, default_tracking_uri
+
+SWEEP_TAG = "viewbench.sweep"  # the sweep a run (or a sweep's parent run) belongs to
+CELL_TAG = "viewbench.cell"  # a cell's identity: hash of its resolved config
+PRESET_TAG = "viewbench.preset"  # on a sweep's parent run: the preset it expanded
+KIND_TAG = "kind"  # "sweep" on a sweep's parent run
+HOST_TAG = "viewbench.host"  # where a sweep cell ran (Ray node id or host name)
+GROUP_TAG = "viewbench.group"  # a cell without its seed: "Group by" it to average seeds
+# MLflow 3's UI opens an experiment of this kind on its runs table (model training), not
+# on the GenAI traces page; the value is the one its own experiment-kind selector writes.
+EXPERIMENT_KIND_TAG, MODEL_TRAINING = "mlflow.experimentKind", "custom_model_development"
+PAGE = 1000  # runs per search request; searches page through all of them
+COMMAND_TAG = "command"  # on a sweep's parent run: every command that ran it
+COMMANDS_SEPARATOR = " ; "  # between the commands of an extended sweep, in its tag
+STATE_FILE = "state.npz"  # model arrays for `bench synth --run`; never a pickle
+
+
+def _mlflow():
+    os.environ.setdefault("MLFLOW_ENABLE_ASYNC_LOGGING", "false")
+    # `bench report` and `bench synth` download artifacts: no progress bar per file.
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+    import mlflow
+
+    return mlflow
+
+
+def tracking_uri(cfg: RunConfig | None = None) -> str:
+    return (cfg.tracking_uri if cfg and cfg.tracking_uri else "") or default_tracking_uri()
+
+
+def is_local_store(uri: str) -> bool:
+    """A store only this machine can open (a sqlite file or a folder), not a server."""
+    return not uri.startswith(("http://", "https://", "databricks"))
+
+
+def client(uri: str):
+    """An MlflowClient on ``uri``; a new sqlite store is created under a file lock first,
+    because several processes creating one at once corrupt it."""
+    mlflow = _mlflow()
+    if uri.startswith("sqlite:///"):
+        db = Path(uri.removeprefix("sqlite:///"))
+        db.parent.mkdir(parents=True, exist_ok=True)
+        with open(str(db) + ".lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            store = mlflow.MlflowClient(tracking_uri=uri)
+            store.search_experiments(max_results=1)  # creates and migrates the schema
+            fcntl.flock(lock, fcntl.LOCK_UN)
+        return store
+    return mlflow.MlflowClient(tracking_uri=uri)
+
+
+def experiment_id(store, name: str, uri: str) -> str:
+    """The experiment's id, created (as a model-training experiment) if need be."""
+    found = store.get_experiment_by_name(name)
+    if found is None:
+        location = None
+        if uri.startswith("sqlite:///"):
+            location = (Path(uri.removeprefix("sqlite:///")).parent / "artifacts").as_uri()
+        try:
+            return store.create_experiment(name, artifact_location=location,
+                                           tags={EXPERIMENT_KIND_TAG: MODEL_TRAINING})
+        except Exception:  # another process created it in between
+            found = store.get_experiment_by_name(name)
+    if EXPERIMENT_KIND_TAG not in found.tags:  # made before the tag was set
+        store.set_experiment_tag(found.experiment_id, EXPERIMENT_KIND_TAG, MODEL_TRAINING)
+    return found.experiment_id
+
+
+def search_all(store, experiment_ids: list[str], filter_string: str = "") -> list:
+    """Every run that matches, page after page (a single search stops at max_results)."""
+    runs, token = [], None
+    while True:
+        page = store.search_runs(experiment_ids, filter_string, max_results=PAGE,
+                                 page_token=token)
+        runs += list(page)
+        token = page.token
+        if not token:
+            return runs
+
+
+def sweep_parent(store, experiment: str, sweep: str):
+    """The parent run of a sweep, or None."""
+    found = store.search_runs([experiment], f"tags.`{SWEEP_TAG}` = '{sweep}' and "
+                              f"tags.{KIND_TAG} = 'sweep'")
+    return found[0] if found else None
+
+
+def source_tags(entry_point: str) -> dict[str, str]:
+    """MLflow's standard source tags, so its UI shows who ran what from which commit."""
+    import getpass
+
+    return {"mlflow.source.name": entry_point, "mlflow.source.type": "LOCAL",
+            "mlflow.source.git.commit": git_commit(short=False),
+            "mlflow.user": getpass.getuser()}
+
+
+def dataset_input(spec, category: str, splits):
+    """The rendered dataset as an MLflow run input: name, spec hash, split sizes."""
+    entities = _mlflow().entities
+    sizes = {name: int(getattr(splits, name).num_images) for name in ("train", "val", "test")}
+    sizes["labelled_models"] = int(len(splits.labelled))
+    dataset = entities.Dataset(name=f"{spec.name}/{category}", digest=spec.digest()[:36],
+                               source_type="local", source=json.dumps({"spec": spec.name}),
+                               profile=json.dumps(sizes))
+    return entities.DatasetInput(dataset, [entities.InputTag("mlflow.data.context", "training")])
+
+
+def git_commit(short: bool = True) -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", *(["--short"] if short else []), "HEAD"],
+                             cwd=REPO_ROOT,
+                             capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+
+
+def flatten(d: dict, prefix: str = "") -> dict[str, str]:
+    out = {}
+    for key, value in d.items():
+        if isinstance(value, dict):
+            out.update(flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = str(value)
+    return out
+
+
+class RunTracker:
+    """One MLflow run; metrics are batched to keep the sqlite store fast."""
+
+    def __init__(self, cfg: RunConfig, tags: dict, parent_run_id: str | None = None,
+                 run_name: str | None = None, options: dict | None = None, inputs=()):
+        self.uri = tracking_uri(cfg)
+        self.store = client(self.uri)
+        exp = experiment_id(self.store, cfg.experiment, self.uri)
+        tags = {**source_tags("bench"), **tags, "git_commit": git_commit()}
+        if parent_run_id:
+            tags["mlflow.parentRunId"] = parent_run_id
+        run = self.store.create_run(exp, tags=tags, run_name=run_name)
+        self.run_id = run.info.run_id
+        self._pending: list = []
+        # the method's resolved options, not only those set on the command line
+        params = flatten({**cfg.to_dict(), "method_options": options or {}})
+        mlflow = _mlflow()
+        self.store.log_batch(self.run_id, params=[mlflow.entities.Param(k, v)
+                                                  for k, v in params.items()])
+        if inputs:
+            self.store.log_inputs(self.run_id, datasets=list(inputs))
+
+    def log_metrics(self, metrics: dict[str, float], step: int, flush: bool = False) -> None:
+        mlflow = _mlflow()
+        stamp = int(1000 * time.time())
+        self._pending += [mlflow.entities.Metric(k, float(v), stamp, step)
+                          for k, v in metrics.items()]
+        if flush or len(self._pending) >= 200:
+            self.flush()
+
+    def flush(self) -> None:
+        for start in range(0, len(self._pending), 900):
+            self.store.log_batch(self.run_id, metrics=self._pending[start:start + 900])
+        self._pending = []
+
+    def set_tags(self, tags: dict) -> None:
+        for key, value in tags.items():
+            self.store.set_tag(self.run_id, key, str(value))
+
+    def log_artifacts(self, folder: str) -> None:
+        self.store.log_artifacts(self.run_id, folder)
+
+    def end(self, status: str = "FINISHED", reason: str | None = None) -> None:
+        self.flush()
+        if reason:
+            self.store.set_tag(self.run_id, "failure_reason", reason[:5000])
+        self.store.set_terminated(self.run_id, status)
+
+
+def save_state(state: dict, path: Path) -> None:
+    np.savez(path, **state)
+
+
+def load_state(path) -> dict:
+    """Arrays only: a file that would need pickle to load is refused, never executed."""
+    with np.load(path, allow_pickle=False) as arrays:
+        return {name: arrays[name] for name in arrays.files}
+
+
+def summary_metrics(result) -> dict[str, float]:
+    # The restored best state's validation numbers get their own names: logged as val_*
+    # they would add a second point at the last step of the validation curve.
+    return {
+        "best_val_acc30": result.val.acc30, "best_val_mederr": result.val.mederr,
+        "test_acc30": result.test.acc30, "test_mederr": result.test.mederr,
+        "wall_s": result.wall_s, "train_images_per_s": result.train_images_per_s,
+        "flops_per_step": result.flops_per_step, "train_flops": result.train_flops,
+        "epochs": result.epochs, "steps": result.steps, "lr_cuts": result.lr_cuts,
+        **result.method.run_metrics(), **result.diagnostics,
+    }
+
+
+@contextlib.contextmanager
+def artifact_folder():
+    with tempfile.TemporaryDirectory(prefix="viewbench-") as tmp:
+        yield Path(tmp)
+

@@ -1,0 +1,157 @@
+"""flax.nnx building blocks that mirror methods/nets_torch.py layer for layer.
+
+Parity choices: NHWC activations; explicit (1, 1) padding (Flax "SAME" pads stride-2
+convolutions asymmetrically, PyTorch pads both sides); PyTorch's default uniform
+initialisation bounds 1/sqrt(fan_in); flattening in PyTorch's (C, H, W) order; and a
+batch norm that updates running statistics like PyTorch (momentum 0.1, unbiased
+variance), which Flax's own BatchNorm does not.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+from bench.geometry import jax_look_at_rotation
+
+BLOCKS = 5
+PAD = ((1, 1), (1, 1))
+
+
+def torch_uniform(fan_in: int):
+    bound = 1.0 / fan_in**0.5
+
+    def init(key, shape, dtype=jnp.float32):
+        return jax.random.uniform(key, shape, dtype, -bound, bound)
+
+    return init
+
+
+def conv(cin: int, cout: int, stride: int, rngs: nnx.Rngs, bias: bool = False) -> nnx.Conv:
+    fan_in = cin * 9
+    return nnx.Conv(cin, cout, (3, 3), strides=stride, padding=PAD, use_bias=bias,
+                    kernel_init=torch_uniform(fan_in), bias_init=torch_uniform(fan_in),
+                    rngs=rngs)
+
+
+def linear(cin: int, cout: int, rngs: nnx.Rngs) -> nnx.Linear:
+    return nnx.Linear(cin, cout, kernel_init=torch_uniform(cin),
+                      bias_init=torch_uniform(cin), rngs=rngs)
+
+
+class BatchNorm(nnx.Module):
+    """Batch norm over N, H, W with PyTorch's running-statistics update."""
+
+    def __init__(self, features: int, momentum: float = 0.1, epsilon: float = 1e-5):
+        self.scale = nnx.Param(jnp.ones(features))
+        self.bias = nnx.Param(jnp.zeros(features))
+        self.mean = nnx.BatchStat(jnp.zeros(features))
+        self.var = nnx.BatchStat(jnp.ones(features))
+        self.momentum, self.epsilon = momentum, epsilon
+        self.use_running_average = False  # nnx's .eval() / .train() switch this
+
+    def __call__(self, x):
+        if self.use_running_average:
+            mean, var = self.mean[...], self.var[...]
+        else:
+            mean, var = x.mean(axis=(0, 1, 2)), x.var(axis=(0, 1, 2))
+            count = x.shape[0] * x.shape[1] * x.shape[2]
+            unbiased = var * count / max(count - 1, 1)
+            m = self.momentum
+            self.mean[...] = (1 - m) * self.mean[...] + m * jax.lax.stop_gradient(mean)
+            self.var[...] = (1 - m) * self.var[...] + m * jax.lax.stop_gradient(unbiased)
+        return (x - mean) / jnp.sqrt(var + self.epsilon) * self.scale[...] + self.bias[...]
+
+
+class ConvBnRelu(nnx.Module):
+    def __init__(self, cin: int, cout: int, stride: int, rngs: nnx.Rngs):
+        self.conv = conv(cin, cout, stride, rngs)
+        self.norm = BatchNorm(cout)
+
+    def __call__(self, x):
+        return jax.nn.relu(self.norm(self.conv(x)))
+
+
+class ConvEncoder(nnx.Module):
+    def __init__(self, image_size: int, width: int, outputs: int, rngs: nnx.Rngs):
+        layers, cin = [], 3
+        for block in range(BLOCKS):
+            cout = width * 2**block
+            layers += [ConvBnRelu(cin, cout, 1, rngs), ConvBnRelu(cout, cout, 2, rngs)]
+            cin = cout
+        self.layers = nnx.List(layers)
+        side = image_size // 2**BLOCKS
+        self.fc = linear(cin * side * side, outputs, rngs)
+
+    def __call__(self, images):
+        x = images
+        for layer in self.layers:
+            x = layer(x)
+        return self.fc(x.transpose(0, 3, 1, 2).reshape(x.shape[0], -1))  # torch's order
+
+
+class ConvDecoder(nnx.Module):
+    def __init__(self, image_size: int, width: int, inputs: int, rngs: nnx.Rngs):
+        self.side = image_size // 2**BLOCKS
+        self.channels = width * 2 ** (BLOCKS - 1)
+        self.fc = linear(inputs, self.channels * self.side * self.side, rngs)
+        layers, cin = [], self.channels
+        for block in reversed(range(BLOCKS)):
+            cout = width * 2 ** max(block - 1, 0)
+            layers += [ConvBnRelu(cin, cin, 1, rngs), ConvBnRelu(cin, cout, 1, rngs)]
+            cin = cout
+        self.layers = nnx.List(layers)
+        self.to_rgb = conv(cin, 3, 1, rngs, bias=True)
+
+    def __call__(self, code):
+        x = jax.nn.relu(self.fc(code)).reshape(-1, self.channels, self.side, self.side)
+        x = x.transpose(0, 2, 3, 1)
+        for i, layer in enumerate(self.layers):
+            if i % 2 == 0:  # nearest 2x upsampling opens each block
+                x = jnp.repeat(jnp.repeat(x, 2, axis=1), 2, axis=2)
+            x = layer(x)
+        return jax.nn.sigmoid(self.to_rgb(x))
+
+
+def unit(positions):
+    return positions / jnp.maximum(jnp.linalg.norm(positions, axis=-1, keepdims=True), 1e-7)
+
+
+def rotate_points(points, camera_positions):
+    """Object-frame points (B, k, 3) into each camera's frame: R(v)ᵀ x."""
+    rotation = jax_look_at_rotation(camera_positions)
+    return jnp.einsum("bji,bkj->bki", rotation, points)
+
+
+def position_loss(predicted, target):
+    return ((predicted - target) ** 2).sum(axis=-1).mean()
+
+
+def l2(reconstruction, target):
+    return ((reconstruction - target) ** 2).mean()
+
+
+def ssim_loss(reconstruction, target):
+    """1 - mean SSIM with a 7x7 Gaussian window, as methods/losses_torch.py."""
+    x = jnp.arange(7.0) - 3
+    g = jnp.exp(-(x**2) / (2 * 1.5**2))
+    g = g / g.sum()
+    window = jnp.tile((g[:, None] * g[None, :])[:, :, None, None], (1, 1, 1, 3))
+
+    def blur(img):
+        return jax.lax.conv_general_dilated(img, window, (1, 1), ((3, 3), (3, 3)),
+                                            dimension_numbers=("NHWC", "HWIO", "NHWC"),
+                                            feature_group_count=3)
+
+    c1, c2 = 0.01**2, 0.03**2
+    mu_x, mu_y = blur(reconstruction), blur(target)
+    var_x = blur(reconstruction**2) - mu_x**2
+    var_y = blur(target**2) - mu_y**2
+    cov = blur(reconstruction * target) - mu_x * mu_y
+    ssim = ((2 * mu_x * mu_y + c1) * (2 * cov + c2)) / ((mu_x**2 + mu_y**2 + c1) *
+                                                        (var_x + var_y + c2))
+    return 1 - ssim.mean()
+
+
+RECON_LOSSES = {"l2": l2, "ssim": ssim_loss}

@@ -1,0 +1,68 @@
+"""Ours (Mariotti & Bilen 2020): viewpoint learning through geometry-aware generation.
+
+f_e encodes image I into k points in 3D (a canonical, viewpoint-free shape code); f_v
+predicts the camera position of the other view I'; the points are turned into that
+camera's frame with R(f_v(I'))ᵀ and f_d decodes them into I'. The reconstruction error
+reaches f_v without labels; labelled images add ||f_v(I) - v||².
+
+Loss per step: mean_labelled ||f_v(I) - v||² + w * mean_pairs recon(f_d(...), I'), where
+w is the per-batch form of the paper's λ (methods/ours_options.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from methods import losses_torch
+from methods import nets_torch as nets
+from methods.ours_options import OursOptions, recon_weight
+from methods.torch_base import TorchMethod
+
+
+class Ours(TorchMethod):
+    name = "ours"
+    report_order = 20
+    supports_unsupervised = True
+    has_decoder = True
+    Options = OursOptions
+
+    def build(self, data):
+        size, width, k = data.image_size, self.run.width, self.options.points
+        networks = {"viewpoint": nets.ConvEncoder(size, width, 3),
+                    "encoder": nets.ConvEncoder(size, width, 3 * k),
+                    "decoder": nets.ConvDecoder(size, width, 3 * k)}
+        self.recon_loss = losses_torch.make_recon_loss(self.options.recon_loss,
+                                                       self.options.vgg_weights, self.device)
+        self.recon_weight = recon_weight(self.options.lam, data.labelled_images,
+                                         data.unlabelled_images)
+        return networks
+
+    def reconstruct(self, source: torch.Tensor, camera_positions: torch.Tensor) -> torch.Tensor:
+        points = self.networks.encoder(source).view(source.shape[0], -1, 3)
+        return self.networks.decoder(nets.rotate_points(points, camera_positions).flatten(1))
+
+    def losses(self, batch):
+        labelled, target = self.tensor(batch.images), self.tensor(batch.pair_target)
+        # One f_v pass over labelled images and pair targets keeps batch-norm statistics
+        # shared between the two terms.
+        positions = self.networks.viewpoint(torch.cat([labelled, target]))
+        n = labelled.shape[0]
+        supervised = (nets.position_loss(positions[:n], self.tensor(batch.positions)) if n
+                      else positions.sum() * 0.0)
+        reconstruction = self.reconstruct(self.tensor(batch.pair_source), positions[n:])
+        recon = self.recon_loss(reconstruction, target)
+        return {"loss": supervised + self.recon_weight * recon, "supervised": supervised,
+                "reconstruction": recon}
+
+    def predict_positions(self, images):
+        return self.networks.viewpoint(images)
+
+    def run_metrics(self):
+        return {"recon_weight": self.recon_weight}
+
+    @torch.no_grad()
+    def decode(self, images, positions):
+        self.networks.eval()
+        cams = self.tensor(np.asarray(positions, np.float32))
+        return self.reconstruct(self.tensor(images), cams).permute(0, 2, 3, 1).cpu().numpy()

@@ -1,0 +1,23 @@
+"""Supervised regression: f_v trained on labelled images with ||f_v(I) - v||²."""
+
+from __future__ import annotations
+
+from methods import nets_torch as nets
+from methods.torch_base import TorchMethod
+
+
+class Regression(TorchMethod):
+    name = "regression"
+    report_order = 0
+    uses_pairs = False
+
+    def build(self, data):
+        return {"viewpoint": nets.ConvEncoder(data.image_size, self.run.width, 3)}
+
+    def losses(self, batch):
+        predicted = self.networks.viewpoint(self.tensor(batch.images))
+        loss = nets.position_loss(predicted, self.tensor(batch.positions))
+        return {"loss": loss, "supervised": loss}
+
+    def predict_positions(self, images):
+        return self.networks.viewpoint(images)

@@ -1,0 +1,88 @@
+"""The PyTorch plumbing every torch method shares, written once.
+
+A torch method subclasses TorchMethod and writes only what is its own: ``build`` (its
+networks), ``losses`` (a dict of scalar tensors with "loss", the one minimised) and
+``predict_positions``; ``after_step`` is a hook for updates outside the optimiser (the
+Mean Teacher EMA). Every network returned by ``build`` is trained by one Adam over its
+parameters that require a gradient, moved to the device in channels_last layout, saved
+and restored as a whole.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from bench.api import Batch, DataInfo, Method
+from methods import nets_torch as nets
+
+
+class TorchMethod(Method):
+    framework = "torch"
+
+    def __init__(self, run, options, data: DataInfo):
+        super().__init__(run, options, data)
+        self.device = nets.start(run, data.seed)
+        self.networks = torch.nn.ModuleDict(self.build(data)).to(
+            self.device, memory_format=torch.channels_last)
+        self.optimizer = torch.optim.Adam(
+            [p for p in self.networks.parameters() if p.requires_grad], lr=run.lr)
+
+    # --- what a method writes ------------------------------------------------------------
+    def build(self, data: DataInfo) -> dict[str, torch.nn.Module]:
+        raise NotImplementedError
+
+    def losses(self, batch: Batch) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def predict_positions(self, images: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def after_step(self, batch: Batch) -> None:
+        """Called after every optimiser step."""
+
+    # --- helpers for methods -------------------------------------------------------------
+    def tensor(self, array: np.ndarray) -> torch.Tensor:
+        """A numpy batch on the device: NHWC images become NCHW (channels_last) tensors."""
+        if array.ndim == 4:
+            return nets.to_nchw(array, self.device)
+        return torch.from_numpy(array).to(self.device)
+
+    # --- the contract, once --------------------------------------------------------------
+    def train_step(self, batch: Batch) -> dict[str, float]:
+        self.networks.train()
+        losses = self.losses(batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        self.optimizer.step()
+        self.after_step(batch)
+        return {name: value.item() for name, value in losses.items()}
+
+    def set_learning_rate(self, learning_rate: float) -> None:
+        for group in self.optimizer.param_groups:
+            group["lr"] = learning_rate
+
+    @torch.no_grad()
+    def predict(self, images: np.ndarray) -> np.ndarray:
+        self.networks.eval()
+        return self.predict_positions(self.tensor(images)).cpu().numpy()
+
+    def state(self) -> dict[str, np.ndarray]:
+        return {name: value.detach().cpu().numpy().copy()
+                for name, value in self.networks.state_dict().items()}
+
+    def load_state(self, state: dict[str, np.ndarray]) -> None:
+        self.networks.load_state_dict({name: torch.from_numpy(np.array(value))
+                                       for name, value in state.items()})
+
+    def trainable_arrays(self) -> list[np.ndarray]:
+        return [p.detach().cpu().numpy().copy() for group in self.optimizer.param_groups
+                for p in group["params"]]
+
+    def gradient_norms(self, batch: Batch) -> dict[str, float]:
+        self.networks.train()
+        return nets.gradient_norms(self.networks, self.losses(batch)["loss"])
+
+    def flops_per_step(self, batch: Batch) -> float:
+        self.networks.train()
+        return nets.count_training_flops(lambda: self.losses(batch)["loss"].backward())
