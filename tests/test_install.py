@@ -1,6 +1,7 @@
 """`pip install .` gives a `bench` that works from any folder."""
 
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -21,9 +22,13 @@ def test_a_missing_optional_dependency_names_its_extra():
 
 @pytest.mark.slow
 def test_the_wheel_installs_and_runs_from_another_folder(tmp_path):
+    # Build from a copy of the sources: setuptools leaves build/ in the folder it builds.
+    source = tmp_path / "source"
+    shutil.copytree(REPO, source, ignore=shutil.ignore_patterns(
+        ".git", ".venv", ".cache", "results", "build", "*.egg-info", "__pycache__"))
     wheels = tmp_path / "wheels"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                    "-q", "-w", str(wheels), str(REPO)], check=True, capture_output=True)
+                    "-q", "-w", str(wheels), str(source)], check=True, capture_output=True)
     (wheel,) = wheels.glob("viewbench-*.whl")
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)

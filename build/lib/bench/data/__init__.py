@@ -1,1 +1,0 @@
-"""The dataset module: mesh sources, renderer, splits and the content-addressed cache."""

@@ -1,0 +1,39 @@
+"""What a researcher sees in MLflow: experiment kind, source tags, dataset input, groups."""
+
+import json
+import os
+
+from bench import tracking
+from tests.helpers import bench
+
+
+def test_runs_carry_what_the_mlflow_ui_shows(tmp_path, monkeypatch):
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}"}
+    out = bench("sweep", "smoke", "--methods", "ours", "--labels-list", "50", "--seeds", "2",
+                "--name", "ui", "--json", env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    store = tracking.client(env["MLFLOW_TRACKING_URI"])
+    experiment = store.get_experiment_by_name("viewbench")
+    assert experiment.tags[tracking.EXPERIMENT_KIND_TAG] == tracking.MODEL_TRAINING
+    assert json.loads(out.stdout)["counts"]["ran"] == 2
+    runs = [r for r in tracking.search_all(store, [experiment.experiment_id])
+            if r.data.tags.get(tracking.KIND_TAG) != "sweep"]
+    assert len(runs) == 2
+    for run in runs:
+        tags = run.data.tags
+        assert tags["mlflow.source.name"] == "bench" and tags["mlflow.user"]
+        assert len(tags["mlflow.source.git.commit"]) in (40, len("unknown"))
+        (dataset,) = run.inputs.dataset_inputs
+        assert dataset.dataset.name == "smoke/car"
+        assert json.loads(dataset.dataset.profile)["test"] > 0
+        metrics = run.data.metrics
+        assert {"best_val_acc30", "best_val_mederr", "identity_ratio"} <= set(metrics)
+        # one validation point per evaluation: the restored best is not logged again
+        steps = [m.step for m in store.get_metric_history(run.info.run_id, "val_acc30")]
+        assert len(steps) == len(set(steps))
+    groups = {r.data.tags[tracking.GROUP_TAG] for r in runs}
+    cells = {r.data.tags[tracking.CELL_TAG] for r in runs}
+    assert len(groups) == 1 and len(cells) == 2  # seeds differ in cell, not in group
+
+    monkeypatch.setattr(tracking, "PAGE", 1)  # searches page through every run
+    assert len(tracking.search_all(store, [experiment.experiment_id])) == 3
