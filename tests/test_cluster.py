@@ -65,8 +65,9 @@ def test_a_sweep_spreads_over_two_nodes_into_one_server_and_survives_a_killed_wo
         parent = tracking.sweep_parent(tracking.client(url), runs[0].info.experiment_id,
                                        "spread")
         assert {r.data.tags["mlflow.parentRunId"] for r in runs} == {parent.info.run_id}
-        hosts = {r.data.tags[tracking.HOST_TAG] for r in runs}
-        assert len(hosts) == 2, hosts  # both nodes ran cells
+        hosts = [r.data.tags[tracking.HOST_TAG] for r in runs]
+        print("cells per node:", {h: hosts.count(h) for h in set(hosts)})
+        assert len(set(hosts)) == 2, hosts  # both nodes ran cells
         assert "[" in out.stdout + out.stderr  # cell-prefixed worker lines reach the driver
         assert children(decoy, "spread") == []  # no node fell back to its own store
 
@@ -85,8 +86,10 @@ def test_a_sweep_spreads_over_two_nodes_into_one_server_and_survives_a_killed_wo
             time.sleep(0.2)
         assert victim, "no cell was seen running"
         os.kill(victim, signal.SIGKILL)
-        assert sweep.wait(timeout=300) == 1  # one cell failed
-        assert not all(r.info.status == "FINISHED" for r in children(url, "kill"))
+        assert sweep.wait(timeout=300) == 1  # the sweep saw one cell fail
+        # Its run stays unfinished, unless the kill landed between the run's end and the
+        # task's return (then the cell counts as finished and is not run again).
+        assert sum(r.info.status != "FINISHED" for r in children(url, "kill")) <= 1
         again = bench(*args, "--name", "kill", env=env)
         assert again.returncode == 0, again.stderr[-3000:]
         runs = children(url, "kill")

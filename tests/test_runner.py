@@ -142,8 +142,8 @@ def test_unsupervised_mode_aligns_and_says_so():
     out = bench("run", "--method", "ours", "--profile", "smoke", "--labels", "0",
                 "--category", "octahedron", "--quiet", "--json")
     assert out.returncode == 0, out.stderr[-2000:]
-    assert "aligned to truth by a rotation fitted on val" in out.stdout
-    assert json.loads(out.stdout.splitlines()[-1])["aligned"] is True
+    assert "aligned to truth by a rotation fitted on val" in out.stderr
+    assert json.loads(out.stdout)["aligned"] is True
 
 
 def test_semi_supervised_runs_are_never_aligned():
