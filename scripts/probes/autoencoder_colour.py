@@ -33,9 +33,13 @@ def main(mode: str, steps: int, variant: str = "") -> None:
         strip_batch_norm(method.networks.decoder)
     if variant == "nobn_enc":
         strip_batch_norm(method.networks.encoder)
+    if variant == "enc2x2":  # f_e keeps a 2x2 map before its fully connected layer
+        encoder = method.networks.encoder
+        encoder.features = encoder.features[:-6]  # drop the last block (2 convs, BN, ReLU)
+        encoder.fc = torch.nn.Linear(8 * 8 * 2 * 2, encoder.fc.out_features)
     train, rng = prepared.splits.train, np.random.default_rng(0)
     parameters = [*method.networks.encoder.parameters(), *method.networks.decoder.parameters()]
-    optimizer = torch.optim.Adam(parameters, 1e-3)
+    optimizer = torch.optim.Adam(parameters, 3e-3 if variant == "lr3e-3" else 1e-3)
     started = time.time()
     for step in range(steps):
         models = rng.integers(train.num_models, size=64)
@@ -59,6 +63,26 @@ def main(mode: str, steps: int, variant: str = "") -> None:
     same = ((decoded - target) ** 2).mean()
     other = ((method.decode(source[np.roll(np.arange(n), 1)], cameras) - target) ** 2).mean()
     print("identity ratio", same / other, same, other)
+    # Does the embedding carry the colour? Least squares from f_e(I) to each image's mean
+    # chroma (R - G, B - G over its non-white pixels), fitted on training models and
+    # scored on validation ones.
+    def chroma_and_codes(viewset):
+        images = as_float(viewset.images[:, 0])
+        mask = images.min(axis=-1) < 0.9
+        chroma = np.stack([((im[..., 0] - im[..., 1])[m].mean(),
+                            (im[..., 2] - im[..., 1])[m].mean())
+                           for im, m in zip(images, mask, strict=True)])
+        method.networks.eval()
+        with torch.no_grad():
+            codes = method.networks.encoder(method.tensor(images)).numpy()
+        return chroma, np.c_[codes, np.ones(len(codes))]
+
+    fit_chroma, fit_design = chroma_and_codes(train)
+    chroma, design = chroma_and_codes(val)
+    weights = np.linalg.lstsq(fit_design, fit_chroma, rcond=1e-6)[0]
+    residual = ((design @ weights - chroma) ** 2).sum(0)
+    total = ((chroma - chroma.mean(0)) ** 2).sum(0)
+    print("chroma R^2 of a linear read-out of f_e(I) (validation):", 1 - residual / total)
     rows = [[s, t, d] for s, t, d in zip(source[:6], target[:6], decoded[:6], strict=True)]
     plots.image_grid(rows, f"autoencoder_{mode}{variant}{steps}.png")
 
