@@ -55,7 +55,10 @@ def expand(preset: str, seeds: int, base: dict, keep: dict) -> list[RunConfig]:
     if grid["category"] == [EVERY_CATEGORY]:
         from bench.data.spec import load_spec
 
-        grid["category"] = list(load_spec(resolve(dict(base)).dataset).categories)
+        # the dataset the cells resolve to (a --profile or --dataset flag can change it)
+        narrowed = {axis: values[0] for axis, values in keep.items()
+                    if axis in ("profile", "dataset") and len(values) == 1}
+        grid["category"] = list(load_spec(resolve({**base, **narrowed}).dataset).categories)
     for axis, allowed in keep.items():
         if axis not in grid or axis == "method":  # --methods may also swap in ours_jax
             grid[axis] = allowed
