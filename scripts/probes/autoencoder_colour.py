@@ -1,8 +1,10 @@
 """Diagnostic for issue 14: can f_e -> f_d reproduce an image's colour at all?
 
 Trains only the encoder and decoder of `ours` on car images with the true camera, the
-target being the source itself (`same`) or another view (`other`), then prints the identity
-ratio on validation and saves [source, target, decoded] rows. For example:
+target being the source itself (`same`), another view (`other`), or 32 fixed training
+images to overfit (`overfit`), then prints the identity ratio on validation, how well a
+linear read-out of f_e(I) predicts the cars' colour, and saves [source, target, decoded]
+rows. For example:
 
     .venv/bin/python scripts/probes/autoencoder_colour.py same 1500 [nobn|nobn_enc]
 """
@@ -45,6 +47,9 @@ def main(mode: str, steps: int, variant: str = "") -> None:
         models = rng.integers(train.num_models, size=64)
         first = rng.integers(10, size=64)
         second = first if mode == "same" else (first + rng.integers(1, 10, size=64)) % 10
+        if mode == "overfit":  # 32 fixed training images, each its own target
+            models, first = np.arange(32), np.zeros(32, int)
+            second = first
         source = method.tensor(as_float(train.images[models, first]))
         target = method.tensor(as_float(train.images[models, second]))
         cameras = method.tensor(train.positions[models, second].astype(np.float32))
