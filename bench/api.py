@@ -50,6 +50,7 @@ class Method:
     framework = "numpy"
     uses_pairs = True  # whether the runner should draw pair batches for it
     supports_unsupervised = False  # whether --labels 0 makes sense
+    report_order = 50  # where reports put it (baselines lowest, as the paper orders them)
     Options: type = NoOptions
 
     def __init__(self, run, options, data: DataInfo):

@@ -9,14 +9,15 @@ from pathlib import Path
 import pandas as pd
 
 
-def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]:
-    """Write every figure of a report into ``out``; returns the file names written."""
+def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str, str]:
+    """Write every figure of a report into ``out``; returns file name -> caption ("" for
+    none), in the order the report shows them."""
     from bench import plots
 
     plt = plots._pyplot()
     import seaborn as sns
 
-    written = []
+    written: dict[str, str] = {}
     if frame["labels"].nunique() > 1:
         fig, axes = plt.subplots(2, frame.category.nunique(), figsize=(
             4 * frame.category.nunique(), 6), squeeze=False, dpi=110)
@@ -30,7 +31,7 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]
         fig.tight_layout()
         fig.savefig(out / f"{name}_vs_labels.png")
         plt.close(fig)
-        written.append(f"{name}_vs_labels.png")
+        written[f"{name}_vs_labels.png"] = ""
     curves = validation_curves(store, frame) if store is not None else pd.DataFrame()
     if not curves.empty:  # were runs still improving when they stopped?
         grid = sns.relplot(curves, x="step", y="val_acc30", hue="method", kind="line",
@@ -41,7 +42,7 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]
         grid.set_axis_labels("training step", "val Acc@30 (%)")
         grid.savefig(out / f"{name}_val_curves.png", dpi=110)
         plt.close(grid.figure)
-        written.append(f"{name}_val_curves.png")
+        written[f"{name}_val_curves.png"] = ""
     # predicted-vs-true azimuth of seed 0 at 1% and 10%, per method and category
     for (method, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
             ["method", "category", "labels"]):
@@ -50,22 +51,27 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]
         run_id = rows.iloc[-1].run_id
         target = f"{name}_azimuth_{method}_{category}_{labels:g}.png"
         if _copy_artifact(store, run_id, "azimuth_scatter.png", out / target):
-            written.append(target)
-    written += novel_view_figures(frame, store, out, name)
+            written[target] = ""
+    written.update(novel_view_figures(frame, store, out, name))
     return written
 
 
-def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> list[str]:
+def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str, str]:
     """Per decoder method and category, the novel views of one run (lowest seed, the
-    label percent closest to 10%): 4 test inputs, each beside its 12 decoded views."""
-    written = []
+    label percent closest to 10%): 4 test inputs, each beside its 12 decoded views,
+    captioned with the identity ratio of that run's cell."""
+    written = {}
     decoders = frame[frame.identity_ratio.notna()] if "identity_ratio" in frame else frame[:0]
     for (method, category), rows in decoders.groupby(["method", "category"]):
         run = rows.assign(distance=(rows.labels - 10).abs()).sort_values(
             ["distance", "seed"]).iloc[0]
         target = f"{name}_novel_views_{method}_{category}_{run.labels:g}.png"
         if _copy_artifact(store, run.run_id, "novel_views.png", out / target):
-            written.append(target)
+            cell = rows[rows.labels == run.labels].identity_ratio
+            written[target] = (
+                f"{method}, {category}, {run.labels:g}% labels: each row is a test input, then "
+                "its embedding decoded every 30° of azimuth at 20° elevation. Identity ratio "
+                f"of this cell over seeds: {cell.mean():.2f} (n = {len(cell)}).")
     return written
 
 

@@ -142,9 +142,10 @@ class MethodRegistry(Registry):
         if not found:
             raise RegistryError(f"{PLUGINS_VARIABLE} module {module_name!r} defines no "
                                 "bench.api.Method subclass with a name")
-        for cls in found:
+        for cls in found:  # imported already: read its docstring and order directly
+            text = (cls.__doc__ or module.__doc__ or "").strip()
             self.add(cls.name, f"{module_name}:{cls.__name__}",
-                     *describe(f"{module_name}:{cls.__name__}"))
+                     text.splitlines()[0] if text else "", cls.report_order)
 
     def names(self) -> list[str]:
         self._fill()

@@ -115,24 +115,12 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
                   published]
     if figures:
         parts.append("## Figures\n")
-        parts += [f"![{f}]({f})\n{figure_caption(frame, f)}" for f in figures]
+        parts += [f"![{f}]({f})\n" + (f"\n{caption}\n" if caption else "")
+                  for f, caption in figures.items()]
     path = out / f"{sweep}.md"
     path.write_text("\n".join(parts))
     return {"written": [str(path), *(str(out / f) for f in figures)],
             "tables": {"results": summary_rows(frame)}}
-
-
-def figure_caption(frame: pd.DataFrame, figure: str) -> str:
-    """Under a novel-view grid: what it shows and the identity ratio of its cell."""
-    if "_novel_views_" not in figure:
-        return ""
-    method, category, labels = figure.rsplit("_novel_views_", 1)[1][:-4].rsplit("_", 2)
-    cell = frame[(frame.method == method) & (frame.category == category)
-                 & (frame.labels == float(labels))]
-    return (f"\n{method}, {category}, {labels}% labels: each row is a test input, then its "
-            "embedding decoded every 30° of azimuth at 20° elevation. Identity ratio of "
-            f"this cell over seeds: {cell.identity_ratio.mean():.2f} "
-            f"(n = {cell.identity_ratio.notna().sum()}).\n")
 
 
 def legacy_preset(command: str, sweep: str) -> str:

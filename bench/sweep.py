@@ -191,6 +191,7 @@ class Progress:
         from tqdm.auto import tqdm
 
         self.remaining = [c.method for c in todo]
+        self.status: dict[str, str] = {}  # cell id -> FINISHED or FAILED
         self.seconds: dict[str, list[float]] = {}
         self.workers, self.failed, self.started = workers, 0, time.perf_counter()
         self.bar = tqdm(total=len(todo), desc=f"sweep {label}", unit="cell", file=sys.stderr,
@@ -198,6 +199,7 @@ class Progress:
 
     def finished(self, method: str, result: dict) -> None:
         self.remaining.remove(method)
+        self.status[result["cell"]] = result["status"]
         if result["status"] == "FINISHED":
             self.seconds.setdefault(method, []).append(result.get("wall_s", 0.0))
         else:
@@ -251,8 +253,8 @@ def _die_with_parent() -> None:
 
 
 def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: str,
-            address: str | None, cpus_per_cell: int = 1) -> tuple[int, int]:
-    """Run the cells not finished yet; returns (ran, failed)."""
+            address: str | None, cpus_per_cell: int = 1) -> tuple[int, dict[str, str]]:
+    """Run the cells not finished yet; returns how many ran and every cell's status."""
     done = store.finished_cells()
     todo = [c for c in cells if cell_id(c) not in done]
     parallel = local_workers(parallel, len(todo)) if executor == "local" else 1
@@ -290,7 +292,7 @@ def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: 
     if todo:
         print(f"sweep {store.sweep}: {len(todo)} cells in {seconds / 60:.1f} min, "
               f"{len(todo) * 3600 / seconds:.1f} cells per hour", file=sys.stderr)
-    return len(todo), progress.failed
+    return len(todo), {**dict.fromkeys(done, "FINISHED"), **progress.status}
 
 
 def own_options_only(cells: list[RunConfig]) -> list[RunConfig]:
@@ -319,7 +321,9 @@ def render_needed(cells: list[RunConfig]) -> None:
         cache.render_category(load_spec(dataset), Path(root), category, cells[0].workers)
 
 
-def sweep_command(args, overrides: dict) -> int:
+def sweep_command(args, overrides: dict) -> tuple[int, dict]:
+    """Expand, check and run a sweep; returns the exit code and its summary (with the
+    human text under "text")."""
     if args.executor not in ("local", "ray"):
         raise ConfigError(f"--executor must be local or ray, got {args.executor!r}")
     base = {k: v for k, v in overrides.items() if k not in ("method", "seed")}
@@ -366,17 +370,15 @@ def sweep_command(args, overrides: dict) -> int:
     store = SweepStore(uri, cells[0].experiment, name, args.preset,
                        " ".join(["bench", *sys.argv[1:]]))
     try:
-        ran, failed = execute(cells, store, args.executor, args.parallel, args.address,
+        ran, status = execute(cells, store, args.executor, args.parallel, args.address,
                               args.cpus_per_cell)
     except KeyboardInterrupt:
         store.store.set_terminated(store.parent, "KILLED")
         raise
+    failed = sum(value != "FINISHED" for value in status.values())
     store.close(failed, len(cells))
-    status = {r.data.tags.get(tracking.CELL_TAG): r.info.status for r in tracking.search_all(
-        store.store, [store.experiment], f"tags.`{tracking.SWEEP_TAG}` = '{name}' and "
-        "attributes.status = 'FINISHED'")}
     for cell in listed:
-        cell["status"] = status.get(cell["cell"], "FAILED")
+        cell["status"] = status[cell["cell"]]
     return (1 if failed else 0), {
         "text": f"sweep {name}: {len(cells)} cells, ran {ran}, {failed} failed; "
                 f"report with: bench report {name}",

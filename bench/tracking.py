@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import json
 import os
 import subprocess
@@ -25,8 +26,10 @@ PRESET_TAG = "viewbench.preset"  # on a sweep's parent run: the preset it expand
 KIND_TAG = "kind"  # "sweep" on a sweep's parent run
 HOST_TAG = "viewbench.host"  # where a sweep cell ran (Ray node id or host name)
 GROUP_TAG = "viewbench.group"  # a cell without its seed: "Group by" it to average seeds
-# MLflow 3's UI opens an experiment of this kind on its runs table (model training), not
-# on the GenAI traces page; the value is the one its own experiment-kind selector writes.
+# Marks the experiment as model training, with the value MLflow 3's own experiment-kind
+# selector writes. (MLflow 3.18 still opens a bare experiment address on the GenAI overview
+# in a browser that remembers, or defaults to, GenAI; ?workflowType=machine_learning opens
+# the runs table.)
 EXPERIMENT_KIND_TAG, MODEL_TRAINING = "mlflow.experimentKind", "custom_model_development"
 PAGE = 1000  # runs per search request; searches page through all of them
 COMMAND_TAG = "command"  # on a sweep's parent run: every command that ran it
@@ -124,6 +127,7 @@ def dataset_input(spec, category: str, splits):
     return entities.DatasetInput(dataset, [entities.InputTag("mlflow.data.context", "training")])
 
 
+@functools.cache  # one lookup per process: every run of a sweep worker asks
 def git_commit(short: bool = True) -> str:
     try:
         out = subprocess.run(["git", "rev-parse", *(["--short"] if short else []), "HEAD"],

@@ -147,7 +147,7 @@ def test_figures_work_when_a_category_has_one_method(tmp_path):
     frame = _frame()
     frame = frame[(frame.category == "car") | (frame.method == "regression")]
     written = write_figures(frame, store=None, out=tmp_path, name="partial")
-    assert written == ["partial_vs_labels.png"]  # no store: no artifacts to copy
+    assert list(written) == ["partial_vs_labels.png"]  # no store: no artifacts to copy
     assert (tmp_path / "partial_vs_labels.png").stat().st_size > 1000
 
 
