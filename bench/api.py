@@ -19,8 +19,15 @@ class Batch:
     images: np.ndarray  # (B, H, W, 3) labelled images (B = 0 in unsupervised mode)
     positions: np.ndarray  # (B, 3) their camera positions on the unit sphere
     pair_source: np.ndarray  # (P, H, W, 3) I: a view of a training model, labelled or not
-    pair_target: np.ndarray  # (P, H, W, 3) I': another view of the same model
+    pair_target: np.ndarray  # (P, H, W, 3) I': another view of the same model, clean
     progress: float  # share of the step budget done, in [0, 1]
+    # I' as a network's input: perturbed under --augment light, else pair_target itself.
+    # A reconstruction target is always the clean pair_target.
+    pair_target_input: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.pair_target_input is None:
+            object.__setattr__(self, "pair_target_input", self.pair_target)
 
 
 @dataclass(frozen=True)

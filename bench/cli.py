@@ -169,8 +169,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("sweep", help="run a preset grid of experiments, resumable")
-    p.add_argument("preset", help="table1 | table2 | table3 | lambda | unsupervised | smoke")
-    p.add_argument("--seeds", type=int, default=3, help="seeds per cell (default: 3)")
+    p.add_argument("preset", help="table1 | table2 | table3 | lambda | unsupervised | "
+                   "mt_tuning | smoke")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default: the "
+                   "preset's count per label percent, else 3)")
     p.add_argument("--methods", help="comma-separated methods to run instead of the preset's")
     p.add_argument("--labels-list", help="comma-separated label percents to keep")
     p.add_argument("--executor", default="local", help="local | ray")

@@ -14,6 +14,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from bench.augment import AUGMENTATIONS
 from bench.errors import ConfigError
 from bench.paths import default_cache_dir
 
@@ -37,6 +38,9 @@ class RunConfig:
     profile: str = _opt("default", "smoke | default | paper")
     batch_size: int = _opt(64, "images per labelled batch and pairs per pair batch")
     lr: float = _opt(1e-3, "Adam learning rate (other Adam parameters at their defaults)")
+    augment: str = _opt("none", "none | light: viewpoint-preserving perturbations (zoom, gain, "
+                        "noise) of every network input, never of a reconstruction target "
+                        "(bench/augment.py); the paper trains with none")
     width: int = _opt(8, "channels of the first convolution block (doubles per block)")
     max_steps: int = _opt(5000, "step cap; early stopping should end most runs first")
     eval_every: int = _opt(100, "steps between validation evaluations")
@@ -201,6 +205,9 @@ def validate(cfg: RunConfig) -> None:
         value = getattr(cfg, name)
         if not ok(value):
             raise ConfigError(f"--{name.replace('_', '-')} must be {wanted}, got {value:g}")
+    if cfg.augment not in AUGMENTATIONS:
+        raise ConfigError(f"--augment must be one of {', '.join(AUGMENTATIONS)}, got "
+                          f"{cfg.augment!r}")
     if cfg.device not in ("auto", "cpu", "cuda"):
         raise ConfigError(f"--device must be auto, cpu or cuda, got {cfg.device!r}")
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 ACC_THRESHOLD_DEG = 30.0
+FLIP_THRESHOLD_DEG = 150.0  # errors above this are front/back confusions (paper §4.4)
 # Keeps the normalisations finite and differentiable when a prediction is near zero or
 # straight above the object (where up × z vanishes).
 EPS = 1e-7
@@ -99,6 +100,18 @@ def summarize(errors_deg) -> dict[str, float]:
         "acc30": float(100.0 * np.mean(errors <= ACC_THRESHOLD_DEG)),
         "mederr": float(np.median(errors)),
     }
+
+
+def flip_summary(true_position, predicted_position) -> dict[str, float]:
+    """How much of the error is front/back symmetry: the share (%) of errors above
+    FLIP_THRESHOLD_DEG, and Acc@30 when a prediction may match the truth or the truth
+    turned 180° in azimuth (about the vertical z axis), i.e. with flips forgiven."""
+    truth = np.asarray(true_position, np.float64)
+    errors = viewpoint_error_deg(truth, predicted_position)
+    turned = truth * np.array([-1.0, -1.0, 1.0])
+    folded = np.minimum(errors, viewpoint_error_deg(turned, predicted_position))
+    return {"flip_share": float(100.0 * np.mean(errors > FLIP_THRESHOLD_DEG)),
+            "acc30_folded": float(100.0 * np.mean(folded <= ACC_THRESHOLD_DEG))}
 
 
 def align_rotation(predicted_position, true_position) -> np.ndarray:

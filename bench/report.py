@@ -17,15 +17,21 @@ from bench.figures import write_figures
 from bench.tables import (
     compute_table,
     diagnostics_table,
+    flips_table,
     markdown_table,
+    paired_rows,
+    paired_table,
     published_table,
     stopping_rule,
     summary_rows,
 )
 
-COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "seed", "profile",
-           "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr", "wall_s",
-           "train_flops", "identity_ratio", "pose_ratio", "steps", "lr_cuts", "stopped_by",
+COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "augment",
+           "options", "seed", "profile",
+           "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr", "val_acc30",
+           "val_mederr", "wall_s",
+           "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
+           "test_acc30_folded", "steps", "lr_cuts", "stopped_by",
            "stopping_rule", "start_time"]
 
 
@@ -44,19 +50,39 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
             "labels": float(params["labels"]), "views": int(params["views"]),
             # the paper's λ: a method option now, a run setting in runs before that
             "lam": params.get("method_options.lam", params.get("lam", "auto")),
+            "augment": params.get("augment", "none"),
+            "options": {k.split(".", 1)[1]: v for k, v in params.items()
+                        if k.startswith("method_options.") and k != "method_options.lam"},
             "seed": int(params["seed"]), "profile": params["profile"],
             "dataset": tags.get("dataset", "?"), "dataset_hash": tags.get("dataset_hash", "?"),
             "git_commit": tags.get("git_commit", "?"),
             "test_acc30": metrics["test_acc30"], "test_mederr": metrics["test_mederr"],
+            "val_acc30": metrics.get("best_val_acc30", math.nan),
+            "val_mederr": metrics.get("best_val_mederr", math.nan),
             "wall_s": metrics.get("wall_s", math.nan),
             "train_flops": metrics.get("train_flops", math.nan),
             "identity_ratio": metrics.get("identity_ratio", math.nan),
             "pose_ratio": metrics.get("pose_ratio", math.nan),
+            "test_flip_share": metrics.get("test_flip_share", math.nan),
+            "test_acc30_folded": metrics.get("test_acc30_folded", math.nan),
             "steps": metrics.get("steps", math.nan), "lr_cuts": metrics.get("lr_cuts", 0.0),
             "stopped_by": tags.get("stopped_by", "?"), "stopping_rule": stopping_rule(params),
             "start_time": run.info.start_time})
     frame = pd.DataFrame(rows, columns=COLUMNS)
-    return frame.sort_values("start_time").drop_duplicates("cell", keep="last")
+    frame = frame.sort_values("start_time").drop_duplicates("cell", keep="last")
+    return frame.assign(options=varying_options(frame))
+
+
+def varying_options(frame: pd.DataFrame) -> list[str]:
+    """Each run's method options that differ between the runs of its method, as
+    "name=value ..." ("" when nothing varies): what a tuning sweep's rows differ by."""
+    varying = {}
+    for method, rows in frame.groupby("method"):
+        keys = {k for options in rows.options for k in options}
+        varying[method] = sorted(k for k in keys
+                                 if len({o.get(k) for o in rows.options}) > 1)
+    return [" ".join(f"{k}={options.get(k)}" for k in varying[method])
+            for method, options in zip(frame.method, frame.options, strict=True)]
 
 
 def dataset_categories(frame: pd.DataFrame) -> list[str]:
@@ -94,11 +120,30 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
         *[f"- stopping: {rule}" for rule in sorted(frame.stopping_rule.unique())],
         f"- code commit(s): {', '.join(sorted(frame.git_commit.unique()))}; "
         f"{len(frame)} finished runs",
-        "- cells: test-split `mean ± std (n)` over seeds; best per column and setting in "
-        "bold; Acc@30 in %, MedErr in degrees (geodesic error of the look-at rotation)\n",
-        "## Results\n", markdown_table(frame, categories),
-        "## Compute\n", compute_table(frame),
+        "- cells: test-split `mean ± std [95% t interval] (n)` over seeds; Acc@30 in %, "
+        "MedErr in degrees (geodesic error of the look-at rotation)",
+        "- **bold** = best mean in its column and setting *and* ahead of every other method "
+        "there in a paired t-test over shared seeds at p < 0.05; no bold = not resolved at "
+        "this n\n",
+        *tuning_section(preset, frame, categories),
+        "## Results (test split)\n", markdown_table(frame, categories),
     ]
+    paired = paired_table(frame, categories)
+    if paired:
+        parts += ["## Paired differences\n",
+                  "B − A over the seeds both have (a seed fixes the labelled subset, so a "
+                  "pair saw the same labels): mean difference, its 95% t interval, the paired "
+                  "t-test and the Wilcoxon signed-rank test (not reported under 5 pairs; it "
+                  "needs 6 to reach p < 0.05). Positive ΔAcc@30 and negative ΔMedErr favour "
+                  "B.\n", paired]
+    flips = flips_table(frame, categories)
+    if flips:
+        parts += ["## Front/back flips\n",
+                  "Test split: the share of errors above 150°, and Acc@30 if a prediction "
+                  "could also match the true camera turned 180° in azimuth. The last column "
+                  "is how much of the Acc@30 shortfall the paper's §4.4 symmetric solution "
+                  "explains.\n", flips]
+    parts += ["## Compute\n", compute_table(frame)]
     diagnostics = diagnostics_table(frame, categories)
     if diagnostics:
         parts += ["## Does the decoder generate conditionally?\n",
@@ -120,7 +165,21 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
     path = out / f"{sweep}.md"
     path.write_text("\n".join(parts))
     return {"written": [str(path), *(str(out / f) for f in figures)],
-            "tables": {"results": summary_rows(frame)}}
+            "tables": {"results": summary_rows(frame), "paired": paired_rows(frame, categories)}}
+
+
+TUNING_PRESETS = ("mt_tuning",)
+
+
+def tuning_section(preset: str, frame: pd.DataFrame, categories) -> list[str]:
+    """A tuning sweep chooses on validation: that table comes first and decides; the test
+    table below it is for reference only."""
+    if preset not in TUNING_PRESETS:
+        return []
+    return ["## Validation split (this decides the tuning)\n",
+            "The restored best state's validation numbers. Choose the setting from this "
+            "table only; the test table below is not used for the choice.\n",
+            markdown_table(frame, categories, split="val")]
 
 
 def legacy_preset(command: str, sweep: str) -> str:

@@ -59,6 +59,8 @@ class Evaluation:
     mederr: float
     errors: np.ndarray
     predicted: np.ndarray  # (N, 3) unit camera positions, aligned if unsupervised
+    flip_share: float  # % of errors above 150° (front/back flips)
+    acc30_folded: float  # Acc@30 with azimuth flips of 180° forgiven
 
     def better_than(self, other: Evaluation | None) -> bool:
         return other is None or (self.acc30, -self.mederr) > (other.acc30, -other.mederr)
@@ -137,7 +139,9 @@ def evaluate(method, viewset: splitting.ViewSet, alignment: np.ndarray | None = 
     truth = viewset.positions.reshape(-1, 3)
     errors = geometry.viewpoint_error_deg(truth, predicted)
     summary = geometry.summarize(errors)
-    return Evaluation(summary["acc30"], summary["mederr"], errors, predicted)
+    flips = geometry.flip_summary(truth, predicted)
+    return Evaluation(summary["acc30"], summary["mederr"], errors, predicted,
+                      flips["flip_share"], flips["acc30_folded"])
 
 
 def fit_alignment(method, viewset: splitting.ViewSet) -> np.ndarray:
@@ -153,7 +157,7 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
     cfg, splits = prepared.cfg, prepared.splits
     unsupervised = cfg.labels == 0
     sampler = BatchSampler(splits, cfg.batch_size, cfg.seed,
-                           draw_pairs=prepared.method_cls.uses_pairs)
+                           draw_pairs=prepared.method_cls.uses_pairs, augment=cfg.augment)
     random.seed(cfg.seed)  # torch and JAX are seeded by the method from the same seed
     np.random.seed(cfg.seed)
     method = prepared.build_method()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from bench import augment
 from bench.api import Batch
 from bench.data.splits import Splits
 
@@ -14,12 +15,20 @@ def as_float(images: np.ndarray) -> np.ndarray:
 
 class BatchSampler:
     """Draws with replacement: labelled (model, view) images, and pairs (I, I') of two
-    different views of one model from all training models, labelled or not."""
+    different views of one model from all training models, labelled or not. Under
+    ``augment="light"`` every network input is perturbed (bench/augment.py) from a stream
+    of its own, so the draws themselves are the same with and without it."""
 
-    def __init__(self, splits: Splits, batch_size: int, seed: int, draw_pairs: bool = True):
+    def __init__(self, splits: Splits, batch_size: int, seed: int, draw_pairs: bool = True,
+                 augment: str = "none"):
         self.splits, self.batch_size = splits, batch_size
         self.draw_pairs = draw_pairs
         self.rng = np.random.default_rng([seed, 4])
+        self.augment_rng = np.random.default_rng([seed, 5]) if augment == "light" else None
+
+    def _input(self, images: np.ndarray) -> np.ndarray:
+        return images if self.augment_rng is None else augment.perturb(images,
+                                                                       self.augment_rng)
 
     def next(self, progress: float) -> Batch:
         train, rng, n = self.splits.train, self.rng, self.batch_size
@@ -40,4 +49,5 @@ class BatchSampler:
                 train.images[models, second])
         else:
             source = target = np.zeros((0, *train.images.shape[2:]), np.float32)
-        return Batch(images, positions, source, target, progress)
+        return Batch(self._input(images), positions, self._input(source), target, progress,
+                     self._input(target))

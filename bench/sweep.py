@@ -32,7 +32,16 @@ def preset_grid(preset: str) -> dict:
     grids = {
         "table1": dict(method=["regression", "ours"], labels=[100, 25, 10, 5, 1],
                        category=every),
-        "table2": dict(method=["mean_teacher", "ours"], labels=[10, 1], category=every),
+        # The supervised baseline runs too, so every method has a paired reference, and
+        # each method both with and without the shared perturbations (bench/augment.py).
+        "table2": dict(method=["regression", "mean_teacher", "ours"], labels=[10, 1],
+                       augment=["none", "light"], category=every,
+                       seeds={10: 5, 1: 10}),  # the 1% cells hang on the labelled set
+        # Mean Teacher's consistency weight and EMA, chosen on the validation split.
+        "mt_tuning": dict(method=["mean_teacher"], labels=[10], category=["car"],
+                          method_options=[(("consistency", c), ("ema", e))
+                                          for c in (1.0, 10.0, 30.0) for e in (0.99, 0.999)],
+                          seeds={10: 2}),
         "table3": dict(method=["ours"], labels=[10], views=[2, 5, 10], truncate_to_views=[2],
                        category=every),
         "lambda": dict(method=["ours"], labels=[10, 1], category=every,
@@ -47,11 +56,16 @@ def preset_grid(preset: str) -> dict:
     return grids[preset]
 
 
-def expand(preset: str, seeds: int, base: dict, keep: dict) -> list[RunConfig]:
-    """All cells of a preset, narrowed by ``keep`` (axis -> allowed values)."""
-    if seeds < 1:
+DEFAULT_SEEDS = 3
+
+
+def expand(preset: str, seeds: int | None, base: dict, keep: dict) -> list[RunConfig]:
+    """All cells of a preset, narrowed by ``keep`` (axis -> allowed values). ``seeds``
+    None: the preset's seed count per label percent, else DEFAULT_SEEDS."""
+    if seeds is not None and seeds < 1:
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
     grid = dict(preset_grid(preset))
+    seeds_by_labels = grid.pop("seeds", {})
     if grid["category"] == [EVERY_CATEGORY]:
         from bench.data.spec import load_spec
 
@@ -66,13 +80,13 @@ def expand(preset: str, seeds: int, base: dict, keep: dict) -> list[RunConfig]:
         grid[axis] = [v for v in grid[axis] if any(_same(v, a) for a in allowed)]
         if not grid[axis]:
             raise ConfigError(f"--{axis} leaves no cells in preset {preset}")
-    grid["seed"] = list(range(seeds))
     axes = list(grid)
     cells = []
     for values in product(*(grid[a] for a in axes)):
         overrides = {**{k: v for k, v in base.items() if v is not None},
                      **dict(zip(axes, values, strict=True))}
-        cells.append(resolve(overrides))
+        count = seeds or seeds_by_labels.get(overrides.get("labels"), DEFAULT_SEEDS)
+        cells += [resolve({**overrides, "seed": seed}) for seed in range(count)]
     return cells
 
 
@@ -83,9 +97,15 @@ def _same(a, b) -> bool:
         return str(a) == str(b)
 
 
+# Settings added after sweeps were first stored: at these defaults they are left out of a
+# cell's identity, so a store written before them still resumes instead of rerunning.
+ADDED_WITH_DEFAULT = {"augment": "none"}
+
+
 def cell_id(cfg: RunConfig, without: tuple = ()) -> str:
     identity = {k: v for k, v in cfg.to_dict().items()
-                if k not in NOT_IN_IDENTITY and k not in without}
+                if k not in NOT_IN_IDENTITY and k not in without
+                and not (k in ADDED_WITH_DEFAULT and v == ADDED_WITH_DEFAULT[k])}
     return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -95,8 +115,9 @@ def group_id(cfg: RunConfig) -> str:
 
 
 def describe_cell(cfg: RunConfig) -> str:
+    options = ",".join(f"{k}={v}" for k, v in cfg.method_options) or "-"
     return " ".join(map(str, (cell_id(cfg), cfg.method, cfg.category, cfg.labels, cfg.views,
-                              method_option(cfg, "lam", "-"), cfg.seed, cfg.profile)))
+                              options, cfg.augment, cfg.seed, cfg.profile)))
 
 
 def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, cell: str, threads: int) -> dict:
@@ -332,7 +353,7 @@ def sweep_command(args, overrides: dict) -> tuple[int, dict]:
         keep["method"] = args.methods.split(",")
     if args.labels_list:
         keep["labels"] = args.labels_list.split(",")
-    for axis in ("category", "labels", "lam", "views", "profile", "dataset"):
+    for axis in ("category", "labels", "lam", "views", "profile", "dataset", "augment"):
         if base.get(axis) is not None:  # a run flag narrows that axis to one value
             keep[axis] = [base.pop(axis)]
     cells = own_options_only(expand(args.preset, args.seeds, base, keep))

@@ -1,16 +1,31 @@
 """Markdown tables of a runs frame: pure functions, golden-file tested.
 
 Tables follow the paper's layout: one row per (method, setting), two columns (Acc@30 ↑,
-MedErr ↓) per category, each cell ``mean ± std (n)`` over seeds, the best per column and
-setting in bold. A runs frame has one row per finished run (bench.report.COLUMNS).
+MedErr ↓) per category, each cell ``mean ± std [95% CI] (n)`` over seeds. A cell is bold
+only when its method is best in that column and setting *and* a paired t-test over the
+shared seeds puts it ahead of every other method there at p < 0.05. A runs frame has one
+row per finished run (bench.report.COLUMNS).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 
-SETTING_AXES = ("labels", "views", "lam")  # what a table row varies besides the method
+from bench import stats
+
+# What a table row varies besides the method (those that vary in the frame are shown).
+SETTING_AXES = ("labels", "views", "lam", "augment", "options")
+GROUP_AXES = ("labels", "views")  # rows compared with each other share these
+METRICS = (("test_acc30", "Acc@30", True), ("test_mederr", "MedErr", False))
+
+
+def split_metrics(split: str) -> tuple:
+    """METRICS for the test split or ("val") for the restored best state on validation."""
+    return tuple((column.replace("test_", f"{split}_"), name, higher)
+                 for column, name, higher in METRICS)
 
 
 def stopping_rule(params: dict) -> str:
@@ -43,19 +58,45 @@ def _label(value) -> str:
 
 
 def setting_axes(frame: pd.DataFrame) -> list[str]:
-    varying = [a for a in SETTING_AXES if frame[a].nunique() > 1]
+    varying = [a for a in SETTING_AXES if a in frame and frame[a].nunique() > 1]
     return varying or ["labels"]
 
 
-def _fmt(values: pd.Series, digits: int = 1) -> str:
+def _fmt(values: pd.Series, digits: int = 1, interval: bool = False) -> str:
     if len(values) == 0:
         return "–"
     std = values.std(ddof=1) if len(values) > 1 else 0.0
-    return f"{values.mean():.{digits}f} ± {std:.{digits}f} ({len(values)})"
+    low, high = stats.t_interval(values)
+    ci = f" [{low:.{digits}f}, {high:.{digits}f}]" if interval and not math.isnan(low) else ""
+    return f"{values.mean():.{digits}f} ± {std:.{digits}f}{ci} ({len(values)})"
 
 
-def markdown_table(frame: pd.DataFrame, categories=None) -> str:
-    """The paper-layout table for the runs in ``frame`` (pure: golden-file tested)."""
+def _by_seed(rows: pd.DataFrame, column: str) -> pd.Series:
+    return rows.groupby("seed")[column].mean()
+
+
+def significantly_best(group: pd.DataFrame, column: str, higher_is_better: bool):
+    """The method with the best mean in ``group`` if a paired t-test on the shared seeds
+    puts it ahead of every other method at p < 0.05; otherwise None."""
+    by_method = {m: _by_seed(rows, column) for m, rows in group.groupby("method")}
+    if len(by_method) < 2:
+        return None
+    sign = 1 if higher_is_better else -1
+    best = max(by_method, key=lambda m: sign * by_method[m].mean())
+    for method, values in by_method.items():
+        if method == best:
+            continue
+        seeds = by_method[best].index.intersection(values.index)
+        comparison = stats.paired(values[seeds], by_method[best][seeds])
+        if not (stats.significant(comparison) and sign * comparison["mean"] > 0):
+            return None
+    return best
+
+
+def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test") -> str:
+    """The paper-layout table for the runs in ``frame`` (pure: golden-file tested), of the
+    test split or, for a tuning sweep, of the validation split."""
+    metrics = split_metrics(split)
     axes = setting_axes(frame)
     categories = category_order(frame, categories)
     methods = method_order(frame["method"].unique())
@@ -67,13 +108,8 @@ def markdown_table(frame: pd.DataFrame, categories=None) -> str:
     for _, setting in settings.iterrows():
         mask = np.logical_and.reduce([frame[a] == setting[a] for a in axes])
         group = frame[mask]
-        best = {}
-        for c in categories:
-            means = group[group.category == c].groupby("method")[["test_acc30", "test_mederr"]]\
-                .mean()
-            if len(means) > 1:
-                best[(c, "acc")] = means["test_acc30"].idxmax()
-                best[(c, "err")] = means["test_mederr"].idxmin()
+        best = {(c, column): significantly_best(group[group.category == c], column, higher)
+                for c in categories for column, _, higher in metrics}
         for method in methods:
             rows = group[group.method == method]
             if rows.empty:
@@ -81,10 +117,9 @@ def markdown_table(frame: pd.DataFrame, categories=None) -> str:
             cells = [method, *[_label(setting[a]) for a in axes]]
             for c in categories:
                 sub = rows[rows.category == c]
-                for key, column in (("acc", "test_acc30"), ("err", "test_mederr")):
-                    text = _fmt(sub[column])
-                    cells.append(f"**{text}**" if best.get((c, key)) == method and len(sub)
-                                 else text)
+                for column, _, _ in metrics:
+                    text = _fmt(sub[column], interval=True)
+                    cells.append(f"**{text}**" if best[(c, column)] == method else text)
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -99,6 +134,8 @@ def summary_rows(frame: pd.DataFrame) -> list[dict]:
             values = group[column]
             record[f"{column}_mean"] = float(values.mean())
             record[f"{column}_std"] = float(values.std(ddof=1)) if len(values) > 1 else 0.0
+            record[f"{column}_ci95"] = list(stats.t_interval(values)) if len(values) > 1 \
+                else None
         record["n"], record["seeds"] = len(group), sorted(int(s) for s in group.seed)
         rows.append(record)
     order = {m: i for i, m in enumerate(method_order(frame["method"].unique()))}
@@ -123,6 +160,22 @@ def compute_table(frame: pd.DataFrame) -> str:
 DIAGNOSTICS = ("identity_ratio", "pose_ratio")
 
 
+def _per_cell_table(rows: pd.DataFrame, categories, columns: dict[str, str],
+                    digits: int = 1) -> str:
+    """One line per method, category and label percent; ``columns`` maps a frame column
+    to its header, each shown as mean ± std (n) over seeds."""
+    lines = ["| Method | Category | Labels | " + " | ".join(columns.values()) + " |",
+             "|---|---|---|" + "---:|" * len(columns)]
+    for method in method_order(rows["method"].unique()):
+        for category in category_order(rows, categories):
+            sub = rows[(rows.method == method) & (rows.category == category)]
+            for labels in sorted(sub["labels"].unique(), reverse=True):
+                cell = sub[sub.labels == labels]
+                values = " | ".join(_fmt(cell[c], digits) for c in columns)
+                lines.append(f"| {method} | {category} | {labels:g} | {values} |")
+    return "\n".join(lines) + "\n"
+
+
 def diagnostics_table(frame: pd.DataFrame, categories=None) -> str | None:
     """Decoder ratios per method, category and label percent, over seeds (lower is
     better; about 1 means the decoder ignores the embedding or the pose)."""
@@ -131,16 +184,23 @@ def diagnostics_table(frame: pd.DataFrame, categories=None) -> str | None:
     rows = frame[frame.identity_ratio.notna()]
     if rows.empty:
         return None
-    lines = ["| Method | Category | Labels | Identity ratio ↓ | Pose ratio ↓ |",
-             "|---|---|---|---:|---:|"]
-    for method in method_order(rows["method"].unique()):
-        for category in category_order(rows, categories):
-            sub = rows[(rows.method == method) & (rows.category == category)]
-            for labels in sorted(sub["labels"].unique(), reverse=True):
-                cell = sub[sub.labels == labels]
-                lines.append(f"| {method} | {category} | {labels:g} | "
-                             f"{_fmt(cell.identity_ratio, 2)} | {_fmt(cell.pose_ratio, 2)} |")
-    return "\n".join(lines) + "\n"
+    return _per_cell_table(rows, categories, {"identity_ratio": "Identity ratio ↓",
+                                              "pose_ratio": "Pose ratio ↓"}, digits=2)
+
+
+def flips_table(frame: pd.DataFrame, categories=None) -> str | None:
+    """Front/back symmetry per method, category and label percent: the share of test
+    errors above 150°, Acc@30 with those flips forgiven, and the Acc@30 points that the
+    flips cost (folded minus plain)."""
+    if "test_flip_share" not in frame:
+        return None
+    rows = frame[frame.test_flip_share.notna()]
+    if rows.empty:
+        return None
+    rows = rows.assign(flip_cost=rows.test_acc30_folded - rows.test_acc30)
+    return _per_cell_table(rows, categories, {
+        "test_flip_share": "Errors > 150° (%)", "test_acc30_folded": "Acc@30, flips forgiven",
+        "flip_cost": "Acc@30 points lost to flips"})
 
 
 def published_table(preset: str) -> str | None:
@@ -157,3 +217,71 @@ def published_table(preset: str) -> str | None:
         cells = " | ".join(f"{values[c][0]:.1f} | {values[c][1]:.1f}" for c in categories)
         lines.append(f"| {method} | {setting} | {cells} |")
     return "\n".join(lines) + "\n"
+
+
+ARM_AXES = ("lam", "augment", "options")  # what makes two rows of one group different arms
+MAX_ALL_PAIRS = 4  # above this many arms in a group, each is compared with the first only
+
+
+def _arms(group: pd.DataFrame, axes: list[str]) -> list[tuple[str, pd.DataFrame]]:
+    arms = []
+    for method in method_order(group["method"].unique()):
+        rows = group[group.method == method]
+        for values, sub in rows.groupby(axes, sort=True) if axes else [((), rows)]:
+            values = values if isinstance(values, tuple) else (values,)
+            label = method + "".join(f" {a}={_label(v)}" for a, v in zip(axes, values,
+                                                                            strict=True))
+            arms.append((label, sub))
+    return arms
+
+
+def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
+    """Seed-by-seed differences ``b - a`` between the arms of each (category, labels,
+    views) group: every later arm against every earlier one in report order, or against
+    the first (the baseline) alone when a group has more than MAX_ALL_PAIRS arms."""
+    arm_axes = [a for a in ARM_AXES if a in frame and frame[a].nunique() > 1]
+    rows = []
+    for category in category_order(frame, categories):
+        in_category = frame[frame.category == category]
+        keys = in_category[list(GROUP_AXES)].drop_duplicates().sort_values(
+            list(GROUP_AXES), ascending=False)
+        for _, key in keys.iterrows():
+            group = in_category[np.logical_and.reduce(
+                [in_category[a] == key[a] for a in GROUP_AXES])]
+            arms = _arms(group, arm_axes)
+            pairs = [(arms[i], arms[j]) for j in range(len(arms)) for i in range(j)]
+            if len(arms) > MAX_ALL_PAIRS:
+                pairs = [(arms[0], arm) for arm in arms[1:]]
+            for (name_a, a), (name_b, b) in pairs:
+                record = {"category": category,
+                          **{k: group[k].iloc[0].item() for k in GROUP_AXES},
+                          "a": name_a, "b": name_b}
+                for column, _, _ in METRICS:
+                    values_a, values_b = _by_seed(a, column), _by_seed(b, column)
+                    seeds = values_a.index.intersection(values_b.index)
+                    record[column] = stats.paired(values_a[seeds], values_b[seeds])
+                rows.append(record)
+    return rows
+
+
+def paired_table(frame: pd.DataFrame, categories=None) -> str | None:
+    rows = paired_rows(frame, categories)
+    if not rows:
+        return None
+    lines = ["| B − A | Category | Labels | Views | Pairs | ΔAcc@30 [95% CI] | p (t) | "
+             "p (Wilcoxon) | ΔMedErr [95% CI] | p (t) | p (Wilcoxon) |",
+             "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for row in rows:
+        cells = [f"{row['b']} − {row['a']}", row["category"], _label(row["labels"]),
+                 str(row["views"]), str(row["test_acc30"]["n"])]
+        for column, _, _ in METRICS:
+            result = row[column]
+            if result["n"] == 0:
+                cells += ["–"] * 3
+                continue
+            ci = f" [{result['ci'][0]:+.1f}, {result['ci'][1]:+.1f}]" if result["ci"] else ""
+            cells += [f"{result['mean']:+.1f}{ci}", stats.fmt_p(result["p_t"], result["n"]),
+                      stats.fmt_p(result["p_wilcoxon"], result["n"], stats.WILCOXON_MIN_N)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+

@@ -2,8 +2,10 @@
 
 The student learns from labels plus a consistency term: the MSE between its normalised
 prediction and the teacher's on the same images under independent viewpoint-preserving
-perturbations. The teacher is an exponential moving average of the student, with the
-reference warm-up alpha_eff = min(1 - 1/(step + 1), alpha); it is what gets evaluated.
+perturbations (bench/augment.py). The teacher is an exponential moving average of the
+student, with the reference warm-up alpha_eff = min(1 - 1/(step + 1), alpha); it is what
+gets evaluated. Ramp-ups are counted in steps, so they last as long whatever the step cap
+and however early the validation plateau ends a run.
 """
 
 from __future__ import annotations
@@ -12,9 +14,11 @@ import copy
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
-from torch.nn import functional as F
 
+from bench.augment import Perturbation, perturb
+from bench.errors import ConfigError
 from methods import nets_torch as nets
 from methods.torch_base import TorchMethod
 
@@ -23,37 +27,24 @@ from methods.torch_base import TorchMethod
 class MeanTeacherOptions:
     consistency: float = field(default=10.0, metadata={
         "help": "weight of the consistency MSE once ramped up"})
-    rampup: float = field(default=0.3, metadata={
-        "help": "share of the step budget over which the weight ramps up, exp(-5(1-t)^2)"})
+    rampup_steps: int = field(default=500, metadata={
+        "help": "steps over which the consistency weight ramps up, exp(-5(1-t)^2), and the "
+                "EMA uses ema_rampup"})
     ema_rampup: float = field(default=0.99, metadata={"help": "EMA alpha during the ramp-up"})
     ema: float = field(default=0.999, metadata={"help": "EMA alpha after the ramp-up"})
     noise: float = field(default=0.03, metadata={"help": "std of additive pixel noise"})
     jitter: float = field(default=0.1, metadata={"help": "max brightness / per-channel gain"})
     scale: float = field(default=0.05, metadata={"help": "max relative zoom in or out"})
 
+    def __post_init__(self):
+        if self.rampup_steps < 0:
+            raise ConfigError(f"rampup_steps must be >= 0, got {self.rampup_steps}")
 
-def rampup_weight(progress: float, rampup: float) -> float:
-    if rampup <= 0 or progress >= rampup:
+
+def rampup_weight(step: int, rampup_steps: int) -> float:
+    if step >= rampup_steps:
         return 1.0
-    t = progress / rampup
-    return math.exp(-5.0 * (1.0 - t) ** 2)
-
-
-def perturb(images: torch.Tensor, options: MeanTeacherOptions, generator) -> torch.Tensor:
-    """Noise, colour jitter and a small zoom: none of them changes the viewpoint."""
-    n = images.shape[0]
-
-    def uniform(*shape):
-        return torch.rand(*shape, generator=generator, device=images.device) * 2 - 1
-
-    scale = 1 + options.scale * uniform(n)
-    theta = torch.zeros(n, 2, 3, device=images.device)
-    theta[:, 0, 0] = theta[:, 1, 1] = scale
-    grid = F.affine_grid(theta, list(images.shape), align_corners=False)
-    out = F.grid_sample(images, grid, padding_mode="border", align_corners=False)
-    gain = 1 + options.jitter * uniform(n, 1, 1, 1) + options.jitter * uniform(n, 3, 1, 1)
-    noise = options.noise * torch.randn(images.shape, generator=generator, device=images.device)
-    return (out * gain + noise).clamp(0, 1)
+    return math.exp(-5.0 * (1.0 - step / rampup_steps) ** 2)
 
 
 class MeanTeacher(TorchMethod):
@@ -62,8 +53,10 @@ class MeanTeacher(TorchMethod):
     Options = MeanTeacherOptions
 
     def build(self, data):
-        self.generator = torch.Generator(device=self.device).manual_seed(data.seed)
-        self.steps, self.last_progress = 0, 0.0
+        self.rng = np.random.default_rng([data.seed, 6])
+        self.perturbation = Perturbation(self.options.noise, self.options.jitter,
+                                         self.options.scale)
+        self.steps = 0
         student = nets.ConvEncoder(data.image_size, self.run.width, 3)
         teacher = copy.deepcopy(student)
         for parameter in teacher.parameters():
@@ -71,7 +64,7 @@ class MeanTeacher(TorchMethod):
         return {"student": student, "teacher": teacher}
 
     def ema_alpha(self) -> float:
-        ramping = self.last_progress < self.options.rampup
+        ramping = self.steps < self.options.rampup_steps
         alpha = self.options.ema_rampup if ramping else self.options.ema
         return min(1.0 - 1.0 / (self.steps + 1), alpha)
 
@@ -79,9 +72,9 @@ class MeanTeacher(TorchMethod):
         student, teacher = self.networks.student, self.networks.teacher
         labelled = self.tensor(batch.images)
         # Consistency on labelled and unlabelled images alike.
-        pool = torch.cat([labelled, self.tensor(batch.pair_source)])
-        student_view = perturb(pool, self.options, self.generator)
-        teacher_view = perturb(pool, self.options, self.generator)
+        pool = np.concatenate([batch.images, batch.pair_source])
+        student_view = self.tensor(perturb(pool, self.rng, self.perturbation))
+        teacher_view = self.tensor(perturb(pool, self.rng, self.perturbation))
         student_out = student(torch.cat([labelled, student_view]))
         supervised = nets.position_loss(student_out[: len(labelled)],
                                         self.tensor(batch.positions))
@@ -90,13 +83,12 @@ class MeanTeacher(TorchMethod):
             teacher_out = teacher(teacher_view)
         consistency = ((nets.unit(student_out[len(labelled):]) - nets.unit(teacher_out)) ** 2
                        ).sum(dim=-1).mean()
-        weight = self.options.consistency * rampup_weight(batch.progress, self.options.rampup)
+        weight = self.options.consistency * rampup_weight(self.steps, self.options.rampup_steps)
         return {"loss": supervised + weight * consistency, "supervised": supervised,
                 "consistency": consistency}
 
     @torch.no_grad()
     def after_step(self, batch):
-        self.last_progress = batch.progress
         self.steps += 1
         alpha = self.ema_alpha()
         teacher, student = self.networks.teacher, self.networks.student

@@ -41,9 +41,9 @@ class OursModel(nnx.Module):
                             .reshape(source.shape[0], -1))
 
 
-def ours_losses(model, images, positions, source, target, weight, recon_fn):
+def ours_losses(model, images, positions, source, target_input, target, weight, recon_fn):
     """The loss of methods/ours_torch.py: a shared f_v pass, then both terms."""
-    predicted = model.viewpoint(jnp.concatenate([images, target]))
+    predicted = model.viewpoint(jnp.concatenate([images, target_input]))
     n = images.shape[0]
     supervised = nets.position_loss(predicted[:n], positions) if n else jnp.zeros(())
     recon = recon_fn(model.reconstruct(source, predicted[n:]), target)
@@ -101,28 +101,26 @@ class OursJax(Method):
         self.recon_weight = recon_weight(options.lam, data.labelled_images,
                                          data.unlabelled_images)
 
-        def loss_fn(model, images, positions, source, target, weight):
-            return ours_losses(model, images, positions, source, target, weight, self.recon_fn)
+        def loss_fn(model, *arrays):
+            return ours_losses(model, *arrays, self.recon_fn)
 
         @nnx.jit(donate_argnums=(0, 1))
-        def train_step(model, optimizer, images, positions, source, target, weight):
-            (loss, parts), grads = nnx.value_and_grad(loss_fn, has_aux=True)(
-                model, images, positions, source, target, weight)
+        def train_step(model, optimizer, *arrays):
+            (loss, parts), grads = nnx.value_and_grad(loss_fn, has_aux=True)(model, *arrays)
             optimizer.update(model, grads)
             return {"loss": loss, **parts}
 
         @nnx.jit
-        def grads_fn(model, images, positions, source, target, weight):
-            return nnx.grad(lambda m: loss_fn(m, images, positions, source, target,
-                                              weight)[0])(model)
+        def grads_fn(model, *arrays):
+            return nnx.grad(lambda m: loss_fn(m, *arrays)[0])(model)
 
         self._train_step, self._grads, self._loss_fn = train_step, grads_fn, loss_fn
         self._predict = nnx.jit(lambda model, images: model.viewpoint(images))
         self._decode = nnx.jit(lambda model, images, cams: model.reconstruct(images, cams))
 
     def _arrays(self, batch: Batch):
-        return (batch.images, batch.positions, batch.pair_source, batch.pair_target,
-                np.float32(self.recon_weight))
+        return (batch.images, batch.positions, batch.pair_source, batch.pair_target_input,
+                batch.pair_target, np.float32(self.recon_weight))
 
     def train_step(self, batch: Batch) -> dict[str, float]:
         self.model.train()

@@ -43,15 +43,17 @@ class Ours(TorchMethod):
         return self.networks.decoder(nets.rotate_points(points, camera_positions).flatten(1))
 
     def losses(self, batch):
-        labelled, target = self.tensor(batch.images), self.tensor(batch.pair_target)
+        labelled = self.tensor(batch.images)
         # One f_v pass over labelled images and pair targets keeps batch-norm statistics
-        # shared between the two terms.
-        positions = self.networks.viewpoint(torch.cat([labelled, target]))
+        # shared between the two terms. f_v sees I' as given to networks (perturbed under
+        # --augment light); the reconstruction target is the clean I'.
+        positions = self.networks.viewpoint(torch.cat([labelled,
+                                                       self.tensor(batch.pair_target_input)]))
         n = labelled.shape[0]
         supervised = (nets.position_loss(positions[:n], self.tensor(batch.positions)) if n
                       else positions.sum() * 0.0)
         reconstruction = self.reconstruct(self.tensor(batch.pair_source), positions[n:])
-        recon = self.recon_loss(reconstruction, target)
+        recon = self.recon_loss(reconstruction, self.tensor(batch.pair_target))
         return {"loss": supervised + self.recon_weight * recon, "supervised": supervised,
                 "reconstruction": recon}
 

@@ -24,7 +24,9 @@ def test_run_score_sweep_and_report_as_json(tmp_path):
     env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}"}
     run = one_document(bench("run", "--method", "regression", "--profile", "smoke", "--labels",
                              "50", "--json", "--quiet", env=env))
-    assert run["method"] == "regression" and set(run["test"]) == {"acc30", "mederr"}
+    assert run["method"] == "regression"
+    assert set(run["test"]) == {"acc30", "mederr", "flip_share", "acc30_folded"}
+    assert run["test"]["acc30_folded"] >= run["test"]["acc30"]
 
     csv = tmp_path / "p.csv"
     csv.write_text("gt_azimuth,gt_elevation,pred_azimuth,pred_elevation\n10,0,12,0\n")
@@ -44,3 +46,6 @@ def test_run_score_sweep_and_report_as_json(tmp_path):
     assert report["written"][0].endswith("j.md") and os.path.exists(report["written"][0])
     (row,) = report["tables"]["results"]
     assert row["method"] == "regression" and row["n"] == 2 and row["seeds"] == [0, 1]
+    low, high = row["test_acc30_ci95"]
+    assert low <= row["test_acc30_mean"] <= high
+    assert report["tables"]["paired"] == []  # one method: nothing to pair

@@ -94,30 +94,50 @@ def test_mean_teacher_consistency_is_nonzero_and_teacher_follows_the_ema(smoke_s
     assert all(differs)
 
 
-def test_mean_teacher_alpha_after_rampup(smoke_splits):
-    method, batch = make_method("mean_teacher", smoke_splits)
-    method.steps, method.last_progress = 10_000, 0.9
-    assert method.ema_alpha() == pytest.approx(0.999)
-    method.last_progress = 0.1
+def test_mean_teacher_ramps_up_over_steps_not_over_the_step_cap(smoke_splits):
+    method, batch = make_method("mean_teacher", smoke_splits, max_steps=100_000)
+    method.steps = method.options.rampup_steps - 1
     assert method.ema_alpha() == pytest.approx(0.99)
+    method.steps = 10_000  # past the ramp-up and the 1 - 1/(step + 1) warm-up
+    assert method.ema_alpha() == pytest.approx(0.999)
 
 
 def test_consistency_weight_ramp():
     from methods.mean_teacher import rampup_weight
 
-    assert rampup_weight(0.0, 0.3) == pytest.approx(np.exp(-5))
-    assert rampup_weight(0.15, 0.3) == pytest.approx(np.exp(-5 * 0.25))
-    assert rampup_weight(0.5, 0.3) == 1.0
+    assert rampup_weight(0, 500) == pytest.approx(np.exp(-5))
+    assert rampup_weight(250, 500) == pytest.approx(np.exp(-5 * 0.25))
+    assert rampup_weight(500, 500) == 1.0
+    assert rampup_weight(0, 0) == 1.0  # no ramp-up
 
 
-def test_perturbations_keep_images_close_but_not_equal(smoke_splits):
-    import torch
+def test_perturbations_keep_images_close_keep_the_silhouette_and_differ_per_draw(
+        smoke_splits):
+    from bench.augment import perturb, zoom
 
-    from methods.mean_teacher import MeanTeacherOptions, perturb
-    from methods.nets_torch import to_nchw
+    images = smoke_splits.train.images[:4, 0].astype(np.float32) / 255
+    rng = np.random.default_rng(0)
+    first, second = perturb(images, rng), perturb(images, rng)
+    assert first.shape == images.shape and first.dtype == np.float32
+    assert 0.005 < np.abs(first - images).mean() < 0.15
+    assert np.abs(first - second).mean() > 0.005
+    assert 0 <= first.min() and first.max() <= 1
+    assert np.allclose(zoom(images, np.ones(4)), images)  # scale 1 is the identity
+    # Zooming in by 2 about the centre: the output's middle pixel pair spans the input's.
+    ramp = np.tile(np.arange(8.0)[None, :, None], (8, 1, 3))[None]
+    assert np.allclose(zoom(ramp, np.array([0.5]))[0, 0, :, 0],
+                       3.5 + 0.5 * (np.arange(8) - 3.5))
 
-    images = to_nchw(smoke_splits.train.images[:4, 0].astype(np.float32) / 255, "cpu")
-    out = perturb(images, MeanTeacherOptions(), torch.Generator().manual_seed(0))
-    assert out.shape == images.shape
-    difference = (out - images).abs().mean().item()
-    assert 0.005 < difference < 0.15
+
+def test_augment_light_perturbs_network_inputs_but_never_the_reconstruction_target(
+        smoke_splits):
+    from bench.sampling import BatchSampler
+
+    plain = BatchSampler(smoke_splits, 8, 0).next(0.0)
+    light = BatchSampler(smoke_splits, 8, 0, augment="light").next(0.0)
+    assert plain.pair_target_input is plain.pair_target
+    np.testing.assert_array_equal(light.positions, plain.positions)  # same draws
+    np.testing.assert_array_equal(light.pair_target, plain.pair_target)  # clean target
+    for name in ("images", "pair_source", "pair_target_input"):
+        assert not np.allclose(getattr(light, name), getattr(plain, name)), name
+    assert np.abs(light.pair_target_input - plain.pair_target).mean() < 0.15

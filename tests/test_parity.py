@@ -86,6 +86,9 @@ def test_training_mode_loss_and_one_adam_step_agree_in_float64(smoke_splits):
         torch_method, jax_method, batch = make_pair(smoke_splits, double=True)
         as64 = {k: getattr(batch, k).astype(np.float64) for k in
                 ("images", "positions", "pair_source", "pair_target")}
+        # f_v's view of I' differs from the reconstruction target (as under --augment
+        # light), so a method that mixed the two up would disagree with the other.
+        as64["pair_target_input"] = 0.9 * as64["pair_target"] + 0.05
         batch64 = type(batch)(**as64, progress=0.5)
         torch_method.networks.train()
         jax_method.model.train()
@@ -96,8 +99,10 @@ def test_training_mode_loss_and_one_adam_step_agree_in_float64(smoke_splits):
         copy_ours(torch_method, jax_method)  # undo the running-statistics updates above
 
         t_losses = torch_method.losses(batch64)
-        j_loss, j_parts = ours_losses(jax_method.model, *as64.values(),
-                                      torch_method.recon_weight, nets_jax.l2)
+        j_loss, j_parts = ours_losses(
+            jax_method.model, *(as64[k] for k in ("images", "positions", "pair_source",
+                                                 "pair_target_input", "pair_target")),
+            torch_method.recon_weight, nets_jax.l2)
         _close(j_loss, t_losses["loss"].item())
         _close(j_parts["reconstruction"], t_losses["reconstruction"].item())
         _close(j_parts["supervised"], t_losses["supervised"].item())

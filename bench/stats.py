@@ -1,0 +1,56 @@
+"""Uncertainty over seeds: t intervals, paired differences and their tests (pure).
+
+The seed fixes the labelled subset, so two methods run with the same seed saw the same
+labels; comparing them seed by seed (paired) removes that share of the variance.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+LEVEL = 0.95  # confidence level of every interval
+ALPHA = 0.05  # significance level of every test
+# Below 5 pairs the signed-rank test is not reported. Even at 5 its smallest exact
+# two-sided p is 2/2^5 = 0.0625, so it needs 6 pairs to reach 0.05.
+WILCOXON_MIN_N = 5
+
+
+def t_interval(values, level: float = LEVEL) -> tuple[float, float]:
+    """The t interval for the mean of ``values`` (NaN, NaN with fewer than two)."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.size < 2:
+        return math.nan, math.nan
+    half = stats.t.ppf(0.5 + level / 2, values.size - 1) * stats.sem(values)
+    return float(values.mean() - half), float(values.mean() + half)
+
+
+def paired(a, b) -> dict:
+    """``b - a`` over matched seeds: mean, 95% t interval, paired t-test and Wilcoxon
+    signed-rank p-values (None where n is too small for the test to say anything)."""
+    diff = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
+    n = int(diff.size)
+    result = {"n": n, "mean": float(diff.mean()) if n else None,
+              "ci": list(t_interval(diff)) if n >= 2 else None, "p_t": None,
+              "p_wilcoxon": None}
+    if n >= 2:
+        if np.ptp(diff) == 0:  # every seed moved by the same amount: no spread to test
+            result["p_t"] = 1.0 if diff[0] == 0 else 0.0
+        else:
+            result["p_t"] = float(stats.ttest_rel(b, a).pvalue)
+    if n >= WILCOXON_MIN_N:
+        result["p_wilcoxon"] = (1.0 if np.all(diff == 0) else
+                                float(stats.wilcoxon(diff).pvalue))
+    return result
+
+
+def significant(comparison: dict) -> bool:
+    return comparison["p_t"] is not None and comparison["p_t"] < ALPHA
+
+
+def fmt_p(p: float | None, n: int, minimum: int = 2) -> str:
+    if p is None:
+        return f"n too small ({n} < {minimum})"
+    return "< 0.001" if p < 0.001 else f"{p:.3f}"

@@ -1,0 +1,77 @@
+"""Intervals, paired tests, the significance-bold rule and the front/back flip numbers."""
+
+import numpy as np
+import pandas as pd
+from scipy import stats as scipy_stats
+
+from bench import geometry, stats
+from bench.tables import markdown_table, paired_rows, paired_table
+from tests.test_sweep_report import GOLDEN, golden  # noqa: F401  (fixture)
+
+
+def test_t_interval_by_hand():
+    low, high = stats.t_interval([1.0, 2.0, 3.0])
+    half = 4.302652729911275 * 1.0 / np.sqrt(3)  # t(0.975, 2) * s / sqrt(n)
+    assert np.isclose(low, 2 - half) and np.isclose(high, 2 + half)
+    assert np.isnan(stats.t_interval([5.0])[0])
+
+
+def test_paired_matches_scipy_and_refuses_wilcoxon_below_five_pairs():
+    rng = np.random.default_rng(1)
+    a = rng.normal(50, 5, 6)
+    b = a + rng.normal(2, 1, 6)
+    result = stats.paired(a, b)
+    assert np.isclose(result["mean"], (b - a).mean())
+    assert np.isclose(result["p_t"], scipy_stats.ttest_rel(b, a).pvalue)
+    assert np.isclose(result["p_wilcoxon"], scipy_stats.wilcoxon(b - a).pvalue)
+    low, high = result["ci"]
+    assert low < result["mean"] < high
+    small = stats.paired(a[:4], b[:4])
+    assert small["p_wilcoxon"] is None and small["p_t"] is not None
+    assert stats.fmt_p(None, 4, stats.WILCOXON_MIN_N) == "n too small (4 < 5)"
+    assert stats.paired(a[:1], b[:1])["p_t"] is None  # one pair: no test at all
+
+
+def test_pairing_uses_the_seed_not_the_row_order():
+    # The same per-seed gain of +1 listed in different orders: paired, it is exact.
+    a = pd.DataFrame({"method": "regression", "seed": [0, 1, 2], "test_acc30": [10., 50., 90.]})
+    b = pd.DataFrame({"method": "ours", "seed": [2, 0, 1], "test_acc30": [91., 11., 51.]})
+    frame = pd.concat([a, b]).assign(category="car", labels=10.0, views=10, lam="auto",
+                                     test_mederr=lambda f: 100 - f.test_acc30)
+    row = paired_rows(frame)[0]
+    assert row["a"] == "regression" and row["b"] == "ours"
+    assert row["test_acc30"]["mean"] == 1.0 and row["test_acc30"]["p_t"] == 0.0
+
+
+def _two_methods(gains):
+    rows = []
+    for seed, gain in enumerate(gains):
+        for method, acc in (("regression", 50.0), ("ours", 50.0 + gain)):
+            rows.append(dict(method=method, seed=seed, category="car", labels=10.0, views=10,
+                             lam="auto", test_acc30=acc, test_mederr=100 - acc))
+    return pd.DataFrame(rows)
+
+
+def test_only_a_significant_best_is_bold():
+    consistent = markdown_table(_two_methods([5.0, 6.0, 5.5]))
+    assert "| ours | 10 | **55.5" in consistent
+    noisy = markdown_table(_two_methods([15.0, -9.0, 6.0]))  # higher mean, p well above 0.05
+    assert "**" not in noisy
+
+
+def test_paired_table_matches_the_golden_file(golden):  # noqa: F811
+    from tests.test_sweep_report import _frame
+
+    golden(GOLDEN / "paired.md", paired_table(_frame()))
+
+
+def test_a_half_turn_in_azimuth_is_all_flip_and_forgiven_when_folded():
+    azimuth = np.linspace(0, 350, 36)
+    truth = geometry.camera_position(azimuth, np.full(36, 20.0))
+    flipped = geometry.camera_position(azimuth + 180, np.full(36, 20.0))
+    result = geometry.flip_summary(truth, flipped)
+    assert result == {"flip_share": 100.0, "acc30_folded": 100.0}
+    assert geometry.summarize(geometry.viewpoint_error_deg(truth, flipped))["acc30"] == 0.0
+    # A 90° error is neither a flip nor forgiven.
+    quarter = geometry.camera_position(azimuth + 90, np.full(36, 20.0))
+    assert geometry.flip_summary(truth, quarter) == {"flip_share": 0.0, "acc30_folded": 0.0}
