@@ -102,6 +102,11 @@ class Method:
         """Constants of this run worth logging once (e.g. a loss weight it derived)."""
         return {}
 
+    def numerics(self) -> dict[str, str]:
+        """What changes this run's numbers beyond its config: threads actually used,
+        compile mode, precision, the CPU kernels the framework chose (logged as tags)."""
+        return {}
+
     has_decoder = False  # True: decode() renders an image's embedding from a camera
 
     def decode(self, images: np.ndarray, positions: np.ndarray) -> np.ndarray:

@@ -30,6 +30,7 @@ def summary(result, options, run_id: str, uri: str) -> dict:
         "train_images_per_s": round(result.train_images_per_s, 1),
         "train_flops": result.train_flops,
         "diagnostics": {k: round(v, 4) for k, v in result.diagnostics.items()},
+        "numerics": result.method.numerics(),
         "run_id": run_id, "tracking_uri": uri,
     }
 
@@ -59,7 +60,8 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
         metrics = tracking.summary_metrics(result)
         metrics["total_wall_s"] = time.perf_counter() - started
         tracker.log_metrics(metrics, result.steps)
-        tracker.set_tags({"stopped_by": result.stopped_by, "aligned": result.aligned})
+        tracker.set_tags({"stopped_by": result.stopped_by, "aligned": result.aligned,
+                          **{f"numerics.{k}": v for k, v in result.method.numerics().items()}})
         with tracking.artifact_folder() as folder:
             write_artifacts(result, prepared, folder)
             tracker.log_artifacts(str(folder))

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from bench import stats
+from bench.augment import AUGMENTATIONS
 
 # What a table row varies besides the method (those that vary in the frame are shown).
 SETTING_AXES = ("labels", "views", "lam", "augment", "options")
@@ -220,18 +221,25 @@ def published_table(preset: str) -> str | None:
 
 
 ARM_AXES = ("lam", "augment", "options")  # what makes two rows of one group different arms
-MAX_ALL_PAIRS = 4  # above this many arms in a group, each is compared with the first only
+MAX_ALL_PAIRS = 6  # above this many arms in a group, each is compared with the first only
+
+
+def _arm_sort_key(values: tuple, axes: list[str]) -> tuple:
+    # Unperturbed first, so that a group's first arm is its plain baseline.
+    return tuple((AUGMENTATIONS.index(v) if a == "augment" and v in AUGMENTATIONS else 0,
+                  str(v)) for a, v in zip(axes, values, strict=True))
 
 
 def _arms(group: pd.DataFrame, axes: list[str]) -> list[tuple[str, pd.DataFrame]]:
     arms = []
     for method in method_order(group["method"].unique()):
         rows = group[group.method == method]
-        for values, sub in rows.groupby(axes, sort=True) if axes else [((), rows)]:
-            values = values if isinstance(values, tuple) else (values,)
-            label = method + "".join(f" {a}={_label(v)}" for a, v in zip(axes, values,
-                                                                            strict=True))
-            arms.append((label, sub))
+        parts = [((v if isinstance(v, tuple) else (v,)), sub)
+                 for v, sub in rows.groupby(axes, sort=False)] if axes else [((), rows)]
+        for values, sub in sorted(parts, key=lambda p: _arm_sort_key(p[0], axes)):
+            settings = ", ".join(f"{a}={_label(v)}" for a, v in zip(axes, values, strict=True)
+                                 if v != "")
+            arms.append((f"{method} [{settings}]" if settings else method, sub))
     return arms
 
 

@@ -138,6 +138,12 @@ class OursJax(Method):
     def run_metrics(self) -> dict[str, float]:
         return {"recon_weight": self.recon_weight}
 
+    def numerics(self) -> dict[str, str]:
+        one_thread = "xla_cpu_multi_thread_eigen=false" in os.environ.get("XLA_FLAGS", "")
+        return {"threads": "1" if one_thread else str(len(os.sched_getaffinity(0))),
+                "compile": "xla", "precision": "fp32", "device": jax.default_backend(),
+                "jax_version": jax.__version__}
+
     def decode(self, images: np.ndarray, positions: np.ndarray) -> np.ndarray:
         self.model.eval()
         return np.asarray(self._decode(self.model, images, np.asarray(positions, np.float32)))

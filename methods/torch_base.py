@@ -86,3 +86,9 @@ class TorchMethod(Method):
     def flops_per_step(self, batch: Batch) -> float:
         self.networks.train()
         return nets.count_training_flops(lambda: self.losses(batch)["loss"].backward())
+
+    def numerics(self) -> dict[str, str]:
+        return {"threads": str(torch.get_num_threads()), "compile": "eager",
+                "precision": "fp32", "device": str(self.device),
+                "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+                "torch_version": torch.__version__}

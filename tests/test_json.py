@@ -27,6 +27,9 @@ def test_run_score_sweep_and_report_as_json(tmp_path):
     assert run["method"] == "regression"
     assert set(run["test"]) == {"acc30", "mederr", "flip_share", "acc30_folded"}
     assert run["test"]["acc30_folded"] >= run["test"]["acc30"]
+    numerics = run["numerics"]  # what else changes per-seed numbers, tagged on the run
+    assert int(numerics["threads"]) >= 1 and numerics["compile"] == "eager"
+    assert numerics["precision"] == "fp32" and numerics["cpu_capability"]
 
     csv = tmp_path / "p.csv"
     csv.write_text("gt_azimuth,gt_elevation,pred_azimuth,pred_elevation\n10,0,12,0\n")
