@@ -125,7 +125,8 @@ def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, cell: str, threads: in
     from bench.experiment import run_experiment
 
     cfg = RunConfig.from_dict(cfg_dict)
-    cfg = dataclasses.replace(cfg, threads=threads or cfg.threads)
+    # An explicit --threads wins; else the executor's share of the cores.
+    cfg = dataclasses.replace(cfg, threads=cfg.threads or threads)
     tags = {tracking.SWEEP_TAG: sweep, tracking.CELL_TAG: cell, tracking.HOST_TAG: host(),
             tracking.GROUP_TAG: group_id(cfg)}
     # On Ray these lines reach the driver's terminal; locally the progress bar says it all.

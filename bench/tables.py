@@ -163,17 +163,23 @@ DIAGNOSTICS = ("identity_ratio", "pose_ratio")
 
 def _per_cell_table(rows: pd.DataFrame, categories, columns: dict[str, str],
                     digits: int = 1) -> str:
-    """One line per method, category and label percent; ``columns`` maps a frame column
-    to its header, each shown as mean ± std (n) over seeds."""
-    lines = ["| Method | Category | Labels | " + " | ".join(columns.values()) + " |",
-             "|---|---|---|" + "---:|" * len(columns)]
+    """One line per method, category and setting (the axes that vary); ``columns`` maps a
+    frame column to its header, each shown as mean ± std (n) over seeds."""
+    axes = list(dict.fromkeys(["labels", *setting_axes(rows)]))
+    lines = ["| Method | Category | " + " | ".join(a.capitalize() for a in axes) + " | "
+             + " | ".join(columns.values()) + " |",
+             "|---|---|" + "---|" * len(axes) + "---:|" * len(columns)]
+    settings = rows[axes].drop_duplicates().sort_values(axes, ascending=False)
     for method in method_order(rows["method"].unique()):
         for category in category_order(rows, categories):
             sub = rows[(rows.method == method) & (rows.category == category)]
-            for labels in sorted(sub["labels"].unique(), reverse=True):
-                cell = sub[sub.labels == labels]
+            for _, setting in settings.iterrows():
+                cell = sub[np.logical_and.reduce([sub[a] == setting[a] for a in axes])]
+                if cell.empty:
+                    continue
                 values = " | ".join(_fmt(cell[c], digits) for c in columns)
-                lines.append(f"| {method} | {category} | {labels:g} | {values} |")
+                keys = " | ".join(_label(setting[a]) for a in axes)
+                lines.append(f"| {method} | {category} | {keys} | {values} |")
     return "\n".join(lines) + "\n"
 
 

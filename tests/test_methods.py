@@ -95,7 +95,8 @@ def test_mean_teacher_consistency_is_nonzero_and_teacher_follows_the_ema(smoke_s
 
 
 def test_mean_teacher_ramps_up_over_steps_not_over_the_step_cap(smoke_splits):
-    method, batch = make_method("mean_teacher", smoke_splits, max_steps=100_000)
+    method, batch = make_method("mean_teacher", smoke_splits, max_steps=100_000,
+                                method_options=(("ema", 0.999),))
     method.steps = method.options.rampup_steps - 1
     assert method.ema_alpha() == pytest.approx(0.99)
     method.steps = 10_000  # past the ramp-up and the 1 - 1/(step + 1) warm-up

@@ -75,3 +75,17 @@ def test_a_half_turn_in_azimuth_is_all_flip_and_forgiven_when_folded():
     # A 90° error is neither a flip nor forgiven.
     quarter = geometry.camera_position(azimuth + 90, np.full(36, 20.0))
     assert geometry.flip_summary(truth, quarter) == {"flip_share": 0.0, "acc30_folded": 0.0}
+
+
+def test_flip_table_keeps_augmented_and_plain_runs_apart():
+    from bench.tables import flips_table
+
+    frame = _two_methods([5.0, 6.0, 5.5]).assign(augment="none", options="",
+                                                 test_flip_share=10.0)
+    light = frame.assign(augment="light", test_flip_share=2.0)
+    both = pd.concat([frame, light]).assign(test_acc30_folded=lambda f: f.test_acc30 + 4)
+    lines = flips_table(both).splitlines()
+    assert lines[0].startswith("| Method | Category | Labels | Augment |")
+    assert "| regression | car | 10 | none | 10.0 ± 0.0 (3) |" in lines[2]
+    assert "| regression | car | 10 | light | 2.0 ± 0.0 (3) |" in lines[3]
+    assert all(line.endswith("4.0 ± 0.0 (3) |") for line in lines[2:])
