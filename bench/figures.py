@@ -13,18 +13,20 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
     """Write every figure of a report into ``out``; returns file name -> caption ("" for
     none), in the order the report shows them."""
     from bench import plots
+    from bench.tables import arm_labels
 
     plt = plots._pyplot()
     import seaborn as sns
 
+    frame = frame.assign(arm=arm_labels(frame))  # method, or method [augment=..., options]
     written: dict[str, str] = {}
     if frame["labels"].nunique() > 1:
         fig, axes = plt.subplots(2, frame.category.nunique(), figsize=(
             4 * frame.category.nunique(), 6), squeeze=False, dpi=110)
         for j, (category, rows) in enumerate(frame.groupby("category")):
             for i, metric in enumerate(("test_acc30", "test_mederr")):
-                dodge = 0.2 if rows.method.nunique() > 1 else False  # seaborn needs 2+ hues
-                sns.pointplot(rows, x="labels", y=metric, hue="method", errorbar="sd",
+                dodge = 0.2 if rows.arm.nunique() > 1 else False  # seaborn needs 2+ hues
+                sns.pointplot(rows, x="labels", y=metric, hue="arm", errorbar="sd",
                               dodge=dodge, ax=axes[i, j], native_scale=False)
                 axes[i, j].set(title=category if i == 0 else "", xlabel="labels (%)",
                                ylabel="Acc@30 (%)" if i == 0 else "MedErr (°)")
@@ -34,8 +36,9 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
         written[f"{name}_vs_labels.png"] = ""
     curves = validation_curves(store, frame) if store is not None else pd.DataFrame()
     if not curves.empty:  # were runs still improving when they stopped?
-        grid = sns.relplot(curves, x="step", y="val_acc30", hue="method", kind="line",
-                           col="labels", row="category", errorbar="sd", height=2.4,
+        grid = sns.relplot(curves, x="step", y="val_acc30", hue="arm", kind="line",
+                           col="labels", row="category", errorbar="sd", height=3,
+                           aspect=1.5,
                            col_order=[f"{v:g}%" for v in sorted(frame["labels"].unique(),
                                                                  reverse=True)],
                            facet_kws=dict(margin_titles=True))
@@ -86,7 +89,7 @@ def validation_curves(store, frame: pd.DataFrame) -> pd.DataFrame:
                              key=lambda m: m.timestamp):
             if metric.step not in seen:
                 seen.add(metric.step)
-                rows.append({"method": run.method, "category": run.category,
+                rows.append({"method": run.method, "arm": run.arm, "category": run.category,
                              "labels": f"{run.labels:g}%", "step": metric.step,
                              "val_acc30": metric.value})
     return pd.DataFrame(rows)

@@ -236,16 +236,30 @@ def _arm_sort_key(values: tuple, axes: list[str]) -> tuple:
                   str(v)) for a, v in zip(axes, values, strict=True))
 
 
+def arm_labels(frame: pd.DataFrame) -> pd.Series:
+    """Each run's arm: its method plus the arm settings that vary in ``frame``, as in
+    "ours [augment=light]" (the method alone when nothing varies)."""
+    axes = [a for a in ARM_AXES if a in frame and frame[a].nunique() > 1]
+
+    def label(row) -> str:
+        settings = ", ".join(_label(row[a]) if a == "options" else f"{a}={_label(row[a])}"
+                             for a in axes if row[a] != "")
+        return f"{row['method']} [{settings}]" if settings else row["method"]
+
+    if frame.empty:
+        return pd.Series([], dtype=str)
+    return frame.apply(label, axis=1)
+
+
 def _arms(group: pd.DataFrame, axes: list[str]) -> list[tuple[str, pd.DataFrame]]:
+    labelled = group.assign(arm=arm_labels(group))
     arms = []
     for method in method_order(group["method"].unique()):
-        rows = group[group.method == method]
-        parts = [((v if isinstance(v, tuple) else (v,)), sub)
-                 for v, sub in rows.groupby(axes, sort=False)] if axes else [((), rows)]
-        for values, sub in sorted(parts, key=lambda p: _arm_sort_key(p[0], axes)):
-            settings = ", ".join(f"{a}={_label(v)}" for a, v in zip(axes, values, strict=True)
-                                 if v != "")
-            arms.append((f"{method} [{settings}]" if settings else method, sub))
+        rows = labelled[labelled.method == method]
+        parts = [(values if isinstance(values, tuple) else (values,), sub)
+                 for values, sub in rows.groupby(axes, sort=False)] if axes else [((), rows)]
+        for _, sub in sorted(parts, key=lambda p: _arm_sort_key(p[0], axes)):
+            arms.append((sub.arm.iloc[0], sub))
     return arms
 
 
@@ -282,12 +296,14 @@ def paired_table(frame: pd.DataFrame, categories=None) -> str | None:
     rows = paired_rows(frame, categories)
     if not rows:
         return None
-    lines = ["| B − A | Category | Labels | Views | Pairs | ΔAcc@30 [95% CI] | p (t) | "
-             "p (Wilcoxon) | ΔMedErr [95% CI] | p (t) | p (Wilcoxon) |",
-             "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    with_views = len({row["views"] for row in rows}) > 1
+    lines = ["| B − A | Category | Labels | " + ("Views | " if with_views else "") +
+             "Pairs | ΔAcc@30 [95% CI] | p (t) | p (Wilcoxon) | ΔMedErr [95% CI] | p (t) | "
+             "p (Wilcoxon) |",
+             "|---|---|---|" + ("---|" if with_views else "") + "---:|" * 7]
     for row in rows:
         cells = [f"{row['b']} − {row['a']}", row["category"], _label(row["labels"]),
-                 str(row["views"]), str(row["test_acc30"]["n"])]
+                 *([str(row["views"])] if with_views else []), str(row["test_acc30"]["n"])]
         for column, _, _ in METRICS:
             result = row[column]
             if result["n"] == 0:
