@@ -107,7 +107,8 @@ def test_two_sweeps_write_one_sqlite_store_at_once_and_a_killed_run_harms_nothin
                                 *extra, "--name", preset], cwd=REPO, env=env,
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
               for preset, extra in (("smoke", ["--methods", "regression,ours"]),
-                                    ("table2", ["--category", "car"]))]
+                                    ("table2", ["--category", "car", "--methods",
+                                                "mean_teacher,ours", "--augment", "none"]))]
     # Meanwhile a third writer is killed mid-training.
     run = subprocess.Popen([sys.executable, "-m", "bench.cli", "run", "--method", "ours",
                             "--profile", "smoke", "--max-steps", "100000", "--patience", "100000",

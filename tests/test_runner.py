@@ -101,7 +101,8 @@ def test_bench_run_json_and_mlflow_artifacts():
                 "val", "test", "epochs", "steps", "wall_s", "train_images_per_s", "run_id",
                 "tracking_uri"}
     assert expected <= set(summary)
-    assert set(summary["test"]) == {"acc30", "mederr"} and summary["framework"] == "torch"
+    assert set(summary["test"]) == {"acc30", "mederr", "flip_share", "acc30_folded"}
+    assert summary["framework"] == "torch"
     assert summary["options"] == {"lam": "auto", "points": 8, "recon_loss": "l2",
                                   "vgg_weights": ""}
     assert "test Acc@30" in out.stderr and out.stdout.count("\n") == 1  # one JSON line
