@@ -70,9 +70,9 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict
             ["distance", "seed"]).iloc[0]
         target = f"{name}_novel_views_{method}_{category}_{run.labels:g}.png"
         if _copy_artifact(store, run.run_id, "novel_views.png", out / target):
-            cell = rows[rows.labels == run.labels].identity_ratio
+            cell = rows[(rows.labels == run.labels) & (rows.arm == run.arm)].identity_ratio
             written[target] = (
-                f"{method}, {category}, {run.labels:g}% labels: each row is a test input, then "
+                f"{run.arm}, {category}, {run.labels:g}% labels: each row is a test input, then "
                 "its embedding decoded every 30° of azimuth at 20° elevation. Identity ratio "
                 f"of this cell over seeds: {cell.mean():.2f} (n = {len(cell)}).")
     return written
