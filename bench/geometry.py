@@ -102,12 +102,14 @@ def summarize(errors_deg) -> dict[str, float]:
     }
 
 
-def flip_summary(true_position, predicted_position) -> dict[str, float]:
+def flip_summary(true_position, predicted_position, errors_deg=None) -> dict[str, float]:
     """How much of the error is front/back symmetry: the share (%) of errors above
     FLIP_THRESHOLD_DEG, and Acc@30 when a prediction may match the truth or the truth
-    turned 180° in azimuth (about the vertical z axis), i.e. with flips forgiven."""
+    turned 180° in azimuth (about the vertical z axis), i.e. with flips forgiven.
+    ``errors_deg``: the plain errors when the caller has them already."""
     truth = np.asarray(true_position, np.float64)
-    errors = viewpoint_error_deg(truth, predicted_position)
+    errors = (viewpoint_error_deg(truth, predicted_position) if errors_deg is None
+              else np.asarray(errors_deg, np.float64))
     turned = truth * np.array([-1.0, -1.0, 1.0])
     folded = np.minimum(errors, viewpoint_error_deg(turned, predicted_position))
     return {"flip_share": float(100.0 * np.mean(errors > FLIP_THRESHOLD_DEG)),

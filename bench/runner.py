@@ -59,8 +59,8 @@ class Evaluation:
     mederr: float
     errors: np.ndarray
     predicted: np.ndarray  # (N, 3) unit camera positions, aligned if unsupervised
-    flip_share: float  # % of errors above 150° (front/back flips)
-    acc30_folded: float  # Acc@30 with azimuth flips of 180° forgiven
+    flip_share: float = math.nan  # % of errors above 150° (front/back flips); test only
+    acc30_folded: float = math.nan  # Acc@30 with azimuth flips of 180° forgiven; test only
 
     def better_than(self, other: Evaluation | None) -> bool:
         return other is None or (self.acc30, -self.mederr) > (other.acc30, -other.mederr)
@@ -131,7 +131,10 @@ def predict_all(method, images: np.ndarray) -> np.ndarray:
     return np.concatenate(out).astype(np.float64)
 
 
-def evaluate(method, viewset: splitting.ViewSet, alignment: np.ndarray | None = None):
+def evaluate(method, viewset: splitting.ViewSet, alignment: np.ndarray | None = None,
+             flips: bool = False):
+    """Acc@30 and MedErr of ``method`` on ``viewset``; with ``flips``, also the front/back
+    flip numbers (only the final test evaluation needs them, not every validation one)."""
     predicted = predict_all(method, viewset.images)
     predicted /= np.maximum(np.linalg.norm(predicted, axis=-1, keepdims=True), geometry.EPS)
     if alignment is not None:
@@ -139,9 +142,12 @@ def evaluate(method, viewset: splitting.ViewSet, alignment: np.ndarray | None = 
     truth = viewset.positions.reshape(-1, 3)
     errors = geometry.viewpoint_error_deg(truth, predicted)
     summary = geometry.summarize(errors)
-    flips = geometry.flip_summary(truth, predicted)
-    return Evaluation(summary["acc30"], summary["mederr"], errors, predicted,
-                      flips["flip_share"], flips["acc30_folded"])
+    evaluation = Evaluation(summary["acc30"], summary["mederr"], errors, predicted)
+    if flips:
+        found = geometry.flip_summary(truth, predicted, errors)
+        evaluation.flip_share, evaluation.acc30_folded = (found["flip_share"],
+                                                          found["acc30_folded"])
+    return evaluation
 
 
 def fit_alignment(method, viewset: splitting.ViewSet) -> np.ndarray:
@@ -207,7 +213,8 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
     method.load_state(best_state)
     alignment = fit_alignment(method, splits.val) if unsupervised else None
     val = evaluate(method, splits.val, alignment)
-    test = evaluate(method, splits.test, alignment)  # the only time test is touched
+    # the only time test is touched
+    test = evaluate(method, splits.test, alignment, flips=True)
     diagnostics = decoder_ratios(method, splits.val, cfg.seed) if method.has_decoder else {}
     wall = time.perf_counter() - started
     images_per_step = method.images_per_step(example)

@@ -72,6 +72,16 @@ def _fmt(values: pd.Series, digits: int = 1, interval: bool = False) -> str:
     return f"{values.mean():.{digits}f} ± {std:.{digits}f}{ci} ({len(values)})"
 
 
+def _settings(frame: pd.DataFrame, axes) -> pd.DataFrame:
+    """The distinct values of ``axes`` in ``frame``, largest first (100% labels on top)."""
+    return frame[list(axes)].drop_duplicates().sort_values(list(axes), ascending=False)
+
+
+def _where(frame: pd.DataFrame, setting: pd.Series, axes) -> pd.DataFrame:
+    """The rows of ``frame`` whose ``axes`` all equal those of ``setting``."""
+    return frame[np.logical_and.reduce([frame[a] == setting[a] for a in axes])]
+
+
 def _by_seed(rows: pd.DataFrame, column: str) -> pd.Series:
     return rows.groupby("seed")[column].mean()
 
@@ -105,10 +115,8 @@ def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test") ->
     header += [f"{c} {m}" for c in categories for m in ("Acc@30 ↑", "MedErr ↓")]
     lines = ["| " + " | ".join(header) + " |",
              "|" + "|".join(["---"] * (1 + len(axes)) + ["---:"] * 2 * len(categories)) + "|"]
-    settings = frame[axes].drop_duplicates().sort_values(axes, ascending=False)
-    for _, setting in settings.iterrows():
-        mask = np.logical_and.reduce([frame[a] == setting[a] for a in axes])
-        group = frame[mask]
+    for _, setting in _settings(frame, axes).iterrows():
+        group = _where(frame, setting, axes)
         best = {(c, column): significantly_best(group[group.category == c], column, higher)
                 for c in categories for column, _, higher in metrics}
         for method in methods:
@@ -169,12 +177,12 @@ def _per_cell_table(rows: pd.DataFrame, categories, columns: dict[str, str],
     lines = ["| Method | Category | " + " | ".join(a.capitalize() for a in axes) + " | "
              + " | ".join(columns.values()) + " |",
              "|---|---|" + "---|" * len(axes) + "---:|" * len(columns)]
-    settings = rows[axes].drop_duplicates().sort_values(axes, ascending=False)
+    settings = _settings(rows, axes)
     for method in method_order(rows["method"].unique()):
         for category in category_order(rows, categories):
             sub = rows[(rows.method == method) & (rows.category == category)]
             for _, setting in settings.iterrows():
-                cell = sub[np.logical_and.reduce([sub[a] == setting[a] for a in axes])]
+                cell = _where(sub, setting, axes)
                 if cell.empty:
                     continue
                 values = " | ".join(_fmt(cell[c], digits) for c in columns)
@@ -271,11 +279,8 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
     rows = []
     for category in category_order(frame, categories):
         in_category = frame[frame.category == category]
-        keys = in_category[list(GROUP_AXES)].drop_duplicates().sort_values(
-            list(GROUP_AXES), ascending=False)
-        for _, key in keys.iterrows():
-            group = in_category[np.logical_and.reduce(
-                [in_category[a] == key[a] for a in GROUP_AXES])]
+        for _, key in _settings(in_category, GROUP_AXES).iterrows():
+            group = _where(in_category, key, GROUP_AXES)
             arms = _arms(group, arm_axes)
             pairs = [(arms[i], arms[j]) for j in range(len(arms)) for i in range(j)]
             if len(arms) > MAX_ALL_PAIRS:
