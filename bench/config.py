@@ -54,6 +54,12 @@ class RunConfig:
     lr_drop_factor: float = _opt(0.1, "what each cut multiplies the learning rate by")
     device: str = _opt("auto", "auto | cpu | cuda")
     threads: int = _opt(0, "CPU threads for torch/XLA (0: the cores this process may use)")
+    compile: str = _opt("auto", "auto | on | off: compile the torch methods' training step "
+                        "with torch.compile (kernels cached under the cache folder; eager "
+                        "without a C++ compiler). auto: where it measured faster on the "
+                        "default profile (ours)")
+    precision: str = _opt("fp32", "fp32 | bf16: bf16 computes the networks in bfloat16 "
+                          "(torch autocast, JAX dtype); it changes the numbers")
     tracking_uri: str = _opt("", "MLflow tracking URI (default: sqlite store in results/)")
     experiment: str = _opt("viewbench", "MLflow experiment name")
     cache_dir: str = _opt("", "rendered-dataset cache (default: $VIEWBENCH_CACHE or .cache/)")
@@ -80,7 +86,7 @@ class RunConfig:
 # "method" holds scale settings of the methods that have them (k, the points of ours).
 PROFILES: dict[str, dict] = {
     "smoke": dict(dataset="smoke", batch_size=8, width=4, max_steps=6, eval_every=3,
-                  patience=2, min_delta=0.0, workers=1, method={"points": 8}),
+                  patience=2, min_delta=0.0, workers=1, compile="off", method={"points": 8}),
     "default": dict(dataset="default", batch_size=64, width=8, max_steps=5000,
                     eval_every=100, patience=4, lr_drops=1, method={"points": 64}),
     "paper": dict(dataset="paper", batch_size=64, width=32, max_steps=200000,
@@ -179,6 +185,9 @@ def method_option(cfg: RunConfig, name: str, default=None):
     return dict(cfg.method_options).get(name, default)
 
 
+PRECISIONS = ("fp32", "bf16")
+COMPILE_MODES = ("auto", "on", "off")
+
 # Every numeric setting's valid range: (test, what the flag must be).
 RANGES = {
     "labels": (lambda v: 0 <= v <= 100, "a percentage in [0, 100] (0: unsupervised)"),
@@ -208,6 +217,12 @@ def validate(cfg: RunConfig) -> None:
     if cfg.augment not in AUGMENTATIONS:
         raise ConfigError(f"--augment must be one of {', '.join(AUGMENTATIONS)}, got "
                           f"{cfg.augment!r}")
+    if cfg.compile not in COMPILE_MODES:
+        raise ConfigError(f"--compile must be one of {', '.join(COMPILE_MODES)}, got "
+                          f"{cfg.compile!r}")
+    if cfg.precision not in PRECISIONS:
+        raise ConfigError(f"--precision must be one of {', '.join(PRECISIONS)}, got "
+                          f"{cfg.precision!r}")
     if cfg.device not in ("auto", "cpu", "cuda"):
         raise ConfigError(f"--device must be auto, cpu or cuda, got {cfg.device!r}")
 

@@ -27,7 +27,7 @@ from bench.tables import (
 )
 
 COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "augment",
-           "options", "seed", "profile",
+           "precision", "options", "seed", "profile",
            "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr", "val_acc30",
            "val_mederr", "wall_s",
            "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
@@ -51,6 +51,7 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
             # the paper's λ: a method option now, a run setting in runs before that
             "lam": params.get("method_options.lam", params.get("lam", "auto")),
             "augment": params.get("augment", "none"),
+            "precision": params.get("precision", "fp32"),
             "options": {k.split(".", 1)[1]: v for k, v in params.items()
                         if k.startswith("method_options.") and k != "method_options.lam"},
             "seed": int(params["seed"]), "profile": params["profile"],

@@ -22,7 +22,8 @@ from bench.config import RunConfig, method_option, method_options, resolve, vali
 from bench.errors import ConfigError, missing_extra
 from bench.registry import METHODS
 
-NOT_IN_IDENTITY = ("tracking_uri", "threads", "workers", "device", "cache_dir", "experiment")
+NOT_IN_IDENTITY = ("tracking_uri", "threads", "compile", "workers", "device", "cache_dir",
+                   "experiment")
 EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
 
 
@@ -99,7 +100,7 @@ def _same(a, b) -> bool:
 
 # Settings added after sweeps were first stored: at these defaults they are left out of a
 # cell's identity, so a store written before them still resumes instead of rerunning.
-ADDED_WITH_DEFAULT = {"augment": "none"}
+ADDED_WITH_DEFAULT = {"augment": "none", "precision": "fp32"}
 
 
 def cell_id(cfg: RunConfig, without: tuple = ()) -> str:

@@ -18,7 +18,7 @@ from bench import stats
 from bench.augment import AUGMENTATIONS
 
 # What a table row varies besides the method (those that vary in the frame are shown).
-SETTING_AXES = ("labels", "views", "lam", "augment", "options")
+SETTING_AXES = ("labels", "views", "lam", "augment", "precision", "options")
 GROUP_AXES = ("labels", "views")  # rows compared with each other share these
 METRICS = (("test_acc30", "Acc@30", True), ("test_mederr", "MedErr", False))
 
@@ -234,7 +234,8 @@ def published_table(preset: str) -> str | None:
     return "\n".join(lines) + "\n"
 
 
-ARM_AXES = ("lam", "augment", "options")  # what makes two rows of one group different arms
+# What makes two rows of one group different arms.
+ARM_AXES = ("lam", "augment", "precision", "options")
 MAX_ALL_PAIRS = 6  # above this many arms in a group, each is compared with the first only
 
 

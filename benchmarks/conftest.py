@@ -35,10 +35,24 @@ def pytest_sessionfinish(session, exitstatus):
                      f" {row.get('note', '')} |")
     by_name = {r["name"]: r for r in ROWS}
     ratios = []
-    if "train_step[ours]" in by_name and "train_step[ours_jax]" in by_name:
-        ratio = by_name["train_step[ours_jax]"]["images_per_s"] / \
-            by_name["train_step[ours]"]["images_per_s"]
-        ratios.append(f"- JAX / PyTorch training throughput for ours: **{ratio:.2f}**")
+    def speed(faster: str, slower: str) -> float | None:
+        if faster in by_name and slower in by_name:
+            return by_name[slower]["seconds"] / by_name[faster]["seconds"]
+        return None
+
+    for torch_ours in ("train_step[ours]", "train_step[ours, compiled]"):
+        ratio = speed("train_step[ours_jax]", torch_ours)
+        if ratio:
+            ratios.append(f"- ours_jax / {torch_ours} training throughput: **{ratio:.2f}**")
+    for name in [n for n in by_name if n.startswith("train_step[") and "," not in n]:
+        for option in ("compiled", "compiled, bf16", "bf16"):
+            ratio = speed(f"{name[:-1]}, {option}]", name)
+            if ratio:
+                ratios.append(f"- {name}, {option} / eager step speed: **{ratio:.2f}**")
+    ratio = speed("sweep of 4 regression cells, --parallel auto",
+                  "sweep of 4 regression cells, --parallel 1")
+    if ratio:
+        ratios.append(f"- packed (--parallel auto) / sequential sweep speed: **{ratio:.2f}**")
     for name, row in by_name.items():
         if name.startswith("conv ") and name.endswith("[jax]"):
             torch_row = by_name.get(name.replace("[jax]", "[torch]"))
@@ -51,7 +65,8 @@ def pytest_sessionfinish(session, exitstatus):
         ratios.append(f"- ours_jax start-up with a warm / an empty XLA cache: "
                       f"**{warm['seconds'] / cold['seconds']:.2f}**")
     if "matmul_fp32" in by_name:
-        for name in ("train_step[ours]", "train_step[ours_jax]", "train_step[regression]"):
+        for name in ("train_step[ours]", "train_step[ours, compiled]", "train_step[ours_jax]",
+                     "train_step[regression]"):
             if name in by_name and "gflops" in by_name[name]:
                 share = by_name[name]["gflops"] / by_name["matmul_fp32"]["gflops"]
                 ratios.append(f"- {name} achieves {share:.0%} of the fp32 matmul GFLOP/s")

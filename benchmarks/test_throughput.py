@@ -47,24 +47,63 @@ def default_splits():
     return runner.prepare(resolve({"method": "regression", "labels": 10}), True).splits
 
 
-@pytest.mark.parametrize("name", METHODS.names())
-def test_train_step(benchmark, record, default_splits, name):
+# (method, settings): eager is the baseline of every ratio; compiled and bf16 are options.
+STEP_CASES = [(name, settings) for name in METHODS.names()
+              for settings in ([{"compile": "off"}, {"compile": "on"},
+                                {"compile": "on", "precision": "bf16"}]
+                               if METHODS.load(name).framework == "torch"
+                               else [{}, {"precision": "bf16"}])]
+
+
+def step_label(name: str, settings: dict) -> str:
+    extra = [v for k, v in sorted(settings.items()) if v not in ("off", "fp32")]
+    return f"train_step[{name}{''.join(', ' + ('compiled' if v == 'on' else v) for v in extra)}]"
+
+
+@pytest.mark.parametrize("name, settings", STEP_CASES,
+                         ids=[step_label(*case)[len("train_step["):-1] for case in STEP_CASES])
+def test_train_step(benchmark, record, default_splits, name, settings, tmp_path):
     from bench.runner import build_method
     from bench.sampling import BatchSampler
 
-    cfg = resolve({"method": name, "labels": 10})
+    cfg = resolve({"method": name, "labels": 10, "cache_dir": str(tmp_path), **settings})
     cls = METHODS.load(name)
+    tick = time.perf_counter()
     method = build_method(cfg, default_splits)
     sampler = BatchSampler(default_splits, cfg.batch_size, 0, draw_pairs=cls.uses_pairs)
     batch = sampler.next(0.5)
-    for _ in range(3):  # compile (JAX) and warm caches
+    method.train_step(batch)  # compiles (JAX, --compile on) with an empty cache
+    first = time.perf_counter() - tick
+    for _ in range(2):
         method.train_step(batch)
     benchmark.pedantic(method.train_step, args=(batch,), rounds=15, warmup_rounds=2)
     seconds = _mean(benchmark)
     flops = method.flops_per_step(batch)
-    record(f"train_step[{name}]", seconds, images_per_s=method.images_per_step(batch) / seconds,
-           gflops=flops / seconds / 1e9,
-           note=f"{flops / 1e9:.2f} GFLOP/step ({cls.framework}), default profile")
+    record(step_label(name, settings), seconds,
+           images_per_s=method.images_per_step(batch) / seconds, gflops=flops / seconds / 1e9,
+           note=f"{flops / 1e9:.2f} GFLOP/step ({cls.framework}), default profile; build and "
+                f"first step {first:.1f} s with empty caches")
+
+
+# Four regression cells of 300 steps, one after another with both cores, then packed one
+# per core: what `bench sweep --parallel auto` buys over `--parallel 1`.
+SWEEP = ["sweep", "table1", "--category", "car", "--methods", "regression", "--labels-list",
+         "10", "--seeds", "4", "--max-steps", "300", "--eval-every", "100", "--quiet"]
+
+
+@pytest.mark.parametrize("parallel", ["1", "auto"], ids=["sequential", "packed"])
+def test_sweep_packing(benchmark, record, default_splits, tmp_path, parallel):
+    import os
+
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}"}
+
+    def sweep():
+        subprocess.run([sys.executable, "-m", "bench.cli", *SWEEP, "--parallel", parallel,
+                        "--name", f"perf_{parallel}"], check=True, capture_output=True, env=env)
+
+    benchmark.pedantic(sweep, rounds=1, iterations=1)  # one round: a second would resume
+    record(f"sweep of 4 regression cells, --parallel {parallel}", _mean(benchmark),
+           note="300 steps each, default profile, car 10%")
 
 
 def test_cli_help_startup(benchmark, record):

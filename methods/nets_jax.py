@@ -19,6 +19,11 @@ BLOCKS = 5
 PAD = ((1, 1), (1, 1))
 
 
+def at_least_fp32(x):
+    """bf16 (--precision bf16) up to fp32; fp32 and the parity tests' fp64 unchanged."""
+    return x.astype(jnp.promote_types(x.dtype, jnp.float32))
+
+
 def torch_uniform(fan_in: int):
     bound = 1.0 / fan_in**0.5
 
@@ -28,16 +33,18 @@ def torch_uniform(fan_in: int):
     return init
 
 
-def conv(cin: int, cout: int, stride: int, rngs: nnx.Rngs, bias: bool = False) -> nnx.Conv:
+def conv(cin: int, cout: int, stride: int, rngs: nnx.Rngs, bias: bool = False,
+         dtype=None) -> nnx.Conv:
+    """``dtype`` is the computation's (bf16 for --precision bf16); weights stay fp32."""
     fan_in = cin * 9
     return nnx.Conv(cin, cout, (3, 3), strides=stride, padding=PAD, use_bias=bias,
                     kernel_init=torch_uniform(fan_in), bias_init=torch_uniform(fan_in),
-                    rngs=rngs)
+                    dtype=dtype, rngs=rngs)
 
 
-def linear(cin: int, cout: int, rngs: nnx.Rngs) -> nnx.Linear:
+def linear(cin: int, cout: int, rngs: nnx.Rngs, dtype=None) -> nnx.Linear:
     return nnx.Linear(cin, cout, kernel_init=torch_uniform(cin),
-                      bias_init=torch_uniform(cin), rngs=rngs)
+                      bias_init=torch_uniform(cin), dtype=dtype, rngs=rngs)
 
 
 class BatchNorm(nnx.Module):
@@ -52,6 +59,7 @@ class BatchNorm(nnx.Module):
         self.use_running_average = False  # nnx's .eval() / .train() switch this
 
     def __call__(self, x):
+        dtype, x = x.dtype, at_least_fp32(x)  # statistics in fp32 at least, as torch autocast
         if self.use_running_average:
             mean, var = self.mean[...], self.var[...]
         else:
@@ -61,12 +69,13 @@ class BatchNorm(nnx.Module):
             m = self.momentum
             self.mean[...] = (1 - m) * self.mean[...] + m * jax.lax.stop_gradient(mean)
             self.var[...] = (1 - m) * self.var[...] + m * jax.lax.stop_gradient(unbiased)
-        return (x - mean) / jnp.sqrt(var + self.epsilon) * self.scale[...] + self.bias[...]
+        out = (x - mean) / jnp.sqrt(var + self.epsilon) * self.scale[...] + self.bias[...]
+        return out.astype(dtype)
 
 
 class ConvBnRelu(nnx.Module):
-    def __init__(self, cin: int, cout: int, stride: int, rngs: nnx.Rngs):
-        self.conv = conv(cin, cout, stride, rngs)
+    def __init__(self, cin: int, cout: int, stride: int, rngs: nnx.Rngs, dtype=None):
+        self.conv = conv(cin, cout, stride, rngs, dtype=dtype)
         self.norm = BatchNorm(cout)
 
     def __call__(self, x):
@@ -74,35 +83,40 @@ class ConvBnRelu(nnx.Module):
 
 
 class ConvEncoder(nnx.Module):
-    def __init__(self, image_size: int, width: int, outputs: int, rngs: nnx.Rngs):
+    def __init__(self, image_size: int, width: int, outputs: int, rngs: nnx.Rngs,
+                 dtype=None):
         layers, cin = [], 3
         for block in range(BLOCKS):
             cout = width * 2**block
-            layers += [ConvBnRelu(cin, cout, 1, rngs), ConvBnRelu(cout, cout, 2, rngs)]
+            layers += [ConvBnRelu(cin, cout, 1, rngs, dtype),
+                       ConvBnRelu(cout, cout, 2, rngs, dtype)]
             cin = cout
         self.layers = nnx.List(layers)
         side = image_size // 2**BLOCKS
-        self.fc = linear(cin * side * side, outputs, rngs)
+        self.fc = linear(cin * side * side, outputs, rngs, dtype)
 
     def __call__(self, images):
         x = images
         for layer in self.layers:
             x = layer(x)
-        return self.fc(x.transpose(0, 3, 1, 2).reshape(x.shape[0], -1))  # torch's order
+        code = self.fc(x.transpose(0, 3, 1, 2).reshape(x.shape[0], -1))  # torch's order
+        return at_least_fp32(code)
 
 
 class ConvDecoder(nnx.Module):
-    def __init__(self, image_size: int, width: int, inputs: int, rngs: nnx.Rngs):
+    def __init__(self, image_size: int, width: int, inputs: int, rngs: nnx.Rngs,
+                 dtype=None):
         self.side = image_size // 2**BLOCKS
         self.channels = width * 2 ** (BLOCKS - 1)
-        self.fc = linear(inputs, self.channels * self.side * self.side, rngs)
+        self.fc = linear(inputs, self.channels * self.side * self.side, rngs, dtype)
         layers, cin = [], self.channels
         for block in reversed(range(BLOCKS)):
             cout = width * 2 ** max(block - 1, 0)
-            layers += [ConvBnRelu(cin, cin, 1, rngs), ConvBnRelu(cin, cout, 1, rngs)]
+            layers += [ConvBnRelu(cin, cin, 1, rngs, dtype),
+                       ConvBnRelu(cin, cout, 1, rngs, dtype)]
             cin = cout
         self.layers = nnx.List(layers)
-        self.to_rgb = conv(cin, 3, 1, rngs, bias=True)
+        self.to_rgb = conv(cin, 3, 1, rngs, bias=True, dtype=dtype)
 
     def __call__(self, code):
         x = jax.nn.relu(self.fc(code)).reshape(-1, self.channels, self.side, self.side)
@@ -111,7 +125,7 @@ class ConvDecoder(nnx.Module):
             if i % 2 == 0:  # nearest 2x upsampling opens each block
                 x = jnp.repeat(jnp.repeat(x, 2, axis=1), 2, axis=2)
             x = layer(x)
-        return jax.nn.sigmoid(self.to_rgb(x))
+        return jax.nn.sigmoid(at_least_fp32(self.to_rgb(x)))
 
 
 def unit(positions):

@@ -30,10 +30,11 @@ ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_
 class OursModel(nnx.Module):
     """f_v, f_e and f_d."""
 
-    def __init__(self, image_size: int, width: int, points: int, rngs: nnx.Rngs):
-        self.viewpoint = nets.ConvEncoder(image_size, width, 3, rngs)
-        self.encoder = nets.ConvEncoder(image_size, width, 3 * points, rngs)
-        self.decoder = nets.ConvDecoder(image_size, width, 3 * points, rngs)
+    def __init__(self, image_size: int, width: int, points: int, rngs: nnx.Rngs,
+                 dtype=None):
+        self.viewpoint = nets.ConvEncoder(image_size, width, 3, rngs, dtype)
+        self.encoder = nets.ConvEncoder(image_size, width, 3 * points, rngs, dtype)
+        self.decoder = nets.ConvDecoder(image_size, width, 3 * points, rngs, dtype)
 
     def reconstruct(self, source, camera_positions):
         code = self.encoder(source).reshape(source.shape[0], -1, 3)
@@ -92,7 +93,8 @@ class OursJax(Method):
         # weight shape on a CPU (about 30 s for this model); "rbg" draws from the same
         # distributions and compiles in a fraction of a second.
         rngs = nnx.Rngs(jax.random.key(data.seed, impl="rbg"))
-        self.model = OursModel(data.image_size, run.width, options.points, rngs)
+        dtype = jnp.bfloat16 if run.precision == "bf16" else None  # None: fp32 throughout
+        self.model = OursModel(data.image_size, run.width, options.points, rngs, dtype)
         # The learning rate is a leaf of the optimizer state, so the runner can cut it
         # without recompiling the step.
         adam = optax.inject_hyperparams(optax.adam)(learning_rate=run.lr)
@@ -141,7 +143,8 @@ class OursJax(Method):
     def numerics(self) -> dict[str, str]:
         one_thread = "xla_cpu_multi_thread_eigen=false" in os.environ.get("XLA_FLAGS", "")
         return {"threads": "1" if one_thread else str(len(os.sched_getaffinity(0))),
-                "compile": "xla", "precision": "fp32", "device": jax.default_backend(),
+                "compile": "xla", "precision": self.run.precision,
+                "device": jax.default_backend(),
                 "jax_version": jax.__version__}
 
     def decode(self, images: np.ndarray, positions: np.ndarray) -> np.ndarray:

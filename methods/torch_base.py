@@ -14,11 +14,16 @@ import numpy as np
 import torch
 
 from bench.api import Batch, DataInfo, Method
+from bench.config import cache_dir
 from methods import nets_torch as nets
+from methods import torch_compile
 
 
 class TorchMethod(Method):
     framework = "torch"
+    # Whether --compile auto compiles this method: true where a compiled run, compile
+    # included, measured faster than eager on the default profile (reports/benchmarks.md).
+    compile_pays = False
 
     def __init__(self, run, options, data: DataInfo):
         super().__init__(run, options, data)
@@ -27,6 +32,13 @@ class TorchMethod(Method):
             self.device, memory_format=torch.channels_last)
         self.optimizer = torch.optim.Adam(
             [p for p in self.networks.parameters() if p.requires_grad], lr=run.lr)
+        wanted = run.compile == "on" or (run.compile == "auto" and self.compile_pays)
+        self.compiled = wanted and torch_compile.compile_networks(
+            self.networks, self.device, cache_dir(run))
+        # bf16 autocast for the networks' matmuls and convolutions; weights, optimiser
+        # state and the losses stay fp32.
+        self.autocast = torch.autocast(self.device.type, torch.bfloat16,
+                                       enabled=run.precision == "bf16")
 
     # --- what a method writes ------------------------------------------------------------
     def build(self, data: DataInfo) -> dict[str, torch.nn.Module]:
@@ -49,9 +61,14 @@ class TorchMethod(Method):
         return torch.from_numpy(array).to(self.device)
 
     # --- the contract, once --------------------------------------------------------------
+    def eager(self):
+        """Where compiled networks must run eagerly: evaluation, decoding, diagnostics."""
+        return torch_compile.eager()
+
     def train_step(self, batch: Batch) -> dict[str, float]:
         self.networks.train()
-        losses = self.losses(batch)
+        with self.autocast:
+            losses = self.losses(batch)
         self.optimizer.zero_grad(set_to_none=True)
         losses["loss"].backward()
         self.optimizer.step()
@@ -65,7 +82,8 @@ class TorchMethod(Method):
     @torch.no_grad()
     def predict(self, images: np.ndarray) -> np.ndarray:
         self.networks.eval()
-        return self.predict_positions(self.tensor(images)).cpu().numpy()
+        with self.eager(), self.autocast:
+            return self.predict_positions(self.tensor(images)).float().cpu().numpy()
 
     def state(self) -> dict[str, np.ndarray]:
         return {name: value.detach().cpu().numpy().copy()
@@ -81,14 +99,17 @@ class TorchMethod(Method):
 
     def gradient_norms(self, batch: Batch) -> dict[str, float]:
         self.networks.train()
-        return nets.gradient_norms(self.networks, self.losses(batch)["loss"])
+        with self.eager():
+            return nets.gradient_norms(self.networks, self.losses(batch)["loss"])
 
     def flops_per_step(self, batch: Batch) -> float:
         self.networks.train()
-        return nets.count_training_flops(lambda: self.losses(batch)["loss"].backward())
+        with self.eager():  # the counter sees eager operators, not inductor kernels
+            return nets.count_training_flops(lambda: self.losses(batch)["loss"].backward())
 
     def numerics(self) -> dict[str, str]:
-        return {"threads": str(torch.get_num_threads()), "compile": "eager",
-                "precision": "fp32", "device": str(self.device),
+        return {"threads": str(torch.get_num_threads()),
+                "compile": "inductor" if self.compiled else "eager",
+                "precision": self.run.precision, "device": str(self.device),
                 "cpu_capability": torch.backends.cpu.get_cpu_capability(),
                 "torch_version": torch.__version__}
