@@ -88,7 +88,9 @@ def expand(preset: str, seeds: int | None, base: dict, keep: dict) -> list[RunCo
                      **dict(zip(axes, values, strict=True))}
         count = seeds or seeds_by_labels.get(overrides.get("labels"), DEFAULT_SEEDS)
         cells += [resolve({**overrides, "seed": seed}) for seed in range(count)]
-    return cells
+    # Seed-major: a sweep stopped part-way leaves every arm with the same seeds, which is
+    # what the paired comparisons of its report need.
+    return sorted(cells, key=lambda cell: cell.seed)
 
 
 def _same(a, b) -> bool:

@@ -88,7 +88,7 @@ def test_train_step(benchmark, record, default_splits, name, settings, tmp_path)
 # Four regression cells of 300 steps, one after another with both cores, then packed one
 # per core: what `bench sweep --parallel auto` buys over `--parallel 1`.
 SWEEP = ["sweep", "table1", "--category", "car", "--methods", "regression", "--labels-list",
-         "10", "--seeds", "4", "--max-steps", "300", "--eval-every", "100", "--quiet"]
+         "10", "--seeds", "4", "--max-steps", "300", "--eval-every", "100"]
 
 
 @pytest.mark.parametrize("parallel", ["1", "auto"], ids=["sequential", "packed"])

@@ -33,13 +33,41 @@ def torch_uniform(fan_in: int):
     return init
 
 
+class PatchConv(nnx.Conv):
+    """A 3x3 convolution computed as (image patches) @ (kernel as a matrix): the same
+    numbers as nnx.Conv and the same parameters, but faster in XLA's CPU backend for the
+    layers :func:`lowered_as_patches` names. The patches are nine strided slices of the
+    padded input; XLA's own conv_general_dilated_patches measured 10-30x slower."""
+
+    def __call__(self, x):
+        kernel = self.kernel[...]
+        if self.dtype is not None:
+            x, kernel = x.astype(self.dtype), kernel.astype(self.dtype)
+        stride = self.strides if isinstance(self.strides, int) else self.strides[0]
+        padded = jnp.pad(x, ((0, 0), *PAD, (0, 0)))
+        rows, cols = (x.shape[1] - 1) // stride + 1, (x.shape[2] - 1) // stride + 1
+        patches = jnp.concatenate(
+            [padded[:, i:i + stride * (rows - 1) + 1:stride, j:j + stride * (cols - 1) + 1:stride]
+             for i in range(3) for j in range(3)], axis=-1)  # features: (row, col, channel)
+        y = patches @ kernel.reshape(-1, kernel.shape[-1])
+        return y if self.bias is None else y + self.bias[...].astype(y.dtype)
+
+
+def lowered_as_patches(cin: int, stride: int) -> bool:
+    """Where patches + matmul measured faster than XLA's convolution (forward and
+    backward, 128 images, one CPU process): the stride-2 layers, 1.15x at 32 px to 3.5x at
+    4 px. Stride-1 layers at 16 and 32 px ran 2.5x slower that way, the first one 0.8x."""
+    return stride == 2
+
+
 def conv(cin: int, cout: int, stride: int, rngs: nnx.Rngs, bias: bool = False,
          dtype=None) -> nnx.Conv:
     """``dtype`` is the computation's (bf16 for --precision bf16); weights stay fp32."""
     fan_in = cin * 9
-    return nnx.Conv(cin, cout, (3, 3), strides=stride, padding=PAD, use_bias=bias,
-                    kernel_init=torch_uniform(fan_in), bias_init=torch_uniform(fan_in),
-                    dtype=dtype, rngs=rngs)
+    kind = PatchConv if lowered_as_patches(cin, stride) else nnx.Conv
+    return kind(cin, cout, (3, 3), strides=stride, padding=PAD, use_bias=bias,
+                kernel_init=torch_uniform(fan_in), bias_init=torch_uniform(fan_in),
+                dtype=dtype, rngs=rngs)
 
 
 def linear(cin: int, cout: int, rngs: nnx.Rngs, dtype=None) -> nnx.Linear:

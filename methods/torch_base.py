@@ -21,8 +21,8 @@ from methods import torch_compile
 
 class TorchMethod(Method):
     framework = "torch"
-    # Whether --compile auto compiles this method: true where a compiled run, compile
-    # included, measured faster than eager on the default profile (reports/benchmarks.md).
+    # Whether --compile auto compiles this method (on two or more threads): true where a
+    # compiled step measured faster than eager on the default profile.
     compile_pays = False
 
     def __init__(self, run, options, data: DataInfo):
@@ -32,7 +32,10 @@ class TorchMethod(Method):
             self.device, memory_format=torch.channels_last)
         self.optimizer = torch.optim.Adam(
             [p for p in self.networks.parameters() if p.requires_grad], lr=run.lr)
-        wanted = run.compile == "on" or (run.compile == "auto" and self.compile_pays)
+        # auto: where it measured faster. On one thread (a packed sweep cell) compiled
+        # kernels gained nothing; on two, ours' step ran 1.27x faster.
+        wanted = run.compile == "on" or (run.compile == "auto" and self.compile_pays
+                                         and torch.get_num_threads() >= 2)
         self.compiled = wanted and torch_compile.compile_networks(
             self.networks, self.device, cache_dir(run))
         # bf16 autocast for the networks' matmuls and convolutions; weights, optimiser

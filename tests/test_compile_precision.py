@@ -29,6 +29,8 @@ def test_compile_auto_follows_the_method_and_the_smoke_profile_stays_eager(smoke
     assert wants["ours"] and not wants["regression"]
     method, _ = make_method("ours", smoke_splits)  # smoke: off, whatever the method
     assert method.numerics()["compile"] == "eager"
+    one_thread, _ = make_method("ours", smoke_splits, compile="auto", threads=1)
+    assert one_thread.numerics()["compile"] == "eager"  # a packed sweep cell
 
 
 @pytest.mark.slow

@@ -53,6 +53,10 @@ def test_presets_expand_to_the_papers_grids():
     assert {c.labels for c in cells} == {100.0, 25.0, 10.0, 5.0, 1.0}
     narrowed = sweep.expand("table1", 3, {}, {"category": ["car"], "labels": ["10", "1"]})
     assert len(narrowed) == 12 and {c.category for c in narrowed} == {"car"}
+    # seed-major, so a sweep stopped after its first k cells holds whole seeds
+    assert [c.seed for c in narrowed] == sorted(c.seed for c in narrowed)
+    assert {(c.method, c.labels) for c in narrowed[:4]} == {
+        (m, x) for m in ("regression", "ours") for x in (10.0, 1.0)}
     views = sweep.expand("table3", 1, {}, {"category": ["car"]})
     assert [c.views for c in views] == [2, 5, 10] and {c.truncate_to_views for c in views} == {2}
     assert len(sweep.expand("lambda", 1, {}, {"category": ["car"]})) == 12
