@@ -57,7 +57,7 @@ class RunConfig:
     compile: str = _opt("auto", "auto | on | off: compile the torch methods' training step "
                         "with torch.compile (kernels cached under the cache folder; eager "
                         "without a C++ compiler). auto: where it measured faster on the "
-                        "default profile (ours, with two or more threads)")
+                        "default profile (ours, Mean Teacher; two or more threads)")
     precision: str = _opt("fp32", "fp32 | bf16: bf16 computes the networks in bfloat16 "
                           "(torch autocast, JAX dtype); it changes the numbers")
     tracking_uri: str = _opt("", "MLflow tracking URI (default: sqlite store in results/)")

@@ -33,7 +33,7 @@ class TorchMethod(Method):
         self.optimizer = torch.optim.Adam(
             [p for p in self.networks.parameters() if p.requires_grad], lr=run.lr)
         # auto: where it measured faster. On one thread (a packed sweep cell) compiled
-        # kernels gained nothing; on two, ours' step ran 1.27x faster.
+        # kernels gained nothing; on two, ours and Mean Teacher ran 1.27x and 1.39x faster.
         wanted = run.compile == "on" or (run.compile == "auto" and self.compile_pays
                                          and torch.get_num_threads() >= 2)
         self.compiled = wanted and torch_compile.compile_networks(

@@ -26,7 +26,7 @@ def test_compile_auto_follows_the_method_and_the_smoke_profile_stays_eager(smoke
     assert resolve({"profile": "smoke"}).compile == "off"
     assert resolve({}).compile == "auto"
     wants = {name: registry.load(name).compile_pays for name in TORCH_METHODS}
-    assert wants["ours"] and not wants["regression"]
+    assert wants == {"regression": False, "mean_teacher": True, "ours": True}
     method, _ = make_method("ours", smoke_splits)  # smoke: off, whatever the method
     assert method.numerics()["compile"] == "eager"
     one_thread, _ = make_method("ours", smoke_splits, compile="auto", threads=1)
