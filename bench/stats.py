@@ -46,6 +46,19 @@ def paired(a, b) -> dict:
     return result
 
 
+def holm(p_values: list[float | None]) -> list[float | None]:
+    """Holm's step-down adjustment of a family of p-values (None: not tested, left out).
+    It keeps the chance of any false "p < 0.05" in the family at 5%, where a report
+    compares up to 15 pairs of arms per setting."""
+    tested = sorted((p, i) for i, p in enumerate(p_values) if p is not None)
+    adjusted: list[float | None] = [None] * len(p_values)
+    running = 0.0
+    for rank, (p, i) in enumerate(tested):
+        running = max(running, min(1.0, (len(tested) - rank) * p))
+        adjusted[i] = running
+    return adjusted
+
+
 def significant(comparison: dict) -> bool:
     return comparison["p_t"] is not None and comparison["p_t"] < ALPHA
 

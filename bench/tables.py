@@ -286,6 +286,7 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
             pairs = [(arms[i], arms[j]) for j in range(len(arms)) for i in range(j)]
             if len(arms) > MAX_ALL_PAIRS:
                 pairs = [(arms[0], arm) for arm in arms[1:]]
+            family = []
             for (name_a, a), (name_b, b) in pairs:
                 record = {"category": category,
                           **{k: group[k].iloc[0].item() for k in GROUP_AXES},
@@ -294,7 +295,12 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
                     values_a, values_b = _by_seed(a, column), _by_seed(b, column)
                     seeds = values_a.index.intersection(values_b.index)
                     record[column] = stats.paired(values_a[seeds], values_b[seeds])
-                rows.append(record)
+                family.append(record)
+            for column, _, _ in METRICS:  # a group's pairs are one family of tests
+                adjusted = stats.holm([record[column]["p_t"] for record in family])
+                for record, p in zip(family, adjusted, strict=True):
+                    record[column]["p_t_holm"] = p
+            rows += family
     return rows
 
 
@@ -304,19 +310,20 @@ def paired_table(frame: pd.DataFrame, categories=None) -> str | None:
         return None
     with_views = len({row["views"] for row in rows}) > 1
     lines = ["| B − A | Category | Labels | " + ("Views | " if with_views else "") +
-             "Pairs | ΔAcc@30 [95% CI] | p (t) | p (Wilcoxon) | ΔMedErr [95% CI] | p (t) | "
-             "p (Wilcoxon) |",
-             "|---|---|---|" + ("---|" if with_views else "") + "---:|" * 7]
+             "Pairs | ΔAcc@30 [95% CI] | p (t) | p (t, Holm) | p (Wilcoxon) | "
+             "ΔMedErr [95% CI] | p (t) | p (t, Holm) | p (Wilcoxon) |",
+             "|---|---|---|" + ("---|" if with_views else "") + "---:|" * 9]
     for row in rows:
         cells = [f"{row['b']} − {row['a']}", row["category"], _label(row["labels"]),
                  *([str(row["views"])] if with_views else []), str(row["test_acc30"]["n"])]
         for column, _, _ in METRICS:
             result = row[column]
             if result["n"] == 0:
-                cells += ["–"] * 3
+                cells += ["–"] * 4
                 continue
             ci = f" [{result['ci'][0]:+.1f}, {result['ci'][1]:+.1f}]" if result["ci"] else ""
             cells += [f"{result['mean']:+.1f}{ci}", stats.fmt_p(result["p_t"], result["n"]),
+                      stats.fmt_p(result["p_t_holm"], result["n"]),
                       stats.fmt_p(result["p_wilcoxon"], result["n"], stats.WILCOXON_MIN_N)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -53,7 +53,7 @@ class PatchConv(nnx.Conv):
         return y if self.bias is None else y + self.bias[...].astype(y.dtype)
 
 
-def lowered_as_patches(cin: int, stride: int) -> bool:
+def lowered_as_patches(stride: int) -> bool:
     """Where patches + matmul measured faster than XLA's convolution (forward and
     backward, 128 images, one CPU process): the stride-2 layers, 1.15x at 32 px to 3.5x at
     4 px. Stride-1 layers at 16 and 32 px ran 2.5x slower that way, the first one 0.8x."""
@@ -64,7 +64,7 @@ def conv(cin: int, cout: int, stride: int, rngs: nnx.Rngs, bias: bool = False,
          dtype=None) -> nnx.Conv:
     """``dtype`` is the computation's (bf16 for --precision bf16); weights stay fp32."""
     fan_in = cin * 9
-    kind = PatchConv if lowered_as_patches(cin, stride) else nnx.Conv
+    kind = PatchConv if lowered_as_patches(stride) else nnx.Conv
     return kind(cin, cout, (3, 3), strides=stride, padding=PAD, use_bias=bias,
                 kernel_init=torch_uniform(fan_in), bias_init=torch_uniform(fan_in),
                 dtype=dtype, rngs=rngs)

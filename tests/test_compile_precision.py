@@ -21,11 +21,9 @@ def test_compile_and_fp32_leave_the_cell_identity_alone_and_bf16_changes_it():
 
 
 def test_compile_auto_follows_the_method_and_the_smoke_profile_stays_eager(smoke_splits):
-    from bench.registry import METHODS as registry
-
     assert resolve({"profile": "smoke"}).compile == "off"
     assert resolve({}).compile == "auto"
-    wants = {name: registry.load(name).compile_pays for name in TORCH_METHODS}
+    wants = {name: METHODS.load(name).compile_pays for name in TORCH_METHODS}
     assert wants == {"regression": False, "mean_teacher": True, "ours": True}
     method, _ = make_method("ours", smoke_splits)  # smoke: off, whatever the method
     assert method.numerics()["compile"] == "eager"

@@ -12,6 +12,7 @@ step are therefore compared in float64, against the same tolerance.
 import dataclasses
 
 import numpy as np
+import pytest
 
 from bench.api import DataInfo
 from bench.config import method_options, resolve
@@ -143,3 +144,22 @@ def test_jax_and_torch_inits_share_distributions():
         assert t_w.shape[0] == j_w.shape[-1]
         assert abs(t_w.detach().abs().max().item() - np.abs(j_w).max()) < 0.1 * np.abs(j_w).max()
         assert abs(t_w.detach().std().item() - j_w.std()) < 0.15 * j_w.std()
+
+
+@pytest.mark.parametrize("stride", [1, 2])
+@pytest.mark.parametrize("side", [32, 5])
+def test_patch_convolution_equals_xla_convolution(stride, side):
+    import jax.numpy as jnp
+    from flax import nnx
+
+    from methods import nets_jax
+
+    settings = dict(strides=stride, padding=nets_jax.PAD, use_bias=True)
+    reference = nnx.Conv(4, 6, (3, 3), rngs=nnx.Rngs(0), **settings)
+    patches = nets_jax.PatchConv(4, 6, (3, 3), rngs=nnx.Rngs(1), **settings)
+    patches.kernel.set_value(reference.kernel[...])
+    patches.bias.set_value(reference.bias[...])
+    x = jnp.asarray(np.random.default_rng(0).random((3, side, side, 4), dtype=np.float32))
+    want = reference(x)
+    assert patches(x).shape == want.shape  # odd sides included
+    np.testing.assert_allclose(patches(x), want, rtol=1e-5, atol=1e-5)

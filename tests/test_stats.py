@@ -2,6 +2,7 @@
 
 import numpy as np
 import pandas as pd
+import pytest
 from scipy import stats as scipy_stats
 
 from bench import geometry, stats
@@ -30,6 +31,13 @@ def test_paired_matches_scipy_and_refuses_wilcoxon_below_five_pairs():
     assert small["p_wilcoxon"] is None and small["p_t"] is not None
     assert stats.fmt_p(None, 4, stats.WILCOXON_MIN_N) == "n too small (4 < 5)"
     assert stats.paired(a[:1], b[:1])["p_t"] is None  # one pair: no test at all
+
+
+def test_holm_by_hand_keeps_order_and_skips_untested():
+    # sorted 0.01, 0.02, 0.04 (m = 3): 3 x 0.01, max(0.03, 2 x 0.02), max(0.04, 1 x 0.04)
+    assert stats.holm([0.04, None, 0.01, 0.02]) == pytest.approx([0.04, None, 0.03, 0.04])
+    assert stats.holm([0.5, 0.9]) == [1.0, 1.0]  # capped at 1
+    assert stats.holm([]) == [] and stats.holm([None]) == [None]
 
 
 def test_pairing_uses_the_seed_not_the_row_order():
