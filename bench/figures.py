@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 import tempfile
 from pathlib import Path
@@ -21,8 +22,11 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
     frame = frame.assign(arm=arm_labels(frame))  # method, or method [augment=..., options]
     written: dict[str, str] = {}
     if frame["labels"].nunique() > 1:
+        # One legend under both rows: drawn inside an axis it covered the 1% points.
+        legend_rows = math.ceil(frame.arm.nunique() / 2)
+        height = 6 + 0.25 * legend_rows
         fig, axes = plt.subplots(2, frame.category.nunique(), figsize=(
-            4 * frame.category.nunique(), 6), squeeze=False, dpi=110)
+            max(4 * frame.category.nunique(), 6), height), squeeze=False, dpi=110)
         for j, (category, rows) in enumerate(frame.groupby("category")):
             for i, metric in enumerate(("test_acc30", "test_mederr")):
                 dodge = 0.2 if rows.arm.nunique() > 1 else False  # seaborn needs 2+ hues
@@ -30,7 +34,12 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
                               dodge=dodge, ax=axes[i, j], native_scale=False)
                 axes[i, j].set(title=category if i == 0 else "", xlabel="labels (%)",
                                ylabel="Acc@30 (%)" if i == 0 else "MedErr (°)")
-        fig.tight_layout()
+        handles, names = axes[0, 0].get_legend_handles_labels()
+        for ax in axes.flat:
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+        fig.legend(handles, names, loc="lower center", ncol=2, frameon=False)
+        fig.tight_layout(rect=(0, 0.25 * legend_rows / height + 0.01, 1, 1))
         fig.savefig(out / f"{name}_vs_labels.png")
         plt.close(fig)
         written[f"{name}_vs_labels.png"] = ""
