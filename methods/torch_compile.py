@@ -18,7 +18,9 @@ from pathlib import Path
 
 import torch
 
-_SET_BY_US: set[str] = set()  # cache folders this process chose (not the user's)
+# The user's own folder, read before inductor runs: once it has, it writes its default
+# back into the variable, which then no longer tells a user's choice from its own.
+USER_CACHE = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
 
 
 def missing_compiler(device: torch.device) -> str | None:
@@ -39,15 +41,8 @@ def compile_networks(networks: torch.nn.ModuleDict, device: torch.device,
     if reason:
         print(f"viewbench: --compile: {reason}; running eagerly", file=sys.stderr)
         return False
-    # Inductor reads this when it first writes a kernel, and then writes its default back
-    # into it: only a folder the user chose wins over ours.
-    from torch._inductor.runtime.cache_dir_utils import default_cache_dir
-
-    current = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
-    if current is None or current in _SET_BY_US or current == os.path.abspath(
-            default_cache_dir()):
+    if USER_CACHE is None:  # inductor reads it when it first writes a kernel
         os.environ["TORCHINDUCTOR_CACHE_DIR"] = str(cache / "inductor")
-        _SET_BY_US.add(os.environ["TORCHINDUCTOR_CACHE_DIR"])
     for network in networks.values():
         network.compile(dynamic=False)
     return True
