@@ -16,6 +16,7 @@ from flax import nnx
 from bench.geometry import jax_look_at_rotation
 
 BLOCKS = 5
+COLOUR_HIDDEN_PER_WIDTH = 8  # as in nets_torch
 PAD = ((1, 1), (1, 1))
 
 
@@ -146,6 +147,9 @@ class ConvDecoder(nnx.Module):
             cin = cout
         self.layers = nnx.List(layers)
         self.to_rgb = conv(cin, 3, 1, rngs, bias=True, dtype=dtype)
+        hidden = COLOUR_HIDDEN_PER_WIDTH * width  # the image-wide colour offset
+        self.colour_in = linear(inputs, hidden, rngs, dtype)
+        self.colour_out = linear(hidden, 3, rngs, dtype)
 
     def __call__(self, code):
         x = jax.nn.relu(self.fc(code)).reshape(-1, self.channels, self.side, self.side)
@@ -154,7 +158,8 @@ class ConvDecoder(nnx.Module):
             if i % 2 == 0:  # nearest 2x upsampling opens each block
                 x = jnp.repeat(jnp.repeat(x, 2, axis=1), 2, axis=2)
             x = layer(x)
-        return jax.nn.sigmoid(at_least_fp32(self.to_rgb(x)))
+        offset = self.colour_out(jax.nn.relu(self.colour_in(code)))  # see nets_torch
+        return jax.nn.sigmoid(at_least_fp32(self.to_rgb(x) + offset[:, None, None, :]))
 
 
 def unit(positions):

@@ -12,6 +12,7 @@ from torch.nn import functional as F
 from bench.geometry import torch_look_at_rotation
 
 BLOCKS = 5
+COLOUR_HIDDEN_PER_WIDTH = 8  # the decoder's colour offset: 64 hidden units at width 8
 
 
 def conv_bn_relu(cin: int, cout: int, stride: int = 1) -> list[nn.Module]:
@@ -40,7 +41,15 @@ class ConvEncoder(nn.Module):
 
 class ConvDecoder(nn.Module):
     """The mirror of :class:`ConvEncoder`: a fully connected layer to a small feature map,
-    then five blocks of (2x nearest upsampling, two 3x3 convolutions), then RGB."""
+    then five blocks of (2x nearest upsampling, two 3x3 convolutions), then RGB; plus an
+    image-wide colour offset, a two-layer perceptron from the code to three logits added to
+    every pixel before the sigmoid.
+
+    Why the offset: at width 8 the convolution stack alone never learned the cars' colour,
+    not even when handed it as an input (issue 14; scripts/probes/decoder_colour.py). A
+    single offset per image is what colour needs here, and the sigmoid confines it to the
+    object: on the white background the logits are saturated, so the offset barely moves
+    those pixels. It reads only the code, so f_d still sees nothing but R(v')ᵀ f_e(I)."""
 
     def __init__(self, image_size: int, width: int, inputs: int):
         super().__init__()
@@ -55,10 +64,13 @@ class ConvDecoder(nn.Module):
             cin = cout
         self.features = nn.Sequential(*layers)
         self.to_rgb = nn.Conv2d(cin, 3, 3, 1, 1)
+        hidden = COLOUR_HIDDEN_PER_WIDTH * width
+        self.colour = nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, 3))
 
     def forward(self, code: torch.Tensor) -> torch.Tensor:
         x = F.relu(self.fc(code)).view(-1, self.channels, self.side, self.side)
-        return torch.sigmoid(self.to_rgb(self.features(x)))
+        logits = self.to_rgb(self.features(x)) + self.colour(code)[:, :, None, None]
+        return torch.sigmoid(logits)
 
 
 def to_nchw(images: np.ndarray, device) -> torch.Tensor:
