@@ -176,3 +176,33 @@ def test_bench_synth_refuses_a_state_artifact_that_needs_pickle(tmp_path, kind):
     out = bench("synth", "--run", summary["run_id"], "--out", tmp_path / "grid.png")
     assert out.returncode == 2 and "refused" in out.stderr, out.stderr[-2000:]
     assert not marker.exists() and not (tmp_path / "grid.png").exists()
+
+
+def coloured_squares(count: int, seed: int = 0):
+    """White 32 px images, each with one centred square of its own random colour."""
+    colours = np.random.default_rng(seed).uniform(0.1, 0.8, size=(count, 3))
+    images = np.ones((count, 3, 32, 32), np.float32)
+    images[:, :, 8:24, 8:24] = colours[:, :, None, None]
+    return torch.from_numpy(images), colours
+
+
+def test_the_decoder_learns_each_images_colour():
+    # Issue 14: the decoder painted every car the same grey. Codes that tell eight squares
+    # apart must be decoded into each square's own colour, judged on its chroma.
+    torch.manual_seed(0)
+    images, colours = coloured_squares(8)
+    codes = torch.randn(8, 24)
+    decoder = nets.ConvDecoder(32, 8, 24)
+    optimizer = torch.optim.Adam(decoder.parameters(), 3e-3)
+    for _ in range(100):  # the decoder before the fix reached R² 0.42 here, 0.80 at 300
+        loss = ((decoder(codes) - images) ** 2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    decoder.eval()
+    with torch.no_grad():
+        square = decoder(codes)[:, :, 8:24, 8:24].mean((2, 3)).numpy()
+    wanted = colours - colours.mean(1, keepdims=True)
+    got = square - square.mean(1, keepdims=True)
+    r2 = 1 - ((wanted - got) ** 2).sum() / (wanted**2).sum()
+    assert r2 > 0.9, r2

@@ -20,6 +20,8 @@ VARIANT is a "+"-joined set of:
   wide     f_d 4x as wide
   camera   f_d gets the target camera position instead of any embedding (with oracle:
            can f_d alone draw a pose in a given colour?)
+  nooffset f_d without its image-wide colour offset (f_d as it was before issue 14's fix;
+           the numbers in the variants above were measured that way)
 """
 
 import sys
@@ -36,6 +38,11 @@ from methods import nets_torch as nets
 POINTS = 64
 
 
+class NoOffset(nn.Module):
+    def forward(self, code):
+        return code.new_zeros(code.shape[0], 3)
+
+
 def build(variant: set[str], width: int):
     encoder = nets.ConvEncoder(32, width, 3 * POINTS)
     extra = (POINTS if "norm" in variant else 0) + (3 * POINTS if "leak" in variant else 0) \
@@ -46,6 +53,8 @@ def build(variant: set[str], width: int):
         decoder.side, decoder.channels = 4, 4 * width
         decoder.fc = nn.Linear(inputs, decoder.channels * 16)
         decoder.features = decoder.features[14:]  # drop two (upsample, conv, conv) blocks
+    if "nooffset" in variant:
+        decoder.colour = NoOffset()
 
     def decode(source, cameras, target_chroma=None):
         canonical = encoder(source).view(source.shape[0], POINTS, 3)
