@@ -43,8 +43,9 @@ def preset_grid(preset: str) -> dict:
                           method_options=[(("consistency", c), ("ema", e))
                                           for c in (1.0, 10.0, 30.0) for e in (0.99, 0.999)],
                           seeds={10: 2}),
-        "table3": dict(method=["ours"], labels=[10], views=[2, 5, 10], truncate_to_views=[2],
-                       category=every),
+        # Views per model at one training-set size (that of 2 views), with the baseline.
+        "table3": dict(method=["regression", "ours"], labels=[10], views=[2, 5, 10],
+                       truncate_to_views=[2], category=every),
         "lambda": dict(method=["ours"], labels=[10, 1], category=every,
                        lam=["0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto"]),
         "unsupervised": dict(method=["ours"], labels=[0], dataset=["octahedron"],

@@ -58,7 +58,9 @@ def test_presets_expand_to_the_papers_grids():
     assert {(c.method, c.labels) for c in narrowed[:4]} == {
         (m, x) for m in ("regression", "ours") for x in (10.0, 1.0)}
     views = sweep.expand("table3", 1, {}, {"category": ["car"]})
-    assert [c.views for c in views] == [2, 5, 10] and {c.truncate_to_views for c in views} == {2}
+    assert sorted((c.method, c.views) for c in views) == [
+        (m, v) for m in ("ours", "regression") for v in (2, 5, 10)]
+    assert {c.truncate_to_views for c in views} == {2}
     assert len(sweep.expand("lambda", 1, {}, {"category": ["car"]})) == 12
     assert {c.labels for c in sweep.expand("unsupervised", 2, {}, {})} == {0.0}
     jax_cells = sweep.expand("table1", 3, {}, {"category": ["car"], "method": ["ours_jax"]})
