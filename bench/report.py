@@ -76,13 +76,14 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
 
 def varying_options(frame: pd.DataFrame) -> list[str]:
     """Each run's method options that differ between the runs of its method, as
-    "name=value ..." ("" when nothing varies): what a tuning sweep's rows differ by."""
+    "name=value ..." ("" when nothing varies): what a tuning sweep's rows differ by. A run
+    from before an option existed shows it as "default"."""
     varying = {}
     for method, rows in frame.groupby("method"):
         keys = {k for options in rows.options for k in options}
         varying[method] = sorted(k for k in keys
                                  if len({o.get(k) for o in rows.options}) > 1)
-    return [" ".join(f"{k}={options.get(k)}" for k in varying[method])
+    return [" ".join(f"{k}={options.get(k, 'default')}" for k in varying[method])
             for method, options in zip(frame.method, frame.options, strict=True)]
 
 

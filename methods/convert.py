@@ -52,8 +52,9 @@ def copy_decoder(torch_net, jax_net) -> None:
     _linear(torch_net.fc, jax_net.fc)
     _conv_blocks(torch_net.features, jax_net.layers)
     _conv(torch_net.to_rgb, jax_net.to_rgb)
-    _linear(torch_net.colour[0], jax_net.colour_in)
-    _linear(torch_net.colour[2], jax_net.colour_out)
+    if torch_net.colour is not None:
+        _linear(torch_net.colour[0], jax_net.colour_in)
+        _linear(torch_net.colour[2], jax_net.colour_out)
 
 
 def copy_ours(torch_method, jax_method) -> None:

@@ -135,7 +135,7 @@ class ConvEncoder(nnx.Module):
 
 class ConvDecoder(nnx.Module):
     def __init__(self, image_size: int, width: int, inputs: int, rngs: nnx.Rngs,
-                 dtype=None):
+                 dtype=None, colour_offset: bool = True):
         self.side = image_size // 2**BLOCKS
         self.channels = width * 2 ** (BLOCKS - 1)
         self.fc = linear(inputs, self.channels * self.side * self.side, rngs, dtype)
@@ -147,9 +147,11 @@ class ConvDecoder(nnx.Module):
             cin = cout
         self.layers = nnx.List(layers)
         self.to_rgb = conv(cin, 3, 1, rngs, bias=True, dtype=dtype)
-        hidden = COLOUR_HIDDEN_PER_WIDTH * width  # the image-wide colour offset
-        self.colour_in = linear(inputs, hidden, rngs, dtype)
-        self.colour_out = linear(hidden, 3, rngs, dtype)
+        self.colour_offset = colour_offset  # the image-wide colour offset of nets_torch
+        if colour_offset:
+            hidden = COLOUR_HIDDEN_PER_WIDTH * width
+            self.colour_in = linear(inputs, hidden, rngs, dtype)
+            self.colour_out = linear(hidden, 3, rngs, dtype)
 
     def __call__(self, code):
         x = jax.nn.relu(self.fc(code)).reshape(-1, self.channels, self.side, self.side)
@@ -158,8 +160,10 @@ class ConvDecoder(nnx.Module):
             if i % 2 == 0:  # nearest 2x upsampling opens each block
                 x = jnp.repeat(jnp.repeat(x, 2, axis=1), 2, axis=2)
             x = layer(x)
-        offset = self.colour_out(jax.nn.relu(self.colour_in(code)))  # see nets_torch
-        return jax.nn.sigmoid(at_least_fp32(self.to_rgb(x) + offset[:, None, None, :]))
+        logits = self.to_rgb(x)
+        if self.colour_offset:
+            logits = logits + self.colour_out(jax.nn.relu(self.colour_in(code)))[:, None, None]
+        return jax.nn.sigmoid(at_least_fp32(logits))
 
 
 def unit(positions):

@@ -51,7 +51,7 @@ class ConvDecoder(nn.Module):
     object: on the white background the logits are saturated, so the offset barely moves
     those pixels. It reads only the code, so f_d still sees nothing but R(v')ᵀ f_e(I)."""
 
-    def __init__(self, image_size: int, width: int, inputs: int):
+    def __init__(self, image_size: int, width: int, inputs: int, colour_offset: bool = True):
         super().__init__()
         self.side = image_size // 2**BLOCKS
         self.channels = width * 2 ** (BLOCKS - 1)
@@ -65,11 +65,14 @@ class ConvDecoder(nn.Module):
         self.features = nn.Sequential(*layers)
         self.to_rgb = nn.Conv2d(cin, 3, 3, 1, 1)
         hidden = COLOUR_HIDDEN_PER_WIDTH * width
-        self.colour = nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, 3))
+        self.colour = (nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(),
+                                     nn.Linear(hidden, 3)) if colour_offset else None)
 
     def forward(self, code: torch.Tensor) -> torch.Tensor:
         x = F.relu(self.fc(code)).view(-1, self.channels, self.side, self.side)
-        logits = self.to_rgb(self.features(x)) + self.colour(code)[:, :, None, None]
+        logits = self.to_rgb(self.features(x))
+        if self.colour is not None:
+            logits = logits + self.colour(code)[:, :, None, None]
         return torch.sigmoid(logits)
 
 

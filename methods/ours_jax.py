@@ -31,10 +31,11 @@ class OursModel(nnx.Module):
     """f_v, f_e and f_d."""
 
     def __init__(self, image_size: int, width: int, points: int, rngs: nnx.Rngs,
-                 dtype=None):
+                 dtype=None, colour_offset: bool = True):
         self.viewpoint = nets.ConvEncoder(image_size, width, 3, rngs, dtype)
         self.encoder = nets.ConvEncoder(image_size, width, 3 * points, rngs, dtype)
-        self.decoder = nets.ConvDecoder(image_size, width, 3 * points, rngs, dtype)
+        self.decoder = nets.ConvDecoder(image_size, width, 3 * points, rngs, dtype,
+                                        colour_offset)
 
     def reconstruct(self, source, camera_positions):
         code = self.encoder(source).reshape(source.shape[0], -1, 3)
@@ -94,7 +95,8 @@ class OursJax(Method):
         # distributions and compiles in a fraction of a second.
         rngs = nnx.Rngs(jax.random.key(data.seed, impl="rbg"))
         dtype = jnp.bfloat16 if run.precision == "bf16" else None  # None: fp32 throughout
-        self.model = OursModel(data.image_size, run.width, options.points, rngs, dtype)
+        self.model = OursModel(data.image_size, run.width, options.points, rngs, dtype,
+                               options.colour_offset)
         # The learning rate is a leaf of the optimizer state, so the runner can cut it
         # without recompiling the step.
         adam = optax.inject_hyperparams(optax.adam)(learning_rate=run.lr)

@@ -26,6 +26,9 @@ class OursOptions:
         "help": "reconstruction loss: l2 | ssim | perceptual (VGG16 relu2_2, PyTorch only)"})
     vgg_weights: str = field(default="", metadata={
         "help": "path to torchvision's VGG16 weights for the perceptual loss"})
+    colour_offset: bool = field(default=True, metadata={
+        "help": "f_d adds an image-wide colour offset to its output (false: f_d as it was "
+                "before issue 14, an ablation)"})
 
     def __post_init__(self):
         paper_lambda(self.lam, 1, 1)

@@ -32,7 +32,8 @@ class Ours(TorchMethod):
         size, width, k = data.image_size, self.run.width, self.options.points
         networks = {"viewpoint": nets.ConvEncoder(size, width, 3),
                     "encoder": nets.ConvEncoder(size, width, 3 * k),
-                    "decoder": nets.ConvDecoder(size, width, 3 * k)}
+                    "decoder": nets.ConvDecoder(size, width, 3 * k,
+                                                self.options.colour_offset)}
         self.recon_loss = losses_torch.make_recon_loss(self.options.recon_loss,
                                                        self.options.vgg_weights, self.device)
         self.recon_weight = recon_weight(self.options.lam, data.labelled_images,

@@ -25,7 +25,7 @@ def _close(a, b):
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=PARITY_ATOL)
 
 
-def make_pair(smoke_splits, double: bool):
+def make_pair(smoke_splits, double: bool, colour_offset: bool = True):
     import optax
     from flax import nnx
 
@@ -33,7 +33,8 @@ def make_pair(smoke_splits, double: bool):
     from methods.ours_jax import OursJax
     from methods.ours_torch import Ours
 
-    cfg = resolve({"method": "ours", "profile": "smoke", "width": 4})
+    cfg = resolve({"method": "ours", "profile": "smoke", "width": 4,
+                   "method_options": (("colour_offset", colour_offset),)})
     options = method_options(Ours.Options, cfg)
     batch = BatchSampler(smoke_splits, 16, 0).next(0.5)
     data = DataInfo(labelled_images=30, unlabelled_images=70, image_size=32, seed=0)
@@ -63,10 +64,11 @@ def _jax_outputs(jax_method, images, codes):
     return model.viewpoint(images), model.encoder(images), model.decoder(codes)
 
 
-def test_networks_agree_in_float32_with_running_statistics(smoke_splits):
+@pytest.mark.parametrize("colour_offset", [True, False])
+def test_networks_agree_in_float32_with_running_statistics(smoke_splits, colour_offset):
     import torch
 
-    torch_method, jax_method, batch = make_pair(smoke_splits, double=False)
+    torch_method, jax_method, batch = make_pair(smoke_splits, False, colour_offset)
     torch_method.networks.eval()
     jax_method.model.eval()
     codes = np.random.default_rng(0).normal(size=(16, 24)).astype(np.float32)

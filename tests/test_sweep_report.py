@@ -255,3 +255,14 @@ def test_sweep_on_a_real_local_ray_cluster(tmp_path):
     assert sorted(r.info.status for r in runs) == ["FINISHED", "FINISHED"]
     assert {r.data.params["seed"] for r in runs} == {"0", "1"}
     assert all(r.data.params["threads"] == "1" for r in runs)  # one CPU per Ray task
+
+
+def test_options_that_vary_name_the_arms_and_an_older_run_reads_default():
+    from bench.report import varying_options
+
+    frame = pd.DataFrame({"method": ["ours", "ours", "ours", "regression"],
+                          "options": [{"points": "64"},
+                                      {"points": "64", "colour_offset": "False"},
+                                      {"points": "64", "colour_offset": "True"}, {}]})
+    assert varying_options(frame) == ["colour_offset=default", "colour_offset=False",
+                                      "colour_offset=True", ""]

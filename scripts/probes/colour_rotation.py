@@ -38,23 +38,17 @@ from methods import nets_torch as nets
 POINTS = 64
 
 
-class NoOffset(nn.Module):
-    def forward(self, code):
-        return code.new_zeros(code.shape[0], 3)
-
-
 def build(variant: set[str], width: int):
     encoder = nets.ConvEncoder(32, width, 3 * POINTS)
     extra = (POINTS if "norm" in variant else 0) + (3 * POINTS if "leak" in variant else 0) \
         + (2 if "oracle" in variant else 0)
     inputs = (3 if "camera" in variant else 3 * POINTS) + extra
-    decoder = nets.ConvDecoder(32, 4 * width if "wide" in variant else width, inputs)
+    decoder = nets.ConvDecoder(32, 4 * width if "wide" in variant else width, inputs,
+                               colour_offset="nooffset" not in variant)
     if "dec4" in variant:
         decoder.side, decoder.channels = 4, 4 * width
         decoder.fc = nn.Linear(inputs, decoder.channels * 16)
         decoder.features = decoder.features[14:]  # drop two (upsample, conv, conv) blocks
-    if "nooffset" in variant:
-        decoder.colour = NoOffset()
 
     def decode(source, cameras, target_chroma=None):
         canonical = encoder(source).view(source.shape[0], POINTS, 3)
