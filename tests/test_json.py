@@ -17,7 +17,7 @@ def test_ls_and_options_as_json():
     assert "smoke" in {d["name"] for d in listing["datasets"]} and "paper" in listing["profiles"]
     options = one_document(bench("ls", "--options", "ours", "--json"))
     assert {o["name"] for o in options["options"]} == {"lam", "points", "recon_loss",
-                                                       "vgg_weights"}
+                                                       "vgg_weights", "colour_offset"}
 
 
 def test_run_score_sweep_and_report_as_json(tmp_path):

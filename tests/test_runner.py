@@ -104,7 +104,7 @@ def test_bench_run_json_and_mlflow_artifacts():
     assert set(summary["test"]) == {"acc30", "mederr", "flip_share", "acc30_folded"}
     assert summary["framework"] == "torch"
     assert summary["options"] == {"lam": "auto", "points": 8, "recon_loss": "l2",
-                                  "vgg_weights": ""}
+                                  "vgg_weights": "", "colour_offset": True}
     assert "test Acc@30" in out.stderr and out.stdout.count("\n") == 1  # one JSON line
 
     from bench import tracking
