@@ -69,24 +69,26 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
 
 
 def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str, str]:
-    """Per decoder method and category, the novel views of one run (the label percent
-    closest to 10%, the most views per model, the lowest seed): 4 test inputs, each beside
-    its 12 decoded views, captioned with the identity ratio of that run's cell."""
+    """Per decoder arm and category, the novel views of one run (the label percent closest
+    to 10%, the most views per model, the lowest seed): 4 test inputs, each beside its 12
+    decoded views, captioned with the identity ratio of that run's cell."""
     written = {}
     decoders = frame[frame.identity_ratio.notna()] if "identity_ratio" in frame else frame[:0]
     several_views = decoders.views.nunique() > 1 if len(decoders) else False
-    for (method, category), rows in decoders.groupby(["method", "category"]):
+    for (method, arm, category), rows in decoders.groupby(["method", "arm", "category"]):
         run = rows.assign(distance=(rows.labels - 10).abs(), fewer=-rows.views).sort_values(
             ["distance", "fewer", "seed"]).iloc[0]
         views = f"_{run.views}views" if several_views else ""
-        target = f"{name}_novel_views_{method}_{category}_{run.labels:g}{views}.png"
+        # an arm beyond the method's own name ("ours [colour_offset=False]") gets its own file
+        variant = "".join(c if c.isalnum() else "_" for c in arm[len(method):]).strip("_")
+        variant = f"_{variant}" if variant else ""
+        target = f"{name}_novel_views_{method}{variant}_{category}_{run.labels:g}{views}.png"
         if _copy_artifact(store, run.run_id, "novel_views.png", out / target):
-            cell = rows[(rows.labels == run.labels) & (rows.views == run.views)
-                        & (rows.arm == run.arm)].identity_ratio
+            cell = rows[(rows.labels == run.labels) & (rows.views == run.views)].identity_ratio
             setting = f"{run.labels:g}% labels" + (f", {run.views} views per model"
                                                    if several_views else "")
             written[target] = (
-                f"{run.arm}, {category}, {setting}, seed {run.seed}: each row is a test "
+                f"{arm}, {category}, {setting}, seed {run.seed}: each row is a test "
                 "input, then its embedding decoded every 30° of azimuth at 20° elevation. "
                 f"Identity ratio of this cell over seeds: {cell.mean():.2f} (n = {len(cell)}).")
     return written
