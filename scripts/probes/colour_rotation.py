@@ -75,13 +75,18 @@ def torch_chroma(images: torch.Tensor) -> torch.Tensor:
     return (diff * mask[:, None]).sum((2, 3)) / mask.sum((1, 2)).clamp_min(1)[:, None]
 
 
-def main(variant_text: str, steps: int) -> None:
-    variant = set(variant_text.split("+"))
+def car_splits():
+    """One thread, seed 0, and the default profile's car data (as ours at 10%, seed 0)."""
     torch.set_num_threads(1)
     torch.manual_seed(0)
     prepared = runner.prepare(resolve({"method": "ours", "labels": 10, "seed": 0}),
                               render_quiet=True)
-    train, val = prepared.splits.train, prepared.splits.val
+    return prepared, prepared.splits.train, prepared.splits.val
+
+
+def main(variant_text: str, steps: int) -> None:
+    variant = set(variant_text.split("+"))
+    prepared, train, val = car_splits()
 
     def tensor(images):
         return torch.from_numpy(images.astype(np.float32) / 255).permute(0, 3, 1, 2)

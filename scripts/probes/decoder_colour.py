@@ -28,12 +28,11 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from bench import plots, runner
-from bench.config import resolve
+from bench import plots
 from methods import nets_torch as nets
 
 sys.path.insert(0, str(Path(__file__).parent))
-from colour_rotation import chroma, torch_chroma  # noqa: E402
+from colour_rotation import car_splits, chroma, torch_chroma  # noqa: E402
 
 INPUTS = 5  # camera position (3) + chroma (2)
 
@@ -80,11 +79,7 @@ class Decoder(nn.Module):
 
 def main(variant_text: str, steps: int) -> None:
     variant = set(variant_text.split("+"))
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
-    prepared = runner.prepare(resolve({"method": "ours", "labels": 10, "seed": 0}),
-                              render_quiet=True)
-    train, val = prepared.splits.train, prepared.splits.val
+    prepared, train, val = car_splits()
     decoder = Decoder(variant, 2 * prepared.cfg.width if "w16" in variant
                       else prepared.cfg.width)
 
