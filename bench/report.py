@@ -12,7 +12,7 @@ from pathlib import Path
 import pandas as pd
 
 from bench import tracking
-from bench.errors import ConfigError
+from bench.errors import ConfigError, RegistryError
 from bench.figures import write_figures
 from bench.tables import (
     compute_table,
@@ -77,14 +77,28 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
 def varying_options(frame: pd.DataFrame) -> list[str]:
     """Each run's method options that differ between the runs of its method, as
     "name=value ..." ("" when nothing varies): what a tuning sweep's rows differ by. A run
-    from before an option existed shows it as "default"."""
-    varying = {}
+    from before an option existed ran as its default does now, so it is read as that
+    (as "default" where the method cannot be loaded)."""
+    varying, filled = {}, []
+    for options, method in zip(frame.options, frame.method, strict=True):
+        filled.append({**current_defaults(method), **options})
+    frame = frame.assign(options=filled)
     for method, rows in frame.groupby("method"):
         keys = {k for options in rows.options for k in options}
         varying[method] = sorted(k for k in keys
                                  if len({o.get(k) for o in rows.options}) > 1)
     return [" ".join(f"{k}={options.get(k, 'default')}" for k in varying[method])
             for method, options in zip(frame.method, frame.options, strict=True)]
+
+
+def current_defaults(method: str) -> dict[str, str]:
+    """A method's option defaults as MLflow stores params (strings), or {} if unknown."""
+    from bench.listing import method_options
+
+    try:
+        return {o["name"]: str(o["default"]) for o in method_options(method)}
+    except (RegistryError, ConfigError):  # not installed here: its runs keep what they logged
+        return {}
 
 
 def dataset_categories(frame: pd.DataFrame) -> list[str]:

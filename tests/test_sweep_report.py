@@ -257,12 +257,14 @@ def test_sweep_on_a_real_local_ray_cluster(tmp_path):
     assert all(r.data.params["threads"] == "1" for r in runs)  # one CPU per Ray task
 
 
-def test_options_that_vary_name_the_arms_and_an_older_run_reads_default():
+def test_options_that_vary_name_the_arms_and_an_older_run_reads_the_default():
     from bench.report import varying_options
 
-    frame = pd.DataFrame({"method": ["ours", "ours", "ours", "regression"],
+    # the first run predates colour_offset, so it ran as the default (true) does now
+    frame = pd.DataFrame({"method": ["ours", "ours", "ours", "regression", "gone", "gone"],
                           "options": [{"points": "64"},
                                       {"points": "64", "colour_offset": "False"},
-                                      {"points": "64", "colour_offset": "True"}, {}]})
-    assert varying_options(frame) == ["colour_offset=default", "colour_offset=False",
-                                      "colour_offset=True", ""]
+                                      {"points": "64", "colour_offset": "True"}, {},
+                                      {}, {"width": "2"}]})
+    assert varying_options(frame) == ["colour_offset=True", "colour_offset=False",
+                                      "colour_offset=True", "", "width=default", "width=2"]
