@@ -79,10 +79,10 @@ def varying_options(frame: pd.DataFrame) -> list[str]:
     "name=value ..." ("" when nothing varies): what a tuning sweep's rows differ by. A run
     from before an option existed ran as its default does now, so it is read as that
     (as "default" where the method cannot be loaded)."""
-    varying, filled = {}, []
-    for options, method in zip(frame.options, frame.method, strict=True):
-        filled.append({**current_defaults(method), **options})
-    frame = frame.assign(options=filled)
+    defaults = {method: current_defaults(method) for method in frame.method.unique()}
+    frame = frame.assign(options=[{**defaults[method], **options} for options, method
+                                  in zip(frame.options, frame.method, strict=True)])
+    varying = {}
     for method, rows in frame.groupby("method"):
         keys = {k for options in rows.options for k in options}
         varying[method] = sorted(k for k in keys
