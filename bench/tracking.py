@@ -127,6 +127,23 @@ def dataset_input(spec, category: str, splits):
     return entities.DatasetInput(dataset, [entities.InputTag("mlflow.data.context", "training")])
 
 
+def log_inputs(store, run_id: str, inputs: list, tries: int = 3) -> None:
+    """Log the run's dataset inputs. MLflow inserts a dataset it has not seen with a
+    check-then-insert, so two processes logging the same new dataset at once can both miss
+    it and one fails on the UNIQUE constraint; its transaction is rolled back, and logging
+    again finds the row the other process wrote."""
+    from mlflow.exceptions import MlflowException
+
+    for attempt in range(tries):
+        try:
+            store.log_inputs(run_id, datasets=inputs)
+            return
+        except MlflowException as error:
+            if "UNIQUE constraint failed" not in str(error) or attempt == tries - 1:
+                raise
+            time.sleep(0.1 * (attempt + 1))
+
+
 @functools.cache  # one lookup per process: every run of a sweep worker asks
 def git_commit(short: bool = True) -> str:
     try:
@@ -168,7 +185,7 @@ class RunTracker:
         self.store.log_batch(self.run_id, params=[mlflow.entities.Param(k, v)
                                                   for k, v in params.items()])
         if inputs:
-            self.store.log_inputs(self.run_id, datasets=list(inputs))
+            log_inputs(self.store, self.run_id, list(inputs))
 
     def log_metrics(self, metrics: dict[str, float], step: int, flush: bool = False) -> None:
         mlflow = _mlflow()

@@ -37,3 +37,43 @@ def test_runs_carry_what_the_mlflow_ui_shows(tmp_path, monkeypatch):
 
     monkeypatch.setattr(tracking, "PAGE", 1)  # searches page through every run
     assert len(tracking.search_all(store, [experiment.experiment_id])) == 3
+
+
+def test_a_run_that_loses_the_race_to_create_its_dataset_still_logs_it(tmp_path):
+    # Two processes logging one new dataset at once: MLflow's check-then-insert lets both
+    # miss it, and the later insert fails on the UNIQUE constraint (seen in CI).
+    from mlflow.exceptions import MlflowException
+
+    store = tracking.client(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    experiment = store.create_experiment("race")
+    winner, loser = (store.create_run(experiment).info.run_id for _ in range(2))
+    dataset = tracking._mlflow().entities.DatasetInput(
+        tracking._mlflow().entities.Dataset(name="smoke/car", digest="d1", source_type="local",
+                                            source="{}"))
+
+    class LosesOnce:
+        lost = False
+
+        def log_inputs(self, run_id, datasets):
+            if not self.lost:
+                self.lost = True
+                store.log_inputs(winner, datasets=datasets)  # the other process wins
+                raise MlflowException("(sqlite3.IntegrityError) UNIQUE constraint failed: "
+                                      "datasets.experiment_id, datasets.name, datasets.digest")
+            store.log_inputs(run_id, datasets=datasets)
+
+    tracking.log_inputs(LosesOnce(), loser, [dataset])
+    for run_id in (winner, loser):
+        (logged,) = store.get_run(run_id).inputs.dataset_inputs
+        assert logged.dataset.digest == "d1"
+
+    class AlwaysBroken:
+        def log_inputs(self, run_id, datasets):
+            raise MlflowException("disk I/O error")
+
+    try:
+        tracking.log_inputs(AlwaysBroken(), loser, [dataset])
+    except MlflowException as error:
+        assert "disk I/O" in str(error)  # any other failure is not retried
+    else:
+        raise AssertionError("an error that is not the race must propagate")
