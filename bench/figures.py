@@ -55,15 +55,15 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
         grid.savefig(out / f"{name}_val_curves.png", dpi=110)
         plt.close(grid.figure)
         written[f"{name}_val_curves.png"] = ""
-    # predicted-vs-true azimuth of seed 0 at 1% and 10%, per method and category
-    for (method, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
-            ["method", "category", "labels"]):
+    # predicted-vs-true azimuth of the lowest seed at 1% and 10%, per arm and category
+    for (method, arm, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
+            ["method", "arm", "category", "labels"]):
         if labels not in (1.0, 10.0) and frame["labels"].nunique() > 1:
             continue
-        run_id = rows.iloc[-1].run_id
-        target = f"{name}_azimuth_{method}_{category}_{labels:g}.png"
-        if _copy_artifact(store, run_id, "azimuth_scatter.png", out / target):
-            written[target] = ""
+        run = rows.sort_values("views").iloc[-1]
+        target = f"{name}_azimuth_{method}{_variant(method, arm)}_{category}_{labels:g}.png"
+        if _copy_artifact(store, run.run_id, "azimuth_scatter.png", out / target):
+            written[target] = f"{arm}, {category}, {labels:g}% labels, seed {run.seed}."
     written.update(novel_view_figures(frame, store, out, name))
     return written
 
@@ -79,10 +79,8 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict
         run = rows.assign(distance=(rows.labels - 10).abs(), fewer=-rows.views).sort_values(
             ["distance", "fewer", "seed"]).iloc[0]
         views = f"_{run.views}views" if several_views else ""
-        # an arm beyond the method's own name ("ours [colour_offset=False]") gets its own file
-        variant = "".join(c if c.isalnum() else "_" for c in arm[len(method):]).strip("_")
-        variant = f"_{variant}" if variant else ""
-        target = f"{name}_novel_views_{method}{variant}_{category}_{run.labels:g}{views}.png"
+        target = (f"{name}_novel_views_{method}{_variant(method, arm)}_{category}_"
+                  f"{run.labels:g}{views}.png")
         if _copy_artifact(store, run.run_id, "novel_views.png", out / target):
             cell = rows[(rows.labels == run.labels) & (rows.views == run.views)].identity_ratio
             setting = f"{run.labels:g}% labels" + (f", {run.views} views per model"
@@ -92,6 +90,13 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict
                 "input, then its embedding decoded every 30° of azimuth at 20° elevation. "
                 f"Identity ratio of this cell over seeds: {cell.mean():.2f} (n = {len(cell)}).")
     return written
+
+
+def _variant(method: str, arm: str) -> str:
+    """What an arm adds to its method's name ("ours [colour_offset=False]"), as a file-name
+    part ("_colour_offset_False"); "" for the method's own arm."""
+    variant = "".join(c if c.isalnum() else "_" for c in arm[len(method):]).strip("_")
+    return f"_{variant}" if variant else ""
 
 
 def validation_curves(store, frame: pd.DataFrame) -> pd.DataFrame:

@@ -268,3 +268,34 @@ def test_options_that_vary_name_the_arms_and_an_older_run_reads_the_default():
                                       {}, {"width": "2"}]})
     assert varying_options(frame) == ["colour_offset=True", "colour_offset=False",
                                       "colour_offset=True", "", "width=default", "width=2"]
+
+
+def test_each_arm_gets_its_own_azimuth_and_novel_view_figures(tmp_path):
+    from bench.figures import write_figures
+
+    frame = _frame()
+    frame = pd.concat([frame.assign(augment="none"),
+                       frame.assign(augment="light", run_id=frame.run_id + "aug")])
+    frame["identity_ratio"] = np.where(frame.method == "ours", 0.6, np.nan)
+
+    class Store:  # every run has every artifact; its bytes name the run
+        def download_artifacts(self, run_id, artifact, folder):
+            path = Path(folder) / artifact
+            path.write_text(run_id)
+            return str(path)
+
+        def get_metric_history(self, run_id, metric):
+            return []
+
+    written = write_figures(frame, Store(), tmp_path, "arms")
+    azimuth = sorted(f for f in written if "_azimuth_" in f)
+    novel = sorted(f for f in written if "_novel_views_" in f)
+    # 2 methods x 2 augment arms x 2 categories x 2 label percents; novel views: ours only
+    assert len(azimuth) == 16 and len(novel) == 4
+    assert "arms_azimuth_ours_augment_light_chair_1.png" in azimuth
+    assert "arms_novel_views_ours_augment_none_car_10.png" in novel
+    for figure in azimuth + novel:  # each file holds its own arm's run, at the lowest seed
+        run_id = (tmp_path / figure).read_text()
+        assert run_id.endswith("aug") == ("augment_light" in figure)
+        assert run_id.removesuffix("aug").endswith("0")
+    assert "seed 0" in written["arms_azimuth_regression_augment_none_car_10.png"]
