@@ -48,8 +48,10 @@ def preset_grid(preset: str) -> dict:
                        truncate_to_views=[2], category=every),
         "lambda": dict(method=["ours"], labels=[10, 1], category=every,
                        lam=["0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto"]),
-        "unsupervised": dict(method=["ours"], labels=[0], dataset=["octahedron"],
-                             category=["octahedron"]),
+        # The octahedron by default; `--dataset default --category car` gives the paper's
+        # cars without labels, into the same sweep.
+        "unsupervised": dict(method=["ours"], labels=[0], category=every,
+                             defaults=dict(dataset="octahedron")),
         "smoke": dict(method=["regression", "mean_teacher", "ours", "ours_jax"],
                       labels=[50, 10], category=["car"], profile=["smoke"]),
     }
@@ -68,6 +70,8 @@ def expand(preset: str, seeds: int | None, base: dict, keep: dict) -> list[RunCo
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
     grid = dict(preset_grid(preset))
     seeds_by_labels = grid.pop("seeds", {})
+    # a preset's defaults are settings, not axes: a run flag replaces them
+    base = {**grid.pop("defaults", {}), **{k: v for k, v in base.items() if v is not None}}
     if grid["category"] == [EVERY_CATEGORY]:
         from bench.data.spec import load_spec
 

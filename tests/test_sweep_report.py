@@ -62,7 +62,12 @@ def test_presets_expand_to_the_papers_grids():
         (m, v) for m in ("ours", "regression") for v in (2, 5, 10)]
     assert {c.truncate_to_views for c in views} == {2}
     assert len(sweep.expand("lambda", 1, {}, {"category": ["car"]})) == 12
-    assert {c.labels for c in sweep.expand("unsupervised", 2, {}, {})} == {0.0}
+    octahedron = sweep.expand("unsupervised", 2, {}, {})
+    assert {(c.labels, c.dataset, c.category) for c in octahedron} == {
+        (0.0, "octahedron", "octahedron")}
+    # the preset's dataset is a default that a flag replaces, not an axis that it narrows
+    cars = sweep.expand("unsupervised", 2, {}, {"dataset": ["default"], "category": ["car"]})
+    assert {(c.labels, c.dataset, c.category) for c in cars} == {(0.0, "default", "car")}
     jax_cells = sweep.expand("table1", 3, {}, {"category": ["car"], "method": ["ours_jax"]})
     assert {c.method for c in jax_cells} == {"ours_jax"} and len(jax_cells) == 15
     ids = {sweep.cell_id(c) for c in cells}
