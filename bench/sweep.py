@@ -136,7 +136,7 @@ def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, cell: str, threads: in
     # An explicit --threads wins; else the executor's share of the cores.
     cfg = dataclasses.replace(cfg, threads=cfg.threads or threads)
     tags = {tracking.SWEEP_TAG: sweep, tracking.CELL_TAG: cell, tracking.HOST_TAG: host(),
-            tracking.GROUP_TAG: group_id(cfg)}
+            tracking.GROUP_TAG: group_id(cfg), tracking.PROCESS_TAG: this_process()}
     # On Ray these lines reach the driver's terminal; locally the progress bar says it all.
     remote = tags[tracking.HOST_TAG].startswith("ray-node")
     say = (lambda text: print(f"[{cell}] {text}", file=sys.stderr, flush=True)) if remote \
@@ -165,6 +165,32 @@ def host() -> str:
     return socket.gethostname()
 
 
+def this_process() -> str:
+    """This process, as "machine:pid:start" (the start time tells a reused pid apart)."""
+    import socket
+
+    return f"{socket.gethostname()}:{os.getpid()}:{_start_time(os.getpid())}"
+
+
+def _start_time(pid: int) -> str:
+    try:  # field 22 of /proc/PID/stat, after the parenthesised command name
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return "?"
+
+
+def is_alive(process: str) -> bool:
+    """Whether the process a run's tag names still runs. Only a process of this machine can
+    be checked; one elsewhere (a Ray node, another host) counts as gone."""
+    import socket
+
+    machine, _, rest = process.partition(":")
+    pid, _, start = rest.partition(":")
+    if machine != socket.gethostname() or not pid.isdigit():
+        return False
+    return start != "?" and _start_time(int(pid)) == start
+
+
 class SweepStore:
     """The sweep's parent run and its children in MLflow."""
 
@@ -191,8 +217,10 @@ class SweepStore:
                                               "git_commit": tracking.git_commit()})
             self.parent = run.info.run_id
 
-    def finished_cells(self) -> set[str]:
-        done, stale = set(), []
+    def claimed_cells(self) -> tuple[set[str], set[str]]:
+        """The cells with a FINISHED run, and those another live process of this machine
+        is running now (a second `bench sweep` of the same name, side by side)."""
+        done, running, stale = set(), set(), []
         for run in tracking.search_all(self.store, [self.experiment],
                                        f"tags.`{tracking.SWEEP_TAG}` = '{self.sweep}'"):
             cell = run.data.tags.get(tracking.CELL_TAG)
@@ -201,11 +229,14 @@ class SweepStore:
             if run.info.status == "FINISHED":
                 done.add(cell)
             elif run.info.status == "RUNNING":
-                stale.append(run.info.run_id)
+                if is_alive(run.data.tags.get(tracking.PROCESS_TAG, "")):
+                    running.add(cell)
+                else:
+                    stale.append(run.info.run_id)
         for run_id in stale:  # left behind by a killed sweep; their cells run again
             self.store.set_tag(run_id, "failure_reason", "sweep interrupted")
             self.store.set_terminated(run_id, "KILLED")
-        return done
+        return done, running - done
 
     def close(self, failed: int, total: int) -> None:
         self.store.set_tag(self.parent, "cells_total", str(total))
@@ -285,11 +316,13 @@ def _die_with_parent() -> None:
 def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: str,
             address: str | None, cpus_per_cell: int = 1) -> tuple[int, dict[str, str]]:
     """Run the cells not finished yet; returns how many ran and every cell's status."""
-    done = store.finished_cells()
-    todo = [c for c in cells if cell_id(c) not in done]
+    done, running = store.claimed_cells()
+    todo = [c for c in cells if cell_id(c) not in done | running]
     parallel = local_workers(parallel, len(todo)) if executor == "local" else 1
-    print(f"sweep {store.sweep}: {len(cells)} cells, {len(cells) - len(todo)} already "
-          f"finished, {len(todo)} to run (parent run {store.parent}"
+    busy = len({cell_id(c) for c in cells} & running)
+    print(f"sweep {store.sweep}: {len(cells)} cells, {len(cells) - len(todo) - busy} already "
+          f"finished, {f'{busy} running in another process, ' if busy else ''}"
+          f"{len(todo)} to run (parent run {store.parent}"
           f"{f', {parallel} at a time' if parallel > 1 else ''})", file=sys.stderr)
     jobs = [(c.to_dict(), store.parent, store.sweep, cell_id(c)) for c in todo]
     method_of = {cell_id(c): c.method for c in todo}
@@ -322,7 +355,8 @@ def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: 
     if todo:
         print(f"sweep {store.sweep}: {len(todo)} cells in {seconds / 60:.1f} min, "
               f"{len(todo) * 3600 / seconds:.1f} cells per hour", file=sys.stderr)
-    return len(todo), {**dict.fromkeys(done, "FINISHED"), **progress.status}
+    return len(todo), {**dict.fromkeys(done, "FINISHED"), **dict.fromkeys(running, "RUNNING"),
+                       **progress.status}
 
 
 def own_options_only(cells: list[RunConfig]) -> list[RunConfig]:
@@ -405,13 +439,15 @@ def sweep_command(args, overrides: dict) -> tuple[int, dict]:
     except KeyboardInterrupt:
         store.store.set_terminated(store.parent, "KILLED")
         raise
-    failed = sum(value != "FINISHED" for value in status.values())
+    failed = sum(value == "FAILED" for value in status.values())
     store.close(failed, len(cells))
     for cell in listed:
         cell["status"] = status[cell["cell"]]
+    elsewhere = sum(cell["status"] == "RUNNING" for cell in listed)
     return (1 if failed else 0), {
-        "text": f"sweep {name}: {len(cells)} cells, ran {ran}, {failed} failed; "
+        "text": f"sweep {name}: {len(cells)} cells, ran {ran}, {failed} failed"
+                f"{f', {elsewhere} still running in another process' if elsewhere else ''}; "
                 f"report with: bench report {name}",
         "sweep": name, "parent_run_id": store.parent, "cells": listed,
-        "counts": {"total": len(cells), "already_finished": len(cells) - ran, "ran": ran,
-                   "failed": failed}}
+        "counts": {"total": len(cells), "already_finished": len(cells) - ran - elsewhere,
+                   "ran": ran, "failed": failed, "running_elsewhere": elsewhere}}

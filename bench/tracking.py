@@ -25,6 +25,7 @@ CELL_TAG = "viewbench.cell"  # a cell's identity: hash of its resolved config
 PRESET_TAG = "viewbench.preset"  # on a sweep's parent run: the preset it expanded
 KIND_TAG = "kind"  # "sweep" on a sweep's parent run
 HOST_TAG = "viewbench.host"  # where a sweep cell ran (Ray node id or host name)
+PROCESS_TAG = "viewbench.process"  # the process running a sweep cell: machine:pid:start
 GROUP_TAG = "viewbench.group"  # a cell without its seed: "Group by" it to average seeds
 # Marks the experiment as model training, with the value MLflow 3's own experiment-kind
 # selector writes. (MLflow 3.18 still opens a bare experiment address on the GenAI overview

@@ -304,3 +304,30 @@ def test_each_arm_gets_its_own_azimuth_and_novel_view_figures(tmp_path):
         assert run_id.endswith("aug") == ("augment_light" in figure)
         assert run_id.removesuffix("aug").endswith("0")
     assert "seed 0" in written["arms_azimuth_regression_augment_none_car_10.png"]
+
+
+def test_a_sweep_leaves_cells_that_a_live_process_runs_and_reclaims_dead_ones(tmp_path):
+    # Two `bench sweep` commands of one name side by side: neither may mark the other's
+    # running cells KILLED, nor run them a second time.
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    store = sweep.SweepStore(uri, "viewbench", "side", "smoke", "bench sweep smoke")
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    dead = f"{sweep.this_process().split(':')[0]}:{gone.pid}:1"
+    for cell, process in (("live", sweep.this_process()), ("dead", dead),
+                          ("untagged", None), ("elsewhere", "another-host:1:1")):
+        tags = {tracking.SWEEP_TAG: "side", tracking.CELL_TAG: cell}
+        if process:
+            tags[tracking.PROCESS_TAG] = process
+        store.store.create_run(store.experiment, tags=tags)
+    finished = store.store.create_run(store.experiment, tags={tracking.SWEEP_TAG: "side",
+                                                              tracking.CELL_TAG: "done"})
+    store.store.set_terminated(finished.info.run_id, "FINISHED")
+    done, running = store.claimed_cells()
+    assert done == {"done"} and running == {"live"}
+    status = {r.data.tags[tracking.CELL_TAG]: r.info.status
+              for r in tracking.search_all(store.store, [store.experiment])
+              if tracking.CELL_TAG in r.data.tags}
+    assert status == {"live": "RUNNING", "dead": "KILLED", "untagged": "KILLED",
+                      "elsewhere": "KILLED", "done": "FINISHED"}
+    assert not sweep.is_alive("") and not sweep.is_alive("garbage")
