@@ -439,7 +439,8 @@ def sweep_command(args, overrides: dict) -> tuple[int, dict]:
     except KeyboardInterrupt:
         store.store.set_terminated(store.parent, "KILLED")
         raise
-    failed = sum(value == "FAILED" for value in status.values())
+    # a cell another process is still running has not failed
+    failed = sum(value not in ("FINISHED", "RUNNING") for value in status.values())
     store.close(failed, len(cells))
     for cell in listed:
         cell["status"] = status[cell["cell"]]

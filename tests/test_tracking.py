@@ -3,6 +3,8 @@
 import json
 import os
 
+import pytest
+
 from bench import tracking
 from tests.helpers import bench
 
@@ -71,9 +73,5 @@ def test_a_run_that_loses_the_race_to_create_its_dataset_still_logs_it(tmp_path)
         def log_inputs(self, run_id, datasets):
             raise MlflowException("disk I/O error")
 
-    try:
+    with pytest.raises(MlflowException, match="disk I/O"):  # any other failure propagates
         tracking.log_inputs(AlwaysBroken(), loser, [dataset])
-    except MlflowException as error:
-        assert "disk I/O" in str(error)  # any other failure is not retried
-    else:
-        raise AssertionError("an error that is not the race must propagate")
