@@ -2,8 +2,9 @@
 
 A cell's identity is a hash of its fully resolved config (without settings that do not
 change results, such as the tracking URI or thread count). Rerunning a sweep skips cells
-that already have a FINISHED run, marks runs left RUNNING by a killed sweep as KILLED and
-runs those cells again; a finished cell is never run twice.
+that already have a FINISHED run, or a RUNNING one whose process lives (checked at the
+start and again just before each cell runs), marks runs left RUNNING by a killed sweep as
+KILLED and runs those cells again; a finished cell is never run twice.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import socket
 import sys
 import time
 from itertools import product
@@ -141,6 +143,12 @@ def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, cell: str, threads: in
     remote = tags[tracking.HOST_TAG].startswith("ray-node")
     say = (lambda text: print(f"[{cell}] {text}", file=sys.stderr, flush=True)) if remote \
         else (lambda text: None)
+    # Claims were made when the command started; another command of this sweep may have
+    # finished or started this cell since. Checked again here, the window for running a
+    # cell twice shrinks from the whole sweep to the seconds before the run is created.
+    taken = claim(cfg, sweep, cell)
+    if taken:
+        return {"cell": cell, "status": taken, "skipped": True}
     say(f"{describe_cell(cfg)}: started on {tags[tracking.HOST_TAG]}")
     try:
         result = run_experiment(cfg, parent_run_id=parent_id, progress=False, extra_tags=tags)
@@ -160,15 +168,11 @@ def host() -> str:
             return f"ray-node-{ray.get_runtime_context().get_node_id()[:12]}"
     except ImportError:
         pass
-    import socket
-
     return socket.gethostname()
 
 
 def this_process() -> str:
     """This process, as "machine:pid:start" (the start time tells a reused pid apart)."""
-    import socket
-
     return f"{socket.gethostname()}:{os.getpid()}:{_start_time(os.getpid())}"
 
 
@@ -182,13 +186,46 @@ def _start_time(pid: int) -> str:
 def is_alive(process: str) -> bool:
     """Whether the process a run's tag names still runs. Only a process of this machine can
     be checked; one elsewhere (a Ray node, another host) counts as gone."""
-    import socket
-
     machine, _, rest = process.partition(":")
     pid, _, start = rest.partition(":")
     if machine != socket.gethostname() or not pid.isdigit():
         return False
     return start != "?" and _start_time(int(pid)) == start
+
+
+def claimed_cells(store, experiment: str, sweep: str,
+                  cell: str | None = None) -> tuple[set[str], set[str]]:
+    """The sweep's cells (or the one ``cell``) with a FINISHED run, and those a live
+    process of this machine is running. Runs left RUNNING by a dead process are marked
+    KILLED on the way: their cells run again."""
+    query = f"tags.`{tracking.SWEEP_TAG}` = '{sweep}'"
+    if cell is not None:
+        query += f" and tags.`{tracking.CELL_TAG}` = '{cell}'"
+    done, running, stale = set(), set(), []
+    for run in tracking.search_all(store, [experiment], query):
+        found = run.data.tags.get(tracking.CELL_TAG)
+        if found is None:
+            continue
+        if run.info.status == "FINISHED":
+            done.add(found)
+        elif run.info.status == "RUNNING":
+            if is_alive(run.data.tags.get(tracking.PROCESS_TAG, "")):
+                running.add(found)
+            else:
+                stale.append(run.info.run_id)
+    for run_id in stale:
+        store.set_tag(run_id, "failure_reason", "sweep interrupted")
+        store.set_terminated(run_id, "KILLED")
+    return done, running - done
+
+
+def claim(cfg: RunConfig, sweep: str, cell: str) -> str | None:
+    """Just before a cell runs: "FINISHED" or "RUNNING" where another process of the
+    sweep has finished it or is running it now, else None (this process may run it)."""
+    store = tracking.client(cfg.tracking_uri)
+    experiment = tracking.experiment_id(store, cfg.experiment, cfg.tracking_uri)
+    done, running = claimed_cells(store, experiment, sweep, cell)
+    return "FINISHED" if done else "RUNNING" if running else None
 
 
 class SweepStore:
@@ -220,23 +257,7 @@ class SweepStore:
     def claimed_cells(self) -> tuple[set[str], set[str]]:
         """The cells with a FINISHED run, and those another live process of this machine
         is running now (a second `bench sweep` of the same name, side by side)."""
-        done, running, stale = set(), set(), []
-        for run in tracking.search_all(self.store, [self.experiment],
-                                       f"tags.`{tracking.SWEEP_TAG}` = '{self.sweep}'"):
-            cell = run.data.tags.get(tracking.CELL_TAG)
-            if cell is None:
-                continue
-            if run.info.status == "FINISHED":
-                done.add(cell)
-            elif run.info.status == "RUNNING":
-                if is_alive(run.data.tags.get(tracking.PROCESS_TAG, "")):
-                    running.add(cell)
-                else:
-                    stale.append(run.info.run_id)
-        for run_id in stale:  # left behind by a killed sweep; their cells run again
-            self.store.set_tag(run_id, "failure_reason", "sweep interrupted")
-            self.store.set_terminated(run_id, "KILLED")
-        return done, running - done
+        return claimed_cells(self.store, self.experiment, self.sweep)
 
     def close(self, failed: int, total: int) -> None:
         self.store.set_tag(self.parent, "cells_total", str(total))
@@ -254,14 +275,17 @@ class Progress:
         self.remaining = [c.method for c in todo]
         self.status: dict[str, str] = {}  # cell id -> FINISHED or FAILED
         self.seconds: dict[str, list[float]] = {}
-        self.workers, self.failed, self.started = workers, 0, time.perf_counter()
+        self.workers, self.failed, self.skipped = workers, 0, 0
+        self.started = time.perf_counter()
         self.bar = tqdm(total=len(todo), desc=f"sweep {label}", unit="cell", file=sys.stderr,
                         disable=not todo, dynamic_ncols=True)
 
     def finished(self, method: str, result: dict) -> None:
         self.remaining.remove(method)
         self.status[result["cell"]] = result["status"]
-        if result["status"] == "FINISHED":
+        if result.get("skipped"):  # another process of the sweep took it first
+            self.skipped += 1
+        elif result["status"] == "FINISHED":
             self.seconds.setdefault(method, []).append(result.get("wall_s", 0.0))
         else:
             self.failed += 1
@@ -303,6 +327,22 @@ def local_workers(parallel: str, cells: int) -> int:
     return max(1, min(cores, int(free_gb // CELL_MEMORY_GB), cells))
 
 
+def other_bench_commands() -> list[int]:
+    """Pids of the other `bench run` and `bench sweep` commands on this machine (Linux;
+    elsewhere none are seen)."""
+    found = []
+    for entry in Path("/proc").glob("[0-9]*"):
+        try:
+            argv = (entry / "cmdline").read_bytes().decode(errors="replace").split("\0")
+        except OSError:
+            continue
+        starts = [i for i, arg in enumerate(argv[:-1]) if Path(arg).name == "bench"]
+        if any(argv[i + 1] in ("run", "sweep") for i in starts) \
+                and int(entry.name) != os.getpid():
+            found.append(int(entry.name))
+    return sorted(found)
+
+
 def _die_with_parent() -> None:
     """In a local worker: if the sweep's process is killed, stop too (Linux), so no cell
     finishes behind a resumed sweep's back."""
@@ -319,6 +359,13 @@ def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: 
     done, running = store.claimed_cells()
     todo = [c for c in cells if cell_id(c) not in done | running]
     parallel = local_workers(parallel, len(todo)) if executor == "local" else 1
+    threads = max(1, len(os.sched_getaffinity(0)) // parallel)  # a local cell's share
+    if executor == "local" and todo and not todo[0].threads and threads > 1:
+        others = other_bench_commands()
+        if others:
+            print(f"sweep {store.sweep}: another bench command runs here (pid "
+                  f"{', '.join(map(str, others))}), yet each cell takes {threads} threads as "
+                  f"if the cores were free; pass --threads to share them", file=sys.stderr)
     busy = len({cell_id(c) for c in cells} & running)
     print(f"sweep {store.sweep}: {len(cells)} cells, {len(cells) - len(todo) - busy} already "
           f"finished, {f'{busy} running in another process, ' if busy else ''}"
@@ -341,7 +388,6 @@ def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: 
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        threads = max(1, len(os.sched_getaffinity(0)) // parallel)
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(parallel, mp_context=context,
                                  initializer=_die_with_parent) as pool:
@@ -352,11 +398,15 @@ def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: 
         for job in jobs:
             record(_run_cell(*job, 0))
     seconds = progress.close()
-    if todo:
-        print(f"sweep {store.sweep}: {len(todo)} cells in {seconds / 60:.1f} min, "
-              f"{len(todo) * 3600 / seconds:.1f} cells per hour", file=sys.stderr)
-    return len(todo), {**dict.fromkeys(done, "FINISHED"), **dict.fromkeys(running, "RUNNING"),
-                       **progress.status}
+    ran = len(todo) - progress.skipped
+    if progress.skipped:
+        print(f"sweep {store.sweep}: {progress.skipped} cells taken by another process of "
+              f"this sweep after this one started", file=sys.stderr)
+    if ran:
+        print(f"sweep {store.sweep}: {ran} cells in {seconds / 60:.1f} min, "
+              f"{ran * 3600 / seconds:.1f} cells per hour", file=sys.stderr)
+    return ran, {**dict.fromkeys(done, "FINISHED"), **dict.fromkeys(running, "RUNNING"),
+                 **progress.status}
 
 
 def own_options_only(cells: list[RunConfig]) -> list[RunConfig]:

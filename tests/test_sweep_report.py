@@ -331,3 +331,44 @@ def test_a_sweep_leaves_cells_that_a_live_process_runs_and_reclaims_dead_ones(tm
     assert status == {"live": "RUNNING", "dead": "KILLED", "untagged": "KILLED",
                       "elsewhere": "KILLED", "done": "FINISHED"}
     assert not sweep.is_alive("") and not sweep.is_alive("garbage")
+
+
+def test_a_cell_taken_after_the_sweep_started_is_not_run_again(tmp_path):
+    # Another command of the sweep finished one cell and is running another after this
+    # command made its claims: checked again just before each run, neither runs twice.
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    first, second = sweep.expand("smoke", 1, {"tracking_uri": uri,
+                                              "cache_dir": str(tmp_path / "cache")},
+                                 {"method": ["regression"]})
+    store = sweep.SweepStore(uri, "viewbench", "late", "smoke", "bench sweep smoke")
+    for cfg, process, status in ((first, "another-host:1:1", "FINISHED"),
+                                 (second, sweep.this_process(), None)):
+        run = store.store.create_run(store.experiment, tags={
+            tracking.SWEEP_TAG: "late", tracking.CELL_TAG: sweep.cell_id(cfg),
+            tracking.PROCESS_TAG: process})
+        if status:
+            store.store.set_terminated(run.info.run_id, status)
+    store.claimed_cells = lambda: (set(), set())  # the claims this command made at start
+    ran, status = sweep.execute([first, second], store, "local", "1", None)
+    assert ran == 0
+    assert status == {sweep.cell_id(first): "FINISHED", sweep.cell_id(second): "RUNNING"}
+    assert len(finished_children(uri, "late")) == 2  # the two runs made above, no more
+    # a cell whose only run was left by a dead process is free again, and that run KILLED
+    gone = store.store.search_runs([store.experiment], "", max_results=10)
+    running = next(r for r in gone if r.info.status == "RUNNING")
+    store.store.set_tag(running.info.run_id, tracking.PROCESS_TAG, "another-host:1:1")
+    assert sweep.claim(second, "late", sweep.cell_id(second)) is None
+    assert store.store.get_run(running.info.run_id).info.status == "KILLED"
+
+
+def test_a_sweep_sees_the_other_bench_commands_that_share_its_cores():
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)",
+                              "/somewhere/bin/bench", "sweep", "table1"])
+    try:
+        time.sleep(0.2)
+        assert other.pid in sweep.other_bench_commands()
+        assert os.getpid() not in sweep.other_bench_commands()
+    finally:
+        other.kill()
+        other.wait()
+    assert other.pid not in sweep.other_bench_commands()
