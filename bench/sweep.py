@@ -48,7 +48,9 @@ def preset_grid(preset: str) -> dict:
         # Views per model at one training-set size (that of 2 views), with the baseline.
         "table3": dict(method=["regression", "ours"], labels=[10], views=[2, 5, 10],
                        truncate_to_views=[2], category=every),
-        "lambda": dict(method=["ours"], labels=[10, 1], category=every,
+        # λ = 0 trains f_v on the labels alone: regression beside it says whether it
+        # matches the supervised baseline, seed by seed.
+        "lambda": dict(method=["regression", "ours"], labels=[10, 1], category=every,
                        lam=["0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto"]),
         # The octahedron by default; `--dataset default --category car` gives the paper's
         # cars without labels, into the same sweep.
@@ -411,7 +413,8 @@ def execute(cells: list[RunConfig], store: SweepStore, executor: str, parallel: 
 
 def own_options_only(cells: list[RunConfig]) -> list[RunConfig]:
     """A sweep's --set options go to the cells whose method has them (--set points=128
-    changes ours, not regression); an option no method of the sweep has is an error."""
+    changes ours, not regression); an option no method of the sweep has is an error.
+    Cells that become one (regression on every λ of the lambda preset) are kept once."""
     fields = {}
     for method in {c.method for c in cells}:
         fields[method] = {f.name for f in dataclasses.fields(METHODS.load(method).Options)}
@@ -419,8 +422,9 @@ def own_options_only(cells: list[RunConfig]) -> list[RunConfig]:
     unknown = given - set().union(*fields.values())
     if unknown:
         raise ConfigError(f"no method of this sweep has the option(s) {', '.join(sorted(unknown))}")
-    return [dataclasses.replace(c, method_options=tuple(
+    own = [dataclasses.replace(c, method_options=tuple(
         (k, v) for k, v in c.method_options if k in fields[c.method])) for c in cells]
+    return list({cell_id(c): c for c in own}.values())
 
 
 def render_needed(cells: list[RunConfig]) -> None:

@@ -61,7 +61,13 @@ def test_presets_expand_to_the_papers_grids():
     assert sorted((c.method, c.views) for c in views) == [
         (m, v) for m in ("ours", "regression") for v in (2, 5, 10)]
     assert {c.truncate_to_views for c in views} == {2}
-    assert len(sweep.expand("lambda", 1, {}, {"category": ["car"]})) == 12
+    lambdas = sweep.own_options_only(sweep.expand("lambda", 2, {}, {"category": ["car"]}))
+    # six λ of ours and one regression (λ is not its option) per label percent and seed
+    assert sorted((c.method, c.labels) for c in lambdas if c.seed == 1) == sorted(
+        [("ours", x) for x in (10.0, 1.0) for _ in range(6)] + [("regression", 10.0),
+                                                                  ("regression", 1.0)])
+    assert len(lambdas) == 2 * 14 and len({sweep.cell_id(c) for c in lambdas}) == 28
+    assert [c.seed for c in lambdas] == sorted(c.seed for c in lambdas)
     octahedron = sweep.expand("unsupervised", 2, {}, {})
     assert {(c.labels, c.dataset, c.category) for c in octahedron} == {
         (0.0, "octahedron", "octahedron")}
