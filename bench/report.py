@@ -14,6 +14,7 @@ import pandas as pd
 from bench import tracking
 from bench.errors import ConfigError, RegistryError
 from bench.figures import write_figures
+from bench.registry import METHODS
 from bench.tables import (
     compute_table,
     diagnostics_table,
@@ -39,7 +40,7 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
     """One row per finished cell (the latest run of a cell wins)."""
     runs = tracking.search_all(store, [experiment_id], f"tags.`{tracking.SWEEP_TAG}` = "
                                f"'{sweep}' and attributes.status = 'FINISHED'")
-    rows = []
+    rows, defaults = [], {}
     for run in runs:
         tags, params, metrics = run.data.tags, run.data.params, run.data.metrics
         if tags.get(tracking.KIND_TAG) == "sweep" or "test_acc30" not in metrics:
@@ -48,8 +49,10 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
             "run_id": run.info.run_id, "cell": tags.get(tracking.CELL_TAG, run.info.run_id),
             "method": params["method"], "category": params["category"],
             "labels": float(params["labels"]), "views": int(params["views"]),
-            # the paper's λ: a method option now, a run setting in runs before that
-            "lam": params.get("method_options.lam", params.get("lam", "auto")),
+            # the paper's λ: a method option now, a run setting in runs before that;
+            # "" for a method without one
+            "lam": params.get("method_options.lam", params.get("lam", _default_lam(
+                params["method"], defaults))),
             "augment": params.get("augment", "none"),
             "precision": params.get("precision", "fp32"),
             "options": {k.split(".", 1)[1]: v for k, v in params.items()
@@ -72,6 +75,18 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
     frame = pd.DataFrame(rows, columns=COLUMNS)
     frame = frame.sort_values("start_time").drop_duplicates("cell", keep="last")
     return frame.assign(options=varying_options(frame))
+
+
+def _default_lam(method: str, defaults: dict) -> str:
+    """λ of a run that did not log one: its method's default, "" if it has no λ (a method
+    that cannot be loaded here counts as having the paper's auto)."""
+    if method not in defaults:
+        try:
+            METHODS.load(method)
+            defaults[method] = current_defaults(method).get("lam", "")
+        except RegistryError:
+            defaults[method] = "auto"
+    return defaults[method]
 
 
 def varying_options(frame: pd.DataFrame) -> list[str]:

@@ -58,9 +58,36 @@ def _label(value) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 
+def varies(frame: pd.DataFrame, axis: str) -> bool:
+    """Whether ``axis`` takes more than one value among the runs that have it ("" is a
+    method without that setting, as regression has no λ)."""
+    return axis in frame and frame.loc[frame[axis] != "", axis].nunique() > 1
+
+
 def setting_axes(frame: pd.DataFrame) -> list[str]:
-    varying = [a for a in SETTING_AXES if a in frame and frame[a].nunique() > 1]
-    return varying or ["labels"]
+    return [a for a in SETTING_AXES if varies(frame, a)] or ["labels"]
+
+
+def _value_key(axis: str, value) -> tuple:
+    """Where a setting's value sorts: label percents and views largest first (100% on
+    top, as the paper); otherwise a method's plain arm first (no setting, no perturbation,
+    fp32), then λ as plain numbers and then as multiples of auto, each by size."""
+    if axis in ("labels", "views"):
+        return (0, -float(value), "")
+    if value == "":
+        return (0, 0.0, "")
+    if axis == "augment" and value in AUGMENTATIONS:
+        return (1, float(AUGMENTATIONS.index(value)), "")
+    if axis == "precision":
+        return (0 if value == "fp32" else 1, 0.0, str(value))
+    if axis == "lam":
+        factor = str(value).removesuffix("auto").removesuffix("*")
+        try:
+            return (2, float(factor or 1), "") if str(value).endswith("auto") \
+                else (1, float(value), "")
+        except ValueError:
+            pass
+    return (3, 0.0, str(value))
 
 
 def _fmt(values: pd.Series, digits: int = 1, interval: bool = False) -> str:
@@ -73,8 +100,12 @@ def _fmt(values: pd.Series, digits: int = 1, interval: bool = False) -> str:
 
 
 def _settings(frame: pd.DataFrame, axes) -> pd.DataFrame:
-    """The distinct values of ``axes`` in ``frame``, largest first (100% labels on top)."""
-    return frame[list(axes)].drop_duplicates().sort_values(list(axes), ascending=False)
+    """The distinct values of ``axes`` in ``frame``, in report order (100% labels on top,
+    each arm's plain setting first)."""
+    distinct = frame[list(axes)].drop_duplicates()
+    order = sorted(range(len(distinct)), key=lambda i: tuple(
+        _value_key(a, distinct.iloc[i][a]) for a in axes))
+    return distinct.iloc[order]
 
 
 def _where(frame: pd.DataFrame, setting: pd.Series, axes) -> pd.DataFrame:
@@ -241,14 +272,13 @@ MAX_ALL_PAIRS = 6  # above this many arms in a group, each is compared with the 
 
 def _arm_sort_key(values: tuple, axes: list[str]) -> tuple:
     # Unperturbed first, so that a group's first arm is its plain baseline.
-    return tuple((AUGMENTATIONS.index(v) if a == "augment" and v in AUGMENTATIONS else 0,
-                  str(v)) for a, v in zip(axes, values, strict=True))
+    return tuple(_value_key(a, v) for a, v in zip(axes, values, strict=True))
 
 
 def arm_labels(frame: pd.DataFrame) -> pd.Series:
     """Each run's arm: its method plus the arm settings that vary in ``frame``, as in
     "ours [augment=light]" (the method alone when nothing varies)."""
-    axes = [a for a in ARM_AXES if a in frame and frame[a].nunique() > 1]
+    axes = [a for a in ARM_AXES if varies(frame, a)]
 
     def label(row) -> str:
         settings = ", ".join(_label(row[a]) if a == "options" else f"{a}={_label(row[a])}"
@@ -276,7 +306,7 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
     """Seed-by-seed differences ``b - a`` between the arms of each (category, labels,
     views) group: every later arm against every earlier one in report order, or against
     the first (the baseline) alone when a group has more than MAX_ALL_PAIRS arms."""
-    arm_axes = [a for a in ARM_AXES if a in frame and frame[a].nunique() > 1]
+    arm_axes = [a for a in ARM_AXES if varies(frame, a)]
     rows = []
     for category in category_order(frame, categories):
         in_category = frame[frame.category == category]

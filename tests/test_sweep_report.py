@@ -378,3 +378,26 @@ def test_a_sweep_sees_the_other_bench_commands_that_share_its_cores():
         other.kill()
         other.wait()
     assert other.pid not in sweep.other_bench_commands()
+
+
+def test_a_lambda_sweep_lists_lambda_by_size_and_pairs_each_with_regression():
+    from bench.tables import markdown_table, paired_rows
+
+    frame = _frame()
+    frame = frame[(frame.category == "car") & (frame.labels == 10.0)]
+    regression = frame[frame.method == "regression"].assign(lam="")  # it has no λ
+    ours = frame[frame.method == "ours"]
+    lambdas = ["10*auto", "auto", "0", "0.1*auto", "3*auto", "0.3*auto"]
+    frame = pd.concat([regression, *[ours.assign(lam=lam, run_id=ours.run_id + lam,
+                                                 cell=ours.cell + lam) for lam in lambdas]])
+    rows = [line.split(" | ")[:2] for line in markdown_table(frame).splitlines()[2:]]
+    assert rows == [["| regression", ""]] + [["| ours", lam] for lam in (
+        "0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto")]
+    pairs = [(r["a"], r["b"]) for r in paired_rows(frame)]
+    # seven arms: each λ against the first, the supervised baseline
+    assert pairs == [("regression", f"ours [lam={lam}]") for lam in (
+        "0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto")]
+    from bench.report import _default_lam
+
+    # a run that logged no λ reads its method's default; one without a λ reads none
+    assert [_default_lam(m, {}) for m in ("ours", "regression", "gone")] == ["auto", "", "auto"]
