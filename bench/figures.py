@@ -14,14 +14,16 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
     """Write every figure of a report into ``out``; returns file name -> caption ("" for
     none), in the order the report shows them."""
     from bench import plots
-    from bench.tables import arm_labels
+    from bench.tables import arm_labels, varies
 
     plt = plots._pyplot()
     import seaborn as sns
 
     frame = frame.assign(arm=arm_labels(frame))  # method, or method [augment=..., options]
     written: dict[str, str] = {}
-    if frame["labels"].nunique() > 1:
+    if varies(frame, "lam"):  # its own figure; seven arms against labels would be a tangle
+        written.update(lambda_figure(frame, out, name))
+    elif frame["labels"].nunique() > 1:
         # One legend under both rows: drawn inside an axis it covered the 1% points.
         legend_rows = math.ceil(frame.arm.nunique() / 2)
         height = 6 + 0.25 * legend_rows
@@ -55,6 +57,7 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
         grid.savefig(out / f"{name}_val_curves.png", dpi=110)
         plt.close(grid.figure)
         written[f"{name}_val_curves.png"] = ""
+    frame = frame[few_arms(frame)]
     # predicted-vs-true azimuth of the lowest seed at 1% and 10%, per arm and category
     for (method, arm, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
             ["method", "arm", "category", "labels"]):
@@ -66,6 +69,72 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
             written[target] = f"{arm}, {category}, {labels:g}% labels, seed {run.seed}."
     written.update(novel_view_figures(frame, store, out, name))
     return written
+
+
+def few_arms(frame: pd.DataFrame) -> pd.Series:
+    """Which runs get per-run figures (azimuth scatter, novel views): all, unless an arm
+    setting takes more than three values; of those only the two ends and the plain value
+    are kept (λ = 0, auto and 10×auto of the λ preset), one figure per arm being too many
+    to look at."""
+    from bench.tables import ARM_AXES, PLAIN_VALUES, sorted_values
+
+    keep = pd.Series(True, index=frame.index)
+    for axis in (a for a in ARM_AXES if a in frame):
+        values = sorted_values(frame, axis)
+        if len(values) > 3:
+            shown = {"", values[0], values[-1], PLAIN_VALUES.get(axis)}
+            keep &= frame[axis].isin(shown)
+    return keep
+
+
+def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
+    """Test Acc@30 and MedErr against λ, one column per category and label percent: each
+    seed's runs joined by a thin line (a seed fixes the labelled set, so the lines are the
+    paired comparison), the mean and its 95% t interval in black, and each method without
+    a λ (regression) as a dashed line with its interval shaded."""
+    from bench import plots, stats
+    from bench.tables import METRICS, sorted_values
+
+    plt = plots._pyplot()
+    values = sorted_values(frame, "lam")
+    panels = [(c, x) for c in sorted(frame.category.unique())
+              for x in sorted(frame["labels"].unique(), reverse=True)]
+    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.4), squeeze=False,
+                             dpi=110)
+    for j, (category, labels) in enumerate(panels):
+        rows = frame[(frame.category == category) & (frame["labels"] == labels)]
+        tuned = rows[rows.lam != ""].assign(x=lambda r: r.lam.map(values.index))
+        for i, (column, metric, _) in enumerate(METRICS):
+            ax = axes[i, j]
+            for _, seed in tuned.sort_values("x").groupby("seed"):
+                ax.plot(seed.x, seed[column], color="0.7", lw=0.8, marker=".", ms=4)
+            for x, at in tuned.groupby("x"):
+                low, high = stats.t_interval(at[column])
+                mean = at[column].mean()
+                ax.errorbar([x], [mean], yerr=[[mean - low], [high - mean]] if low == low
+                            else None, color="k", marker="o", ms=5, capsize=3)
+            for k, (method, base) in enumerate(rows[rows.lam == ""].groupby("method")):
+                colour = f"C{k}"
+                low, high = stats.t_interval(base[column])
+                ax.axhline(base[column].mean(), color=colour, ls="--", lw=1,
+                           label=f"{method} (n = {len(base)})")
+                if low == low:
+                    ax.axhspan(low, high, color=colour, alpha=0.12, lw=0)
+            ax.set_xticks(range(len(values)), [v.replace("*", "×") for v in values],
+                          rotation=30)
+            ax.tick_params(labelbottom=i == 1)  # the λ names once per column
+            ax.set(title=f"{category}, {labels:g}% labels" if i == 0 else "",
+                   xlabel="λ" if i else "", ylabel=f"{metric} ({'%' if i == 0 else '°'})")
+            if i == 0 and j == 0 and ax.get_legend_handles_labels()[0]:
+                ax.legend(frameon=False, fontsize=8)
+    fig.tight_layout()
+    target = f"{name}_vs_lam.png"
+    fig.savefig(out / target)
+    plt.close(fig)
+    methods = ", ".join(sorted(frame.loc[frame.lam != "", "method"].unique()))
+    return {target: f"Test split, {methods} at each λ: grey lines join one seed's runs, "
+                    "black is the mean and its 95% t interval; a dashed line and band is a "
+                    "method without λ (mean and interval over its seeds)."}
 
 
 def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str, str]:

@@ -90,6 +90,11 @@ def _value_key(axis: str, value) -> tuple:
     return (3, 0.0, str(value))
 
 
+def sorted_values(frame: pd.DataFrame, axis: str) -> list:
+    """The values ``axis`` takes among the runs that have it, in report order."""
+    return sorted({v for v in frame[axis] if v != ""}, key=lambda v: _value_key(axis, v))
+
+
 def _fmt(values: pd.Series, digits: int = 1, interval: bool = False) -> str:
     if len(values) == 0:
         return "–"
@@ -267,6 +272,9 @@ def published_table(preset: str) -> str | None:
 
 # What makes two rows of one group different arms.
 ARM_AXES = ("lam", "augment", "precision", "options")
+# Each arm axis's value that a method runs at unless told otherwise: the arm the others of
+# its method are compared with when a group has too many arms for every pair.
+PLAIN_VALUES = {"lam": "auto", "augment": "none", "precision": "fp32"}
 MAX_ALL_PAIRS = 6  # above this many arms in a group, each is compared with the first only
 
 
@@ -302,10 +310,15 @@ def _arms(group: pd.DataFrame, axes: list[str]) -> list[tuple[str, pd.DataFrame]
     return arms
 
 
+def _is_plain(arm: pd.DataFrame, axes: list[str]) -> bool:
+    return all(arm[a].iloc[0] in ("", PLAIN_VALUES.get(a)) for a in axes)
+
+
 def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
     """Seed-by-seed differences ``b - a`` between the arms of each (category, labels,
-    views) group: every later arm against every earlier one in report order, or against
-    the first (the baseline) alone when a group has more than MAX_ALL_PAIRS arms."""
+    views) group: every later arm against every earlier one in report order; when a group
+    has more than MAX_ALL_PAIRS arms, every arm against the first (the baseline) and each
+    against its own method's plain arm (λ against λ = auto)."""
     arm_axes = [a for a in ARM_AXES if varies(frame, a)]
     rows = []
     for category in category_order(frame, categories):
@@ -316,6 +329,9 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
             pairs = [(arms[i], arms[j]) for j in range(len(arms)) for i in range(j)]
             if len(arms) > MAX_ALL_PAIRS:
                 pairs = [(arms[0], arm) for arm in arms[1:]]
+                pairs += [(plain, arm) for plain in arms[1:] if _is_plain(plain[1], arm_axes)
+                          for arm in arms[1:] if arm is not plain
+                          and arm[1].method.iloc[0] == plain[1].method.iloc[0]]
             family = []
             for (name_a, a), (name_b, b) in pairs:
                 record = {"category": category,

@@ -394,10 +394,49 @@ def test_a_lambda_sweep_lists_lambda_by_size_and_pairs_each_with_regression():
     assert rows == [["| regression", ""]] + [["| ours", lam] for lam in (
         "0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto")]
     pairs = [(r["a"], r["b"]) for r in paired_rows(frame)]
-    # seven arms: each λ against the first, the supervised baseline
+    # seven arms: each λ against the first, the supervised baseline, and against λ = auto
     assert pairs == [("regression", f"ours [lam={lam}]") for lam in (
-        "0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto")]
+        "0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto")] + [
+        ("ours [lam=auto]", f"ours [lam={lam}]") for lam in (
+            "0", "0.1*auto", "0.3*auto", "3*auto", "10*auto")]
     from bench.report import _default_lam
 
     # a run that logged no λ reads its method's default; one without a λ reads none
     assert [_default_lam(m, {}) for m in ("ours", "regression", "gone")] == ["auto", "", "auto"]
+
+
+def test_a_lambda_sweep_draws_lambda_on_the_x_axis_and_few_per_run_figures(tmp_path):
+    from PIL import Image
+
+    from bench.figures import write_figures
+
+    frame = _frame()
+    frame = frame[frame.category == "car"]
+    regression = frame[frame.method == "regression"].assign(lam="")
+    ours = frame[frame.method == "ours"]
+    lambdas = ["0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto"]
+    frame = pd.concat([regression, *[ours.assign(lam=lam, run_id=ours.run_id + lam,
+                                                 test_acc30=ours.test_acc30 + k)
+                                     for k, lam in enumerate(lambdas)]])
+    frame["identity_ratio"] = np.where(frame.method == "ours", 0.6, np.nan)
+
+    class Store:
+        def download_artifacts(self, run_id, artifact, folder):
+            path = Path(folder) / artifact
+            path.write_text(run_id)
+            return str(path)
+
+        def get_metric_history(self, run_id, metric):
+            return []
+
+    written = write_figures(frame, Store(), tmp_path, "lam")
+    assert "lam_vs_lam.png" in written and "lam_vs_labels.png" not in written
+    # two label percents side by side, two metrics stacked
+    width, height = Image.open(tmp_path / "lam_vs_lam.png").size
+    assert width > height
+    azimuth = sorted(f for f in written if "_azimuth_" in f)
+    # of six λ only the ends and auto, beside regression, at both label percents
+    assert azimuth == sorted(f"lam_azimuth_{arm}_car_{x}.png" for x in (1, 10) for arm in (
+        "regression", "ours_lam_0", "ours_lam_auto", "ours_lam_10_auto"))
+    assert sorted(f for f in written if "_novel_views_" in f) == sorted(
+        f"lam_novel_views_ours_lam_{v}_car_10.png" for v in ("0", "auto", "10_auto"))
