@@ -116,6 +116,23 @@ def flip_summary(true_position, predicted_position, errors_deg=None) -> dict[str
             "acc30_folded": float(100.0 * np.mean(folded <= ACC_THRESHOLD_DEG))}
 
 
+def angle_summary(true_azimuth, true_elevation, predicted_azimuth,
+                  predicted_elevation) -> dict[str, float]:
+    """Which angle is wrong: the median absolute azimuth error (the short way round the
+    circle, so 350° against 10° is 20°, not 340°), the median absolute elevation error,
+    and the share (%) of azimuth errors of 60-120°, a side view taken for a front or back
+    one or the other way round. Azimuth means little near the poles, where it is
+    undefined; the harness's datasets keep elevation well away from them."""
+    azimuth = np.abs(np.asarray(predicted_azimuth, np.float64)
+                     - np.asarray(true_azimuth, np.float64)) % 360.0
+    azimuth = np.minimum(azimuth, 360.0 - azimuth)
+    elevation = np.abs(np.asarray(predicted_elevation, np.float64)
+                       - np.asarray(true_elevation, np.float64))
+    return {"azimuth_mederr": float(np.median(azimuth)),
+            "elevation_mederr": float(np.median(elevation)),
+            "quarter_share": float(100.0 * np.mean((azimuth >= 60.0) & (azimuth <= 120.0)))}
+
+
 def align_rotation(predicted_position, true_position) -> np.ndarray:
     """Best rotation mapping predicted camera directions onto true ones (unsupervised mode)."""
     from scipy.spatial.transform import Rotation

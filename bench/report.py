@@ -7,15 +7,17 @@ figures bench/figures.py.
 from __future__ import annotations
 
 import math
+import tempfile
 from pathlib import Path
 
 import pandas as pd
 
-from bench import tracking
+from bench import geometry, tracking
 from bench.errors import ConfigError, RegistryError
 from bench.figures import write_figures
 from bench.registry import METHODS
 from bench.tables import (
+    angles_table,
     compute_table,
     diagnostics_table,
     flips_table,
@@ -32,7 +34,8 @@ COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "au
            "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr", "val_acc30",
            "val_mederr", "wall_s",
            "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
-           "test_acc30_folded", "steps", "lr_cuts", "stopped_by",
+           "test_acc30_folded", "test_azimuth_mederr", "test_elevation_mederr",
+           "test_quarter_share", "steps", "lr_cuts", "stopped_by",
            "stopping_rule", "start_time"]
 
 
@@ -69,12 +72,34 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
             "pose_ratio": metrics.get("pose_ratio", math.nan),
             "test_flip_share": metrics.get("test_flip_share", math.nan),
             "test_acc30_folded": metrics.get("test_acc30_folded", math.nan),
+            **dict.fromkeys(ANGLE_COLUMNS, math.nan),  # from predictions.csv, below
             "steps": metrics.get("steps", math.nan), "lr_cuts": metrics.get("lr_cuts", 0.0),
             "stopped_by": tags.get("stopped_by", "?"), "stopping_rule": stopping_rule(params),
             "start_time": run.info.start_time})
     frame = pd.DataFrame(rows, columns=COLUMNS)
     frame = frame.sort_values("start_time").drop_duplicates("cell", keep="last")
     return frame.assign(options=varying_options(frame))
+
+
+ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_share")
+
+
+def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
+    """Fill ANGLE_COLUMNS from each run's predictions.csv (every run has one, including
+    runs from before these columns existed); NaN where it cannot be read."""
+    frame = frame.copy()
+    for index, run_id in frame.run_id.items():
+        with tempfile.TemporaryDirectory() as folder:
+            try:
+                table = pd.read_csv(store.download_artifacts(run_id, "predictions.csv",
+                                                             folder))
+                found = geometry.angle_summary(table.gt_azimuth, table.gt_elevation,
+                                               table.pred_azimuth, table.pred_elevation)
+            except Exception:  # noqa: BLE001 - an old or partial run: leave it NaN
+                continue
+        for column in ANGLE_COLUMNS:
+            frame.loc[index, column] = found[column.removeprefix("test_")]
+    return frame
 
 
 def _default_lam(method: str, defaults: dict) -> str:
@@ -134,6 +159,7 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
     frame = runs_frame(store, experiment_id, sweep)
     if frame.empty:
         raise ConfigError(f"no finished runs of sweep {sweep!r} in the tracking store")
+    frame = with_angle_errors(store, frame)
     categories = dataset_categories(frame)
     parent = tracking.sweep_parent(store, experiment_id, sweep)
     tags = parent.data.tags if parent else {}
@@ -178,6 +204,13 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
                   "could also match the true camera turned 180° in azimuth. The last column "
                   "is how much of the Acc@30 shortfall the paper's §4.4 symmetric solution "
                   "explains.\n", flips]
+    angles = angles_table(frame, categories)
+    if angles:
+        parts += ["## Azimuth or elevation?\n",
+                  "Test split, from each run's predictions: the median absolute error of "
+                  "each angle (azimuth the short way round), and the share of azimuth "
+                  "errors of 60-120°, a side view taken for a front or back one or the "
+                  "other way round.\n", angles]
     parts += ["## Compute\n", compute_table(frame)]
     diagnostics = diagnostics_table(frame, categories)
     if diagnostics:

@@ -254,6 +254,20 @@ def flips_table(frame: pd.DataFrame, categories=None) -> str | None:
         "flip_cost": "Acc@30 points lost to flips"})
 
 
+def angles_table(frame: pd.DataFrame, categories=None) -> str | None:
+    """Per method, category and setting: which angle carries the error (the columns of
+    bench.report.ANGLE_COLUMNS)."""
+    if "test_azimuth_mederr" not in frame:
+        return None
+    rows = frame[frame.test_azimuth_mederr.notna()]
+    if rows.empty:
+        return None
+    return _per_cell_table(rows, categories, {
+        "test_azimuth_mederr": "Azimuth MedErr (°)",
+        "test_elevation_mederr": "Elevation MedErr (°)",
+        "test_quarter_share": "Azimuth off by 60-120° (%)"})
+
+
 def published_table(preset: str) -> str | None:
     from bench.paper_numbers import PUBLISHED
 

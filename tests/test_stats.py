@@ -1,5 +1,7 @@
 """Intervals, paired tests, the significance-bold rule and the front/back flip numbers."""
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -83,6 +85,48 @@ def test_a_half_turn_in_azimuth_is_all_flip_and_forgiven_when_folded():
     # A 90° error is neither a flip nor forgiven.
     quarter = geometry.camera_position(azimuth + 90, np.full(36, 20.0))
     assert geometry.flip_summary(truth, quarter) == {"flip_share": 0.0, "acc30_folded": 0.0}
+
+
+def test_angle_errors_go_the_short_way_round_and_find_side_views():
+    truth_az = np.array([350.0, 10.0, 0.0, 180.0])
+    truth_el = np.array([10.0, 10.0, 30.0, -20.0])
+    # 20° the short way (a naive difference says 340°), 20°, a side view, a side view
+    predicted_az = np.array([10.0, 350.0, 90.0, 270.0])
+    predicted_el = np.array([10.0, 20.0, 0.0, -20.0])
+    found = geometry.angle_summary(truth_az, truth_el, predicted_az, predicted_el)
+    assert found == {"azimuth_mederr": 55.0, "elevation_mederr": 5.0, "quarter_share": 50.0}
+    same = geometry.angle_summary(truth_az, truth_el, truth_az + 720.0, truth_el)
+    assert same["azimuth_mederr"] == 0.0 and same["quarter_share"] == 0.0
+
+
+def test_the_report_reads_angle_errors_from_each_runs_predictions(tmp_path):
+    from bench.report import with_angle_errors
+    from bench.tables import angles_table
+    from tests.test_sweep_report import _frame
+
+    frame = _frame()
+
+    class Store:  # regression predicts every azimuth 90° off, ours exactly; run 0 has none
+        def download_artifacts(self, run_id, artifact, folder):
+            if run_id.endswith("car0"):
+                raise OSError("no artifact")
+            azimuth = np.arange(0, 360, 10.0)
+            shift = 90.0 if run_id.startswith("regression") else 0.0
+            path = Path(folder) / artifact
+            pd.DataFrame({"gt_azimuth": azimuth, "gt_elevation": 5.0,
+                          "pred_azimuth": (azimuth + shift) % 360, "pred_elevation": 5.0}
+                         ).to_csv(path, index=False)
+            return str(path)
+
+    frame = with_angle_errors(Store(), frame)
+    read = frame.test_azimuth_mederr.notna()
+    assert (~read).sum() == 4 and frame.run_id[~read].str.endswith("car0").all()
+    assert set(frame.loc[read & (frame.method == "ours"), "test_quarter_share"]) == {0.0}
+    assert set(frame.loc[read & (frame.method == "regression"), "test_azimuth_mederr"]) == {
+        90.0}
+    table = angles_table(frame)
+    assert "| regression | car | 10 | 90.0 ± 0.0 (2) | 0.0 ± 0.0 (2) | 100.0 ± 0.0 (2) |" \
+        in table
 
 
 def test_flip_table_keeps_augmented_and_plain_runs_apart():
