@@ -282,6 +282,18 @@ def test_options_that_vary_name_the_arms_and_an_older_run_reads_the_default():
                                       "colour_offset=True", "", "width=default", "width=2"]
 
 
+class RunNamingStore:
+    """A tracking store where every run has every artifact, whose bytes name the run."""
+
+    def download_artifacts(self, run_id, artifact, folder):
+        path = Path(folder) / artifact
+        path.write_text(run_id)
+        return str(path)
+
+    def get_metric_history(self, run_id, metric):
+        return []
+
+
 def test_each_arm_gets_its_own_azimuth_and_novel_view_figures(tmp_path):
     from bench.figures import write_figures
 
@@ -290,16 +302,7 @@ def test_each_arm_gets_its_own_azimuth_and_novel_view_figures(tmp_path):
                        frame.assign(augment="light", run_id=frame.run_id + "aug")])
     frame["identity_ratio"] = np.where(frame.method == "ours", 0.6, np.nan)
 
-    class Store:  # every run has every artifact; its bytes name the run
-        def download_artifacts(self, run_id, artifact, folder):
-            path = Path(folder) / artifact
-            path.write_text(run_id)
-            return str(path)
-
-        def get_metric_history(self, run_id, metric):
-            return []
-
-    written = write_figures(frame, Store(), tmp_path, "arms")
+    written = write_figures(frame, RunNamingStore(), tmp_path, "arms")
     azimuth = sorted(f for f in written if "_azimuth_" in f)
     novel = sorted(f for f in written if "_novel_views_" in f)
     # 2 methods x 2 augment arms x 2 categories x 2 label percents; novel views: ours only
@@ -421,16 +424,7 @@ def test_a_lambda_sweep_draws_lambda_on_the_x_axis_and_few_per_run_figures(tmp_p
                                      for k, lam in enumerate(lambdas)]])
     frame["identity_ratio"] = np.where(frame.method == "ours", 0.6, np.nan)
 
-    class Store:
-        def download_artifacts(self, run_id, artifact, folder):
-            path = Path(folder) / artifact
-            path.write_text(run_id)
-            return str(path)
-
-        def get_metric_history(self, run_id, metric):
-            return []
-
-    written = write_figures(frame, Store(), tmp_path, "lam")
+    written = write_figures(frame, RunNamingStore(), tmp_path, "lam")
     assert "lam_vs_lam.png" in written and "lam_vs_labels.png" not in written
     # two label percents side by side, two metrics stacked
     width, height = Image.open(tmp_path / "lam_vs_lam.png").size
