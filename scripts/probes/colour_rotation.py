@@ -33,6 +33,7 @@ from torch import nn
 
 from bench import runner
 from bench.config import resolve
+from bench.sampling import as_float
 from methods import nets_torch as nets
 
 POINTS = 64
@@ -75,6 +76,11 @@ def torch_chroma(images: torch.Tensor) -> torch.Tensor:
     return (diff * mask[:, None]).sum((2, 3)) / mask.sum((1, 2)).clamp_min(1)[:, None]
 
 
+def tensor(images):
+    """uint8 NHWC images as the float NCHW batch the networks take."""
+    return nets.to_nchw(as_float(images), "cpu")
+
+
 def car_splits():
     """One thread, seed 0, and the default profile's car data (as ours at 10%, seed 0)."""
     torch.set_num_threads(1)
@@ -87,9 +93,6 @@ def car_splits():
 def main(variant_text: str, steps: int) -> None:
     variant = set(variant_text.split("+"))
     prepared, train, val = car_splits()
-
-    def tensor(images):
-        return torch.from_numpy(images.astype(np.float32) / 255).permute(0, 3, 1, 2)
 
     encoder, decoder, decode = build(variant, prepared.cfg.width)
     optimizer = torch.optim.Adam([*encoder.parameters(), *decoder.parameters()],

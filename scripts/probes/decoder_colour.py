@@ -32,7 +32,7 @@ from bench import plots
 from methods import nets_torch as nets
 
 sys.path.insert(0, str(Path(__file__).parent))
-from colour_rotation import car_splits, chroma, torch_chroma  # noqa: E402
+from colour_rotation import car_splits, chroma, tensor, torch_chroma  # noqa: E402
 
 INPUTS = 5  # camera position (3) + chroma (2)
 
@@ -82,9 +82,6 @@ def main(variant_text: str, steps: int) -> None:
     prepared, train, val = car_splits()
     decoder = Decoder(variant, 2 * prepared.cfg.width if "w16" in variant
                       else prepared.cfg.width)
-
-    def tensor(images):
-        return torch.from_numpy(images.astype(np.float32) / 255).permute(0, 3, 1, 2)
 
     def code(target, cameras):
         return torch.cat([cameras, 4 * torch_chroma(target)], 1)
