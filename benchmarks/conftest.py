@@ -11,6 +11,15 @@ import pytest
 ROWS: list[dict] = []
 
 
+@pytest.fixture(scope="session")
+def default_splits():
+    """The default dataset's car splits, rendered once (10% labels)."""
+    from bench import runner
+    from bench.config import resolve
+
+    return runner.prepare(resolve({"method": "regression", "labels": 10}), True).splits
+
+
 @pytest.fixture
 def record():
     def add(name: str, seconds: float, **figures):
@@ -53,6 +62,10 @@ def pytest_sessionfinish(session, exitstatus):
                   "sweep of 4 regression cells, --parallel 1")
     if ratio:
         ratios.append(f"- packed (--parallel auto) / sequential sweep speed: **{ratio:.2f}**")
+    ratio = speed("ours step, 2 one-thread processes", "ours step, 1 one-thread process")
+    if ratio:
+        ratios.append(f"- two one-thread ours processes / one, steps per second (the most "
+                      f"packing can give on this machine): **{ratio:.2f}**")
     for name, row in by_name.items():
         if name.startswith("conv ") and name.endswith("[jax]"):
             torch_row = by_name.get(name.replace("[jax]", "[torch]"))

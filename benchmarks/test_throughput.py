@@ -40,13 +40,6 @@ def test_matmul_fp32(benchmark, record):
            note="torch.mm 1024x1024")
 
 
-@pytest.fixture(scope="module")
-def default_splits():
-    from bench import runner
-
-    return runner.prepare(resolve({"method": "regression", "labels": 10}), True).splits
-
-
 # (method, settings): eager is the baseline of every ratio; compiled and bf16 are options.
 STEP_CASES = [(name, settings) for name in METHODS.names()
               for settings in ([{"compile": "off"}, {"compile": "on"},
@@ -83,27 +76,6 @@ def test_train_step(benchmark, record, default_splits, name, settings, tmp_path)
            images_per_s=method.images_per_step(batch) / seconds, gflops=flops / seconds / 1e9,
            note=f"{flops / 1e9:.2f} GFLOP/step ({cls.framework}), default profile; build and "
                 f"first step {first:.1f} s with empty caches")
-
-
-# Four regression cells of 300 steps, one after another with both cores, then packed one
-# per core: what `bench sweep --parallel auto` buys over `--parallel 1`.
-SWEEP = ["sweep", "table1", "--category", "car", "--methods", "regression", "--labels-list",
-         "10", "--seeds", "4", "--max-steps", "300", "--eval-every", "100"]
-
-
-@pytest.mark.parametrize("parallel", ["1", "auto"], ids=["sequential", "packed"])
-def test_sweep_packing(benchmark, record, default_splits, tmp_path, parallel):
-    import os
-
-    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}"}
-
-    def sweep():
-        subprocess.run([sys.executable, "-m", "bench.cli", *SWEEP, "--parallel", parallel,
-                        "--name", f"perf_{parallel}"], check=True, capture_output=True, env=env)
-
-    benchmark.pedantic(sweep, rounds=1, iterations=1)  # one round: a second would resume
-    record(f"sweep of 4 regression cells, --parallel {parallel}", _mean(benchmark),
-           note="300 steps each, default profile, car 10%")
 
 
 def test_cli_help_startup(benchmark, record):

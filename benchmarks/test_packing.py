@@ -1,0 +1,88 @@
+"""What packing cells one per core buys: the machine's ceiling, and a sweep's gain."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+SECONDS = 20.0  # each process steps this long once all are built and warm
+
+
+def _count_steps(method_name: str, ready, start, counts) -> None:
+    import torch
+
+    from bench import runner
+    from bench.config import resolve
+    from bench.registry import METHODS
+    from bench.sampling import BatchSampler
+
+    torch.set_num_threads(1)
+    cfg = resolve({"method": method_name, "labels": 10, "compile": "off", "threads": 1})
+    splits = runner.prepare(cfg, True).splits
+    method = runner.build_method(cfg, splits)
+    batch = BatchSampler(splits, cfg.batch_size, 0,
+                         draw_pairs=METHODS.load(method_name).uses_pairs).next(0.5)
+    for _ in range(3):  # allocators and caches warm
+        method.train_step(batch)
+    ready.release()
+    start.wait()
+    steps, end = 0, time.perf_counter() + SECONDS
+    while time.perf_counter() < end:
+        method.train_step(batch)
+        steps += 1
+    counts.put(steps)
+
+
+def steps_per_second(method_name: str, processes: int) -> float:
+    """Training steps per second of ``processes`` one-thread processes side by side."""
+    context = mp.get_context("spawn")
+    ready, start, counts = context.Semaphore(0), context.Event(), context.Queue()
+    workers = [context.Process(target=_count_steps, args=(method_name, ready, start, counts))
+               for _ in range(processes)]
+    for worker in workers:
+        worker.start()
+    for _ in workers:  # the clock starts once every process is built and warm
+        ready.acquire()
+    start.set()
+    total = sum(counts.get() for _ in workers)
+    for worker in workers:
+        worker.join()
+    return total / SECONDS
+
+
+@pytest.mark.parametrize("processes", [1, 2], ids=["alone", "side-by-side"])
+def test_core_scaling(benchmark, record, default_splits, processes):
+    """The most `--parallel auto` can gain on this machine, whatever the harness does:
+    eager ours steps of two one-thread processes at once, against one alone (2.0 would be
+    perfect; shared caches and memory bandwidth take the rest)."""
+    rates = []
+    benchmark.pedantic(lambda: rates.append(steps_per_second("ours", processes)), rounds=1,
+                       iterations=1)
+    record(f"ours step, {processes} one-thread process{'es' if processes > 1 else ''}",
+           1 / rates[0], note=f"eager, default profile; time per step over all processes, "
+                              f"{SECONDS:g} s of stepping")
+
+
+# Four regression cells, one after another with both cores, then packed one per core:
+# what `bench sweep --parallel auto` buys over `--parallel 1`. Long enough (1500 steps,
+# no early stop, so both do the same work) that per-cell start-up does not decide it.
+SWEEP = ["sweep", "table1", "--category", "car", "--methods", "regression", "--labels-list",
+         "10", "--seeds", "4", "--max-steps", "1500", "--patience", "1000"]
+
+
+@pytest.mark.parametrize("parallel", ["1", "auto"], ids=["sequential", "packed"])
+def test_sweep_packing(benchmark, record, default_splits, tmp_path, parallel):
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}"}
+
+    def sweep():
+        subprocess.run([sys.executable, "-m", "bench.cli", *SWEEP, "--parallel", parallel,
+                        "--name", f"perf_{parallel}"], check=True, capture_output=True, env=env)
+
+    benchmark.pedantic(sweep, rounds=1, iterations=1)  # one round: a second would resume
+    record(f"sweep of 4 regression cells, --parallel {parallel}",
+           benchmark.stats.stats.mean, note="1500 steps each, default profile, car 10%")
