@@ -289,7 +289,7 @@ ARM_AXES = ("lam", "augment", "precision", "options")
 # Each arm axis's value that a method runs at unless told otherwise: the arm the others of
 # its method are compared with when a group has too many arms for every pair.
 PLAIN_VALUES = {"lam": "auto", "augment": "none", "precision": "fp32"}
-MAX_ALL_PAIRS = 6  # above this many arms in a group, each is compared with the first only
+MAX_ALL_PAIRS = 6  # above this many arms in a group: the first and the plain arm only
 
 
 def _arm_sort_key(values: tuple, axes: list[str]) -> tuple:
