@@ -111,14 +111,14 @@ def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
             for x, at in tuned.groupby("x"):
                 low, high = stats.t_interval(at[column])
                 mean = at[column].mean()
-                ax.errorbar([x], [mean], yerr=[[mean - low], [high - mean]] if low == low
+                ax.errorbar([x], [mean], yerr=[[mean - low], [high - mean]] if math.isfinite(low)
                             else None, color="k", marker="o", ms=5, capsize=3)
             for k, (method, base) in enumerate(rows[rows.lam == ""].groupby("method")):
                 colour = f"C{k}"
                 low, high = stats.t_interval(base[column])
                 ax.axhline(base[column].mean(), color=colour, ls="--", lw=1,
                            label=f"{method} (n = {len(base)})")
-                if low == low:
+                if math.isfinite(low):
                     ax.axhspan(low, high, color=colour, alpha=0.12, lw=0)
             ax.set_xticks(range(len(values)), [v.replace("*", "×") for v in values],
                           rotation=30)
