@@ -98,7 +98,9 @@ def sorted_values(frame: pd.DataFrame, axis: str) -> list:
 def _fmt(values: pd.Series, digits: int = 1, interval: bool = False) -> str:
     if len(values) == 0:
         return "–"
-    std = values.std(ddof=1) if len(values) > 1 else 0.0
+    if len(values) == 1:  # one seed has no spread: a "± 0.0" would claim one
+        return f"{values.iloc[0]:.{digits}f} (1)"
+    std = values.std(ddof=1)
     low, high = stats.t_interval(values)
     ci = f" [{low:.{digits}f}, {high:.{digits}f}]" if interval and not math.isnan(low) else ""
     return f"{values.mean():.{digits}f} ± {std:.{digits}f}{ci} ({len(values)})"

@@ -158,6 +158,16 @@ def test_table_text_matches_the_golden_file(golden):
     golden(GOLDEN / "table1.md", markdown_table(_frame()))
 
 
+def test_a_one_seed_cell_shows_its_value_without_a_spread():
+    from bench.tables import markdown_table
+
+    frame = _frame()
+    one_seed = frame[(frame.method == "ours") & (frame.labels == 10)].index[1:]
+    text = markdown_table(frame.drop(one_seed))
+    ours_10 = next(line for line in text.splitlines() if line.startswith("| ours | 10 "))
+    assert "(1)" in ours_10 and "± 0.0" not in ours_10 and "[" not in ours_10
+
+
 def test_figures_work_when_a_category_has_one_method(tmp_path):
     from bench.figures import write_figures
 
