@@ -9,6 +9,7 @@ import sys
 import time
 
 import pytest
+from stepping import method_and_batch
 
 SECONDS = 20.0  # each process steps this long once all are built and warm
 
@@ -16,17 +17,8 @@ SECONDS = 20.0  # each process steps this long once all are built and warm
 def _count_steps(method_name: str, ready, start, counts) -> None:
     import torch
 
-    from bench import runner
-    from bench.config import resolve
-    from bench.registry import METHODS
-    from bench.sampling import BatchSampler
-
     torch.set_num_threads(1)
-    cfg = resolve({"method": method_name, "labels": 10, "compile": "off", "threads": 1})
-    splits = runner.prepare(cfg, True).splits
-    method = runner.build_method(cfg, splits)
-    batch = BatchSampler(splits, cfg.batch_size, 0,
-                         draw_pairs=METHODS.load(method_name).uses_pairs).next(0.5)
+    method, batch = method_and_batch(method_name, compile="off", threads=1)
     for _ in range(3):  # allocators and caches warm
         method.train_step(batch)
     ready.release()

@@ -5,11 +5,12 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+from stepping import method_and_batch
 
-from bench.config import resolve
 from bench.registry import METHODS
 
 
@@ -56,15 +57,8 @@ def step_label(name: str, settings: dict) -> str:
 @pytest.mark.parametrize("name, settings", STEP_CASES,
                          ids=[step_label(*case)[len("train_step["):-1] for case in STEP_CASES])
 def test_train_step(benchmark, record, default_splits, name, settings, tmp_path):
-    from bench.runner import build_method
-    from bench.sampling import BatchSampler
-
-    cfg = resolve({"method": name, "labels": 10, "cache_dir": str(tmp_path), **settings})
-    cls = METHODS.load(name)
     tick = time.perf_counter()
-    method = build_method(cfg, default_splits)
-    sampler = BatchSampler(default_splits, cfg.batch_size, 0, draw_pairs=cls.uses_pairs)
-    batch = sampler.next(0.5)
+    method, batch = method_and_batch(name, default_splits, cache_dir=str(tmp_path), **settings)
     method.train_step(batch)  # compiles (JAX, --compile on) with an empty cache
     first = time.perf_counter() - tick
     for _ in range(2):
@@ -74,8 +68,8 @@ def test_train_step(benchmark, record, default_splits, name, settings, tmp_path)
     flops = method.flops_per_step(batch)
     record(step_label(name, settings), seconds,
            images_per_s=method.images_per_step(batch) / seconds, gflops=flops / seconds / 1e9,
-           note=f"{flops / 1e9:.2f} GFLOP/step ({cls.framework}), default profile; build and "
-                f"first step {first:.1f} s with empty caches")
+           note=f"{flops / 1e9:.2f} GFLOP/step ({METHODS.load(name).framework}), default "
+                f"profile; build and first step {first:.1f} s with empty caches")
 
 
 def test_cli_help_startup(benchmark, record):
@@ -93,20 +87,17 @@ JAX_START_UP = """
 import sys
 import jax
 jax.config.update("jax_compilation_cache_dir", sys.argv[1])
-from bench import runner
-from bench.config import resolve
-from bench.sampling import BatchSampler
-cfg = resolve({"method": "ours_jax", "labels": 10})
-splits = runner.prepare(cfg, True).splits
-method = runner.build_method(cfg, splits)
-batch = BatchSampler(splits, cfg.batch_size, 0, draw_pairs=True).next(0.5)
+sys.path.insert(0, sys.argv[2])
+from stepping import method_and_batch
+method, batch = method_and_batch("ours_jax")
 method.flops_per_step(batch)
 method.train_step(batch)
 """
 
 
 def test_ours_jax_start_up(benchmark, record, default_splits, tmp_path):
-    command = [sys.executable, "-c", JAX_START_UP, str(tmp_path / "xla")]
+    command = [sys.executable, "-c", JAX_START_UP, str(tmp_path / "xla"),
+               str(Path(__file__).parent)]
     tick = time.perf_counter()
     subprocess.run(command, check=True, capture_output=True)  # fills the cache
     cold = time.perf_counter() - tick
