@@ -190,15 +190,16 @@ def summary_rows(frame: pd.DataFrame) -> list[dict]:
 
 
 def compute_table(frame: pd.DataFrame) -> str:
+    """Wall time, steps and stopping reasons per arm (a method and the arm settings that
+    vary, such as λ: a larger λ can train longer)."""
     lines = ["| Method | Runs | Median wall time (s) | Total wall time (min) | Median steps | "
              "Median training GFLOPs | Early-stopped | Hit step cap | Cut the learning rate |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for method in method_order(frame["method"].unique()):
-        rows = frame[frame.method == method]
+    for arm, rows in _arms(frame, [a for a in ARM_AXES if varies(frame, a)]):
         stopped = int((rows.stopped_by == "early_stopping").sum())
         capped = int((rows.stopped_by == "step_cap").sum())
         cut = int((rows.lr_cuts > 0).sum())
-        lines.append(f"| {method} | {len(rows)} | {rows.wall_s.median():.0f} | "
+        lines.append(f"| {arm} | {len(rows)} | {rows.wall_s.median():.0f} | "
                      f"{rows.wall_s.sum() / 60:.0f} | {rows.steps.median():.0f} | "
                      f"{rows.train_flops.median() / 1e9:.0f} | {stopped} | {capped} | {cut} |")
     return "\n".join(lines) + "\n"

@@ -218,6 +218,11 @@ def test_compute_table_counts_stopping_reasons(golden):
     golden(GOLDEN / "compute.md", text)
     # 12 runs of 100-102 s: 20 min in all; seeds 1 and 2 made a cut
     assert "| regression | 12 | 101 | 20 | 1100 | 5000 | 11 | 1 | 8 |" in text
+    frame.loc[frame.method == "regression", "lam"] = ""  # λ is not a regression setting
+    frame.loc[(frame.method == "ours") & (frame.labels == 1), ["lam", "steps"]] = ["0", 700]
+    arms = [line.split(" | ")[:2] for line in compute_table(frame).splitlines()[2:]]
+    assert arms == [["| regression", "12"], ["| ours [lam=0]", "6"], ["| ours [lam=auto]", "6"]]
+    assert "| ours [lam=0] | 6 | 101 | 10 | 700 |" in compute_table(frame)
 
 
 @pytest.mark.slow
