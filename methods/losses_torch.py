@@ -14,6 +14,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from methods import ssim
+
 VGG_FILE = "vgg16-397923af.pth"  # torchvision's name for the ImageNet VGG16 weights
 # torchvision's VGG16 `features` up to relu2_2 (index 8), the layer Johnson et al. use
 # for their feature reconstruction loss; integers are conv widths, "M" a max-pool.
@@ -26,28 +28,15 @@ def l2(reconstruction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return ((reconstruction - target) ** 2).mean()
 
 
-def _gaussian_window(size: int = 7, sigma: float = 1.5) -> torch.Tensor:
-    x = torch.arange(size, dtype=torch.float32) - size // 2
-    g = torch.exp(-(x**2) / (2 * sigma**2))
-    g = g / g.sum()
-    return (g[:, None] * g[None, :]).expand(3, 1, size, size).contiguous()
-
-
 def ssim_loss(reconstruction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """1 - mean SSIM, with a 7x7 Gaussian window per channel."""
-    window = _gaussian_window().to(target)
-    c1, c2 = 0.01**2, 0.03**2
+    """1 - mean SSIM, with a 7x7 Gaussian window per channel (methods/ssim.py)."""
+    window = torch.from_numpy(ssim.gaussian_window()).expand(3, 1, ssim.WINDOW, ssim.WINDOW)
+    window = window.contiguous().to(target)
 
     def blur(x):
-        return F.conv2d(x, window, padding=3, groups=3)
+        return F.conv2d(x, window, padding=ssim.WINDOW // 2, groups=3)
 
-    mu_x, mu_y = blur(reconstruction), blur(target)
-    var_x = blur(reconstruction**2) - mu_x**2
-    var_y = blur(target**2) - mu_y**2
-    cov = blur(reconstruction * target) - mu_x * mu_y
-    ssim = ((2 * mu_x * mu_y + c1) * (2 * cov + c2)) / ((mu_x**2 + mu_y**2 + c1) *
-                                                        (var_x + var_y + c2))
-    return 1 - ssim.mean()
+    return ssim.one_minus_ssim(blur, reconstruction, target)
 
 
 def vgg16_relu2_2() -> nn.Sequential:

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from bench.geometry import jax_look_at_rotation
+from methods import ssim
 
 BLOCKS = 5
 COLOUR_HIDDEN_PER_WIDTH = 8  # as in nets_torch
@@ -186,24 +187,15 @@ def l2(reconstruction, target):
 
 def ssim_loss(reconstruction, target):
     """1 - mean SSIM with a 7x7 Gaussian window, as methods/losses_torch.py."""
-    x = jnp.arange(7.0) - 3
-    g = jnp.exp(-(x**2) / (2 * 1.5**2))
-    g = g / g.sum()
-    window = jnp.tile((g[:, None] * g[None, :])[:, :, None, None], (1, 1, 1, 3))
+    window = jnp.tile(jnp.asarray(ssim.gaussian_window())[:, :, None, None], (1, 1, 1, 3))
+    pad = ssim.WINDOW // 2
 
     def blur(img):
-        return jax.lax.conv_general_dilated(img, window, (1, 1), ((3, 3), (3, 3)),
+        return jax.lax.conv_general_dilated(img, window, (1, 1), ((pad, pad), (pad, pad)),
                                             dimension_numbers=("NHWC", "HWIO", "NHWC"),
                                             feature_group_count=3)
 
-    c1, c2 = 0.01**2, 0.03**2
-    mu_x, mu_y = blur(reconstruction), blur(target)
-    var_x = blur(reconstruction**2) - mu_x**2
-    var_y = blur(target**2) - mu_y**2
-    cov = blur(reconstruction * target) - mu_x * mu_y
-    ssim = ((2 * mu_x * mu_y + c1) * (2 * cov + c2)) / ((mu_x**2 + mu_y**2 + c1) *
-                                                        (var_x + var_y + c2))
-    return 1 - ssim.mean()
+    return ssim.one_minus_ssim(blur, reconstruction, target)
 
 
 RECON_LOSSES = {"l2": l2, "ssim": ssim_loss}

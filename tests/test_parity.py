@@ -165,3 +165,20 @@ def test_patch_convolution_equals_xla_convolution(stride, side):
     want = reference(x)
     assert patches(x).shape == want.shape  # odd sides included
     np.testing.assert_allclose(patches(x), want, rtol=1e-5, atol=1e-5)
+
+
+def test_ssim_losses_agree_and_do_not_forgive_a_shifted_image():
+    import jax.numpy as jnp
+    import torch
+
+    from methods import losses_torch, nets_jax
+
+    rng = np.random.default_rng(0)
+    target = rng.uniform(size=(4, 16, 16, 3)).astype(np.float32)  # NHWC, as JAX takes it
+    shifted = np.roll(target, 2, axis=2)
+    for reconstruction in (target, shifted):
+        in_torch = losses_torch.ssim_loss(torch.from_numpy(reconstruction).permute(0, 3, 1, 2),
+                                          torch.from_numpy(target).permute(0, 3, 1, 2))
+        _close(in_torch.item(), nets_jax.ssim_loss(jnp.asarray(reconstruction),
+                                                   jnp.asarray(target)))
+    assert in_torch.item() > 0.5  # uniform noise moved two pixels: little structure left
