@@ -195,7 +195,7 @@ def compute_table(frame: pd.DataFrame) -> str:
     lines = ["| Method | Runs | Median wall time (s) | Total wall time (min) | Median steps | "
              "Median training GFLOPs | Early-stopped | Hit step cap | Cut the learning rate |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for arm, rows in _arms(frame, [a for a in ARM_AXES if varies(frame, a)]):
+    for arm, rows in _arms(frame, arm_axes(frame)):
         stopped = int((rows.stopped_by == "early_stopping").sum())
         capped = int((rows.stopped_by == "step_cap").sum())
         cut = int((rows.lr_cuts > 0).sum())
@@ -300,10 +300,15 @@ def _arm_sort_key(values: tuple, axes: list[str]) -> tuple:
     return tuple(_value_key(a, v) for a, v in zip(axes, values, strict=True))
 
 
+def arm_axes(frame: pd.DataFrame) -> list[str]:
+    """The arm settings (λ, augment, ...) that take more than one value in ``frame``."""
+    return [a for a in ARM_AXES if varies(frame, a)]
+
+
 def arm_labels(frame: pd.DataFrame) -> pd.Series:
     """Each run's arm: its method plus the arm settings that vary in ``frame``, as in
     "ours [augment=light]" (the method alone when nothing varies)."""
-    axes = [a for a in ARM_AXES if varies(frame, a)]
+    axes = arm_axes(frame)
 
     def label(row) -> str:
         settings = ", ".join(_label(row[a]) if a == "options" else f"{a}={_label(row[a])}"
@@ -336,17 +341,17 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
     views) group: every later arm against every earlier one in report order; when a group
     has more than MAX_ALL_PAIRS arms, every arm against the first (the baseline) and each
     against its own method's plain arm (λ against λ = auto)."""
-    arm_axes = [a for a in ARM_AXES if varies(frame, a)]
+    axes = arm_axes(frame)
     rows = []
     for category in category_order(frame, categories):
         in_category = frame[frame.category == category]
         for _, key in _settings(in_category, GROUP_AXES).iterrows():
             group = _where(in_category, key, GROUP_AXES)
-            arms = _arms(group, arm_axes)
+            arms = _arms(group, axes)
             pairs = [(arms[i], arms[j]) for j in range(len(arms)) for i in range(j)]
             if len(arms) > MAX_ALL_PAIRS:
                 pairs = [(arms[0], arm) for arm in arms[1:]]
-                pairs += [(plain, arm) for plain in arms[1:] if _is_plain(plain[1], arm_axes)
+                pairs += [(plain, arm) for plain in arms[1:] if _is_plain(plain[1], axes)
                           for arm in arms[1:] if arm is not plain
                           and arm[1].method.iloc[0] == plain[1].method.iloc[0]]
             family = []

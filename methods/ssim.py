@@ -13,7 +13,8 @@ def gaussian_window(size: int = WINDOW, sigma: float = 1.5) -> np.ndarray:
     """``size × size`` float32 weights that sum to 1."""
     x = np.arange(size, dtype=np.float32) - size // 2
     g = np.exp(-(x**2) / (2 * sigma**2))
-    return np.outer(g / g.sum(), g / g.sum()).astype(np.float32)
+    g /= g.sum()
+    return np.outer(g, g).astype(np.float32)
 
 
 def one_minus_ssim(blur, reconstruction, target):

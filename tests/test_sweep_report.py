@@ -220,9 +220,10 @@ def test_compute_table_counts_stopping_reasons(golden):
     assert "| regression | 12 | 101 | 20 | 1100 | 5000 | 11 | 1 | 8 |" in text
     frame.loc[frame.method == "regression", "lam"] = ""  # λ is not a regression setting
     frame.loc[(frame.method == "ours") & (frame.labels == 1), ["lam", "steps"]] = ["0", 700]
-    arms = [line.split(" | ")[:2] for line in compute_table(frame).splitlines()[2:]]
+    by_arm = compute_table(frame)
+    arms = [line.split(" | ")[:2] for line in by_arm.splitlines()[2:]]
     assert arms == [["| regression", "12"], ["| ours [lam=0]", "6"], ["| ours [lam=auto]", "6"]]
-    assert "| ours [lam=0] | 6 | 101 | 10 | 700 |" in compute_table(frame)
+    assert "| ours [lam=0] | 6 | 101 | 10 | 700 |" in by_arm
 
 
 @pytest.mark.slow
