@@ -16,6 +16,10 @@ ALPHA = 0.05  # significance level of every test
 # Below 5 pairs the signed-rank test is not reported. Even at 5 its smallest exact
 # two-sided p is 2/2^5 = 0.0625, so it needs 6 pairs to reach 0.05.
 WILCOXON_MIN_N = 5
+# Below 3 pairs the t-test and its interval are not reported either: with one degree of
+# freedom, two near-equal differences give a near-zero spread and so p < 0.001 and a
+# narrow interval, which reads as certainty where there are two seeds.
+T_MIN_N = 3
 
 
 def t_interval(values, level: float = LEVEL) -> tuple[float, float]:
@@ -29,13 +33,14 @@ def t_interval(values, level: float = LEVEL) -> tuple[float, float]:
 
 def paired(a, b) -> dict:
     """``b - a`` over matched seeds: mean, 95% t interval, paired t-test and Wilcoxon
-    signed-rank p-values (None where n is too small for the test to say anything)."""
+    signed-rank p-values (None where n is too small for the test to say anything: under
+    T_MIN_N pairs for the interval and the t-test, under WILCOXON_MIN_N for Wilcoxon)."""
     diff = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
     n = int(diff.size)
     result = {"n": n, "mean": float(diff.mean()) if n else None,
-              "ci": list(t_interval(diff)) if n >= 2 else None, "p_t": None,
+              "ci": list(t_interval(diff)) if n >= T_MIN_N else None, "p_t": None,
               "p_wilcoxon": None}
-    if n >= 2:
+    if n >= T_MIN_N:
         if np.ptp(diff) == 0:  # every seed moved by the same amount: no spread to test
             result["p_t"] = 1.0 if diff[0] == 0 else 0.0
         else:
@@ -63,7 +68,7 @@ def significant(comparison: dict) -> bool:
     return comparison["p_t"] is not None and comparison["p_t"] < ALPHA
 
 
-def fmt_p(p: float | None, n: int, minimum: int = 2) -> str:
+def fmt_p(p: float | None, n: int, minimum: int = T_MIN_N) -> str:
     if p is None:
         return f"n too small ({n} < {minimum})"
     return "< 0.001" if p < 0.001 else f"{p:.3f}"

@@ -35,6 +35,16 @@ def test_paired_matches_scipy_and_refuses_wilcoxon_below_five_pairs():
     assert stats.paired(a[:1], b[:1])["p_t"] is None  # one pair: no test at all
 
 
+def test_two_near_equal_pairs_are_not_called_certain():
+    # Two seeds that moved by +2.00 and +2.01: the t-test alone would say p < 0.01.
+    assert scipy_stats.ttest_rel([52.0, 62.01], [50.0, 60.0]).pvalue < 0.01
+    two = stats.paired([50.0, 60.0], [52.0, 62.01])
+    assert two["mean"] == pytest.approx(2.005)
+    assert two["p_t"] is None and two["ci"] is None and two["p_wilcoxon"] is None
+    assert stats.fmt_p(two["p_t"], two["n"]) == "n too small (2 < 3)"
+    assert stats.paired([50.0, 60.0, 70.0], [52.0, 62.1, 71.9])["p_t"] is not None
+
+
 def test_holm_by_hand_keeps_order_and_skips_untested():
     # sorted 0.01, 0.02, 0.04 (m = 3): 3 x 0.01, max(0.03, 2 x 0.02), max(0.04, 1 x 0.04)
     assert stats.holm([0.04, None, 0.01, 0.02]) == pytest.approx([0.04, None, 0.03, 0.04])
