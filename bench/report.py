@@ -191,12 +191,13 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
     if paired:
         parts += ["## Paired differences\n",
                   "B − A over the seeds both have (a seed fixes the labelled subset, so a "
-                  "pair saw the same labels): mean difference, its 95% t interval and the paired "
-                  "t-test (both not reported under 3 pairs), the same p-value after Holm's adjustment over all pairs of one "
-                  "setting (read this one when several pairs are compared: it keeps the "
-                  "chance of any false p < 0.05 among them at 5%), and the Wilcoxon "
-                  "signed-rank test (not reported under 5 pairs; it needs 6 to reach "
-                  "p < 0.05). Positive ΔAcc@30 and negative ΔMedErr favour B.\n", paired]
+                  "pair saw the same labels): mean difference, its 95% t interval and the "
+                  "paired t-test (neither reported under 3 pairs), the same p-value after "
+                  "Holm's adjustment over all pairs of one setting (read this one when "
+                  "several pairs are compared: it keeps the chance of any false p < 0.05 "
+                  "among them at 5%), and the Wilcoxon signed-rank test (not reported under "
+                  "5 pairs; it needs 6 to reach p < 0.05). Positive ΔAcc@30 and negative "
+                  "ΔMedErr favour B.\n", paired]
     flips = flips_table(frame, categories)
     if flips:
         parts += ["## Front/back flips\n",
