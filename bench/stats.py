@@ -37,10 +37,10 @@ def paired(a, b) -> dict:
     T_MIN_N pairs for the interval and the t-test, under WILCOXON_MIN_N for Wilcoxon)."""
     diff = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
     n = int(diff.size)
-    result = {"n": n, "mean": float(diff.mean()) if n else None,
-              "ci": list(t_interval(diff)) if n >= T_MIN_N else None, "p_t": None,
+    result = {"n": n, "mean": float(diff.mean()) if n else None, "ci": None, "p_t": None,
               "p_wilcoxon": None}
     if n >= T_MIN_N:
+        result["ci"] = list(t_interval(diff))
         if np.ptp(diff) == 0:  # every seed moved by the same amount: no spread to test
             result["p_t"] = 1.0 if diff[0] == 0 else 0.0
         else:
