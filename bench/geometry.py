@@ -110,10 +110,37 @@ def flip_summary(true_position, predicted_position, errors_deg=None) -> dict[str
     truth = np.asarray(true_position, np.float64)
     errors = (viewpoint_error_deg(truth, predicted_position) if errors_deg is None
               else np.asarray(errors_deg, np.float64))
-    turned = truth * np.array([-1.0, -1.0, 1.0])
-    folded = np.minimum(errors, viewpoint_error_deg(turned, predicted_position))
     return {"flip_share": float(100.0 * np.mean(errors > FLIP_THRESHOLD_DEG)),
-            "acc30_folded": float(100.0 * np.mean(folded <= ACC_THRESHOLD_DEG))}
+            "acc30_folded": _acc30_forgiving(errors, truth * HALF_TURN, predicted_position)}
+
+
+# Sign changes of a camera position (x, y, z): a half turn about the vertical axis
+# (a → a + 180°), and the mirror images in the two vertical planes through the object's
+# centre: the one holding the 90° and 270° cameras (y negated, a → 180° − a) and the one
+# holding the 0° and 180° cameras (x negated, a → −a).
+HALF_TURN = np.array([-1.0, -1.0, 1.0])
+MIRRORS = {"acc30_mirror_y": np.array([1.0, -1.0, 1.0]),
+           "acc30_mirror_x": np.array([-1.0, 1.0, 1.0])}
+
+
+def _acc30_forgiving(errors, other_truth, predicted_position) -> float:
+    """Acc@30 (%) when a prediction may match the truth (``errors``) or ``other_truth``."""
+    forgiven = np.minimum(errors, viewpoint_error_deg(other_truth, predicted_position))
+    return float(100.0 * np.mean(forgiven <= ACC_THRESHOLD_DEG))
+
+
+def mirror_summary(true_azimuth, true_elevation, predicted_azimuth,
+                   predicted_elevation) -> dict[str, float]:
+    """Acc@30 (%) with a prediction allowed to match the truth's mirror image in either
+    vertical plane of MIRRORS, one plane at a time. A model that learnt the viewpoints of
+    a few labelled models can fold one half of the azimuth circle onto the other (the 1%
+    scatters show a → 180° − a); the points these add to Acc@30 say how much of the
+    error that fold is."""
+    truth = camera_position(true_azimuth, true_elevation)
+    predicted = camera_position(predicted_azimuth, predicted_elevation)
+    errors = viewpoint_error_deg(truth, predicted)
+    return {name: _acc30_forgiving(errors, truth * signs, predicted)
+            for name, signs in MIRRORS.items()}
 
 
 def angle_summary(true_azimuth, true_elevation, predicted_azimuth,

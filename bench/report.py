@@ -22,6 +22,7 @@ from bench.tables import (
     diagnostics_table,
     flips_table,
     markdown_table,
+    mirrors_table,
     paired_rows,
     paired_table,
     published_table,
@@ -29,13 +30,16 @@ from bench.tables import (
     summary_rows,
 )
 
+# Filled from each run's predictions.csv by with_angle_errors, not from its metrics.
+ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_share",
+                 "test_acc30_mirror_y", "test_acc30_mirror_x")
+
 COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "augment",
            "precision", "options", "seed", "profile",
            "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr", "val_acc30",
            "val_mederr", "wall_s",
            "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
-           "test_acc30_folded", "test_azimuth_mederr", "test_elevation_mederr",
-           "test_quarter_share", "steps", "lr_cuts", "stopped_by",
+           "test_acc30_folded", *ANGLE_COLUMNS, "steps", "lr_cuts", "stopped_by",
            "stopping_rule", "start_time"]
 
 
@@ -81,9 +85,6 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
     return frame.assign(options=varying_options(frame))
 
 
-ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_share")
-
-
 def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
     """Fill ANGLE_COLUMNS from each run's predictions.csv (every run has one, including
     runs from before these columns existed); NaN where it cannot be read."""
@@ -93,8 +94,10 @@ def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
             try:
                 table = pd.read_csv(store.download_artifacts(run_id, "predictions.csv",
                                                              folder))
-                found = geometry.angle_summary(table.gt_azimuth, table.gt_elevation,
-                                               table.pred_azimuth, table.pred_elevation)
+                angles = (table.gt_azimuth, table.gt_elevation, table.pred_azimuth,
+                          table.pred_elevation)
+                found = {**geometry.angle_summary(*angles),
+                         **geometry.mirror_summary(*angles)}
             except Exception:  # noqa: BLE001 - an old or partial run: leave it NaN
                 continue
         for column in ANGLE_COLUMNS:
@@ -212,6 +215,15 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
                   "each angle (azimuth the short way round), and the share of azimuth "
                   "errors of 60-120°, a side view taken for a front or back one or the "
                   "other way round.\n", angles]
+    mirrors = mirrors_table(frame, categories)
+    if mirrors:
+        parts += ["## Mirror folds\n",
+                  "Test split, from each run's predictions: the Acc@30 points gained if a "
+                  "prediction could also match the true camera mirrored in a vertical plane "
+                  "through the object: the plane of the 90° and 270° cameras (azimuth a "
+                  "taken for 180° − a, the fold in the 1% azimuth scatters) or the plane of "
+                  "the 0° and 180° cameras (a taken for −a). The flips above are both "
+                  "mirrors at once.\n", mirrors]
     parts += ["## Compute\n", compute_table(frame)]
     diagnostics = diagnostics_table(frame, categories)
     if diagnostics:

@@ -271,6 +271,22 @@ def angles_table(frame: pd.DataFrame, categories=None) -> str | None:
         "test_quarter_share": "Azimuth off by 60-120° (%)"})
 
 
+def mirrors_table(frame: pd.DataFrame, categories=None) -> str | None:
+    """Per method, category and setting: the Acc@30 points that forgiving each mirror
+    fold of geometry.MIRRORS adds (forgiven minus plain)."""
+    if "test_acc30_mirror_y" not in frame:
+        return None
+    rows = frame[frame.test_acc30_mirror_y.notna()]
+    if rows.empty:
+        return None
+    rows = rows.assign(mirror_y_gain=rows.test_acc30_mirror_y - rows.test_acc30,
+                       mirror_x_gain=rows.test_acc30_mirror_x - rows.test_acc30)
+    return _per_cell_table(rows, categories, {
+        "test_acc30": "Acc@30",
+        "mirror_y_gain": "+ points, a → 180° − a forgiven",
+        "mirror_x_gain": "+ points, a → −a forgiven"})
+
+
 def published_table(preset: str) -> str | None:
     from bench.paper_numbers import PUBLISHED
 

@@ -109,9 +109,26 @@ def test_angle_errors_go_the_short_way_round_and_find_side_views():
     assert same["azimuth_mederr"] == 0.0 and same["quarter_share"] == 0.0
 
 
+@pytest.mark.parametrize("mirrored, forgiven", [(lambda a: 180.0 - a, "acc30_mirror_y"),
+                                               (lambda a: -a, "acc30_mirror_x")])
+def test_a_mirror_fold_is_forgiven_by_its_own_plane_only(mirrored, forgiven):
+    azimuth, elevation = np.arange(0.0, 360.0, 10.0), np.full(36, 20.0)
+    plain = geometry.summarize(geometry.viewpoint_error_deg(
+        geometry.camera_position(azimuth, elevation),
+        geometry.camera_position(mirrored(azimuth), elevation)))["acc30"]
+    assert 0.0 < plain < 50.0  # right only near the plane itself
+    found = geometry.mirror_summary(azimuth, elevation, mirrored(azimuth), elevation)
+    other = ({"acc30_mirror_y", "acc30_mirror_x"} - {forgiven}).pop()
+    assert found[forgiven] == 100.0
+    assert found[other] == pytest.approx(plain)  # the other plane forgives nothing more
+    # A half turn is neither mirror: forgiven by the flip column, not by these.
+    turned = geometry.mirror_summary(azimuth, elevation, azimuth + 180.0, elevation)
+    assert max(turned.values()) < 50.0
+
+
 def test_the_report_reads_angle_errors_from_each_runs_predictions(tmp_path):
     from bench.report import with_angle_errors
-    from bench.tables import angles_table
+    from bench.tables import angles_table, mirrors_table
     from tests.test_sweep_report import _frame
 
     frame = _frame()
@@ -134,6 +151,9 @@ def test_the_report_reads_angle_errors_from_each_runs_predictions(tmp_path):
     assert set(frame.loc[read & (frame.method == "ours"), "test_quarter_share"]) == {0.0}
     assert set(frame.loc[read & (frame.method == "regression"), "test_azimuth_mederr"]) == {
         90.0}
+    assert set(frame.loc[read & (frame.method == "ours"), "test_acc30_mirror_x"]) == {100.0}
+    gains = mirrors_table(frame.assign(test_acc30=100.0)).splitlines()
+    assert "| ours | car | 10 | 100.0 ± 0.0 (2) | 0.0 ± 0.0 (2) | 0.0 ± 0.0 (2) |" in gains
     table = angles_table(frame)
     assert "| regression | car | 10 | 90.0 ± 0.0 (2) | 0.0 ± 0.0 (2) | 100.0 ± 0.0 (2) |" \
         in table

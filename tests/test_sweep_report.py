@@ -240,6 +240,7 @@ def test_smoke_sweep_report_and_mlflow_server(tmp_path):
     assert "bench sweep smoke" in text and "Compute" in text
     assert "Identity ratio" in text and "| ours | car | 50 |" in text
     assert "## Azimuth or elevation?" in text and "| regression | car | 50 |" in text
+    assert "## Mirror folds" in text and "a → 180° − a forgiven |" in text
     for figure in ("ci_vs_labels.png", "ci_val_curves.png", "ci_novel_views_ours_car_10.png"):
         assert f"]({figure})" in text and (tmp_path / "reports" / figure).stat().st_size > 1000
     _check_mlflow_server(env, tmp_path)
