@@ -222,8 +222,10 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
                   "prediction could also match the true camera mirrored in a vertical plane "
                   "through the object: the plane of the 90° and 270° cameras (azimuth a "
                   "taken for 180° − a, the fold in the 1% azimuth scatters) or the plane of "
-                  "the 0° and 180° cameras (a taken for −a). The flips above are both "
-                  "mirrors at once.\n", mirrors]
+                  "the 0° and 180° cameras (a taken for −a). In the procedural families, "
+                  "whose front faces the 0° camera, the first takes a view from the front "
+                  "for one from the back on the same side, the second a left view for a "
+                  "right one. The flips above are both mirrors at once.\n", mirrors]
     parts += ["## Compute\n", compute_table(frame)]
     diagnostics = diagnostics_table(frame, categories)
     if diagnostics:
