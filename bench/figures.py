@@ -56,7 +56,10 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
         grid.set_axis_labels("training step", "val Acc@30 (%)")
         grid.savefig(out / f"{name}_val_curves.png", dpi=110)
         plt.close(grid.figure)
-        written[f"{name}_val_curves.png"] = ""
+        written[f"{name}_val_curves.png"] = (
+            "Validation Acc@30 during training, mean ± std over seeds. Each arm's curve "
+            "ends at its median run's last evaluation, so every point averages at least "
+            "half of its runs.")
     frame = frame[few_arms(frame)]
     # predicted-vs-true azimuth of the lowest seed at 1% and 10%, per arm and category
     for (method, arm, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
@@ -169,7 +172,8 @@ def _variant(method: str, arm: str) -> str:
 
 
 def validation_curves(store, frame: pd.DataFrame) -> pd.DataFrame:
-    """Validation Acc@30 at every evaluation of every run in ``frame`` (long format)."""
+    """Validation Acc@30 at every evaluation of every run in ``frame`` (long format), up to
+    the step where half of each arm's runs have stopped."""
     rows = []
     for run in frame.itertuples():
         seen = set()
@@ -180,9 +184,19 @@ def validation_curves(store, frame: pd.DataFrame) -> pd.DataFrame:
             if metric.step not in seen:
                 seen.add(metric.step)
                 rows.append({"method": run.method, "arm": run.arm, "category": run.category,
-                             "labels": f"{run.labels:g}%", "step": metric.step,
-                             "val_acc30": metric.value})
-    return pd.DataFrame(rows)
+                             "labels": f"{run.labels:g}%", "run_id": run.run_id,
+                             "step": metric.step, "val_acc30": metric.value})
+    curves = pd.DataFrame(rows)
+    if curves.empty:
+        return curves
+    # Runs stop at different steps, so the mean at a late step is over the few runs that
+    # trained longest, and it jumps when one stops (one seed alone drew a 25-point step at
+    # car 1%). End each arm's curve at the median run's last step: every point shown
+    # averages at least half of the arm's runs.
+    cell = ["arm", "category", "labels"]
+    last = curves.groupby(cell + ["run_id"]).step.max().groupby(cell).median().rename("end")
+    curves = curves.join(last, on=cell)
+    return curves[curves.step <= curves.end].drop(columns=["run_id", "end"])
 
 
 def _copy_artifact(store, run_id: str, artifact: str, target: Path) -> bool:

@@ -333,6 +333,31 @@ def test_each_arm_gets_its_own_azimuth_and_novel_view_figures(tmp_path):
     assert "seed 0" in written["arms_azimuth_regression_augment_none_car_10.png"]
 
 
+class CurveStore:
+    """A tracking store whose runs logged val Acc@30 every 100 steps up to 100 x (seed + 2),
+    the last step twice (training, then the restored best state)."""
+
+    def get_metric_history(self, run_id, metric):
+        from mlflow.entities import Metric
+
+        steps = range(100, 100 * (int(run_id[-1]) + 3), 100)
+        history = [Metric(metric, float(step), index, step) for index, step in enumerate(steps)]
+        return history + [Metric(metric, -1.0, len(history), steps[-1])]
+
+
+def test_validation_curves_end_where_half_of_an_arms_runs_have_stopped():
+    from bench.figures import validation_curves
+
+    frame = _frame().assign(arm=lambda f: f.method)  # seeds 0, 1, 2 stop at 200, 300, 400
+    curves = validation_curves(CurveStore(), frame)
+    per_cell = curves.groupby(["arm", "category", "labels"])
+    assert len(per_cell) == 8 and (per_cell.step.max() == 300).all()
+    # steps 100-200 keep all three runs, step 300 the two that got there
+    assert per_cell.step.value_counts().unstack().iloc[0].to_dict() == {100: 3, 200: 3, 300: 2}
+    assert (curves.val_acc30 == curves.step).all()  # the restored state's repeat is dropped
+    assert set(curves.labels) == {"10%", "1%"}
+
+
 def test_a_sweep_leaves_cells_that_a_live_process_runs_and_reclaims_dead_ones(tmp_path):
     # Two `bench sweep` commands of one name side by side: neither may mark the other's
     # running cells KILLED, nor run them a second time.
