@@ -1,33 +1,80 @@
 """The method contract: what the runner gives a method and what it asks of it.
 
 A method owns its networks, its losses and its optimiser; the runner (bench/runner.py)
-owns the loop, evaluation, early stopping and tracking. Methods import this module; the
-core never imports a method, it only loads one by name through bench.registry.
+owns the loop, evaluation, early stopping and tracking. Methods import this module (and
+bench.augment for the perturbations, bench.config for settings); the core never imports a
+method, it only loads one by name through bench.registry.
+
+A training step is handed a :class:`Batch` of up to three parts, named for their role:
+
+- ``labelled``: labelled images with their camera positions (always given; empty in
+  unsupervised mode);
+- ``unlabelled``: images of training models drawn *without* their labels, from every
+  training model, the labelled ones included (a method asks for it in ``needs``);
+- ``pairs``: for each unlabelled image, another view of the same model (``needs``).
+
+Under ``--augment light`` every network input (``images``, ``source``, ``target_input``)
+is perturbed by the shared, viewpoint-preserving perturbation (bench/augment.py), and
+each part also carries its clean copy (``clean``, ``source_clean``, ``target``), so a
+method that perturbs images itself starts from the clean ones and never perturbs twice.
+Without augmentation a clean field is the very same array as its input field.
 """
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
 
+from bench import augment
+
+# Every random stream of a run is numpy's default_rng([seed, STREAM]), one id per user, so
+# no two of them ever share draws. Ids 1-3 seed datasets and splits (bench/data/).
+STREAMS = {
+    "sampler": 4,  # which labelled and unlabelled images each step draws
+    "augment": 5,  # the shared --augment perturbation of network inputs
+    "method_perturb": 6,  # Method.perturb: a method's own perturbations
+    "diagnostics": 14,  # the decoder diagnostics' pairs (bench/diagnostics.py)
+    "method": 15,  # Method.rng: any other random draw a method makes
+}
+NEEDS = ("unlabelled", "pairs")  # the optional parts of a Batch
+
+
+def stream(seed: int, name: str) -> np.random.Generator:
+    """The random stream ``name`` of STREAMS for a run seeded with ``seed``."""
+    return np.random.default_rng([seed, STREAMS[name]])
+
+
+@dataclass(frozen=True)
+class Labelled:
+    images: np.ndarray  # (B, H, W, 3) float32 in [0, 1]; perturbed under --augment light
+    clean: np.ndarray  # the same images, unperturbed
+    positions: np.ndarray  # (B, 3) their camera positions on the unit sphere
+
+
+@dataclass(frozen=True)
+class Unlabelled:
+    images: np.ndarray  # (U, H, W, 3) views of training models, labels withheld; perturbed
+    clean: np.ndarray  # the same images, unperturbed
+
+
+@dataclass(frozen=True)
+class Pairs:
+    source: np.ndarray  # (U, H, W, 3) I: the unlabelled images, as network inputs
+    source_clean: np.ndarray  # I unperturbed
+    target_input: np.ndarray  # I': another view of the same model, as a network input
+    target: np.ndarray  # I' unperturbed: what a reconstruction is compared with
+
 
 @dataclass(frozen=True)
 class Batch:
-    """One training step's data, as numpy arrays. Images are float32 NHWC in [0, 1]."""
+    """One training step's data. A part a method did not ask for (``needs``) is None."""
 
-    images: np.ndarray  # (B, H, W, 3) labelled images (B = 0 in unsupervised mode)
-    positions: np.ndarray  # (B, 3) their camera positions on the unit sphere
-    pair_source: np.ndarray  # (P, H, W, 3) I: a view of a training model, labelled or not
-    pair_target: np.ndarray  # (P, H, W, 3) I': another view of the same model, clean
+    labelled: Labelled
     progress: float  # share of the step budget done, in [0, 1]
-    # I' as a network's input: perturbed under --augment light, else pair_target itself.
-    # A reconstruction target is always the clean pair_target.
-    pair_target_input: np.ndarray | None = None
-
-    def __post_init__(self):
-        if self.pair_target_input is None:
-            object.__setattr__(self, "pair_target_input", self.pair_target)
+    unlabelled: Unlabelled | None = None
+    pairs: Pairs | None = None
 
 
 @dataclass(frozen=True)
@@ -46,25 +93,66 @@ class NoOptions:
 
 
 class Method:
-    """Subclass this (or methods.torch_base.TorchMethod) and declare an entry point.
+    """Subclass this (or methods.torch_base.TorchMethod, methods.jax_base.JaxMethod) and
+    declare an entry point.
 
     ``run`` is the resolved bench.config.RunConfig (shared settings: width, lr, device,
     threads, cache_dir); ``options`` an instance of ``Options``, the method's own
     hyperparameters (``--set name=value``); ``data`` the DataInfo of this run.
+
+    What the base gives every method:
+
+    - ``self.rng``: a random stream of its own (STREAMS["method"]);
+    - ``self.perturb(images, how)``: the shared viewpoint-preserving perturbations,
+      ``"weak"`` or ``"strong"`` (bench.augment) or any ``augment.Perturbation``, from a
+      stream of their own;
+    - ``self.step``: optimiser steps taken so far (the framework bases count them: it is
+      the index of the step being computed inside ``losses`` and one more in
+      ``after_step``).
+
+    ``losses`` (in the framework bases) may be called more than once for one batch: the
+    runner and the tests also call it to count FLOPs and gradient norms. The bases save and
+    restore the method's random streams around those calls, so a draw inside ``losses`` is
+    fine; any other state it changes (a counter, a cache) would be changed twice.
     """
 
     name = "base"
     framework = "numpy"
-    uses_pairs = True  # whether the runner should draw pair batches for it
+    needs: tuple[str, ...] = ()  # the optional parts of a Batch it uses (NEEDS)
     supports_unsupervised = False  # whether --labels 0 makes sense
-    report_order = 50  # where reports put it (baselines lowest, as the paper orders them)
+    report_order = 50  # where reports put it: baselines lowest, as the paper orders them
     Options: type = NoOptions
 
     def __init__(self, run, options, data: DataInfo):
         self.run, self.options, self.data = run, options, data
+        self.rng = stream(data.seed, "method")
+        self.perturb_rng = stream(data.seed, "method_perturb")
+        self.step = 0
+
+    def perturb(self, images: np.ndarray, how: str | augment.Perturbation = "weak"
+                ) -> np.ndarray:
+        """Independently perturbed copies of float32 NHWC images in [0, 1]."""
+        return augment.perturb(images, self.perturb_rng, augment.named(how))
+
+    def unlabelled_per_step(self, batch_size: int) -> int:
+        """How many unlabelled images (and pairs) a step draws, given the labelled count."""
+        return batch_size
+
+    @contextlib.contextmanager
+    def streams_kept(self):
+        """Run ``losses`` outside training: its random draws and the step count are put
+        back afterwards, so counting FLOPs or gradients does not change training."""
+        saved = (self.rng.bit_generator.state, self.perturb_rng.bit_generator.state,
+                 self.step)
+        try:
+            yield
+        finally:
+            self.rng.bit_generator.state, self.perturb_rng.bit_generator.state = saved[:2]
+            self.step = saved[2]
 
     def train_step(self, batch: Batch) -> dict[str, float]:
-        """One optimiser step; returns the loss terms, "loss" being the one minimised."""
+        """One optimiser step; returns the loss terms, "loss" being the one minimised.
+        Other entries are logged as they are (e.g. "mask_rate"); all must be floats."""
         raise NotImplementedError
 
     def set_learning_rate(self, learning_rate: float) -> None:
@@ -91,8 +179,15 @@ class Method:
         raise NotImplementedError
 
     def images_per_step(self, batch: Batch) -> int:
-        """Input images one step consumes (for training images/s)."""
-        return len(batch.images) + len(batch.pair_source) + len(batch.pair_target)
+        """Input images one step consumes (for training images/s): every part it asked
+        for, a pair counting its target once more."""
+        count = len(batch.labelled.images)
+        if batch.unlabelled is not None:
+            count += len(batch.unlabelled.images)
+        if batch.pairs is not None:
+            count += len(batch.pairs.target) + (0 if batch.unlabelled is not None
+                                                else len(batch.pairs.source))
+        return count
 
     def flops_per_step(self, batch: Batch) -> float:
         """Training FLOPs of one step on a batch like this one (forward and backward)."""

@@ -5,11 +5,15 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
+import traceback
 
 from bench import __version__
 from bench.config import RunConfig
-from bench.errors import ConfigError, RegistryError
+from bench.errors import ConfigError, RegistryError, failure
+
+DEBUG_VARIABLE = "VIEWBENCH_DEBUG"  # set (not 0): as --debug
 
 RUN_FLAGS = [f for f in dataclasses.fields(RunConfig) if f.name != "method_options"]
 
@@ -133,6 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
                "./results/mlflow.db, in the current folder ($VIEWBENCH_CACHE and "
                "$MLFLOW_TRACKING_URI override them).")
     parser.add_argument("--version", action="version", version=f"viewbench {__version__}")
+    parser.add_argument("--debug", action="store_true", help="print the whole traceback of a "
+                        f"crash (also ${DEBUG_VARIABLE}=1); a failed run keeps it as the "
+                        "artefact traceback.txt either way")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("ls", help="list methods, dataset families, datasets and profiles")
@@ -202,6 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    debug = args.debug or os.environ.get(DEBUG_VARIABLE, "") not in ("", "0")
+    # MLflow's INFO lines (creating a store's tables) are noise to a user; --debug keeps them
+    os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "INFO" if debug else "WARNING")
     try:
         return args.func(args)
     except (ConfigError, RegistryError, FileNotFoundError) as err:
@@ -210,8 +220,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("bench: interrupted", file=sys.stderr)
         return 130
-    except Exception as err:  # a failed run: one line, non-zero, details in MLflow
-        print(f"bench: failed: {type(err).__name__}: {err}", file=sys.stderr)
+    except Exception as err:  # a crash: one line and where, the traceback with --debug
+        if debug:
+            traceback.print_exc()
+        print(f"bench: failed: {failure(err)}"
+              + ("" if debug else " (--debug prints the traceback)"), file=sys.stderr)
         return 1
 
 

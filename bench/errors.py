@@ -23,3 +23,25 @@ class RegistryError(KeyError):
 
     def __str__(self) -> str:  # KeyError would quote the message
         return str(self.args[0])
+
+
+def where(err: BaseException) -> str:
+    """Where ``err`` was raised: the innermost frame, as 'file:line in function'."""
+    import traceback
+    from pathlib import Path
+
+    frames = traceback.extract_tb(err.__traceback__)
+    if not frames:
+        return "unknown place"
+    frame = frames[-1]
+    path = Path(frame.filename)
+    try:
+        path = path.resolve().relative_to(Path.cwd())
+    except ValueError:
+        pass
+    return f"{path}:{frame.lineno} in {frame.name}"
+
+
+def failure(err: BaseException) -> str:
+    """One line for a crash (not bad input): what it was and where it happened."""
+    return f"{type(err).__name__}: {err} (at {where(err)})"

@@ -7,10 +7,12 @@ import dataclasses
 import json
 import shutil
 import time
+import traceback
 from pathlib import Path
 
 from bench import geometry, plots, runner, tracking
 from bench.config import RunConfig
+from bench.errors import failure
 from bench.synth import novel_view_rows
 
 
@@ -66,8 +68,9 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
             write_artifacts(result, prepared, folder)
             tracker.log_artifacts(str(folder))
     except BaseException as err:
-        reason = f"{type(err).__name__}: {err}"
-        tracker.end("KILLED" if isinstance(err, KeyboardInterrupt) else "FAILED", reason)
+        killed = isinstance(err, KeyboardInterrupt)
+        tracker.end("KILLED" if killed else "FAILED", failure(err),
+                    None if killed else traceback.format_exc())
         raise
     tracker.end("FINISHED")
     return summary(result, prepared.options, tracker.run_id, tracker.uri)

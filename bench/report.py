@@ -251,7 +251,7 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
             "tables": {"results": summary_rows(frame), "paired": paired_rows(frame, categories)}}
 
 
-TUNING_PRESETS = ("mt_tuning",)
+TUNING_PRESETS = ("mt_tuning", "fixmatch_tuning")
 
 
 def tuning_section(preset: str, frame: pd.DataFrame, categories) -> list[str]:

@@ -124,6 +124,13 @@ def build_method(cfg: RunConfig, splits: splitting.Splits):
     return cls(cfg, method_options(cls.Options, cfg), data_info(splits, cfg.seed))
 
 
+def sampler_for(method, splits: splitting.Splits, cfg: RunConfig) -> BatchSampler:
+    """The batches ``method`` asked for (its ``needs``), at this run's batch size."""
+    return BatchSampler(splits, cfg.batch_size, cfg.seed, needs=method.needs,
+                        augment=cfg.augment,
+                        unlabelled_per_step=method.unlabelled_per_step(cfg.batch_size))
+
+
 def predict_all(method, images: np.ndarray) -> np.ndarray:
     flat = images.reshape(-1, *images.shape[-3:])
     out = [method.predict(as_float(flat[i:i + EVAL_BATCH])) for i in
@@ -162,11 +169,10 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
 
     cfg, splits = prepared.cfg, prepared.splits
     unsupervised = cfg.labels == 0
-    sampler = BatchSampler(splits, cfg.batch_size, cfg.seed,
-                           draw_pairs=prepared.method_cls.uses_pairs, augment=cfg.augment)
     random.seed(cfg.seed)  # torch and JAX are seeded by the method from the same seed
     np.random.seed(cfg.seed)
     method = prepared.build_method()
+    sampler = sampler_for(method, splits, cfg)
     example = sampler.next(0.0)  # for counting FLOPs and images per step
     flops = method.flops_per_step(example)
     steps_per_epoch = math.ceil(splits.train.num_images / cfg.batch_size)

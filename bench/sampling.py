@@ -1,11 +1,11 @@
-"""Batches for the runner: labelled images and pairs of views of one training model."""
+"""Batches for the runner: labelled images, unlabelled images and pairs of views."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from bench import augment
-from bench.api import Batch
+from bench.api import NEEDS, Batch, Labelled, Pairs, Unlabelled, stream
 from bench.data.splits import Splits
 
 
@@ -14,17 +14,24 @@ def as_float(images: np.ndarray) -> np.ndarray:
 
 
 class BatchSampler:
-    """Draws with replacement: labelled (model, view) images, and pairs (I, I') of two
-    different views of one model from all training models, labelled or not. Under
-    ``augment="light"`` every network input is perturbed (bench/augment.py) from a stream
-    of its own, so the draws themselves are the same with and without it."""
+    """Draws with replacement, from the stream "sampler" of bench.api.STREAMS: labelled
+    (model, view) images; then, for a method that needs unlabelled images or pairs, views
+    of any training model (labelled or not) without their labels, and for each another
+    view of the same model. Only the parts in ``needs`` are built, but the draws of a step
+    are the same whichever parts are, so two methods with the same seed see the same
+    labelled images. Under ``augment="light"`` every network input is perturbed from the
+    stream "augment", in a fixed order (labelled, unlabelled, pair target), so the draws
+    themselves are the same with and without it."""
 
-    def __init__(self, splits: Splits, batch_size: int, seed: int, draw_pairs: bool = True,
-                 augment: str = "none"):
-        self.splits, self.batch_size = splits, batch_size
-        self.draw_pairs = draw_pairs
-        self.rng = np.random.default_rng([seed, 4])
-        self.augment_rng = np.random.default_rng([seed, 5]) if augment == "light" else None
+    def __init__(self, splits: Splits, batch_size: int, seed: int, needs=(),
+                 augment: str = "none", unlabelled_per_step: int | None = None):
+        unknown = set(needs) - set(NEEDS)
+        if unknown:
+            raise ValueError(f"unknown batch parts {sorted(unknown)}; known: {NEEDS}")
+        self.splits, self.batch_size, self.needs = splits, batch_size, frozenset(needs)
+        self.unlabelled_count = unlabelled_per_step or batch_size
+        self.rng = stream(seed, "sampler")
+        self.augment_rng = stream(seed, "augment") if augment == "light" else None
 
     def _input(self, images: np.ndarray) -> np.ndarray:
         return images if self.augment_rng is None else augment.perturb(images,
@@ -41,13 +48,18 @@ class BatchSampler:
         else:  # unsupervised mode
             images = np.zeros((0, *train.images.shape[2:]), np.float32)
             positions = np.zeros((0, 3), np.float32)
-        if self.draw_pairs:
-            models = rng.integers(train.num_models, size=n)
-            first = rng.integers(views, size=n)
-            second = (first + rng.integers(1, views, size=n)) % views  # always another view
-            source, target = as_float(train.images[models, first]), as_float(
-                train.images[models, second])
-        else:
-            source = target = np.zeros((0, *train.images.shape[2:]), np.float32)
-        return Batch(self._input(images), positions, self._input(source), target, progress,
-                     self._input(target))
+        labelled = Labelled(self._input(images), images, positions)
+        if not self.needs:
+            return Batch(labelled, progress)
+        count = self.unlabelled_count
+        models = rng.integers(train.num_models, size=count)
+        first = rng.integers(views, size=count)
+        second = (first + rng.integers(1, views, size=count)) % views  # always another view
+        clean = as_float(train.images[models, first])
+        unlabelled = Unlabelled(self._input(clean), clean)
+        pairs = None
+        if "pairs" in self.needs:
+            target = as_float(train.images[models, second])
+            pairs = Pairs(unlabelled.images, clean, self._input(target), target)
+        return Batch(labelled, progress,
+                     unlabelled if "unlabelled" in self.needs else None, pairs)

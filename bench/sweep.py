@@ -21,7 +21,7 @@ from pathlib import Path
 
 from bench import tracking
 from bench.config import RunConfig, method_option, method_options, resolve, validate
-from bench.errors import ConfigError, missing_extra
+from bench.errors import ConfigError, failure, missing_extra
 from bench.registry import METHODS
 
 NOT_IN_IDENTITY = ("tracking_uri", "threads", "compile", "workers", "device", "cache_dir",
@@ -45,6 +45,13 @@ def preset_grid(preset: str) -> dict:
                           method_options=[(("consistency", c), ("ema", e))
                                           for c in (1.0, 10.0, 30.0) for e in (0.99, 0.999)],
                           seeds={10: 2}),
+        # FixMatch's agreement threshold tau, chosen on the validation split.
+        "fixmatch_tuning": dict(method=["fixmatch"], labels=[10, 1], category=["car"],
+                                augment=["light"], seeds={10: 1, 1: 1},
+                                method_options=[(("tau", t),) for t in (10.0, 20.0, 40.0)]),
+        # FixMatch against the supervised baseline with the same shared perturbation.
+        "fixmatch": dict(method=["regression", "fixmatch"], labels=[10, 1], category=["car"],
+                         augment=["light"], seeds={10: 3, 1: 3}),
         # Views per model at one training-set size (that of 2 views), with the baseline.
         "table3": dict(method=["regression", "ours"], labels=[10], views=[2, 5, 10],
                        truncate_to_views=[2], category=every),
@@ -158,7 +165,7 @@ def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, cell: str, threads: in
         return {"cell": cell, "status": "FINISHED", "test": result["test"],
                 "wall_s": result["wall_s"]}
     except Exception as err:  # recorded as FAILED in MLflow by run_experiment
-        return {"cell": cell, "status": "FAILED", "reason": f"{type(err).__name__}: {err}"}
+        return {"cell": cell, "status": "FAILED", "reason": failure(err)}
 
 
 def host() -> str:

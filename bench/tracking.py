@@ -36,6 +36,7 @@ PAGE = 1000  # runs per search request; searches page through all of them
 COMMAND_TAG = "command"  # on a sweep's parent run: every command that ran it
 COMMANDS_SEPARATOR = " ; "  # between the commands of an extended sweep, in its tag
 STATE_FILE = "state.npz"  # model arrays for `bench synth --run`; never a pickle
+TRACEBACK_FILE = "traceback.txt"  # a FAILED run's traceback
 
 
 def _mlflow():
@@ -208,10 +209,13 @@ class RunTracker:
     def log_artifacts(self, folder: str) -> None:
         self.store.log_artifacts(self.run_id, folder)
 
-    def end(self, status: str = "FINISHED", reason: str | None = None) -> None:
+    def end(self, status: str = "FINISHED", reason: str | None = None,
+            traceback_text: str | None = None) -> None:
         self.flush()
         if reason:
             self.store.set_tag(self.run_id, "failure_reason", reason[:5000])
+        if traceback_text:  # a failed run's whole traceback, for `bench --debug`'s reader
+            self.store.log_text(self.run_id, traceback_text, TRACEBACK_FILE)
         self.store.set_terminated(self.run_id, status)
 
 

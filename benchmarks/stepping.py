@@ -8,13 +8,9 @@ def method_and_batch(method_name: str, splits=None, **settings):
     """``(method, batch)``; ``splits`` are rendered here when not given (a new process)."""
     from bench import runner
     from bench.config import resolve
-    from bench.registry import METHODS
-    from bench.sampling import BatchSampler
 
     cfg = resolve({"method": method_name, "labels": 10, **settings})
     if splits is None:
         splits = runner.prepare(cfg, True).splits
     method = runner.build_method(cfg, splits)
-    sampler = BatchSampler(splits, cfg.batch_size, 0,
-                           draw_pairs=METHODS.load(method_name).uses_pairs)
-    return method, sampler.next(0.5)
+    return method, runner.sampler_for(method, splits, cfg).next(0.5)

@@ -2,7 +2,10 @@
 
 The student learns from labels plus a consistency term: the MSE between its normalised
 prediction and the teacher's on the same images under independent viewpoint-preserving
-perturbations (bench/augment.py). The teacher is an exponential moving average of the
+perturbations. That perturbation is part of the method (its options below), drawn from the
+clean labelled and unlabelled images, so it applies in every arm and is never stacked on
+the shared --augment one; --augment light adds the shared one to the supervised term's
+images only. The teacher is an exponential moving average of the
 student, with the reference warm-up alpha_eff = min(1 - 1/(step + 1), alpha); it is what
 gets evaluated. Ramp-ups are counted in steps, so they last as long whatever the step cap
 and however early the validation plateau ends a run.
@@ -17,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from bench.augment import Perturbation, perturb
+from bench.augment import Perturbation
 from bench.errors import ConfigError
 from methods import nets_torch as nets
 from methods.torch_base import TorchMethod
@@ -53,13 +56,12 @@ class MeanTeacher(TorchMethod):
     name = "mean_teacher"
     report_order = 10
     compile_pays = True  # 1.39x per step on two threads (make perf); 1.02x on one
+    needs = ("unlabelled",)
     Options = MeanTeacherOptions
 
     def build(self, data):
-        self.rng = np.random.default_rng([data.seed, 6])
         self.perturbation = Perturbation(self.options.noise, self.options.jitter,
                                          self.options.scale)
-        self.steps = 0
         student = nets.ConvEncoder(data.image_size, self.run.width, 3)
         teacher = copy.deepcopy(student)
         for parameter in teacher.parameters():
@@ -67,32 +69,31 @@ class MeanTeacher(TorchMethod):
         return {"student": student, "teacher": teacher}
 
     def ema_alpha(self) -> float:
-        ramping = self.steps < self.options.rampup_steps
+        ramping = self.step < self.options.rampup_steps
         alpha = self.options.ema_rampup if ramping else self.options.ema
-        return min(1.0 - 1.0 / (self.steps + 1), alpha)
+        return min(1.0 - 1.0 / (self.step + 1), alpha)
 
     def losses(self, batch):
         student, teacher = self.networks.student, self.networks.teacher
-        labelled = self.tensor(batch.images)
-        # Consistency on labelled and unlabelled images alike.
-        pool = np.concatenate([batch.images, batch.pair_source])
-        student_view = self.tensor(perturb(pool, self.rng, self.perturbation))
-        teacher_view = self.tensor(perturb(pool, self.rng, self.perturbation))
+        labelled = self.tensor(batch.labelled.images)
+        # Consistency on labelled and unlabelled images alike, from their clean copies.
+        pool = np.concatenate([batch.labelled.clean, batch.unlabelled.clean])
+        student_view = self.tensor(self.perturb(pool, self.perturbation))
+        teacher_view = self.tensor(self.perturb(pool, self.perturbation))
         student_out = student(torch.cat([labelled, student_view]))
         supervised = nets.position_loss(student_out[: len(labelled)],
-                                        self.tensor(batch.positions))
+                                        self.tensor(batch.labelled.positions))
         with torch.no_grad():
             teacher.train()
             teacher_out = teacher(teacher_view)
         consistency = ((nets.unit(student_out[len(labelled):]) - nets.unit(teacher_out)) ** 2
                        ).sum(dim=-1).mean()
-        weight = self.options.consistency * rampup_weight(self.steps, self.options.rampup_steps)
+        weight = self.options.consistency * rampup_weight(self.step, self.options.rampup_steps)
         return {"loss": supervised + weight * consistency, "supervised": supervised,
                 "consistency": consistency}
 
     @torch.no_grad()
     def after_step(self, batch):
-        self.steps += 1
         alpha = self.ema_alpha()
         teacher, student = self.networks.teacher, self.networks.student
         for t, s in zip(teacher.parameters(), student.parameters(), strict=True):
@@ -102,6 +103,3 @@ class MeanTeacher(TorchMethod):
 
     def predict_positions(self, images):
         return self.networks.teacher(images)
-
-    def images_per_step(self, batch):
-        return len(batch.images) + len(batch.pair_source)  # pair targets go unused

@@ -26,6 +26,7 @@ class Ours(TorchMethod):
     compile_pays = True  # 1.27x per step on two threads; cached kernels load in about 5 s
     supports_unsupervised = True
     has_decoder = True
+    needs = ("pairs",)
     Options = OursOptions
 
     def build(self, data):
@@ -45,17 +46,17 @@ class Ours(TorchMethod):
         return self.networks.decoder(nets.rotate_points(points, camera_positions).flatten(1))
 
     def losses(self, batch):
-        labelled = self.tensor(batch.images)
+        labelled, pairs = self.tensor(batch.labelled.images), batch.pairs
         # One f_v pass over labelled images and pair targets keeps batch-norm statistics
         # shared between the two terms. f_v sees I' as given to networks (perturbed under
         # --augment light); the reconstruction target is the clean I'.
         positions = self.networks.viewpoint(torch.cat([labelled,
-                                                       self.tensor(batch.pair_target_input)]))
+                                                       self.tensor(pairs.target_input)]))
         n = labelled.shape[0]
-        supervised = (nets.position_loss(positions[:n], self.tensor(batch.positions)) if n
-                      else positions.sum() * 0.0)
-        reconstruction = self.reconstruct(self.tensor(batch.pair_source), positions[n:])
-        recon = self.recon_loss(reconstruction, self.tensor(batch.pair_target))
+        supervised = (nets.position_loss(positions[:n], self.tensor(batch.labelled.positions))
+                      if n else positions.sum() * 0.0)
+        reconstruction = self.reconstruct(self.tensor(pairs.source), positions[n:])
+        recon = self.recon_loss(reconstruction, self.tensor(pairs.target))
         return {"loss": supervised + self.recon_weight * recon, "supervised": supervised,
                 "reconstruction": recon}
 

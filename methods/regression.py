@@ -9,14 +9,14 @@ from methods.torch_base import TorchMethod
 class Regression(TorchMethod):
     name = "regression"
     report_order = 0
-    uses_pairs = False
 
     def build(self, data):
         return {"viewpoint": nets.ConvEncoder(data.image_size, self.run.width, 3)}
 
     def losses(self, batch):
-        predicted = self.networks.viewpoint(self.tensor(batch.images))
-        loss = nets.position_loss(predicted, self.tensor(batch.positions))
+        labelled = batch.labelled
+        predicted = self.networks.viewpoint(self.tensor(labelled.images))
+        loss = nets.position_loss(predicted, self.tensor(labelled.positions))
         return {"loss": loss, "supervised": loss}
 
     def predict_positions(self, images):

@@ -75,6 +75,7 @@ class TorchMethod(Method):
         self.optimizer.zero_grad(set_to_none=True)
         losses["loss"].backward()
         self.optimizer.step()
+        self.step += 1
         self.after_step(batch)
         return {name: value.item() for name, value in losses.items()}
 
@@ -102,12 +103,13 @@ class TorchMethod(Method):
 
     def gradient_norms(self, batch: Batch) -> dict[str, float]:
         self.networks.train()
-        with self.eager():
+        with self.eager(), self.streams_kept():
             return nets.gradient_norms(self.networks, self.losses(batch)["loss"])
 
     def flops_per_step(self, batch: Batch) -> float:
         self.networks.train()
-        with self.eager():  # the counter sees eager operators, not inductor kernels
+        # the counter sees eager operators, not inductor kernels
+        with self.eager(), self.streams_kept():
             return nets.count_training_flops(lambda: self.losses(batch)["loss"].backward())
 
     def numerics(self) -> dict[str, str]:

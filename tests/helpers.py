@@ -18,15 +18,11 @@ REPO = Path(__file__).resolve().parents[1]
 def make_method(name, splits, seed=0, **overrides):
     """A registered method built for ``splits`` on the smoke profile, and one batch."""
     from bench.config import resolve
-    from bench.registry import METHODS
-    from bench.runner import build_method
-    from bench.sampling import BatchSampler
+    from bench.runner import build_method, sampler_for
 
     cfg = resolve({"method": name, "profile": "smoke", "seed": seed, **overrides})
     method = build_method(cfg, splits)
-    sampler = BatchSampler(splits, cfg.batch_size, seed,
-                           draw_pairs=METHODS.load(name).uses_pairs)
-    return method, sampler.next(0.5)
+    return method, sampler_for(method, splits, cfg).next(0.5)
 
 
 def bench(*args, env=None, timeout=600):

@@ -45,7 +45,8 @@ def test_a_compiled_step_matches_the_eager_step(name, smoke_splits, tmp_path):
         np.testing.assert_allclose(got[key], value, rtol=1e-3, atol=1e-6)
     want, got = eager.train_step(batch), compiled.train_step(batch)
     np.testing.assert_allclose(got["loss"], want["loss"], rtol=1e-2)
-    np.testing.assert_allclose(compiled.predict(batch.images), eager.predict(batch.images),
+    images = batch.labelled.images
+    np.testing.assert_allclose(compiled.predict(images), eager.predict(images),
                                rtol=0.05, atol=0.02)
     assert (tmp_path / "inductor").is_dir()  # kernels cached with the rendered data
 
@@ -67,5 +68,5 @@ def test_bf16_trains_close_to_fp32_and_says_so(name, smoke_splits):
     want, got = fp32.train_step(batch)["loss"], bf16.train_step(batch)["loss"]
     assert np.isfinite(got) and got != want  # rounded differently ...
     assert abs(got - want) < 0.05 * abs(want)  # ... but the same computation
-    predicted = bf16.predict(batch.images)
+    predicted = bf16.predict(batch.labelled.images)
     assert predicted.dtype == np.float32 and np.isfinite(predicted).all()

@@ -1,4 +1,4 @@
-"""Every registered method, checked the same way (one step, gradients, learning)."""
+"""Every registered method, checked the same way: bench.testing's contract, then learning."""
 
 import dataclasses
 
@@ -6,25 +6,14 @@ import numpy as np
 import pytest
 
 from bench.registry import METHODS
+from bench.testing import check_method
 from tests.helpers import make_method
 
 
 @pytest.mark.parametrize("name", METHODS.names())
-def test_one_step_gives_a_finite_loss(name, smoke_splits):
-    method, batch = make_method(name, smoke_splits)
-    losses = method.train_step(batch)
-    assert np.isfinite(losses["loss"]) and losses["loss"] > 0
-    predicted = method.predict(batch.images)
-    assert predicted.shape == (len(batch.images), 3) and np.isfinite(predicted).all()
-
-
-@pytest.mark.parametrize("name", METHODS.names())
-def test_every_parameter_gets_a_gradient(name, smoke_splits):
-    method, batch = make_method(name, smoke_splits)
-    norms = method.gradient_norms(batch)
-    assert norms, "no parameters reported"
-    dead = [k for k, v in norms.items() if not (np.isfinite(v) and v > 0)]
-    assert not dead, f"parameters without gradient: {dead[:5]}"
+def test_every_method_meets_the_contract(name, smoke_splits):
+    losses = check_method(METHODS.load(name), smoke_splits)
+    assert losses["loss"] > 0
 
 
 @pytest.mark.parametrize("name", METHODS.names())
@@ -33,35 +22,6 @@ def test_a_few_steps_lower_the_loss_on_a_fixed_batch(name, smoke_splits):
     batch = dataclasses.replace(batch, progress=1.0)  # ramp-ups finished: a fixed objective
     losses = [method.train_step(batch)["loss"] for _ in range(25)]
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:3]), losses
-
-
-@pytest.mark.parametrize("name", METHODS.names())
-def test_set_learning_rate_takes_effect_on_the_next_step(name, smoke_splits):
-    method, batch = make_method(name, smoke_splits)
-    method.train_step(batch)
-    method.set_learning_rate(0.0)
-    before = method.trainable_arrays()
-    assert before and all(isinstance(a, np.ndarray) for a in before)
-    method.train_step(batch)
-    after = method.trainable_arrays()
-    assert all(np.array_equal(a, b) for a, b in zip(before, after, strict=True))
-    method.set_learning_rate(1e-3)
-    method.train_step(batch)
-    moved = method.trainable_arrays()
-    assert not all(np.array_equal(a, b) for a, b in zip(after, moved, strict=True))
-
-
-@pytest.mark.parametrize("name", METHODS.names())
-def test_state_round_trip_restores_predictions(name, smoke_splits):
-    method, batch = make_method(name, smoke_splits)
-    saved = method.state()
-    assert saved and all(isinstance(v, np.ndarray) for v in saved.values())
-    before = method.predict(batch.images)
-    for _ in range(3):
-        method.train_step(batch)
-    assert not np.allclose(method.predict(batch.images), before)
-    method.load_state(saved)
-    np.testing.assert_allclose(method.predict(batch.images), before, rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize("name", METHODS.names())
@@ -97,9 +57,9 @@ def test_mean_teacher_consistency_is_nonzero_and_teacher_follows_the_ema(smoke_s
 def test_mean_teacher_ramps_up_over_steps_not_over_the_step_cap(smoke_splits):
     method, batch = make_method("mean_teacher", smoke_splits, max_steps=100_000,
                                 method_options=(("ema", 0.999),))
-    method.steps = method.options.rampup_steps - 1
+    method.step = method.options.rampup_steps - 1
     assert method.ema_alpha() == pytest.approx(0.99)
-    method.steps = 10_000  # past the ramp-up and the 1 - 1/(step + 1) warm-up
+    method.step = 10_000  # past the ramp-up and the 1 - 1/(step + 1) warm-up
     assert method.ema_alpha() == pytest.approx(0.999)
 
 
@@ -134,11 +94,105 @@ def test_augment_light_perturbs_network_inputs_but_never_the_reconstruction_targ
         smoke_splits):
     from bench.sampling import BatchSampler
 
-    plain = BatchSampler(smoke_splits, 8, 0).next(0.0)
-    light = BatchSampler(smoke_splits, 8, 0, augment="light").next(0.0)
-    assert plain.pair_target_input is plain.pair_target
-    np.testing.assert_array_equal(light.positions, plain.positions)  # same draws
-    np.testing.assert_array_equal(light.pair_target, plain.pair_target)  # clean target
-    for name in ("images", "pair_source", "pair_target_input"):
-        assert not np.allclose(getattr(light, name), getattr(plain, name)), name
-    assert np.abs(light.pair_target_input - plain.pair_target).mean() < 0.15
+    needs = ("unlabelled", "pairs")
+    plain = BatchSampler(smoke_splits, 8, 0, needs).next(0.0)
+    light = BatchSampler(smoke_splits, 8, 0, needs, augment="light").next(0.0)
+    assert plain.pairs.target_input is plain.pairs.target
+    assert plain.labelled.clean is plain.labelled.images
+    np.testing.assert_array_equal(light.labelled.positions, plain.labelled.positions)
+    # every clean field is the unperturbed image, under light too
+    for part, clean, given in (("labelled", "clean", "images"),
+                               ("unlabelled", "clean", "images"),
+                               ("pairs", "source_clean", "source"), ("pairs", "target", "target")):
+        np.testing.assert_array_equal(getattr(getattr(light, part), clean),
+                                      getattr(getattr(plain, part), given))
+    for part, name in (("labelled", "images"), ("unlabelled", "images"), ("pairs", "source"),
+                       ("pairs", "target_input")):
+        assert not np.allclose(getattr(getattr(light, part), name),
+                               getattr(getattr(plain, part), name)), name
+    assert np.abs(light.pairs.target_input - plain.pairs.target).mean() < 0.15
+
+
+def test_a_batch_holds_only_the_parts_a_method_needs_and_the_draws_do_not_depend_on_them(
+        smoke_splits):
+    from bench.sampling import BatchSampler
+
+    only = BatchSampler(smoke_splits, 8, 0, ("unlabelled",)).next(0.0)
+    both = BatchSampler(smoke_splits, 8, 0, ("unlabelled", "pairs")).next(0.0)
+    assert only.pairs is None and both.unlabelled is not None
+    np.testing.assert_array_equal(only.unlabelled.images, both.unlabelled.images)
+    np.testing.assert_array_equal(both.pairs.source, both.unlabelled.images)
+    assert not np.allclose(both.pairs.target, both.pairs.source)  # another view
+    bare = BatchSampler(smoke_splits, 8, 0)
+    first = bare.next(0.0)
+    assert first.unlabelled is None and first.pairs is None
+    wide = BatchSampler(smoke_splits, 8, 0, ("unlabelled",), unlabelled_per_step=24)
+    assert wide.next(0.0).unlabelled.images.shape[0] == 24
+    with pytest.raises(ValueError, match="unknown batch parts"):
+        BatchSampler(smoke_splits, 8, 0, ("everything",))
+
+
+# --- the contract kit itself ------------------------------------------------------------
+
+class _DrawsOutsideItsStreams:
+    """A regression whose loss draws from numpy's global generator: calling losses()
+    again (gradient norms, FLOPs) changes what training does next."""
+
+    def losses(self, batch):
+        import torch
+
+        losses = super().losses(batch)
+        noise = float(np.random.normal())
+        return {**losses, "loss": losses["loss"] * (1 + 0.1 * torch.tensor(noise) ** 2)}
+
+
+class _DeadParameter:
+    """A regression with a network the loss never reaches."""
+
+    def build(self, data):
+        from methods import nets_torch as nets
+
+        return {**super().build(data), "unused": nets.ConvEncoder(data.image_size, 4, 3)}
+
+
+@pytest.mark.parametrize("flaw,message", [(_DrawsOutsideItsStreams, "called again"),
+                                          (_DeadParameter, "without a gradient")])
+def test_the_contract_kit_catches_a_broken_method(flaw, message, smoke_splits):
+    from methods.regression import Regression
+
+    broken = type("Broken", (flaw, Regression), {"name": "broken"})
+    with pytest.raises(AssertionError, match=message):
+        check_method(broken, smoke_splits)
+
+
+# --- FixMatch specifics -----------------------------------------------------------------
+
+@pytest.mark.parametrize("tau,kept", [(180.0, 1.0), (1e-6, 0.0)])
+def test_fixmatch_trains_only_on_images_whose_two_weak_views_agree(tau, kept, smoke_splits):
+    method, batch = make_method("fixmatch", smoke_splits, method_options=(("tau", tau),))
+    assert len(batch.unlabelled.clean) == len(batch.labelled.images)  # ratio 1
+    losses = method.losses(batch)
+    assert losses["mask_rate"].item() == kept
+    assert (losses["unlabelled"].item() > 0) == bool(kept)
+
+
+def test_fixmatch_ratio_sets_the_unlabelled_batch_and_bad_options_are_refused(smoke_splits):
+    from bench.errors import ConfigError
+
+    _, batch = make_method("fixmatch", smoke_splits, method_options=(("ratio", 3),))
+    assert len(batch.unlabelled.images) == 3 * len(batch.labelled.images)
+    with pytest.raises(ConfigError, match="tau"):
+        make_method("fixmatch", smoke_splits, method_options=(("tau", 0.0),))
+
+
+def test_the_strong_perturbation_cuts_out_a_square_and_stays_in_range(smoke_splits):
+    from bench.augment import NAMED, cut_out, perturb
+
+    images = smoke_splits.train.images[:6, 0].astype(np.float32) / 255
+    strong = perturb(images, np.random.default_rng(0), NAMED["strong"])
+    assert strong.shape == images.shape and 0 <= strong.min() and strong.max() <= 1
+    assert np.abs(strong - images).mean() > np.abs(
+        perturb(images, np.random.default_rng(0), NAMED["weak"]) - images).mean()
+    square = cut_out(np.zeros((1, 10, 10, 3), np.float32), 0.4, np.random.default_rng(1))
+    grey = (square[0, ..., 0] == 0.5)
+    assert 0 < grey.sum() <= 16 and grey.any(axis=0).sum() <= 4  # at most a 4x4 square

@@ -17,11 +17,18 @@ def ours(smoke_splits):
     return make_method("ours", smoke_splits)
 
 
+def without_labels(batch):
+    """The batch with no labelled images, as in unsupervised mode."""
+    labelled = batch.labelled
+    empty = dataclasses.replace(labelled, images=labelled.images[:0],
+                                clean=labelled.clean[:0], positions=labelled.positions[:0])
+    return dataclasses.replace(batch, labelled=empty)
+
+
 def viewpoint_grad_from_reconstruction(smoke_splits, lam):
     """Gradient reaching f_v from the reconstruction term alone (no labels in the batch)."""
     method, batch = make_method("ours", smoke_splits, lam=lam)
-    unlabelled = dataclasses.replace(batch, images=batch.images[:0],
-                                     positions=batch.positions[:0])
+    unlabelled = without_labels(batch)
     method.networks.train()
     method.optimizer.zero_grad(set_to_none=True)
     method.losses(unlabelled)["loss"].backward()
@@ -62,8 +69,7 @@ def test_rotating_by_r_then_r_transpose_gives_the_embedding_back():
 
 def test_unsupervised_batches_train_on_reconstruction_only(ours):
     method, batch = ours
-    empty = dataclasses.replace(batch, images=batch.images[:0], positions=batch.positions[:0])
-    losses = method.train_step(empty)
+    losses = method.train_step(without_labels(batch))
     assert losses["supervised"] == 0.0 and losses["reconstruction"] > 0
 
 
@@ -74,9 +80,9 @@ def test_novel_views_decode_every_requested_view(ours, smoke_splits):
     for _ in range(10):  # untrained batch-norm statistics decode everything to grey
         method.train_step(batch)
     cams = geometry.camera_position(np.arange(0, 360, 30), np.full(12, 20.0)).astype(np.float32)
-    out = method.decode(batch.pair_source[:3], cams[:3])
+    out = method.decode(batch.pairs.source[:3], cams[:3])
     assert out.shape == (3, 32, 32, 3) and out.min() >= 0 and out.max() <= 1
-    turned = method.decode(batch.pair_source[:3], cams[6:9])
+    turned = method.decode(batch.pairs.source[:3], cams[6:9])
     assert not np.allclose(out, turned)  # a different viewpoint decodes differently
     from bench.synth import novel_view_rows
 

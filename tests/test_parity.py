@@ -14,7 +14,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bench.api import DataInfo
+from bench.api import Batch, DataInfo, Labelled, Pairs
 from bench.config import method_options, resolve
 from bench.sampling import BatchSampler
 
@@ -36,7 +36,7 @@ def make_pair(smoke_splits, double: bool, colour_offset: bool = True):
     cfg = resolve({"method": "ours", "profile": "smoke", "width": 4,
                    "method_options": (("colour_offset", colour_offset),)})
     options = method_options(Ours.Options, cfg)
-    batch = BatchSampler(smoke_splits, 16, 0).next(0.5)
+    batch = BatchSampler(smoke_splits, 16, 0, needs=("pairs",)).next(0.5)
     data = DataInfo(labelled_images=30, unlabelled_images=70, image_size=32, seed=0)
     torch_method = Ours(cfg, options, data)
     jax_method = OursJax(cfg, options, dataclasses.replace(data, seed=1))  # overwritten below
@@ -72,8 +72,8 @@ def test_networks_agree_in_float32_with_running_statistics(smoke_splits, colour_
     torch_method.networks.eval()
     jax_method.model.eval()
     codes = np.random.default_rng(0).normal(size=(16, 24)).astype(np.float32)
-    for t, j in zip(_torch_outputs(torch_method, batch.pair_source, codes, torch.float32),
-                    _jax_outputs(jax_method, batch.pair_source, codes), strict=True):
+    for t, j in zip(_torch_outputs(torch_method, batch.pairs.source, codes, torch.float32),
+                    _jax_outputs(jax_method, batch.pairs.source, codes), strict=True):
         _close(j, t)
 
 
@@ -87,17 +87,21 @@ def test_training_mode_loss_and_one_adam_step_agree_in_float64(smoke_splits):
 
     with jax.enable_x64(True):
         torch_method, jax_method, batch = make_pair(smoke_splits, double=True)
-        as64 = {k: getattr(batch, k).astype(np.float64) for k in
-                ("images", "positions", "pair_source", "pair_target")}
+        as64 = {"images": batch.labelled.images, "positions": batch.labelled.positions,
+                "pair_source": batch.pairs.source, "pair_target": batch.pairs.target}
+        as64 = {k: v.astype(np.float64) for k, v in as64.items()}
         # f_v's view of I' differs from the reconstruction target (as under --augment
         # light), so a method that mixed the two up would disagree with the other.
         as64["pair_target_input"] = 0.9 * as64["pair_target"] + 0.05
-        batch64 = type(batch)(**as64, progress=0.5)
+        batch64 = Batch(Labelled(as64["images"], as64["images"], as64["positions"]), 0.5,
+                        pairs=Pairs(as64["pair_source"], as64["pair_source"],
+                                    as64["pair_target_input"], as64["pair_target"]))
         torch_method.networks.train()
         jax_method.model.train()
         codes = np.random.default_rng(0).normal(size=(16, 24))
-        for t, j in zip(_torch_outputs(torch_method, batch64.pair_source, codes, torch.float64),
-                        _jax_outputs(jax_method, batch64.pair_source, codes), strict=True):
+        for t, j in zip(_torch_outputs(torch_method, batch64.pairs.source, codes,
+                                       torch.float64),
+                        _jax_outputs(jax_method, batch64.pairs.source, codes), strict=True):
             _close(j, t)
         copy_ours(torch_method, jax_method)  # undo the running-statistics updates above
 

@@ -21,14 +21,14 @@ class Toy(TorchMethod):
     """Toy regression written outside the package."""
 
     name = "toy_regression"
-    uses_pairs = False
 
     def build(self, data):
         return {"viewpoint": nets.ConvEncoder(data.image_size, self.run.width, 3)}
 
     def losses(self, batch):
-        loss = nets.position_loss(self.networks.viewpoint(self.tensor(batch.images)),
-                                  self.tensor(batch.positions))
+        labelled = batch.labelled
+        loss = nets.position_loss(self.networks.viewpoint(self.tensor(labelled.images)),
+                                  self.tensor(labelled.positions))
         return {"loss": loss}
 
     def predict_positions(self, images):
@@ -36,11 +36,23 @@ class Toy(TorchMethod):
 '''
 
 
-def plugin_env(tmp_path, mode: str) -> dict:
+BROKEN_METHOD = TOY_METHOD + '''
+
+class Broken(Toy):
+    """A plugin whose loss crashes."""
+
+    name = "broken"
+
+    def losses(self, batch):
+        return {"loss": 1 / 0}
+'''
+
+
+def plugin_env(tmp_path, mode: str, source: str = TOY_METHOD) -> dict:
     """An environment in which `toy_regression` is known, by entry point or by name."""
     folder = tmp_path / "plugins"
     folder.mkdir()
-    (folder / "toy_plugin.py").write_text(TOY_METHOD)
+    (folder / "toy_plugin.py").write_text(source)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(folder), str(REPO)]),
            "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}"}
     if mode == "entry_point":  # what `pip install` of a plugin package leaves behind
@@ -65,6 +77,27 @@ def test_a_plugin_is_listed_and_runs(tmp_path, mode):
     assert out.returncode == 0, out.stderr[-2000:]
     summary = json.loads(out.stdout.splitlines()[-1])
     assert summary["method"] == "toy_regression" and summary["steps"] > 0
+
+
+def test_a_crashing_plugin_says_where_in_one_line_and_keeps_its_traceback(tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    env = plugin_env(tmp_path, "environment", BROKEN_METHOD)
+    args = ("run", "--method", "broken", "--profile", "smoke", "--quiet")
+    out = bench(*args, env=env)
+    assert out.returncode == 1
+    line, = out.stderr.strip().splitlines()
+    assert line.startswith("bench: failed: ZeroDivisionError: division by zero (at ")
+    assert "toy_plugin.py:" in line and "in losses" in line and "--debug" in line
+    debug = bench("--debug", *args, env=env)
+    assert debug.returncode == 1 and "Traceback (most recent call last)" in debug.stderr
+    assert debug.stderr.strip().splitlines()[-1].startswith("bench: failed: ZeroDivision")
+    store = MlflowClient(env["MLFLOW_TRACKING_URI"])
+    runs = store.search_runs([store.get_experiment_by_name("viewbench").experiment_id])
+    assert [r.info.status for r in runs] == ["FAILED", "FAILED"]
+    kept = store.download_artifacts(runs[0].info.run_id, "traceback.txt", str(tmp_path))
+    text = open(kept).read()
+    assert "Traceback" in text and "toy_plugin.py" in text and "return {\"loss\": 1 / 0}" in text
 
 
 @pytest.mark.slow

@@ -33,7 +33,9 @@ def test_method_code_never_sees_test_images(monkeypatch):
     original_step, original_predict = cls.train_step, cls.predict
 
     def spy_step(self, batch):
-        for images in (batch.images, batch.pair_source, batch.pair_target):
+        parts = [batch.labelled, batch.unlabelled, batch.pairs]
+        for images in (value for part in parts if part is not None
+                       for value in vars(part).values() if value.ndim == 4):
             assert not any((img == test_images).all(axis=(1, 2, 3)).any() for img in images)
         calls["train"] += 1
         return original_step(self, batch)

@@ -1,0 +1,84 @@
+"""Contract checks for a method class, for plugin authors and for the project's own tests.
+
+``check_method(MyMethod)`` builds the class on the smoke profile and checks what the
+runner relies on: a step gives finite float losses, predictions have the right shape,
+every parameter gets a gradient, a learning rate of 0 freezes the weights, a saved state
+restores predictions, ``losses`` can be called again (FLOPs, gradient norms) without
+changing training, and one seed gives one result. It raises AssertionError naming the
+first check that fails, and returns the losses of the first step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bench.api import NEEDS, Method
+
+
+def smoke_splits(labels: float = 50, seed: int = 0):
+    """The smoke dataset's car category, rendered into the cache when not there yet."""
+    from bench.config import cache_dir
+    from bench.data import cache, spec, splits
+
+    smoke = spec.load_spec("smoke")
+    cache.render_category(smoke, cache_dir(), "car", workers=1, quiet=True)
+    rendered = cache.load_category(smoke, cache_dir(), "car")
+    return splits.make_splits(smoke, rendered, labels=labels, label_seed=seed, views=4)
+
+
+def build(method_cls: type, splits, seed: int = 0, **settings):
+    """``(method, sampler)``: the class built on the smoke profile for ``splits``."""
+    from bench.config import method_options, resolve
+    from bench.runner import data_info, sampler_for
+
+    cfg = resolve({"method": method_cls.name, "profile": "smoke", "seed": seed, **settings})
+    method = method_cls(cfg, method_options(method_cls.Options, cfg), data_info(splits, seed))
+    return method, sampler_for(method, splits, cfg)
+
+
+def check_method(method_cls: type, splits=None, **settings) -> dict[str, float]:
+    """Run the contract checks on ``method_cls`` (see the module docstring)."""
+    assert issubclass(method_cls, Method), f"{method_cls} does not derive from bench.api.Method"
+    assert set(method_cls.needs) <= set(NEEDS), f"needs {method_cls.needs}: known {NEEDS}"
+    splits = smoke_splits() if splits is None else splits
+    method, sampler = build(method_cls, splits, **settings)
+    batch = sampler.next(0.5)
+    for part in NEEDS:
+        assert (getattr(batch, part) is not None) == (part in method_cls.needs), part
+
+    norms = method.gradient_norms(batch)
+    dead = [k for k, v in norms.items() if not (np.isfinite(v) and v > 0)]
+    assert norms and not dead, f"parameters without a gradient: {dead[:5] or 'none listed'}"
+    assert method.gradient_norms(batch) == norms, "losses() gave another result when called again"
+    method.flops_per_step(batch)  # must not change what training does next
+
+    saved = method.state()
+    assert saved and all(isinstance(v, np.ndarray) for v in saved.values()), "state()"
+    images = batch.labelled.images
+    before = method.predict(images)
+    assert before.shape == (len(images), 3) and np.isfinite(before).all(), "predict()"
+
+    losses = method.train_step(batch)
+    assert "loss" in losses and all(isinstance(v, float) for v in losses.values()), losses
+    assert all(np.isfinite(v) for v in losses.values()), f"non-finite losses: {losses}"
+    # A second build, without the gradient and FLOP calls: the same losses, step by step,
+    # and the same weights (batch-norm running statistics aside: those calls run the
+    # networks in training mode, as a step does).
+    fresh, fresh_sampler = build(method_cls, splits, **settings)
+    assert fresh.train_step(fresh_sampler.next(0.5)) == losses, (
+        "one seed gave two results, or gradient_norms/flops_per_step changed training")
+    assert fresh.train_step(fresh_sampler.next(0.5)) == method.train_step(sampler.next(0.5))
+    assert all(np.array_equal(a, b) for a, b in zip(
+        method.trainable_arrays(), fresh.trainable_arrays(), strict=True)), "weights differ"
+
+    method.set_learning_rate(0.0)
+    frozen = method.trainable_arrays()
+    method.train_step(batch)
+    assert all(np.array_equal(a, b) for a, b in zip(frozen, method.trainable_arrays(),
+                                                    strict=True)), "lr 0 moved the weights"
+    assert not np.allclose(method.predict(images), before), "training changed nothing"
+    method.load_state(saved)
+    np.testing.assert_allclose(method.predict(images), before, rtol=1e-5, atol=1e-6,
+                               err_msg="load_state(state()) did not restore predictions")
+    return losses
+
