@@ -2,9 +2,9 @@
 
 The model is one nnx module and the training step one jitted function over (model,
 optimizer, batch), as in Flax's own examples; methods/jax_base.py holds that plumbing.
-Networks and initialisation mirror the PyTorch ones so that weights can be copied across (tests/test_parity.py). The perceptual
-loss is PyTorch-only: its VGG16 weights come as a PyTorch file, and this method never
-imports torch.
+Networks and initialisation mirror the PyTorch ones so that weights can be copied across
+(tests/test_parity.py). The perceptual loss is PyTorch-only: its VGG16 weights come as a
+PyTorch file, and this method never imports torch.
 """
 
 from __future__ import annotations
