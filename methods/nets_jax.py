@@ -56,10 +56,9 @@ class PatchConv(nnx.Conv):
 
 
 def lowered_as_patches(stride: int) -> bool:
-    """Where patches + matmul measured faster than XLA's convolution (forward and
-    backward, 128 images; scripts/probes/jax_patch_conv.py): the stride-2 layers, about
-    even at 32 px and 1.3-3.5x faster at 16 to 4 px. Stride-1 layers at 16 and 32 px ran
-    2-2.5x slower that way, the first one 0.8-1.0x."""
+    """Where patches + matmul measured faster than XLA's convolution, forward and
+    backward: the stride-2 layers only (the per-layer numbers are in reports/benchmarks.md;
+    the probe that measured them is `git show 609d8c0:scripts/probes/jax_patch_conv.py`)."""
     return stride == 2
 
 
