@@ -46,8 +46,9 @@ class ConvDecoder(nn.Module):
     every pixel before the sigmoid.
 
     Why the offset: at width 8 the convolution stack alone never learned the cars' colour,
-    not even when handed it as an input (issue 14; the probe is `git show 609d8c0:scripts/probes/decoder_colour.py`). A
-    single offset per image is what colour needs here, and the sigmoid confines it to the
+    not even when handed it as an input (issue 14; the probe is
+    `git show 609d8c0:scripts/probes/decoder_colour.py`). A single offset per image is
+    what colour needs here, and the sigmoid confines it to the
     object: on the white background the logits are saturated, so the offset barely moves
     those pixels. It reads only the code, so f_d still sees nothing but R(v')ᵀ f_e(I)."""
 
