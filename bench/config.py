@@ -34,7 +34,17 @@ class RunConfig:
     truncate_to_views: int = _opt(0, "if > 0, keep only as many training models as give the "
                                   "training set its size at this many views per model (the "
                                   "paper's multiview experiment uses 2)")
-    seed: int = _opt(0, "seed for numpy, torch and JAX, and for the labelled subset")
+    seed: int = _opt(0, "seed for the initialisation and the draw order (numpy, torch, JAX); "
+                     "also for the labelled subset unless --label-seed is set")
+    label_seed: int = _opt(-1, "seed for which training models are labelled (and which "
+                           "validation models, with --val-labels budget); -1: --seed")
+    val_labels: str = _opt("full", "labelled validation set: full (every validation model), "
+                           "budget (as many labelled validation images as labelled training "
+                           "images, from validation models chosen by the label seed) or a "
+                           "number of validation images")
+    select: str = _opt("best", "best: keep the state with the best validation Acc@30 and stop "
+                       "on plateaus (the stopping rule below); last: train max_steps steps "
+                       "with no cut, no stopping and no selection, and test the last state")
     profile: str = _opt("default", "smoke | default | paper")
     batch_size: int = _opt(64, "images per labelled batch and pairs per pair batch")
     lr: float = _opt(1e-3, "Adam learning rate (other Adam parameters at their defaults)")
@@ -186,6 +196,7 @@ def method_option(cfg: RunConfig, name: str, default=None):
 
 
 PRECISIONS = ("fp32", "bf16")
+SELECTIONS = ("best", "last")
 COMPILE_MODES = ("auto", "on", "off")
 
 # Every numeric setting's valid range: (test, what the flag must be).
@@ -194,6 +205,7 @@ RANGES = {
     "views": (lambda v: v == 0 or v >= 2, ">= 2 (pairs need two views), or 0 for all"),
     "truncate_to_views": (lambda v: v >= 0, ">= 0"),
     "seed": (lambda v: v >= 0, ">= 0"),
+    "label_seed": (lambda v: v >= -1, ">= 0, or -1 for the same as --seed"),
     "batch_size": (lambda v: v >= 1, ">= 1"),
     "lr": (lambda v: 0 < v < float("inf"), "a positive number"),
     "width": (lambda v: v >= 1, ">= 1"),
@@ -223,6 +235,12 @@ def validate(cfg: RunConfig) -> None:
     if cfg.precision not in PRECISIONS:
         raise ConfigError(f"--precision must be one of {', '.join(PRECISIONS)}, got "
                           f"{cfg.precision!r}")
+    if cfg.select not in SELECTIONS:
+        raise ConfigError(f"--select must be one of {', '.join(SELECTIONS)}, got "
+                          f"{cfg.select!r}")
+    from bench.data.splits import validation_images
+
+    validation_images(cfg.val_labels, 1)  # refuses a malformed --val-labels
     if cfg.device not in ("auto", "cpu", "cuda"):
         raise ConfigError(f"--device must be auto, cpu or cuda, got {cfg.device!r}")
 

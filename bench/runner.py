@@ -10,6 +10,11 @@ images, and counting them as progress kept slowly creeping runs going to the ste
 plateau multiplies the learning rate by ``lr_drop_factor``; the plateau after the
 ``lr_drops``-th cut ends training (early stopping). Then the best state is restored and the
 test split is scored exactly once. Method code never sees the test split.
+
+How much validation data steers that is a setting (``--val-labels``: every validation
+model, or only as many labelled images as the training set has, as a practitioner would);
+``--select last`` removes the steering altogether: max_steps steps at the given learning
+rate, and the last state is tested, so the effect of selection itself can be measured.
 """
 
 from __future__ import annotations
@@ -107,9 +112,14 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
     root = cache_dir(cfg)
     cache.render_category(spec, root, cfg.category, cfg.workers, quiet=render_quiet)
     rendered = cache.load_category(spec, root, cfg.category)
-    splits = splitting.make_splits(spec, rendered, cfg.labels, cfg.seed, cfg.views,
-                                   cfg.truncate_to_views)
+    splits = splitting.make_splits(spec, rendered, cfg.labels, label_seed(cfg), cfg.views,
+                                   cfg.truncate_to_views, cfg.val_labels)
     return Prepared(cfg, method_cls, options, spec, rendered, splits)
+
+
+def label_seed(cfg: RunConfig) -> int:
+    """The seed that picks the labelled models: --label-seed, else --seed."""
+    return cfg.seed if cfg.label_seed < 0 else cfg.label_seed
 
 
 def data_info(splits: splitting.Splits, seed: int) -> DataInfo:
@@ -200,14 +210,16 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
                             "val_mederr": val.mederr, "lr": learning_rate, **losses})
             if on_eval:
                 on_eval(step, val, learning_rate)
+            bar.set_postfix(epoch=f"{step / steps_per_epoch:.1f}", loss=f"{losses['loss']:.4f}",
+                            val_acc=f"{val.acc30:.1f}", val_err=f"{val.mederr:.1f}")
+            if cfg.select == "last":
+                continue  # a fixed-length run: validation is watched, never acted on
             if val.better_than(best):
                 best, best_state = val, method.state()
             if val.acc30 > reference + cfg.min_delta:
                 reference, bad = val.acc30, 0
             else:
                 bad += 1
-            bar.set_postfix(epoch=f"{step / steps_per_epoch:.1f}", loss=f"{losses['loss']:.4f}",
-                            val_acc=f"{val.acc30:.1f}", val_err=f"{val.mederr:.1f}")
             if bad >= cfg.patience and cuts < cfg.lr_drops:
                 cuts, bad = cuts + 1, 0
                 learning_rate *= cfg.lr_drop_factor
@@ -216,7 +228,8 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
                 stopped_by = "early_stopping"
                 break
     bar.close()
-    method.load_state(best_state)
+    if cfg.select == "best":
+        method.load_state(best_state)
     alignment = fit_alignment(method, splits.val) if unsupervised else None
     val = evaluate(method, splits.val, alignment)
     # the only time test is touched

@@ -118,7 +118,8 @@ def _same(a, b) -> bool:
 
 # Settings added after sweeps were first stored: at these defaults they are left out of a
 # cell's identity, so a store written before them still resumes instead of rerunning.
-ADDED_WITH_DEFAULT = {"augment": "none", "precision": "fp32"}
+ADDED_WITH_DEFAULT = {"augment": "none", "precision": "fp32", "label_seed": -1,
+                      "val_labels": "full", "select": "best"}
 
 
 def cell_id(cfg: RunConfig, without: tuple = ()) -> str:

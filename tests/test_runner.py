@@ -168,3 +168,45 @@ def test_a_run_never_imports_the_other_framework(method, absent):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=REPO, timeout=600)
     assert "RC 0 LOADED False" in out.stdout, out.stderr[-2000:]
+
+
+def test_select_last_trains_every_step_cuts_nothing_and_tests_the_last_state(monkeypatch):
+    # The settings that stop test_gains_below_min_delta's run after 8 steps, fixed-length.
+    cfg = smoke_cfg(method="regression", max_steps=30, eval_every=2, patience=1, lr_drops=1,
+                    min_delta=200.0, select="last")
+    prepared = runner.prepare(cfg, True)
+    monkeypatch.setattr(prepared.method_cls, "load_state",
+                        lambda self, state: pytest.fail("select last restored a state"))
+    result = runner.train(prepared, progress=False)
+    assert result.steps == 30 and result.stopped_by == "step_cap" and result.lr_cuts == 0
+    assert {h["lr"] for h in result.history} == {cfg.lr}
+    assert result.val.acc30 == pytest.approx(result.history[-1]["val_acc30"])  # the last
+
+
+def test_the_label_seed_picks_the_labelled_and_validation_models_apart_from_the_seed():
+    def splits(**settings):
+        return runner.prepare(smoke_cfg(method="regression", labels=10, **settings),
+                              True).splits
+
+    full, budget = splits(seed=3), splits(seed=3, val_labels="budget")
+    # smoke car: 1 labelled model x 4 views -> one validation model of 4 views
+    assert len(budget.labelled) == 1 and budget.val.num_images == 4 < full.val.num_images
+    assert set(budget.val.model_names) <= set(full.val.model_names)
+    assert budget.test.model_names == full.test.model_names  # the test split stays whole
+    apart = splits(seed=0, label_seed=3, val_labels="budget")
+    np.testing.assert_array_equal(apart.labelled, budget.labelled)
+    assert apart.val.model_names == budget.val.model_names
+    other = [splits(seed=3, label_seed=s, val_labels="budget") for s in range(4)]
+    assert len({tuple(o.labelled) for o in other}) > 1
+    assert len({tuple(o.val.model_names) for o in other}) > 1
+    assert splits(seed=3, val_labels="8").val.num_images == 8
+
+
+@pytest.mark.parametrize("setting, message", [
+    ({"val_labels": "some"}, "--val-labels must be"), ({"val_labels": "0"}, "--val-labels"),
+    ({"select": "first"}, "--select must be"), ({"label_seed": -2}, "--label-seed")])
+def test_protocol_settings_are_checked_before_anything_runs(setting, message):
+    from bench.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        runner.prepare(smoke_cfg(method="regression", **setting), True)

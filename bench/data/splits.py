@@ -71,6 +71,35 @@ def labelled_models(num_models: int, percent: float, label_seed: int, category: 
     return np.sort(order[: labelled_count(percent, num_models)])
 
 
+def validation_models(num_models: int, images: int, views: int, label_seed: int,
+                      category: str) -> np.ndarray:
+    """Indices of the validation models kept as labelled for a budget of ``images``
+    validation images: at least one model; nested across budgets for one label seed."""
+    keep = min(num_models, max(1, int(round(images / views))))
+    order = np.random.default_rng([label_seed, _stable_int(category), 4]).permutation(num_models)
+    return np.sort(order[:keep])
+
+
+VAL_LABELS_HELP = ("full (every validation model), budget (as many labelled validation "
+                   "images as labelled training images, from validation models chosen by "
+                   "the label seed) or a number of validation images")
+
+
+def validation_images(val_labels: str, labelled_images: int) -> int | None:
+    """How many labelled validation images ``--val-labels`` keeps (None: all of them)."""
+    if val_labels == "full":
+        return None
+    if val_labels == "budget":
+        return labelled_images
+    try:
+        count = int(val_labels)
+    except ValueError:
+        count = 0
+    if count < 1 or str(count) != val_labels.strip():
+        raise ConfigError(f"--val-labels must be {VAL_LABELS_HELP}, got {val_labels!r}")
+    return count
+
+
 def manifest_splits(spec: DatasetSpec, category: str, names: list[str]) -> dict[str, list[str]]:
     """The committed split of a category, written on first use and verified after."""
     expected = split_models(spec, category, names)
@@ -94,13 +123,15 @@ def manifest_splits(spec: DatasetSpec, category: str, names: list[str]) -> dict[
 
 
 def make_splits(spec: DatasetSpec, rendered: RenderedCategory, labels: float, label_seed: int,
-                views: int, truncate_to_views: int = 0) -> Splits:
+                views: int, truncate_to_views: int = 0, val_labels: str = "full") -> Splits:
     """Splits for one run.
 
     ``views`` keeps the first V views of every training model. With
     ``truncate_to_views = T > 0`` only as many training models are kept as make the
     training set the size it has with T views per model (the paper's multiview
     experiment, T = 2), so that every view count trains on the same number of images.
+    ``val_labels`` keeps all validation models, or only those a label budget allows
+    (validation_images); the test split is always whole.
     """
     total_views = rendered.images.shape[1]
     if views > total_views:
@@ -122,5 +153,10 @@ def make_splits(spec: DatasetSpec, rendered: RenderedCategory, labels: float, la
         keep = math.floor(train.num_models * truncate_to_views / views)
         train = subset(train.model_names[:keep], views)
     labelled = labelled_models(train.num_models, labels, label_seed, rendered.category)
-    return Splits(train, labelled, subset(split["val"], total_views),
-                  subset(split["test"], total_views))
+    val = subset(split["val"], total_views)
+    budget = validation_images(val_labels, len(labelled) * views)
+    if budget is not None:
+        kept = validation_models(val.num_models, budget, total_views, label_seed,
+                                 rendered.category)
+        val = subset([val.model_names[i] for i in kept], total_views)
+    return Splits(train, labelled, val, subset(split["test"], total_views))
