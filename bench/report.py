@@ -25,6 +25,7 @@ from bench.tables import (
     mirrors_table,
     paired_rows,
     paired_table,
+    per_seed_table,
     published_table,
     stopping_rule,
     summary_rows,
@@ -35,7 +36,7 @@ ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_s
                  "test_acc30_mirror_y", "test_acc30_mirror_x")
 
 COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "augment",
-           "precision", "options", "seed", "profile",
+           "precision", "val_labels", "select", "options", "seed", "profile",
            "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr", "val_acc30",
            "val_mederr", "wall_s",
            "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
@@ -62,6 +63,8 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
                 params["method"], defaults))),
             "augment": params.get("augment", "none"),
             "precision": params.get("precision", "fp32"),
+            "val_labels": params.get("val_labels", "full"),
+            "select": params.get("select", "best"),
             "options": {k.split(".", 1)[1]: v for k, v in params.items()
                         if k.startswith("method_options.") and k != "method_options.lam"},
             "seed": int(params["seed"]), "profile": params["profile"],
@@ -201,6 +204,11 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
                   "among them at 5%), and the Wilcoxon signed-rank test (not reported under "
                   "5 pairs; it needs 6 to reach p < 0.05). Positive ΔAcc@30 and negative "
                   "ΔMedErr favour B.\n", paired]
+    per_seed = per_seed_table(frame, categories)
+    if per_seed:
+        parts += ["## Per-seed values\n",
+                  "Test Acc@30 (%) / MedErr (°) of every run, by seed: the numbers every "
+                  "table above is computed from.\n", per_seed]
     flips = flips_table(frame, categories)
     if flips:
         parts += ["## Front/back flips\n",

@@ -18,7 +18,8 @@ from bench import stats
 from bench.augment import AUGMENTATIONS
 
 # What a table row varies besides the method (those that vary in the frame are shown).
-SETTING_AXES = ("labels", "views", "lam", "augment", "precision", "options")
+SETTING_AXES = ("labels", "views", "lam", "augment", "precision", "val_labels", "select",
+                "options")
 GROUP_AXES = ("labels", "views")  # rows compared with each other share these
 METRICS = (("test_acc30", "Acc@30", True), ("test_mederr", "MedErr", False))
 
@@ -32,6 +33,9 @@ def split_metrics(split: str) -> tuple:
 def stopping_rule(params: dict) -> str:
     """How a run was told to end, in words (runs from before min_delta and lr_drops existed
     stopped at the first plateau and counted any gain)."""
+    if params.get("select") == "last":
+        return (f"fixed length: {params['max_steps']} steps, no learning-rate cut, no "
+                "stopping, the last state tested (--select last)")
     cuts = int(params.get("lr_drops", 0))
     rule = (f"cap {params['max_steps']} steps; plateau = {params['patience']} evaluations "
             f"(every {params['eval_every']} steps) without a val Acc@30 gain over "
@@ -78,8 +82,8 @@ def _value_key(axis: str, value) -> tuple:
         return (0, 0.0, "")
     if axis == "augment" and value in AUGMENTATIONS:
         return (1, float(AUGMENTATIONS.index(value)), "")
-    if axis == "precision":
-        return (0 if value == "fp32" else 1, 0.0, str(value))
+    if axis in PLAIN_VALUES and axis != "lam":  # the plain value first, then by name
+        return (0 if value == PLAIN_VALUES[axis] else 1, 0.0, str(value))
     if axis == "lam":
         factor = str(value).removesuffix("auto").removesuffix("*")
         try:
@@ -304,10 +308,11 @@ def published_table(preset: str) -> str | None:
 
 
 # What makes two rows of one group different arms.
-ARM_AXES = ("lam", "augment", "precision", "options")
+ARM_AXES = ("lam", "augment", "precision", "val_labels", "select", "options")
 # Each arm axis's value that a method runs at unless told otherwise: the arm the others of
 # its method are compared with when a group has too many arms for every pair.
-PLAIN_VALUES = {"lam": "auto", "augment": "none", "precision": "fp32"}
+PLAIN_VALUES = {"lam": "auto", "augment": "none", "precision": "fp32", "val_labels": "full",
+                "select": "best"}
 MAX_ALL_PAIRS = 6  # above this many arms in a group: the first and the plain arm only
 
 
@@ -412,3 +417,27 @@ def paired_table(frame: pd.DataFrame, categories=None) -> str | None:
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
+
+
+def per_seed_table(frame: pd.DataFrame, categories=None) -> str | None:
+    """Every run's test Acc@30 / MedErr, an arm a row and a seed a column: what each mean,
+    interval and paired difference of a report is computed from, so a reader can redo it."""
+    if frame.empty:
+        return None
+    axes, seeds = arm_axes(frame), sorted(int(s) for s in frame.seed.unique())
+    with_views = frame["views"].nunique() > 1
+    lines = ["| Arm | Category | Labels | " + ("Views | " if with_views else "")
+             + " | ".join(f"seed {s}" for s in seeds) + " |",
+             "|---|---|---|" + ("---|" if with_views else "") + "---:|" * len(seeds)]
+    for category in category_order(frame, categories):
+        in_category = frame[frame.category == category]
+        for _, key in _settings(in_category, GROUP_AXES).iterrows():
+            group = _where(in_category, key, GROUP_AXES)
+            for name, rows in _arms(group, axes):
+                acc, err = _by_seed(rows, "test_acc30"), _by_seed(rows, "test_mederr")
+                cells = [f"{acc[s]:.1f} / {err[s]:.1f}" if s in acc.index else "–"
+                         for s in seeds]
+                views = [_label(key["views"].item())] if with_views else []
+                lines.append("| " + " | ".join([name, category, _label(key["labels"].item()),
+                                                *views, *cells]) + " |")
+    return "\n".join(lines) + "\n"

@@ -477,3 +477,17 @@ def test_a_lambda_sweep_draws_lambda_on_the_x_axis_and_few_per_run_figures(tmp_p
         "regression", "ours_lam_0", "ours_lam_auto", "ours_lam_10_auto"))
     assert sorted(f for f in written if "_novel_views_" in f) == sorted(
         f"lam_novel_views_ours_lam_{v}_car_10.png" for v in ("0", "auto", "10_auto"))
+
+
+def test_the_per_seed_table_shows_every_run_so_a_reader_can_recompute_the_means():
+    from bench.tables import per_seed_table
+
+    frame = _frame()
+    lines = per_seed_table(frame).splitlines()
+    assert lines[0] == "| Arm | Category | Labels | seed 0 | seed 1 | seed 2 |"
+    rows = {tuple(c.strip() for c in line.strip("|").split("|")[:3]): line
+            for line in lines[2:]}
+    assert len(rows) == len(frame) // 3  # an arm per method, category and label percent
+    for _, run in frame.iterrows():
+        cells = rows[(run.method, run.category, f"{run.labels:g}")].strip("|").split("|")
+        assert cells[3 + run.seed].strip() == f"{run.test_acc30:.1f} / {run.test_mederr:.1f}"
