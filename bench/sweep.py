@@ -52,6 +52,11 @@ def preset_grid(preset: str) -> dict:
         # FixMatch against the supervised baseline with the same shared perturbation.
         "fixmatch": dict(method=["regression", "fixmatch"], labels=[10, 1], category=["car"],
                          augment=["light"], seeds={10: 3, 1: 3}),
+        # The protocol itself: full validation labels, a labelled validation set the size
+        # of the labelled training set, and no validation at all (fixed length, last state).
+        "protocol": dict(method=["regression", "mean_teacher", "ours", "fixmatch"],
+                         labels=[1], category=["car"], augment=["light"], seeds={1: 10},
+                         settings=[{}, {"val_labels": "budget"}, {"select": "last"}]),
         # Views per model at one training-set size (that of 2 views), with the baseline.
         "table3": dict(method=["regression", "ours"], labels=[10], views=[2, 5, 10],
                        truncate_to_views=[2], category=every),
@@ -72,6 +77,7 @@ def preset_grid(preset: str) -> dict:
 
 
 DEFAULT_SEEDS = 3
+SETTINGS_AXIS = "settings"  # an axis whose values are dicts of run settings, set together
 
 
 def expand(preset: str, seeds: int | None, base: dict, keep: dict) -> list[RunConfig]:
@@ -102,6 +108,7 @@ def expand(preset: str, seeds: int | None, base: dict, keep: dict) -> list[RunCo
     for values in product(*(grid[a] for a in axes)):
         overrides = {**{k: v for k, v in base.items() if v is not None},
                      **dict(zip(axes, values, strict=True))}
+        overrides.update(overrides.pop(SETTINGS_AXIS, None) or {})
         count = seeds or seeds_by_labels.get(overrides.get("labels"), DEFAULT_SEEDS)
         cells += [resolve({**overrides, "seed": seed}) for seed in range(count)]
     # Seed-major: a sweep stopped part-way leaves every arm with the same seeds, which is
@@ -136,8 +143,10 @@ def group_id(cfg: RunConfig) -> str:
 
 def describe_cell(cfg: RunConfig) -> str:
     options = ",".join(f"{k}={v}" for k, v in cfg.method_options) or "-"
+    protocol = [f"{k}={getattr(cfg, k)}" for k in ("label_seed", "val_labels", "select")
+                if getattr(cfg, k) != ADDED_WITH_DEFAULT[k]]
     return " ".join(map(str, (cell_id(cfg), cfg.method, cfg.category, cfg.labels, cfg.views,
-                              options, cfg.augment, cfg.seed, cfg.profile)))
+                              options, cfg.augment, cfg.seed, cfg.profile, *protocol)))
 
 
 def _run_cell(cfg_dict: dict, parent_id: str, sweep: str, cell: str, threads: int) -> dict:

@@ -78,6 +78,13 @@ def test_presets_expand_to_the_papers_grids():
     assert {c.method for c in jax_cells} == {"ours_jax"} and len(jax_cells) == 15
     ids = {sweep.cell_id(c) for c in cells}
     assert len(ids) == len(cells)  # distinct configs, distinct cells
+    # the protocol preset sets val_labels and select together; its plain arm is the cell
+    # of every other preset (a store's finished cells still count)
+    protocol = sweep.expand("protocol", 1, {}, {"method": ["fixmatch"]})
+    assert [(c.val_labels, c.select) for c in protocol] == [
+        ("full", "best"), ("budget", "best"), ("full", "last")]
+    assert sweep.cell_id(protocol[0]) in {sweep.cell_id(c) for c in sweep.expand(
+        "fixmatch", 1, {}, {"method": ["fixmatch"], "labels": ["1"]})}
     again = sweep.expand("table1", 3, {"tracking_uri": "http://elsewhere"}, {})
     assert {sweep.cell_id(c) for c in again} == ids  # where results go is not identity
     with pytest.raises(ConfigError, match="unknown sweep preset"):
