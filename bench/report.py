@@ -29,6 +29,7 @@ from bench.tables import (
     published_table,
     stopping_rule,
     summary_rows,
+    verdict_table,
 )
 
 # Filled from each run's predictions.csv by with_angle_errors, not from its metrics.
@@ -188,22 +189,31 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
         "- cells: test-split `mean ± std [95% t interval] (n)` over seeds; Acc@30 in %, "
         "MedErr in degrees (geodesic error of the look-at rotation)",
         "- **bold** = best mean in its column and setting *and* ahead of every other method "
-        "there in a paired t-test over shared seeds at p < 0.05; no bold = not resolved at "
-        "this n\n",
+        "there in the paired t-test over shared seeds, at p < 0.05 after Holm's adjustment "
+        "over the planned contrasts (below); no bold = not resolved at this n\n",
         *tuning_section(preset, frame, categories),
         "## Results (test split)\n", markdown_table(frame, categories),
     ]
+    verdicts = verdict_table(frame, categories)
+    if verdicts:
+        parts += ["## Verdicts\n",
+                  "The planned contrasts: the pairs of arms of one category and label percent "
+                  "that differ in one thing (the method, or one setting such as the "
+                  "augmentation). They are the family of Holm's adjustment; a verdict needs "
+                  "the adjusted p < 0.05 (B ahead: the first-named arm; A ahead: the "
+                  "second). Intervals are 95% t intervals over seeds: they cover the spread "
+                  "over seeds, not the sampling of the fixed test split.\n", verdicts]
     paired = paired_table(frame, categories)
     if paired:
         parts += ["## Paired differences\n",
                   "B − A over the seeds both have (a seed fixes the labelled subset, so a "
                   "pair saw the same labels): mean difference, its 95% t interval and the "
                   "paired t-test (neither reported under 3 pairs), the same p-value after "
-                  "Holm's adjustment over all pairs of one setting (read this one when "
-                  "several pairs are compared: it keeps the chance of any false p < 0.05 "
-                  "among them at 5%), and the Wilcoxon signed-rank test (not reported under "
-                  "5 pairs; it needs 6 to reach p < 0.05). Positive ΔAcc@30 and negative "
-                  "ΔMedErr favour B.\n", paired]
+                  "Holm's adjustment over the planned contrasts of the setting (see "
+                  "Verdicts; the other pairs are exploratory: unadjusted, no verdict), and "
+                  "the Wilcoxon signed-rank test (not reported under 5 pairs; it needs 6 to "
+                  "reach p < 0.05). Positive ΔAcc@30 and negative ΔMedErr favour B.\n",
+                  paired]
     per_seed = per_seed_table(frame, categories)
     if per_seed:
         parts += ["## Per-seed values\n",

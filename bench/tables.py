@@ -128,20 +128,29 @@ def _by_seed(rows: pd.DataFrame, column: str) -> pd.Series:
     return rows.groupby("seed")[column].mean()
 
 
-def significantly_best(group: pd.DataFrame, column: str, higher_is_better: bool):
-    """The method with the best mean in ``group`` if a paired t-test on the shared seeds
-    puts it ahead of every other method at p < 0.05; otherwise None."""
-    by_method = {m: _by_seed(rows, column) for m, rows in group.groupby("method")}
+def significantly_best(rows: pd.DataFrame, frame: pd.DataFrame, column: str,
+                       higher_is_better: bool, contrasts: dict):
+    """The method with the best mean among ``rows`` (one setting of one category) if its
+    planned contrast with every other method there puts it ahead at the Holm-adjusted
+    p < 0.05 (``contrasts``: paired_rows by category, labels, views and arms); else None."""
+    by_method = dict(list(rows.groupby("method")))
     if len(by_method) < 2:
         return None
     sign = 1 if higher_is_better else -1
-    best = max(by_method, key=lambda m: sign * by_method[m].mean())
-    for method, values in by_method.items():
+    best = max(by_method, key=lambda m: sign * by_method[m][column].mean())
+    first = rows.iloc[0]
+    key = (first.category, float(first.labels), int(first.views))
+    group = frame[(frame.category == key[0]) & (frame.labels == key[1])
+                  & (frame.views == key[2])]
+    names = arm_labels(group)
+    arm = {method: names[sub.index[0]] for method, sub in by_method.items()}
+    tested = "test_" + column.split("_", 1)[1]  # contrasts of a split's columns are stored
+    for method in by_method:                    # under the test names (markdown_table)
         if method == best:
             continue
-        seeds = by_method[best].index.intersection(values.index)
-        comparison = stats.paired(values[seeds], by_method[best][seeds])
-        if not (stats.significant(comparison) and sign * comparison["mean"] > 0):
+        ahead = contrasts.get((*key, arm[method], arm[best]), {}).get(tested, {})
+        behind = contrasts.get((*key, arm[best], arm[method]), {}).get(tested, {})
+        if ahead.get("verdict") != "B ahead" and behind.get("verdict") != "A ahead":
             return None
     return best
 
@@ -157,9 +166,14 @@ def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test") ->
     header += [f"{c} {m}" for c in categories for m in ("Acc@30 ↑", "MedErr ↓")]
     lines = ["| " + " | ".join(header) + " |",
              "|" + "|".join(["---"] * (1 + len(axes)) + ["---:"] * 2 * len(categories)) + "|"]
+    contrasts = {(row["category"], float(row["labels"]), int(row["views"]), row["a"],
+                  row["b"]): row for row in paired_rows(frame.assign(
+                      test_acc30=frame[metrics[0][0]], test_mederr=frame[metrics[1][0]]))}
     for _, setting in _settings(frame, axes).iterrows():
         group = _where(frame, setting, axes)
-        best = {(c, column): significantly_best(group[group.category == c], column, higher)
+        best = {(c, column): significantly_best(group[group.category == c], frame, column,
+                                                higher, contrasts)
+                if (group.category == c).any() else None
                 for c in categories for column, _, higher in metrics}
         for method in methods:
             rows = group[group.method == method]
@@ -353,6 +367,30 @@ def _arms(group: pd.DataFrame, axes: list[str]) -> list[tuple[str, pd.DataFrame]
     return arms
 
 
+def planned(a: pd.DataFrame, b: pd.DataFrame, axes: list[str]) -> bool:
+    """Whether arms ``a`` and ``b`` differ in exactly one thing (the method, or one arm
+    setting such as the augmentation), the contrasts a report is run to make. A setting a
+    method does not have ("" in its rows, e.g. λ of regression) matches any value."""
+    first_a, first_b = a.iloc[0], b.iloc[0]
+    differ = int(first_a.method != first_b.method)
+    for axis in axes:
+        value_a, value_b = first_a[axis], first_b[axis]
+        if axis == "options":
+            value_a, value_b = _label(value_a), _label(value_b)
+        differ += "" not in (value_a, value_b) and value_a != value_b
+    return differ == 1
+
+
+def verdict(record: dict, higher_is_better: bool) -> str:
+    """A planned contrast's reading at the Holm-adjusted p: which arm is ahead, or neither."""
+    p = record.get("p_t_holm")
+    if not record.get("planned"):
+        return "exploratory"
+    if p is None or p >= stats.ALPHA:
+        return "not resolved"
+    return "B ahead" if (record["mean"] > 0) == higher_is_better else "A ahead"
+
+
 def _is_plain(arm: pd.DataFrame, axes: list[str]) -> bool:
     return all(arm[a].iloc[0] in ("", PLAIN_VALUES.get(a)) for a in axes)
 
@@ -361,7 +399,9 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
     """Seed-by-seed differences ``b - a`` between the arms of each (category, labels,
     views) group: every later arm against every earlier one in report order; when a group
     has more than MAX_ALL_PAIRS arms, every arm against the first (the baseline) and each
-    against its own method's plain arm (λ against λ = auto)."""
+    against its own method's plain arm (λ against λ = auto). The planned contrasts of a
+    group (``planned``: the pairs that differ in one thing) are one family, whose p-values
+    Holm adjusts; the other pairs are exploratory, unadjusted and never a verdict."""
     axes = arm_axes(frame)
     rows = []
     for category in category_order(frame, categories):
@@ -379,16 +419,19 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
             for (name_a, a), (name_b, b) in pairs:
                 record = {"category": category,
                           **{k: group[k].iloc[0].item() for k in GROUP_AXES},
-                          "a": name_a, "b": name_b}
+                          "a": name_a, "b": name_b, "planned": planned(a, b, axes)}
                 for column, _, _ in METRICS:
                     values_a, values_b = _by_seed(a, column), _by_seed(b, column)
                     seeds = values_a.index.intersection(values_b.index)
-                    record[column] = stats.paired(values_a[seeds], values_b[seeds])
+                    record[column] = {**stats.paired(values_a[seeds], values_b[seeds]),
+                                      "planned": record["planned"]}
                 family.append(record)
-            for column, _, _ in METRICS:  # a group's pairs are one family of tests
-                adjusted = stats.holm([record[column]["p_t"] for record in family])
+            for column, _, higher in METRICS:  # a group's planned contrasts: one family
+                adjusted = stats.holm([record[column]["p_t"] if record["planned"] else None
+                                       for record in family])
                 for record, p in zip(family, adjusted, strict=True):
                     record[column]["p_t_holm"] = p
+                    record[column]["verdict"] = verdict(record[column], higher)
             rows += family
     return rows
 
@@ -399,20 +442,22 @@ def paired_table(frame: pd.DataFrame, categories=None) -> str | None:
         return None
     with_views = len({row["views"] for row in rows}) > 1
     lines = ["| B − A | Category | Labels | " + ("Views | " if with_views else "") +
-             "Pairs | ΔAcc@30 [95% CI] | p (t) | p (t, Holm) | p (Wilcoxon) | "
-             "ΔMedErr [95% CI] | p (t) | p (t, Holm) | p (Wilcoxon) |",
-             "|---|---|---|" + ("---|" if with_views else "") + "---:|" * 9]
+             "Pairs | ΔAcc@30 [95% CI] | p (t) | p (t, Holm) | Verdict | p (Wilcoxon) | "
+             "ΔMedErr [95% CI] | p (t) | p (t, Holm) | Verdict | p (Wilcoxon) |",
+             "|---|---|---|" + ("---|" if with_views else "") + "---:|" * 11]
     for row in rows:
         cells = [f"{row['b']} − {row['a']}", row["category"], _label(row["labels"]),
                  *([str(row["views"])] if with_views else []), str(row["test_acc30"]["n"])]
         for column, _, _ in METRICS:
             result = row[column]
             if result["n"] == 0:
-                cells += ["–"] * 4
+                cells += ["–"] * 5
                 continue
             ci = f" [{result['ci'][0]:+.1f}, {result['ci'][1]:+.1f}]" if result["ci"] else ""
+            holm = (stats.fmt_p(result["p_t_holm"], result["n"]) if result["planned"]
+                    else "–")
             cells += [f"{result['mean']:+.1f}{ci}", stats.fmt_p(result["p_t"], result["n"]),
-                      stats.fmt_p(result["p_t_holm"], result["n"]),
+                      holm, result["verdict"],
                       stats.fmt_p(result["p_wilcoxon"], result["n"], stats.WILCOXON_MIN_N)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -440,4 +485,22 @@ def per_seed_table(frame: pd.DataFrame, categories=None) -> str | None:
                 views = [_label(key["views"].item())] if with_views else []
                 lines.append("| " + " | ".join([name, category, _label(key["labels"].item()),
                                                 *views, *cells]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def verdict_table(frame: pd.DataFrame, categories=None) -> str | None:
+    """The planned contrasts alone, with their Holm-adjusted verdict on Acc@30: the table
+    a summary of the report quotes."""
+    rows = [row for row in paired_rows(frame, categories) if row["planned"]]
+    if not rows:
+        return None
+    lines = ["| B − A | Category | Labels | Pairs | ΔAcc@30 [95% CI] | p (t, Holm) | Verdict |",
+             "|---|---|---|---:|---:|---:|---|"]
+    for row in rows:
+        result = row["test_acc30"]
+        ci = f" [{result['ci'][0]:+.1f}, {result['ci'][1]:+.1f}]" if result["ci"] else ""
+        mean = f"{result['mean']:+.1f}{ci}" if result["n"] else "–"
+        lines.append(f"| {row['b']} − {row['a']} | {row['category']} | "
+                     f"{_label(row['labels'])} | {result['n']} | {mean} | "
+                     f"{stats.fmt_p(result['p_t_holm'], result['n'])} | {result['verdict']} |")
     return "\n".join(lines) + "\n"

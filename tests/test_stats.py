@@ -8,7 +8,7 @@ import pytest
 from scipy import stats as scipy_stats
 
 from bench import geometry, stats
-from bench.tables import markdown_table, paired_rows, paired_table
+from bench.tables import markdown_table, paired_rows, paired_table, verdict_table
 from tests.test_sweep_report import GOLDEN, golden  # noqa: F401  (fixture)
 
 
@@ -171,3 +171,61 @@ def test_flip_table_keeps_augmented_and_plain_runs_apart():
     assert "| regression | car | 10 | none | 10.0 ± 0.0 (3) |" in lines[2]
     assert "| regression | car | 10 | light | 2.0 ± 0.0 (3) |" in lines[3]
     assert all(line.endswith("4.0 ± 0.0 (3) |") for line in lines[2:])
+
+
+def _six_arms(gains: dict, seeds: int = 5):
+    """Three methods, each without and with augmentation; ``gains[(method, augment)]`` is
+    added to a seed-specific base, with a little noise per run."""
+    rng = np.random.default_rng(3)
+    rows = []
+    for seed in range(seeds):
+        base = 50 + 5 * seed
+        for (method, augment), gain in gains.items():
+            acc = base + gain + rng.normal(0, 0.3)
+            rows.append(dict(method=method, augment=augment, seed=seed, category="car",
+                             labels=1.0, views=10, lam="auto" if method == "ours" else "",
+                             test_acc30=acc, test_mederr=100 - acc))
+    return pd.DataFrame(rows)
+
+
+def test_holm_runs_over_the_planned_contrasts_and_the_rest_are_exploratory():
+    gains = {("regression", "none"): 0, ("regression", "light"): 10,
+             ("mean_teacher", "none"): 12, ("mean_teacher", "light"): 14,
+             ("ours", "none"): 5, ("ours", "light"): 20}
+    rows = paired_rows(_six_arms(gains))
+    assert len(rows) == 15
+    planned = [(r["a"], r["b"]) for r in rows if r["planned"]]
+    # within an augmentation arm, every method against every other; and each method's
+    # augmentation effect: 3 + 3 + 3
+    assert len(planned) == 9
+    assert ("regression [augment=none]", "ours [augment=light]") not in planned
+    exploratory = [r for r in rows if not r["planned"]]
+    assert all(r["test_acc30"]["p_t_holm"] is None and r["test_acc30"]["verdict"] ==
+               "exploratory" for r in exploratory)
+    family = [r["test_acc30"]["p_t"] for r in rows if r["planned"]]
+    assert [r["test_acc30"]["p_t_holm"] for r in rows if r["planned"]] == stats.holm(family)
+    by_pair = {(r["a"], r["b"]): r["test_acc30"]["verdict"] for r in rows}
+    assert by_pair[("regression [augment=light]", "ours [augment=light]")] == "B ahead"
+    assert by_pair[("mean_teacher [augment=none]", "ours [augment=none]")] == "A ahead"
+    assert "| ours [augment=light] − regression [augment=light] | car | 1 | 5 |" in \
+        verdict_table(_six_arms(gains))
+
+
+def test_bold_needs_the_holm_adjusted_p():
+    # ours ahead of regression by a noisy margin whose unadjusted p is under 0.05 while
+    # Holm, over the 9 planned contrasts, lifts it above
+    def best_is_bold(noise):
+        rng = np.random.default_rng(7)
+        frame = _six_arms({("regression", "none"): 0, ("regression", "light"): 0,
+                           ("mean_teacher", "none"): -20, ("mean_teacher", "light"): -20,
+                           ("ours", "none"): 0, ("ours", "light"): 0})
+        ours = (frame.method == "ours") & (frame.augment == "light")
+        frame.loc[ours, "test_acc30"] += 3 + rng.normal(0, noise, ours.sum())
+        rows = {(r["a"], r["b"]): r["test_acc30"] for r in paired_rows(frame)}
+        contrast = rows[("regression [augment=light]", "ours [augment=light]")]
+        return contrast, "**" in markdown_table(frame).split("ours | light")[1].split("|")[1]
+
+    clear, bold = best_is_bold(0.5)
+    assert clear["p_t_holm"] < 0.05 and bold
+    noisy, bold = best_is_bold(3.0)
+    assert noisy["p_t"] < 0.05 < noisy["p_t_holm"] and not bold
