@@ -180,6 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "mt_tuning | smoke")
     p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default: the "
                    "preset's count per label percent, else 3)")
+    p.add_argument("--label-seeds", type=int, default=None, help="cross this many label seeds "
+                   "(which models are labelled) with the seeds (initialisation and draw "
+                   "order); default: one seed sets both")
     p.add_argument("--methods", help="comma-separated methods to run instead of the preset's")
     p.add_argument("--labels-list", help="comma-separated label percents to keep")
     p.add_argument("--executor", default="local", help="local | ray")
@@ -193,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
     p.add_argument("--json", action="store_true", help="stdout: one JSON document (cells, "
                    "counts, parent run id)")
-    _add_run_flags(p, skip=("method", "seed"))
+    _add_run_flags(p, skip=("method", "seed", "label_seed"))
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("report", help="Markdown tables and figures from the tracking store")

@@ -27,6 +27,7 @@ from bench.tables import (
     paired_table,
     per_seed_table,
     published_table,
+    spread_table,
     stopping_rule,
     summary_rows,
     verdict_table,
@@ -37,7 +38,7 @@ ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_s
                  "test_acc30_mirror_y", "test_acc30_mirror_x")
 
 COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "augment",
-           "precision", "val_labels", "select", "options", "seed", "profile",
+           "precision", "val_labels", "select", "options", "label_seed", "seed", "profile",
            "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr", "val_acc30",
            "val_mederr", "wall_s",
            "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
@@ -69,6 +70,9 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
             "options": {k.split(".", 1)[1]: v for k, v in params.items()
                         if k.startswith("method_options.") and k != "method_options.lam"},
             "seed": int(params["seed"]), "profile": params["profile"],
+            # which models were labelled: --label-seed where it was set, else the seed
+            "label_seed": (int(params["label_seed"]) if int(params.get("label_seed", -1)) >= 0
+                           else int(params["seed"])),
             "dataset": tags.get("dataset", "?"), "dataset_hash": tags.get("dataset_hash", "?"),
             "git_commit": tags.get("git_commit", "?"),
             "test_acc30": metrics["test_acc30"], "test_mederr": metrics["test_mederr"],
@@ -214,6 +218,14 @@ def build_report(store, experiment_id: str, sweep: str, out: Path) -> dict:
                   "the Wilcoxon signed-rank test (not reported under 5 pairs; it needs 6 to "
                   "reach p < 0.05). Positive ΔAcc@30 and negative ΔMedErr favour B.\n",
                   paired]
+    spread = spread_table(frame, categories)
+    if spread:
+        parts += ["## Where the spread comes from\n",
+                  "Arms run on crossed label seeds (which models are labelled) and seeds "
+                  "(initialisation and draw order): the standard deviation of test Acc@30 "
+                  "(points) that each explains, from the two variance components of a "
+                  "one-way random-effects model with the label seed as the factor.\n",
+                  spread]
     per_seed = per_seed_table(frame, categories)
     if per_seed:
         parts += ["## Per-seed values\n",

@@ -80,11 +80,16 @@ DEFAULT_SEEDS = 3
 SETTINGS_AXIS = "settings"  # an axis whose values are dicts of run settings, set together
 
 
-def expand(preset: str, seeds: int | None, base: dict, keep: dict) -> list[RunConfig]:
+def expand(preset: str, seeds: int | None, base: dict, keep: dict,
+           label_seeds: int | None = None) -> list[RunConfig]:
     """All cells of a preset, narrowed by ``keep`` (axis -> allowed values). ``seeds``
-    None: the preset's seed count per label percent, else DEFAULT_SEEDS."""
+    None: the preset's seed count per label percent, else DEFAULT_SEEDS. ``label_seeds``
+    K crosses K label seeds (which models are labelled) with the seeds (initialisation
+    and draw order); None: one seed sets both."""
     if seeds is not None and seeds < 1:
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
+    if label_seeds is not None and label_seeds < 1:
+        raise ConfigError(f"--label-seeds must be >= 1, got {label_seeds}")
     grid = dict(preset_grid(preset))
     seeds_by_labels = grid.pop("seeds", {})
     # a preset's defaults are settings, not axes: a run flag replaces them
@@ -110,10 +115,13 @@ def expand(preset: str, seeds: int | None, base: dict, keep: dict) -> list[RunCo
                      **dict(zip(axes, values, strict=True))}
         overrides.update(overrides.pop(SETTINGS_AXIS, None) or {})
         count = seeds or seeds_by_labels.get(overrides.get("labels"), DEFAULT_SEEDS)
-        cells += [resolve({**overrides, "seed": seed}) for seed in range(count)]
+        crossed = [{}] if label_seeds is None else [{"label_seed": label} for label in
+                                                    range(label_seeds)]
+        cells += [resolve({**overrides, "seed": seed, **label}) for seed in range(count)
+                  for label in crossed]
     # Seed-major: a sweep stopped part-way leaves every arm with the same seeds, which is
     # what the paired comparisons of its report need.
-    return sorted(cells, key=lambda cell: cell.seed)
+    return sorted(cells, key=lambda cell: (cell.seed, cell.label_seed))
 
 
 def _same(a, b) -> bool:
@@ -130,6 +138,8 @@ ADDED_WITH_DEFAULT = {"augment": "none", "precision": "fp32", "label_seed": -1,
 
 
 def cell_id(cfg: RunConfig, without: tuple = ()) -> str:
+    if cfg.label_seed == cfg.seed:  # the same run as one seed setting both
+        cfg = dataclasses.replace(cfg, label_seed=ADDED_WITH_DEFAULT["label_seed"])
     identity = {k: v for k, v in cfg.to_dict().items()
                 if k not in NOT_IN_IDENTITY and k not in without
                 and not (k in ADDED_WITH_DEFAULT and v == ADDED_WITH_DEFAULT[k])}
@@ -138,7 +148,7 @@ def cell_id(cfg: RunConfig, without: tuple = ()) -> str:
 
 def group_id(cfg: RunConfig) -> str:
     """The cell without its seed: the runs that a table averages."""
-    return cell_id(cfg, without=("seed",))
+    return cell_id(cfg, without=("seed", "label_seed"))
 
 
 def describe_cell(cfg: RunConfig) -> str:
@@ -461,7 +471,7 @@ def sweep_command(args, overrides: dict) -> tuple[int, dict]:
     human text under "text")."""
     if args.executor not in ("local", "ray"):
         raise ConfigError(f"--executor must be local or ray, got {args.executor!r}")
-    base = {k: v for k, v in overrides.items() if k not in ("method", "seed")}
+    base = {k: v for k, v in overrides.items() if k not in ("method", "seed", "label_seed")}
     keep = {}
     if args.methods:
         keep["method"] = args.methods.split(",")
@@ -470,7 +480,8 @@ def sweep_command(args, overrides: dict) -> tuple[int, dict]:
     for axis in ("category", "labels", "lam", "views", "profile", "dataset", "augment"):
         if base.get(axis) is not None:  # a run flag narrows that axis to one value
             keep[axis] = [base.pop(axis)]
-    cells = own_options_only(expand(args.preset, args.seeds, base, keep))
+    cells = own_options_only(expand(args.preset, args.seeds, base, keep,
+                                    getattr(args, "label_seeds", None)))
     local_workers(args.parallel, len(cells))  # a bad --parallel fails before anything runs
     for cfg in cells:  # every cell must parse, method options included, before any runs
         validate(cfg)

@@ -124,8 +124,27 @@ def _where(frame: pd.DataFrame, setting: pd.Series, axes) -> pd.DataFrame:
     return frame[np.logical_and.reduce([frame[a] == setting[a] for a in axes])]
 
 
+def replicates(rows: pd.DataFrame) -> list[str]:
+    """What pairs two runs: the seed, and the label seed where a frame has one (a sweep
+    may cross them: then a pair shares both the labelled set and the initialisation)."""
+    return [c for c in ("label_seed", "seed") if c in rows]
+
+
+def replicate_name(key) -> str:
+    """"seed 3", or "labels 2, seed 3" where the label seed is not the seed."""
+    if not isinstance(key, tuple):
+        return f"seed {key}"
+    label, seed = key
+    return f"seed {seed}" if label == seed else f"labels {label}, seed {seed}"
+
+
+def _by_replicate(rows: pd.DataFrame):
+    keys = replicates(rows)
+    return rows.groupby(keys if len(keys) > 1 else keys[0])
+
+
 def _by_seed(rows: pd.DataFrame, column: str) -> pd.Series:
-    return rows.groupby("seed")[column].mean()
+    return _by_replicate(rows)[column].mean()
 
 
 def significantly_best(rows: pd.DataFrame, frame: pd.DataFrame, column: str,
@@ -201,7 +220,10 @@ def summary_rows(frame: pd.DataFrame) -> list[dict]:
             record[f"{column}_std"] = float(values.std(ddof=1)) if len(values) > 1 else 0.0
             record[f"{column}_ci95"] = list(stats.t_interval(values)) if len(values) > 1 \
                 else None
-        record["n"], record["seeds"] = len(group), sorted(int(s) for s in group.seed)
+        record["n"] = len(group)
+        record["seeds"] = sorted(int(s) for s in group.seed)
+        if "label_seed" in group:
+            record["label_seeds"] = sorted(int(s) for s in group.label_seed)
         rows.append(record)
     order = {m: i for i, m in enumerate(method_order(frame["method"].unique()))}
     return sorted(rows, key=lambda r: (order[r["method"]], r["category"]))
@@ -469,10 +491,10 @@ def per_seed_table(frame: pd.DataFrame, categories=None) -> str | None:
     interval and paired difference of a report is computed from, so a reader can redo it."""
     if frame.empty:
         return None
-    axes, seeds = arm_axes(frame), sorted(int(s) for s in frame.seed.unique())
-    with_views = frame["views"].nunique() > 1
+    axes, with_views = arm_axes(frame), frame["views"].nunique() > 1
+    seeds = sorted(_by_replicate(frame).groups)
     lines = ["| Arm | Category | Labels | " + ("Views | " if with_views else "")
-             + " | ".join(f"seed {s}" for s in seeds) + " |",
+             + " | ".join(replicate_name(s) for s in seeds) + " |",
              "|---|---|---|" + ("---|" if with_views else "") + "---:|" * len(seeds)]
     for category in category_order(frame, categories):
         in_category = frame[frame.category == category]
@@ -503,4 +525,46 @@ def verdict_table(frame: pd.DataFrame, categories=None) -> str | None:
         lines.append(f"| {row['b']} − {row['a']} | {row['category']} | "
                      f"{_label(row['labels'])} | {result['n']} | {mean} | "
                      f"{stats.fmt_p(result['p_t_holm'], result['n'])} | {result['verdict']} |")
+    return "\n".join(lines) + "\n"
+
+
+def spread_rows(frame: pd.DataFrame, categories=None, column: str = "test_acc30") -> list:
+    """For each arm run on two or more label seeds, each with two or more seeds: how much
+    of the spread of ``column`` comes from which models are labelled and how much from the
+    initialisation and draw order (the two variance components of a one-way random-effects
+    model, label seed as the factor; the labelled-set one clipped at 0)."""
+    if "label_seed" not in frame:
+        return []
+    out = []
+    for category in category_order(frame, categories):
+        in_category = frame[frame.category == category]
+        for _, key in _settings(in_category, GROUP_AXES).iterrows():
+            for name, rows in _arms(_where(in_category, key, GROUP_AXES), arm_axes(frame)):
+                per_label = rows.groupby("label_seed")[column]
+                if per_label.ngroups < 2 or per_label.count().min() < 2:
+                    continue
+                within = float(per_label.var(ddof=1).mean())
+                between = max(0.0, float(per_label.mean().var(ddof=1))
+                              - within / float(per_label.count().mean()))
+                out.append({"arm": name, "category": category,
+                            "labels": key["labels"].item(), "label_seeds": per_label.ngroups,
+                            "seeds": int(rows.seed.nunique()),
+                            "sd_labelled_set": math.sqrt(between),
+                            "sd_initialisation": math.sqrt(within),
+                            "labelled_set_share": between / (between + within)
+                            if between + within > 0 else math.nan})
+    return out
+
+
+def spread_table(frame: pd.DataFrame, categories=None) -> str | None:
+    rows = spread_rows(frame, categories)
+    if not rows:
+        return None
+    lines = ["| Arm | Category | Labels | Label seeds × seeds | SD from the labelled set | "
+             "SD from the initialisation | Labelled set's share of the variance |",
+             "|---|---|---|---:|---:|---:|---:|"]
+    lines += [f"| {r['arm']} | {r['category']} | {_label(r['labels'])} | "
+              f"{r['label_seeds']} × {r['seeds']} | {r['sd_labelled_set']:.1f} | "
+              f"{r['sd_initialisation']:.1f} | {100 * r['labelled_set_share']:.0f}% |"
+              for r in rows]
     return "\n".join(lines) + "\n"

@@ -229,3 +229,29 @@ def test_bold_needs_the_holm_adjusted_p():
     assert clear["p_t_holm"] < 0.05 and bold
     noisy, bold = best_is_bold(3.0)
     assert noisy["p_t"] < 0.05 < noisy["p_t_holm"] and not bold
+
+
+@pytest.mark.parametrize("label_effect, init_noise, share", [(10.0, 0.5, (0.9, 1.0)),
+                                                            (0.0, 5.0, (0.0, 0.3))])
+def test_the_spread_splits_into_the_labelled_set_and_the_initialisation(
+        label_effect, init_noise, share):
+    from bench.tables import per_seed_table, spread_rows
+
+    rng = np.random.default_rng(0)
+    rows = []
+    for label_seed in range(10):
+        offset = label_effect * rng.normal()
+        for seed in range(6):
+            for method, gain in (("regression", 0.0), ("ours", 5.0)):
+                acc = 60 + gain + offset + init_noise * rng.normal()
+                rows.append(dict(method=method, label_seed=label_seed, seed=seed,
+                                 category="car", labels=1.0, views=10, lam="",
+                                 test_acc30=acc, test_mederr=100 - acc))
+    frame = pd.DataFrame(rows)
+    spread = spread_rows(frame)
+    assert [(r["arm"], r["label_seeds"], r["seeds"]) for r in spread] == [
+        ("regression", 10, 6), ("ours", 10, 6)]
+    assert all(share[0] <= r["labelled_set_share"] <= share[1] for r in spread)
+    # pairs share both seeds: 60 of them, and the per-seed table names each
+    assert paired_rows(frame)[0]["test_acc30"]["n"] == 60
+    assert "| labels 1, seed 0 |" in per_seed_table(frame).splitlines()[0] + "|"

@@ -85,6 +85,15 @@ def test_presets_expand_to_the_papers_grids():
         ("full", "best"), ("budget", "best"), ("full", "last")]
     assert sweep.cell_id(protocol[0]) in {sweep.cell_id(c) for c in sweep.expand(
         "fixmatch", 1, {}, {"method": ["fixmatch"], "labels": ["1"]})}
+    # --label-seeds crosses which models are labelled with the initialisation; the cell
+    # whose label seed is its seed is the plain one
+    plain = sweep.expand("fixmatch", 2, {}, {"method": ["fixmatch"], "labels": ["1"]})
+    crossed = sweep.expand("fixmatch", 2, {}, {"method": ["fixmatch"], "labels": ["1"]}, 3)
+    assert [(c.seed, c.label_seed) for c in crossed] == [(s, k) for s in range(2)
+                                                         for k in range(3)]
+    assert len({sweep.cell_id(c) for c in crossed}) == 6
+    assert {sweep.cell_id(c) for c in plain} <= {sweep.cell_id(c) for c in crossed}
+    assert len({sweep.group_id(c) for c in crossed}) == 1
     again = sweep.expand("table1", 3, {"tracking_uri": "http://elsewhere"}, {})
     assert {sweep.cell_id(c) for c in again} == ids  # where results go is not identity
     with pytest.raises(ConfigError, match="unknown sweep preset"):
