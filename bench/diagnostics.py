@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from bench.api import stream
 from bench.data.splits import ViewSet
 from bench.sampling import as_float
 
@@ -37,7 +38,7 @@ def _decode_error(method, sources: np.ndarray, cameras: np.ndarray, targets: np.
 
 def decoder_ratios(method, viewset: ViewSet, seed: int) -> dict[str, float]:
     """identity_ratio, pose_ratio and the three mean errors, on one pair per model."""
-    rng = np.random.default_rng([seed, 14])
+    rng = stream(seed, "diagnostics")
     models, views = viewset.images.shape[:2]
     first = rng.integers(views, size=models)
     second = (first + rng.integers(1, views, size=models)) % views  # always another view
