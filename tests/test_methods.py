@@ -155,6 +155,12 @@ class _DeadParameter:
         return {**super().build(data), "unused": nets.ConvEncoder(data.image_size, 4, 3)}
 
 
+def test_the_contract_kit_renders_its_own_smoke_data_when_given_none(smoke_car):
+    from methods.regression import Regression
+
+    assert np.isfinite(check_method(Regression)["loss"])  # smoke_car: already in the cache
+
+
 @pytest.mark.parametrize("flaw,message", [(_DrawsOutsideItsStreams, "called again"),
                                           (_DeadParameter, "without a gradient")])
 def test_the_contract_kit_catches_a_broken_method(flaw, message, smoke_splits):
