@@ -24,8 +24,8 @@ from methods.torch_base import TorchMethod
 class FixMatchOptions:
     tau: float = field(default=10.0, metadata={
         "help": "degrees within which the two weak views' predictions must agree for an "
-                "image to get a pseudo-label (10 of 10, 20, 40 had the best mean "
-                "validation Acc@30 over car 10% and 1%: reports/fixmatch_tuning.md)"})
+                "image to get a pseudo-label (chosen from 10, 20 and 40 on the validation "
+                "split: reports/fixmatch_tuning.md)"})
     weight: float = field(default=1.0, metadata={"help": "weight of the unlabelled loss"})
     ratio: int = field(default=1, metadata={
         "help": "unlabelled images per labelled image in a step (FixMatch's mu)"})
