@@ -202,6 +202,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="Markdown tables and figures from the tracking store")
     p.add_argument("sweep", help="sweep name (as given to bench sweep)")
     p.add_argument("--out", default="reports", help="output folder (default: reports/)")
+    p.add_argument("--where", action="append", default=[], metavar="SETTING=VALUE",
+                   help="report only the runs with this setting (repeatable; a setting "
+                   "named twice keeps either value), e.g. --where select=best")
+    p.add_argument("--as", dest="as_name", default=None, metavar="NAME",
+                   help="write NAME.md and NAME_* figures (default: the sweep's name)")
     p.add_argument("--tracking-uri", default="", help="MLflow tracking URI")
     p.add_argument("--experiment", default="viewbench", help="MLflow experiment name")
     p.add_argument("--json", action="store_true", help="stdout: one JSON document (files "

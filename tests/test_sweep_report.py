@@ -507,3 +507,21 @@ def test_the_per_seed_table_shows_every_run_so_a_reader_can_recompute_the_means(
     for _, run in frame.iterrows():
         cells = rows[(run.method, run.category, f"{run.labels:g}")].strip("|").split("|")
         assert cells[3 + run.seed].strip() == f"{run.test_acc30:.1f} / {run.test_mederr:.1f}"
+
+
+def test_a_report_can_cover_part_of_a_sweep():
+    from bench.errors import ConfigError
+    from bench.report import parse_where, select_runs
+
+    frame = _frame()
+    where = parse_where(["labels=10", "category=car", "category=chair", "method=ours"])
+    assert where == {"labels": {"10"}, "category": {"car", "chair"}, "method": {"ours"}}
+    kept = select_runs(frame, where)
+    assert len(kept) == 6 and set(kept.method) == {"ours"} and set(kept.labels) == {10.0}
+    assert select_runs(frame, parse_where(["labels=10.0"])).equals(
+        select_runs(frame, parse_where(["labels=10"])))
+    for bad in (["lr=1"], ["labels"], ["labels="]):
+        with pytest.raises(ConfigError, match="--where takes SETTING=VALUE"):
+            parse_where(bad)
+    out = bench("report", "anything", "--as", "../escape")
+    assert out.returncode == 2 and "--as takes a file name" in out.stderr
