@@ -1,6 +1,7 @@
 """Bad input anywhere: exit 2, one line naming the problem, nothing written anywhere."""
 
 import hashlib
+import shutil
 from pathlib import Path
 
 import pytest
@@ -64,22 +65,30 @@ def snapshot(folder: Path) -> dict[str, str]:
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-@pytest.fixture()
-def written_store(tmp_path, monkeypatch):
-    """A store that already holds an experiment, and a cache that holds a category."""
+@pytest.fixture(scope="session")
+def store_template(tmp_path_factory):
+    """A store that already holds an experiment, and a cache that holds a category: made
+    once (creating an MLflow store takes seconds), copied for every case."""
     from bench import tracking
     from bench.data import cache
     from bench.data.spec import load_spec
 
-    store, cache_root = tmp_path / "store", tmp_path / "cache"
-    uri = f"sqlite:///{store / 'mlflow.db'}"
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
-    monkeypatch.setenv("VIEWBENCH_CACHE", str(cache_root))
-    client = tracking.client(uri)
-    tracking.experiment_id(client, "viewbench", uri)
-    cache.render_category(load_spec("smoke"), cache_root, "car", quiet=True)
-    (tmp_path / "bad.csv").write_text("gt_azimuth,pred_azimuth\n1,2\n")
-    return tmp_path
+    root = tmp_path_factory.mktemp("bad_input_template")
+    uri = f"sqlite:///{root / 'store' / 'mlflow.db'}"
+    tracking.experiment_id(tracking.client(uri), "viewbench", uri)
+    cache.render_category(load_spec("smoke"), root / "cache", "car", quiet=True)
+    (root / "bad.csv").write_text("gt_azimuth,pred_azimuth\n1,2\n")
+    return root
+
+
+@pytest.fixture()
+def written_store(store_template, tmp_path, monkeypatch):
+    """A fresh copy of the template store and cache for one case."""
+    folder = tmp_path / "written"
+    shutil.copytree(store_template, folder)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{folder / 'store' / 'mlflow.db'}")
+    monkeypatch.setenv("VIEWBENCH_CACHE", str(folder / "cache"))
+    return folder
 
 
 @pytest.mark.parametrize("argv, message", BAD_INPUTS, ids=[" ".join(a) for a, _ in BAD_INPUTS])
