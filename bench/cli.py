@@ -177,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="run a preset grid of experiments, resumable")
     p.add_argument("preset", help="table1 | table2 | table3 | lambda | unsupervised | "
-                   "mt_tuning | smoke")
+                   "mt_tuning | fixmatch_tuning | fixmatch | protocol | smoke")
     p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default: the "
                    "preset's count per label percent, else 3)")
     p.add_argument("--label-seeds", type=int, default=None, help="cross this many label seeds "
