@@ -420,8 +420,9 @@ def _is_plain(arm: pd.DataFrame, axes: list[str]) -> bool:
 def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
     """Seed-by-seed differences ``b - a`` between the arms of each (category, labels,
     views) group: every later arm against every earlier one in report order; when a group
-    has more than MAX_ALL_PAIRS arms, every arm against the first (the baseline) and each
-    against its own method's plain arm (λ against λ = auto). The planned contrasts of a
+    has more than MAX_ALL_PAIRS arms, every arm against the first (the baseline), each
+    against its own method's plain arm (λ against λ = auto), and every two methods under
+    the same settings. The planned contrasts of a
     group (``planned``: the pairs that differ in one thing) are one family, whose p-values
     Holm adjusts; the other pairs are exploratory, unadjusted and never a verdict."""
     axes = arm_axes(frame)
@@ -437,6 +438,13 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
                 pairs += [(plain, arm) for plain in arms[1:] if _is_plain(plain[1], axes)
                           for arm in arms[1:] if arm is not plain
                           and arm[1].method.iloc[0] == plain[1].method.iloc[0]]
+                # and every pair of methods under the same settings, the contrasts a
+                # report is made for
+                chosen = {(a[0], b[0]) for a, b in pairs}
+                pairs += [(arms[i], arms[j]) for j in range(len(arms)) for i in range(1, j)
+                          if arms[i][1].method.iloc[0] != arms[j][1].method.iloc[0]
+                          and planned(arms[i][1], arms[j][1], axes)
+                          and (arms[i][0], arms[j][0]) not in chosen]
             family = []
             for (name_a, a), (name_b, b) in pairs:
                 record = {"category": category,

@@ -255,3 +255,12 @@ def test_the_spread_splits_into_the_labelled_set_and_the_initialisation(
     # pairs share both seeds: 60 of them, and the per-seed table names each
     assert paired_rows(frame)[0]["test_acc30"]["n"] == 60
     assert "| labels 1, seed 0 |" in per_seed_table(frame).splitlines()[0] + "|"
+
+
+def test_with_many_arms_every_two_methods_under_the_same_settings_are_still_compared():
+    gains = {(method, augment): 0.0 for method in ("regression", "mean_teacher", "ours")
+             for augment in ("none", "light", "other")}
+    pairs = {(r["a"], r["b"]): r["planned"] for r in paired_rows(_six_arms(gains))}
+    for augment in ("none", "light", "other"):  # 9 arms: more than every pair is listed for
+        assert pairs[(f"mean_teacher [augment={augment}]", f"ours [augment={augment}]")]
+    assert ("mean_teacher [augment=light]", "ours [augment=other]") not in pairs
