@@ -30,7 +30,8 @@ import numpy as np
 from bench import augment
 
 # Every random stream of a run is numpy's default_rng([seed, STREAM]), one id per user, so
-# no two of them ever share draws. Ids 1-3 seed datasets and splits (bench/data/).
+# no two of them ever share draws. Datasets and splits draw from [seed, category, 1-4]
+# (bench/data/): seed lists of another length, so other streams again.
 STREAMS = {
     "sampler": 4,  # which labelled and unlabelled images each step draws
     "augment": 5,  # the shared --augment perturbation of network inputs

@@ -17,9 +17,10 @@ class BatchSampler:
     """Draws with replacement, from the stream "sampler" of bench.api.STREAMS: labelled
     (model, view) images; then, for a method that needs unlabelled images or pairs, views
     of any training model (labelled or not) without their labels, and for each another
-    view of the same model. Only the parts in ``needs`` are built, but the draws of a step
-    are the same whichever parts are, so two methods with the same seed see the same
-    labelled images. Under ``augment="light"`` every network input is perturbed from the
+    view of the same model. Only the parts in ``needs`` are built; the draws are the same
+    whether a method needs unlabelled images, pairs or both (at one unlabelled count), so
+    such methods with one seed see the same images step by step. A method that needs
+    neither draws the labelled images alone, as regression always has. Under ``augment="light"`` every network input is perturbed from the
     stream "augment", in a fixed order (labelled, unlabelled, pair target), so the draws
     themselves are the same with and without it."""
 
