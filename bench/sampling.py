@@ -20,9 +20,10 @@ class BatchSampler:
     view of the same model. Only the parts in ``needs`` are built; the draws are the same
     whether a method needs unlabelled images, pairs or both (at one unlabelled count), so
     such methods with one seed see the same images step by step. A method that needs
-    neither draws the labelled images alone, as regression always has. Under ``augment="light"`` every network input is perturbed from the
-    stream "augment", in a fixed order (labelled, unlabelled, pair target), so the draws
-    themselves are the same with and without it."""
+    neither draws the labelled images alone, as regression always has. Under
+    ``augment="light"`` every network input is perturbed from the stream "augment", in a
+    fixed order (labelled, unlabelled, pair target), so the draws themselves are the same
+    with and without it."""
 
     def __init__(self, splits: Splits, batch_size: int, seed: int, needs=(),
                  augment: str = "none", unlabelled_per_step: int | None = None):
