@@ -30,6 +30,7 @@ from bench.tables import (
     spread_table,
     stopping_rule,
     summary_rows,
+    value_label,
     verdict_table,
 )
 
@@ -179,25 +180,22 @@ def parse_where(pairs: list[str]) -> dict[str, set[str]]:
         if key not in WHERE_COLUMNS or not value:
             raise ConfigError(f"--where takes SETTING=VALUE with SETTING one of "
                               f"{', '.join(WHERE_COLUMNS)}; got {pair!r}")
-        where.setdefault(key, set()).add(_as_text(_number(value)))
+        where.setdefault(key, set()).add(value_label(_number(value)))
     return where
 
 
 def _number(value: str):
+    """A number where the text is one, so "10" and "10.0" select the same runs."""
     try:
         return float(value)
     except ValueError:
         return value
 
 
-def _as_text(value) -> str:
-    return f"{value:g}" if isinstance(value, float | int) else str(value)
-
-
 def select_runs(frame: pd.DataFrame, where: dict[str, set[str]]) -> pd.DataFrame:
     """The runs whose settings take one of the allowed values of every key of ``where``."""
     for key, allowed in where.items():
-        frame = frame[frame[key].map(_as_text).isin(allowed)]
+        frame = frame[frame[key].map(value_label).isin(allowed)]
     return frame
 
 

@@ -58,7 +58,8 @@ def category_order(frame: pd.DataFrame, categories=None) -> list[str]:
     return listed + sorted(present - set(listed))
 
 
-def _label(value) -> str:
+def value_label(value) -> str:
+    """A setting as reports print it: 10.0 as "10", anything else as its text."""
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 
@@ -198,7 +199,7 @@ def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test") ->
             rows = group[group.method == method]
             if rows.empty:
                 continue
-            cells = [method, *[_label(setting[a]) for a in axes]]
+            cells = [method, *[value_label(setting[a]) for a in axes]]
             for c in categories:
                 sub = rows[rows.category == c]
                 for column, _, _ in metrics:
@@ -265,7 +266,7 @@ def _per_cell_table(rows: pd.DataFrame, categories, columns: dict[str, str],
                 if cell.empty:
                     continue
                 values = " | ".join(_fmt(cell[c], digits) for c in columns)
-                keys = " | ".join(_label(setting[a]) for a in axes)
+                keys = " | ".join(value_label(setting[a]) for a in axes)
                 lines.append(f"| {method} | {category} | {keys} | {values} |")
     return "\n".join(lines) + "\n"
 
@@ -368,7 +369,7 @@ def arm_labels(frame: pd.DataFrame) -> pd.Series:
     axes = arm_axes(frame)
 
     def label(row) -> str:
-        settings = ", ".join(_label(row[a]) if a == "options" else f"{a}={_label(row[a])}"
+        settings = ", ".join(value_label(row[a]) if a == "options" else f"{a}={value_label(row[a])}"
                              for a in axes if row[a] != "")
         return f"{row['method']} [{settings}]" if settings else row["method"]
 
@@ -398,7 +399,7 @@ def planned(a: pd.DataFrame, b: pd.DataFrame, axes: list[str]) -> bool:
     for axis in axes:
         value_a, value_b = first_a[axis], first_b[axis]
         if axis == "options":
-            value_a, value_b = _label(value_a), _label(value_b)
+            value_a, value_b = value_label(value_a), value_label(value_b)
         differ += "" not in (value_a, value_b) and value_a != value_b
     return differ == 1
 
@@ -476,7 +477,7 @@ def paired_table(frame: pd.DataFrame, categories=None) -> str | None:
              "ΔMedErr [95% CI] | p (t) | p (t, Holm) | Verdict | p (Wilcoxon) |",
              "|---|---|---|" + ("---|" if with_views else "") + "---:|" * 11]
     for row in rows:
-        cells = [f"{row['b']} − {row['a']}", row["category"], _label(row["labels"]),
+        cells = [f"{row['b']} − {row['a']}", row["category"], value_label(row["labels"]),
                  *([str(row["views"])] if with_views else []), str(row["test_acc30"]["n"])]
         for column, _, _ in METRICS:
             result = row[column]
@@ -512,8 +513,8 @@ def per_seed_table(frame: pd.DataFrame, categories=None) -> str | None:
                 acc, err = _by_seed(rows, "test_acc30"), _by_seed(rows, "test_mederr")
                 cells = [f"{acc[s]:.1f} / {err[s]:.1f}" if s in acc.index else "–"
                          for s in seeds]
-                views = [_label(key["views"].item())] if with_views else []
-                lines.append("| " + " | ".join([name, category, _label(key["labels"].item()),
+                views = [value_label(key["views"].item())] if with_views else []
+                lines.append("| " + " | ".join([name, category, value_label(key["labels"].item()),
                                                 *views, *cells]) + " |")
     return "\n".join(lines) + "\n"
 
@@ -531,7 +532,7 @@ def verdict_table(frame: pd.DataFrame, categories=None) -> str | None:
         ci = f" [{result['ci'][0]:+.1f}, {result['ci'][1]:+.1f}]" if result["ci"] else ""
         mean = f"{result['mean']:+.1f}{ci}" if result["n"] else "–"
         lines.append(f"| {row['b']} − {row['a']} | {row['category']} | "
-                     f"{_label(row['labels'])} | {result['n']} | {mean} | "
+                     f"{value_label(row['labels'])} | {result['n']} | {mean} | "
                      f"{stats.fmt_p(result['p_t_holm'], result['n'])} | {result['verdict']} |")
     return "\n".join(lines) + "\n"
 
@@ -571,7 +572,7 @@ def spread_table(frame: pd.DataFrame, categories=None) -> str | None:
     lines = ["| Arm | Category | Labels | Label seeds × seeds | SD from the labelled set | "
              "SD from the initialisation | Labelled set's share of the variance |",
              "|---|---|---|---:|---:|---:|---:|"]
-    lines += [f"| {r['arm']} | {r['category']} | {_label(r['labels'])} | "
+    lines += [f"| {r['arm']} | {r['category']} | {value_label(r['labels'])} | "
               f"{r['label_seeds']} × {r['seeds']} | {r['sd_labelled_set']:.1f} | "
               f"{r['sd_initialisation']:.1f} | {100 * r['labelled_set_share']:.0f}% |"
               for r in rows]
