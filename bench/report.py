@@ -243,7 +243,8 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
         *tuning_section(preset, frame, categories),
         "## Results (test split)\n", markdown_table(frame, categories),
     ]
-    verdicts = verdict_table(frame, categories)
+    contrasts = paired_rows(frame, categories)
+    verdicts = verdict_table(frame, categories, contrasts)
     if verdicts:
         parts += ["## Verdicts\n",
                   "The planned contrasts: the pairs of arms of one category and label percent "
@@ -252,7 +253,7 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
                   "the adjusted p < 0.05 (B ahead: the first-named arm; A ahead: the "
                   "second). Intervals are 95% t intervals over seeds: they cover the spread "
                   "over seeds, not the sampling of the fixed test split.\n", verdicts]
-    paired = paired_table(frame, categories)
+    paired = paired_table(frame, categories, contrasts)
     if paired:
         parts += ["## Paired differences\n",
                   "B − A over the seeds both have (a seed fixes the labelled subset, so a "
@@ -323,7 +324,7 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
     path = out / f"{name}.md"
     path.write_text("\n".join(parts))
     return {"written": [str(path), *(str(out / f) for f in figures)],
-            "tables": {"results": summary_rows(frame), "paired": paired_rows(frame, categories)}}
+            "tables": {"results": summary_rows(frame), "paired": contrasts}}
 
 
 TUNING_PRESETS = ("mt_tuning", "fixmatch_tuning")

@@ -467,8 +467,9 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
     return rows
 
 
-def paired_table(frame: pd.DataFrame, categories=None) -> str | None:
-    rows = paired_rows(frame, categories)
+def paired_table(frame: pd.DataFrame, categories=None, rows=None) -> str | None:
+    """Every pair of paired_rows (``rows``, when computed already)."""
+    rows = paired_rows(frame, categories) if rows is None else rows
     if not rows:
         return None
     with_views = len({row["views"] for row in rows}) > 1
@@ -519,10 +520,11 @@ def per_seed_table(frame: pd.DataFrame, categories=None) -> str | None:
     return "\n".join(lines) + "\n"
 
 
-def verdict_table(frame: pd.DataFrame, categories=None) -> str | None:
+def verdict_table(frame: pd.DataFrame, categories=None, rows=None) -> str | None:
     """The planned contrasts alone, with their Holm-adjusted verdict on Acc@30: the table
-    a summary of the report quotes."""
-    rows = [row for row in paired_rows(frame, categories) if row["planned"]]
+    a summary of the report quotes (``rows``: paired_rows, when computed already)."""
+    rows = [row for row in (paired_rows(frame, categories) if rows is None else rows)
+            if row["planned"]]
     if not rows:
         return None
     lines = ["| B − A | Category | Labels | Pairs | ΔAcc@30 [95% CI] | p (t, Holm) | Verdict |",
