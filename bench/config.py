@@ -23,6 +23,26 @@ def _opt(default, help: str, **kw):
     return field(default=default, metadata={"help": help, **kw})
 
 
+VAL_LABELS_HELP = ("full (every validation model), budget (as many labelled validation "
+                   "images as labelled training images, from validation models chosen by "
+                   "the label seed) or a number of validation images")
+
+
+def validation_images(val_labels: str, labelled_images: int) -> int | None:
+    """How many labelled validation images ``--val-labels`` keeps (None: all of them)."""
+    if val_labels == "full":
+        return None
+    if val_labels == "budget":
+        return labelled_images
+    try:
+        count = int(val_labels)
+    except ValueError:
+        count = 0
+    if count < 1 or str(count) != val_labels.strip():
+        raise ConfigError(f"--val-labels must be {VAL_LABELS_HELP}, got {val_labels!r}")
+    return count
+
+
 @dataclass(frozen=True)
 class RunConfig:
     method: str = _opt("ours", "method name from the registry (bench ls)")
@@ -38,10 +58,7 @@ class RunConfig:
                      "also for the labelled subset unless --label-seed is set")
     label_seed: int = _opt(-1, "seed for which training models are labelled (and which "
                            "validation models, with --val-labels budget); -1: --seed")
-    val_labels: str = _opt("full", "labelled validation set: full (every validation model), "
-                           "budget (as many labelled validation images as labelled training "
-                           "images, from validation models chosen by the label seed) or a "
-                           "number of validation images")
+    val_labels: str = _opt("full", f"labelled validation set: {VAL_LABELS_HELP}")
     select: str = _opt("best", "best: keep the state with the best validation Acc@30 and stop "
                        "on plateaus (the stopping rule below); last: train max_steps steps "
                        "with no cut, no stopping and no selection, and test the last state")
@@ -238,8 +255,6 @@ def validate(cfg: RunConfig) -> None:
     if cfg.select not in SELECTIONS:
         raise ConfigError(f"--select must be one of {', '.join(SELECTIONS)}, got "
                           f"{cfg.select!r}")
-    from bench.data.splits import validation_images
-
     validation_images(cfg.val_labels, 1)  # refuses a malformed --val-labels
     if cfg.device not in ("auto", "cpu", "cuda"):
         raise ConfigError(f"--device must be auto, cpu or cuda, got {cfg.device!r}")

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bench.config import validation_images
 from bench.data.cache import RenderedCategory, _stable_int
 from bench.data.spec import DatasetSpec
 from bench.errors import ConfigError
@@ -78,26 +79,6 @@ def validation_models(num_models: int, images: int, views: int, label_seed: int,
     keep = min(num_models, max(1, int(round(images / views))))
     order = np.random.default_rng([label_seed, _stable_int(category), 4]).permutation(num_models)
     return np.sort(order[:keep])
-
-
-VAL_LABELS_HELP = ("full (every validation model), budget (as many labelled validation "
-                   "images as labelled training images, from validation models chosen by "
-                   "the label seed) or a number of validation images")
-
-
-def validation_images(val_labels: str, labelled_images: int) -> int | None:
-    """How many labelled validation images ``--val-labels`` keeps (None: all of them)."""
-    if val_labels == "full":
-        return None
-    if val_labels == "budget":
-        return labelled_images
-    try:
-        count = int(val_labels)
-    except ValueError:
-        count = 0
-    if count < 1 or str(count) != val_labels.strip():
-        raise ConfigError(f"--val-labels must be {VAL_LABELS_HELP}, got {val_labels!r}")
-    return count
 
 
 def manifest_splits(spec: DatasetSpec, category: str, names: list[str]) -> dict[str, list[str]]:
