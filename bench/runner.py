@@ -128,9 +128,10 @@ def data_info(splits: splitting.Splits, seed: int) -> DataInfo:
                     unlabelled_images=len(splits.unlabelled) * views, image_size=size, seed=seed)
 
 
-def build_method(cfg: RunConfig, splits: splitting.Splits):
-    """The method of ``cfg`` with its options resolved, built for these splits."""
-    cls = METHODS.load(cfg.method)
+def build_method(cfg: RunConfig, splits: splitting.Splits, cls: type | None = None):
+    """The method of ``cfg`` (or the class ``cls``, registered or not) with its options
+    resolved, built for these splits."""
+    cls = cls or METHODS.load(cfg.method)
     return cls(cfg, method_options(cls.Options, cfg), data_info(splits, cfg.seed))
 
 

@@ -28,11 +28,11 @@ def smoke_splits(labels: float = 50, seed: int = 0):
 
 def build(method_cls: type, splits, seed: int = 0, **settings):
     """``(method, sampler)``: the class built on the smoke profile for ``splits``."""
-    from bench.config import method_options, resolve
-    from bench.runner import data_info, sampler_for
+    from bench.config import resolve
+    from bench.runner import build_method, sampler_for
 
     cfg = resolve({"method": method_cls.name, "profile": "smoke", "seed": seed, **settings})
-    method = method_cls(cfg, method_options(method_cls.Options, cfg), data_info(splits, seed))
+    method = build_method(cfg, splits, method_cls)
     return method, sampler_for(method, splits, cfg)
 
 

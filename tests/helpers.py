@@ -17,12 +17,11 @@ REPO = Path(__file__).resolve().parents[1]
 
 def make_method(name, splits, seed=0, **overrides):
     """A registered method built for ``splits`` on the smoke profile, and one batch."""
-    from bench.config import resolve
-    from bench.runner import build_method, sampler_for
+    from bench.registry import METHODS
+    from bench.testing import build
 
-    cfg = resolve({"method": name, "profile": "smoke", "seed": seed, **overrides})
-    method = build_method(cfg, splits)
-    return method, sampler_for(method, splits, cfg).next(0.5)
+    method, sampler = build(METHODS.load(name), splits, seed, **overrides)
+    return method, sampler.next(0.5)
 
 
 def bench(*args, env=None, timeout=600):
