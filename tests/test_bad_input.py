@@ -56,6 +56,16 @@ BAD_INPUTS = [
     (["score", "missing.csv"], "cannot read"),
     (["score", "{tmp}/bad.csv"], "missing column"),
     (["synth", "--run", "nope"], "no run"),
+    (RUN + ["--val-labels", "lots"], "--val-labels must be"),
+    (RUN + ["--val-labels", "0"], "--val-labels must be"),
+    (RUN + ["--select", "first"], "--select must be"),
+    (RUN + ["--label-seed", "-2"], "--label-seed"),
+    (RUN + ["--method", "fixmatch", "--set", "tau=0"], "0 < tau <= 180"),
+    (RUN + ["--method", "fixmatch", "--set", "strong=flip"], "strong must be"),
+    (["sweep", "smoke", "--label-seeds", "0"], "--label-seeds"),
+    (["report", "x", "--where", "lr=1"], "--where takes SETTING=VALUE"),
+    (["report", "x", "--where", "labels"], "--where takes SETTING=VALUE"),
+    (["report", "x", "--as", "../escape"], "--as takes a file name"),
 ]
 
 

@@ -523,5 +523,3 @@ def test_a_report_can_cover_part_of_a_sweep():
     for bad in (["lr=1"], ["labels"], ["labels="]):
         with pytest.raises(ConfigError, match="--where takes SETTING=VALUE"):
             parse_where(bad)
-    out = bench("report", "anything", "--as", "../escape")
-    assert out.returncode == 2 and "--as takes a file name" in out.stderr
