@@ -2,7 +2,7 @@
 VENV := .venv
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint perf
+.PHONY: setup demo test lint perf compile-verdicts
 
 setup: $(STAMP)
 
@@ -22,3 +22,9 @@ lint: setup
 perf: setup
 	$(VENV)/bin/python -m pytest benchmarks --benchmark-enable --benchmark-only \
 		--benchmark-json=reports/benchmarks.json
+
+# What --compile auto reads: an eager and a compiled step of each torch method, timed on
+# this machine (a few minutes: compiling is the slow part).
+compile-verdicts: setup
+	VIEWBENCH_NO_BENCH_REPORT=1 $(VENV)/bin/python -m pytest benchmarks/test_throughput.py \
+		-k "train_step and not bf16 and not jax" --benchmark-enable --benchmark-only

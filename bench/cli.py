@@ -12,6 +12,7 @@ import traceback
 from bench import __version__
 from bench.config import RunConfig
 from bench.errors import ConfigError, RegistryError, failure
+from bench.presets import PRESETS
 
 DEBUG_VARIABLE = "VIEWBENCH_DEBUG"  # set (not 0): as --debug
 
@@ -115,9 +116,16 @@ def cmd_synth(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from bench.sweep import sweep_command
+    from bench.sweep import SweepRequest, sweep_command
 
-    code, summary = sweep_command(args, _overrides(args))
+    request = SweepRequest(
+        preset=args.preset, name=args.name, seeds=args.seeds, label_seeds=args.label_seeds,
+        methods=tuple(args.methods.split(",")) if args.methods else (),
+        labels=tuple(args.labels_list.split(",")) if args.labels_list else (),
+        executor=args.executor, parallel=args.parallel, address=args.address,
+        cpus_per_cell=args.cpus_per_cell, reuse=not args.no_reuse, dry_run=args.dry_run,
+        command=" ".join(["bench", *sys.argv[1:]]))
+    code, summary = sweep_command(request, _overrides(args))
     emit(args, summary.pop("text"), summary)
     return code
 
@@ -176,8 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("sweep", help="run a preset grid of experiments, resumable")
-    p.add_argument("preset", help="table1 | table2 | table3 | lambda | unsupervised | "
-                   "mt_tuning | fixmatch_tuning | fixmatch | protocol | smoke")
+    p.add_argument("preset", help=" | ".join(PRESETS))
     p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default: the "
                    "preset's count per label percent, else 3)")
     p.add_argument("--label-seeds", type=int, default=None, help="cross this many label seeds "
@@ -194,6 +201,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "each Ray task asks for (default: 1, one cell per core)")
     p.add_argument("--name", help="sweep name (default: the preset)")
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
+    p.add_argument("--no-reuse", action="store_true", help="train every cell of this sweep "
+                   "even where another sweep of the store finished it at the same code "
+                   "version (by default that run is reused, linked as a child of this sweep)")
     p.add_argument("--json", action="store_true", help="stdout: one JSON document (cells, "
                    "counts, parent run id)")
     _add_run_flags(p, skip=("method", "seed", "label_seed"))

@@ -83,8 +83,9 @@ class RunConfig:
     threads: int = _opt(0, "CPU threads for torch/XLA (0: the cores this process may use)")
     compile: str = _opt("auto", "auto | on | off: compile the torch methods' training step "
                         "with torch.compile (kernels cached under the cache folder; eager "
-                        "without a C++ compiler). auto: where it measured faster on the "
-                        "default profile (ours, Mean Teacher; two or more threads)")
+                        "without a C++ compiler). auto: where a compiled step measured "
+                        "faster on this kind of machine by enough to earn its compile back "
+                        "within the run (make compile-verdicts measures it); else eager")
     precision: str = _opt("fp32", "fp32 | bf16: bf16 computes the networks in bfloat16 "
                           "(torch autocast, JAX dtype); it changes the numbers")
     tracking_uri: str = _opt("", "MLflow tracking URI (default: sqlite store in results/)")

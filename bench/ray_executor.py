@@ -20,33 +20,45 @@ from bench.registry import PLUGINS_VARIABLE
 LOCAL_ADDRESSES = (None, "", "local")  # a cluster this process starts for itself
 
 
-def run_on_ray(jobs, address, run_cell, cpus_per_cell: int = 1, use_gpu: bool = False):
-    try:
-        import ray
-    except ModuleNotFoundError as err:
-        raise missing_extra(err, "--executor ray") from None
+class OnRay:
+    """The cells as Ray tasks of the cluster at ``address`` (one this process starts for
+    itself where the address is local)."""
 
-    started_here = not ray.is_initialized()
-    if started_here:
-        # Workers must know the same methods as the driver: plugins named by environment.
-        plugins = os.environ.get(PLUGINS_VARIABLE)
-        runtime_env = {"env_vars": {PLUGINS_VARIABLE: plugins}} if plugins else None
-        ray.init(address=None if address in LOCAL_ADDRESSES else address,
-                 include_dashboard=False, log_to_driver=True, ignore_reinit_error=True,
-                 runtime_env=runtime_env)
-    try:
-        gpus = 1 if use_gpu and ray.cluster_resources().get("GPU", 0) >= 1 else 0
-        remote = ray.remote(num_cpus=cpus_per_cell, num_gpus=gpus, max_retries=0)(run_cell)
-        pending = {remote.remote(*job, cpus_per_cell): job for job in jobs}
-        while pending:
-            finished, _ = ray.wait(list(pending), num_returns=1)
-            for ref in finished:
-                job = pending.pop(ref)
-                try:
-                    yield ray.get(ref)
-                except ray.exceptions.RayError as err:  # the worker died under the cell
-                    yield {"cell": job[3], "status": "FAILED",
-                           "reason": f"{type(err).__name__}: {str(err).splitlines()[0]}"}
-    finally:
+    workers = 1  # for the progress bar's ETA: Ray decides how many run at once
+
+    def __init__(self, address: str | None, cpus_per_cell: int = 1, use_gpu: bool = False):
+        self.address, self.cpus_per_cell, self.use_gpu = address, cpus_per_cell, use_gpu
+
+    def run(self, jobs):
+        from bench.executors import run_cell
+
+        try:
+            import ray
+        except ModuleNotFoundError as err:
+            raise missing_extra(err, "--executor ray") from None
+
+        started_here = not ray.is_initialized()
         if started_here:
-            ray.shutdown()
+            # Workers must know the same methods as the driver: plugins named by environment.
+            plugins = os.environ.get(PLUGINS_VARIABLE)
+            runtime_env = {"env_vars": {PLUGINS_VARIABLE: plugins}} if plugins else None
+            ray.init(address=None if self.address in LOCAL_ADDRESSES else self.address,
+                     include_dashboard=False, log_to_driver=True, ignore_reinit_error=True,
+                     runtime_env=runtime_env)
+        try:
+            gpus = 1 if self.use_gpu and ray.cluster_resources().get("GPU", 0) >= 1 else 0
+            remote = ray.remote(num_cpus=self.cpus_per_cell, num_gpus=gpus,
+                                max_retries=0)(run_cell)
+            pending = {remote.remote(job, self.cpus_per_cell): job for job in jobs}
+            while pending:
+                finished, _ = ray.wait(list(pending), num_returns=1)
+                for ref in finished:
+                    job = pending.pop(ref)
+                    try:
+                        yield ray.get(ref)
+                    except ray.exceptions.RayError as err:  # the worker died under the cell
+                        yield {"cell": job.cell, "status": "FAILED",
+                               "reason": f"{type(err).__name__}: {str(err).splitlines()[0]}"}
+        finally:
+            if started_here:
+                ray.shutdown()

@@ -38,10 +38,10 @@ from bench.tables import (
 ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_share",
                  "test_acc30_mirror_y", "test_acc30_mirror_x")
 
-COLUMNS = ["run_id", "cell", "method", "category", "labels", "views", "lam", "augment",
-           "precision", "val_labels", "select", "options", "label_seed", "seed", "profile",
-           "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr", "val_acc30",
-           "val_mederr", "wall_s",
+COLUMNS = ["run_id", "cell", "reused_from", "method", "category", "labels", "views", "lam",
+           "augment", "precision", "val_labels", "select", "options", "label_seed", "seed",
+           "profile", "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr",
+           "val_acc30", "val_mederr", "wall_s",
            "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
            "test_acc30_folded", *ANGLE_COLUMNS, "steps", "lr_cuts", "stopped_by",
            "stopping_rule", "start_time"]
@@ -57,7 +57,10 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
         if tags.get(tracking.KIND_TAG) == "sweep" or "test_acc30" not in metrics:
             continue
         rows.append({
-            "run_id": run.info.run_id, "cell": tags.get(tracking.CELL_TAG, run.info.run_id),
+            # a reused cell's artefacts and curves are those of the run that trained it
+            "run_id": tags.get(tracking.REUSED_TAG, run.info.run_id),
+            "cell": tags.get(tracking.CELL_TAG, run.info.run_id),
+            "reused_from": tags.get(tracking.REUSED_SWEEP_TAG, ""),
             "method": params["method"], "category": params["category"],
             "labels": float(params["labels"]), "views": int(params["views"]),
             # the paper's λ: a method option now, a run setting in runs before that;
@@ -234,7 +237,7 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
         f"{', '.join(h[:12] for h in sorted(frame.dataset_hash.unique()))}",
         *[f"- stopping: {rule}" for rule in sorted(frame.stopping_rule.unique())],
         f"- code commit(s): {', '.join(sorted(frame.git_commit.unique()))}; "
-        f"{len(frame)} finished runs",
+        f"{len(frame)} finished runs" + reused_note(frame),
         "- cells: test-split `mean ± std [95% t interval] (n)` over seeds; Acc@30 in %, "
         "MedErr in degrees (geodesic error of the look-at rotation)",
         "- **bold** = best mean in its column and setting *and* ahead of every other method "
@@ -325,6 +328,16 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
     path.write_text("\n".join(parts))
     return {"written": [str(path), *(str(out / f) for f in figures)],
             "tables": {"results": summary_rows(frame), "paired": contrasts}}
+
+
+def reused_note(frame: pd.DataFrame) -> str:
+    """Which of the runs this sweep reused from other sweeps rather than trained."""
+    reused = frame.reused_from[frame.reused_from != ""].value_counts()
+    if reused.empty:
+        return ""
+    return (f", {reused.sum()} of them reused from the same cells (identity and code "
+            "version) of other sweeps: " + ", ".join(f"`{sweep}` ({count})" for sweep, count
+                                                  in sorted(reused.items())))
 
 
 TUNING_PRESETS = ("mt_tuning", "fixmatch_tuning")

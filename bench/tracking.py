@@ -27,6 +27,9 @@ KIND_TAG = "kind"  # "sweep" on a sweep's parent run
 HOST_TAG = "viewbench.host"  # where a sweep cell ran (Ray node id or host name)
 PROCESS_TAG = "viewbench.process"  # the process running a sweep cell: machine:pid:start
 GROUP_TAG = "viewbench.group"  # a cell without its seed: "Group by" it to average seeds
+CODE_TAG = "viewbench.code"  # what a cell's numbers depend on besides its config
+REUSED_TAG = "viewbench.reused_from"  # on a reused cell's run: the run that trained it
+REUSED_SWEEP_TAG = "viewbench.reused_from_sweep"  # ... and that run's sweep
 # Marks the experiment as model training, with the value MLflow 3's own experiment-kind
 # selector writes. (MLflow 3.18 still opens a bare experiment address on the GenAI overview
 # in a browser that remembers, or defaults to, GenAI; ?workflowType=machine_learning opens

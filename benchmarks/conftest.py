@@ -28,6 +28,12 @@ def record():
     return add
 
 
+@pytest.fixture
+def recorded() -> list[dict]:
+    """The rows recorded so far this session (a benchmark may read an earlier one's)."""
+    return ROWS
+
+
 def pytest_sessionfinish(session, exitstatus):
     if not ROWS or os.environ.get("VIEWBENCH_NO_BENCH_REPORT"):
         return

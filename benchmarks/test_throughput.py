@@ -56,7 +56,7 @@ def step_label(name: str, settings: dict) -> str:
 
 @pytest.mark.parametrize("name, settings", STEP_CASES,
                          ids=[step_label(*case)[len("train_step["):-1] for case in STEP_CASES])
-def test_train_step(benchmark, record, default_splits, name, settings, tmp_path):
+def test_train_step(benchmark, record, recorded, default_splits, name, settings, tmp_path):
     tick = time.perf_counter()
     method, batch = method_and_batch(name, default_splits, cache_dir=str(tmp_path), **settings)
     method.train_step(batch)  # compiles (JAX, --compile on) with an empty cache
@@ -65,6 +65,15 @@ def test_train_step(benchmark, record, default_splits, name, settings, tmp_path)
         method.train_step(batch)
     benchmark.pedantic(method.train_step, args=(batch,), rounds=15, warmup_rounds=2)
     seconds = _mean(benchmark)
+    eager_label = step_label(name, {"compile": "off"})
+    eager = [row["seconds"] for row in recorded if row["name"] == eager_label]
+    if settings == {"compile": "on"} and eager:  # the verdict --compile auto reads
+        from bench.config import cache_dir, resolve
+        from methods import torch_compile
+
+        torch_compile.save_verdict(cache_dir(resolve({})),
+                                   torch_compile.verdict_key(name, method.device),
+                                   eager[-1], seconds, first)
     flops = method.flops_per_step(batch)
     record(step_label(name, settings), seconds,
            images_per_s=method.images_per_step(batch) / seconds, gflops=flops / seconds / 1e9,

@@ -55,7 +55,6 @@ def rampup_weight(step: int, rampup_steps: int) -> float:
 class MeanTeacher(TorchMethod):
     name = "mean_teacher"
     report_order = 10
-    compile_pays = True  # 1.39x per step on two threads (make perf); 1.02x on one
     needs = ("unlabelled",)
     Options = MeanTeacherOptions
 

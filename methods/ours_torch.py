@@ -23,7 +23,6 @@ from methods.torch_base import TorchMethod
 class Ours(TorchMethod):
     name = "ours"
     report_order = 20
-    compile_pays = True  # 1.27x per step on two threads; cached kernels load in about 5 s
     supports_unsupervised = True
     has_decoder = True
     needs = ("pairs",)

@@ -21,9 +21,6 @@ from methods import torch_compile
 
 class TorchMethod(Method):
     framework = "torch"
-    # Whether --compile auto compiles this method (on two or more threads): true where a
-    # compiled step measured faster than eager on the default profile.
-    compile_pays = False
 
     def __init__(self, run, options, data: DataInfo):
         super().__init__(run, options, data)
@@ -32,10 +29,12 @@ class TorchMethod(Method):
             self.device, memory_format=torch.channels_last)
         self.optimizer = torch.optim.Adam(
             [p for p in self.networks.parameters() if p.requires_grad], lr=run.lr)
-        # auto: where it measured faster. On one thread (a packed sweep cell) compiled
-        # kernels gained nothing; on two, ours and Mean Teacher ran 1.27x and 1.39x faster.
-        wanted = run.compile == "on" or (run.compile == "auto" and self.compile_pays
-                                         and torch.get_num_threads() >= 2)
+        if run.compile == "auto":  # from this machine's verdict (torch_compile.py)
+            wanted, self.compile_reason = torch_compile.auto_compiles(
+                cache_dir(run), torch_compile.verdict_key(run.method, self.device),
+                run.max_steps)
+        else:
+            wanted, self.compile_reason = run.compile == "on", run.compile
         self.compiled = wanted and torch_compile.compile_networks(
             self.networks, self.device, cache_dir(run))
         # bf16 autocast for the networks' matmuls and convolutions; weights, optimiser
@@ -115,6 +114,7 @@ class TorchMethod(Method):
     def numerics(self) -> dict[str, str]:
         return {"threads": str(torch.get_num_threads()),
                 "compile": "inductor" if self.compiled else "eager",
+                "compile_reason": self.compile_reason,
                 "precision": self.run.precision, "device": str(self.device),
                 "cpu_capability": torch.backends.cpu.get_cpu_capability(),
                 "torch_version": torch.__version__}

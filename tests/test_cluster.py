@@ -12,8 +12,9 @@ import pytest
 from bench import tracking
 from tests.helpers import REPO, bench, mlflow_server
 
+# Two cells, one CPU per node: Ray must place one on each node.
 SMOKE_CELLS = ["sweep", "smoke", "--methods", "regression", "--labels-list", "50",
-               "--seeds", "4", "--executor", "ray"]
+               "--seeds", "2", "--executor", "ray"]
 
 
 def children(uri: str, sweep: str) -> list:
@@ -61,7 +62,7 @@ def test_a_sweep_spreads_over_two_nodes_into_one_server_and_survives_a_killed_wo
         out = bench(*args, "--name", "spread", env=env)
         assert out.returncode == 0, out.stderr[-3000:]
         runs = children(url, "spread")
-        assert len(runs) == 4 and all(r.info.status == "FINISHED" for r in runs)
+        assert len(runs) == 2 and all(r.info.status == "FINISHED" for r in runs)
         parent = tracking.sweep_parent(tracking.client(url), runs[0].info.experiment_id,
                                        "spread")
         assert {r.data.tags["mlflow.parentRunId"] for r in runs} == {parent.info.run_id}
@@ -72,7 +73,9 @@ def test_a_sweep_spreads_over_two_nodes_into_one_server_and_survives_a_killed_wo
         assert children(decoy, "spread") == []  # no node fell back to its own store
 
         # Kill the worker process of one running cell: the sweep reports it failed, its
-        # run never finishes, and running the sweep again completes every cell once.
+        # run never finishes, and running the sweep again completes every cell once. (The
+        # cells are those of "spread": --no-reuse trains them again.)
+        args.append("--no-reuse")
         sweep = subprocess.Popen([sys.executable, "-m", "bench.cli", *args, "--name", "kill"],
                                  cwd=REPO, env=env, stdout=subprocess.DEVNULL,
                                  stderr=subprocess.DEVNULL)
@@ -80,7 +83,7 @@ def test_a_sweep_spreads_over_two_nodes_into_one_server_and_survives_a_killed_wo
         victim = None
         while victim is None and time.time() < deadline:
             if any(r.info.status == "RUNNING" for r in children(url, "kill")):
-                found = subprocess.run(["pgrep", "-f", "ray::_run_cell"], capture_output=True,
+                found = subprocess.run(["pgrep", "-f", "ray::run_cell"], capture_output=True,
                                        text=True).stdout.split()
                 victim = int(found[0]) if found else None
             time.sleep(0.2)
@@ -94,7 +97,7 @@ def test_a_sweep_spreads_over_two_nodes_into_one_server_and_survives_a_killed_wo
         assert again.returncode == 0, again.stderr[-3000:]
         runs = children(url, "kill")
         finished = [r for r in runs if r.info.status == "FINISHED"]
-        assert len(finished) == 4 and finished_once(runs)
+        assert len(finished) == 2 and finished_once(runs)
         assert children(decoy, "kill") == []
 
 

@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from bench.cells import cell_id
 from bench.config import resolve
 from bench.registry import METHODS
-from bench.sweep import cell_id
 from tests.helpers import make_method
 
 TORCH_METHODS = ["regression", "mean_teacher", "ours"]
@@ -20,15 +20,34 @@ def test_compile_and_fp32_leave_the_cell_identity_alone_and_bf16_changes_it():
     assert cell_id(dataclasses.replace(base, precision="bf16")) != cell_id(base)
 
 
-def test_compile_auto_follows_the_method_and_the_smoke_profile_stays_eager(smoke_splits):
+def test_compile_auto_follows_this_machines_verdict_and_says_why(smoke_splits, tmp_path):
+    from methods import torch_compile
+
     assert resolve({"profile": "smoke"}).compile == "off"
     assert resolve({}).compile == "auto"
-    wants = {name: METHODS.load(name).compile_pays for name in TORCH_METHODS}
-    assert wants == {"regression": False, "mean_teacher": True, "ours": True}
-    method, _ = make_method("ours", smoke_splits)  # smoke: off, whatever the method
-    assert method.numerics()["compile"] == "eager"
-    one_thread, _ = make_method("ours", smoke_splits, compile="auto", threads=1)
-    assert one_thread.numerics()["compile"] == "eager"  # a packed sweep cell
+    method, _ = make_method("ours", smoke_splits)  # smoke: off, whatever the machine
+    assert method.numerics()["compile"] == "eager" and method.numerics()["compile_reason"] \
+        == "off"
+    unmeasured, _ = make_method("regression", smoke_splits, compile="auto",
+                                cache_dir=str(tmp_path))
+    assert unmeasured.numerics()["compile"] == "eager"
+    assert "no compiled step measured" in unmeasured.numerics()["compile_reason"]
+    key = torch_compile.verdict_key("regression", unmeasured.device)
+    assert key.startswith("regression|cpu-") and "threads|torch-" in key
+    torch_compile.save_verdict(tmp_path, key, eager_s=0.10, compiled_s=0.098, compile_s=120)
+    slight, _ = make_method("regression", smoke_splits, compile="auto",
+                            cache_dir=str(tmp_path), max_steps=2000)
+    assert slight.numerics()["compile"] == "eager"  # 4 s saved does not pay 120 s back
+    assert "1.02x here, too little to earn back its 120 s compile in 2000 steps" in \
+        slight.numerics()["compile_reason"]
+    torch_compile.save_verdict(tmp_path, key, eager_s=0.10, compiled_s=0.05, compile_s=60)
+    assert torch_compile.auto_compiles(tmp_path, key, 2000) == (
+        True, "auto: compiled, a compiled step measured 2.00x here")
+    assert not torch_compile.auto_compiles(tmp_path, key, 1000)[0]  # 50 s < 60 s
+    assert not torch_compile.auto_compiles(tmp_path, key.replace("regression", "ours"),
+                                           10**6)[0]  # another method: not measured
+    torch_compile.verdicts_path(tmp_path).write_text("{not json")
+    assert not torch_compile.auto_compiles(tmp_path, key, 2000)[0]  # unreadable: eager
 
 
 @pytest.mark.slow

@@ -38,8 +38,8 @@ def test_run_score_sweep_and_report_as_json(tmp_path):
 
     sweep = one_document(bench("sweep", "smoke", "--methods", "regression", "--labels-list",
                                "50", "--seeds", "2", "--name", "j", "--json", env=env))
-    assert sweep["counts"] == {"total": 2, "already_finished": 0, "ran": 2, "failed": 0,
-                               "running_elsewhere": 0}
+    assert sweep["counts"] == {"total": 2, "already_finished": 0, "ran": 2, "reused": 0,
+                               "failed": 0, "running_elsewhere": 0}
     assert [c["status"] for c in sweep["cells"]] == ["FINISHED", "FINISHED"]
     assert sweep["parent_run_id"]
     dry = one_document(bench("sweep", "smoke", "--dry-run", "--json"))

@@ -1,5 +1,6 @@
 """Sweeps (expansion, resume after kill -9, failures), reports and the MLflow UI server."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -13,7 +14,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bench import sweep, tracking
+from bench import claims, executors, presets, tracking
+from bench.cells import cell_id, group_id
 from bench.errors import ConfigError
 from tests.helpers import REPO, bench, mlflow_server
 
@@ -48,58 +50,58 @@ def finished_children(uri, name):
 
 
 def test_presets_expand_to_the_papers_grids():
-    cells = sweep.expand("table1", 3, {}, {})
+    cells = presets.expand("table1", 3, {}, {})
     assert len(cells) == 2 * 5 * 3 * 3
     assert {c.labels for c in cells} == {100.0, 25.0, 10.0, 5.0, 1.0}
-    narrowed = sweep.expand("table1", 3, {}, {"category": ["car"], "labels": ["10", "1"]})
+    narrowed = presets.expand("table1", 3, {}, {"category": ["car"], "labels": ["10", "1"]})
     assert len(narrowed) == 12 and {c.category for c in narrowed} == {"car"}
     # seed-major, so a sweep stopped after its first k cells holds whole seeds
     assert [c.seed for c in narrowed] == sorted(c.seed for c in narrowed)
     assert {(c.method, c.labels) for c in narrowed[:4]} == {
         (m, x) for m in ("regression", "ours") for x in (10.0, 1.0)}
-    views = sweep.expand("table3", 1, {}, {"category": ["car"]})
+    views = presets.expand("table3", 1, {}, {"category": ["car"]})
     assert sorted((c.method, c.views) for c in views) == [
         (m, v) for m in ("ours", "regression") for v in (2, 5, 10)]
     assert {c.truncate_to_views for c in views} == {2}
-    lambdas = sweep.own_options_only(sweep.expand("lambda", 2, {}, {"category": ["car"]}))
+    lambdas = presets.own_options_only(presets.expand("lambda", 2, {}, {"category": ["car"]}))
     # six λ of ours and one regression (λ is not its option) per label percent and seed
     assert sorted((c.method, c.labels) for c in lambdas if c.seed == 1) == sorted(
         [("ours", x) for x in (10.0, 1.0) for _ in range(6)] + [("regression", 10.0),
                                                                   ("regression", 1.0)])
-    assert len(lambdas) == 2 * 14 and len({sweep.cell_id(c) for c in lambdas}) == 28
+    assert len(lambdas) == 2 * 14 and len({cell_id(c) for c in lambdas}) == 28
     assert [c.seed for c in lambdas] == sorted(c.seed for c in lambdas)
-    octahedron = sweep.expand("unsupervised", 2, {}, {})
+    octahedron = presets.expand("unsupervised", 2, {}, {})
     assert {(c.labels, c.dataset, c.category) for c in octahedron} == {
         (0.0, "octahedron", "octahedron")}
     # the preset's dataset is a default that a flag replaces, not an axis that it narrows
-    cars = sweep.expand("unsupervised", 2, {}, {"dataset": ["default"], "category": ["car"]})
+    cars = presets.expand("unsupervised", 2, {}, {"dataset": ["default"], "category": ["car"]})
     assert {(c.labels, c.dataset, c.category) for c in cars} == {(0.0, "default", "car")}
-    jax_cells = sweep.expand("table1", 3, {}, {"category": ["car"], "method": ["ours_jax"]})
+    jax_cells = presets.expand("table1", 3, {}, {"category": ["car"], "method": ["ours_jax"]})
     assert {c.method for c in jax_cells} == {"ours_jax"} and len(jax_cells) == 15
-    ids = {sweep.cell_id(c) for c in cells}
+    ids = {cell_id(c) for c in cells}
     assert len(ids) == len(cells)  # distinct configs, distinct cells
     # the protocol preset sets val_labels and select together; its plain arm is the cell
     # of every other preset (a store's finished cells still count)
-    protocol = sweep.expand("protocol", 1, {}, {"method": ["fixmatch"]})
+    protocol = presets.expand("protocol", 1, {}, {"method": ["fixmatch"]})
     assert [(c.val_labels, c.select) for c in protocol] == [
         ("full", "best"), ("budget", "best"), ("full", "last")]
-    assert sweep.cell_id(protocol[0]) in {sweep.cell_id(c) for c in sweep.expand(
+    assert cell_id(protocol[0]) in {cell_id(c) for c in presets.expand(
         "fixmatch", 1, {}, {"method": ["fixmatch"], "labels": ["1"]})}
     # --label-seeds crosses which models are labelled with the initialisation; the cell
     # whose label seed is its seed is the plain one
-    plain = sweep.expand("fixmatch", 2, {}, {"method": ["fixmatch"], "labels": ["1"]})
-    crossed = sweep.expand("fixmatch", 2, {}, {"method": ["fixmatch"], "labels": ["1"]}, 3)
+    plain = presets.expand("fixmatch", 2, {}, {"method": ["fixmatch"], "labels": ["1"]})
+    crossed = presets.expand("fixmatch", 2, {}, {"method": ["fixmatch"], "labels": ["1"]}, 3)
     assert [(c.seed, c.label_seed) for c in crossed] == [(s, k) for s in range(2)
                                                          for k in range(3)]
-    assert len({sweep.cell_id(c) for c in crossed}) == 6
-    assert {sweep.cell_id(c) for c in plain} <= {sweep.cell_id(c) for c in crossed}
-    assert len({sweep.group_id(c) for c in crossed}) == 1
-    again = sweep.expand("table1", 3, {"tracking_uri": "http://elsewhere"}, {})
-    assert {sweep.cell_id(c) for c in again} == ids  # where results go is not identity
+    assert len({cell_id(c) for c in crossed}) == 6
+    assert {cell_id(c) for c in plain} <= {cell_id(c) for c in crossed}
+    assert len({group_id(c) for c in crossed}) == 1
+    again = presets.expand("table1", 3, {"tracking_uri": "http://elsewhere"}, {})
+    assert {cell_id(c) for c in again} == ids  # where results go is not identity
     with pytest.raises(ConfigError, match="unknown sweep preset"):
-        sweep.expand("table9", 1, {}, {})
+        presets.expand("table9", 1, {}, {})
     with pytest.raises(ConfigError, match="leaves no cells"):
-        sweep.expand("table1", 1, {}, {"labels": ["3"]})
+        presets.expand("table1", 1, {}, {"labels": ["3"]})
 
 
 @pytest.mark.slow
@@ -378,11 +380,11 @@ def test_a_sweep_leaves_cells_that_a_live_process_runs_and_reclaims_dead_ones(tm
     # Two `bench sweep` commands of one name side by side: neither may mark the other's
     # running cells KILLED, nor run them a second time.
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    store = sweep.SweepStore(uri, "viewbench", "side", "smoke", "bench sweep smoke")
+    store = claims.SweepStore(uri, "viewbench", "side", "smoke", "bench sweep smoke")
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()
-    dead = f"{sweep.this_process().split(':')[0]}:{gone.pid}:1"
-    for cell, process in (("live", sweep.this_process()), ("dead", dead),
+    dead = f"{claims.this_process().split(':')[0]}:{gone.pid}:1"
+    for cell, process in (("live", claims.this_process()), ("dead", dead),
                           ("untagged", None), ("elsewhere", "another-host:1:1")):
         tags = {tracking.SWEEP_TAG: "side", tracking.CELL_TAG: cell}
         if process:
@@ -398,34 +400,100 @@ def test_a_sweep_leaves_cells_that_a_live_process_runs_and_reclaims_dead_ones(tm
               if tracking.CELL_TAG in r.data.tags}
     assert status == {"live": "RUNNING", "dead": "KILLED", "untagged": "KILLED",
                       "elsewhere": "KILLED", "done": "FINISHED"}
-    assert not sweep.is_alive("") and not sweep.is_alive("garbage")
+    assert not claims.is_alive("") and not claims.is_alive("garbage")
+
+
+def test_a_cell_another_sweep_finished_is_reused_not_trained_again(tmp_path, capfd):
+    # The same regression cell in two sweeps of different names (as table2 and lambda
+    # share theirs): the second links the first's run instead of training it, its report
+    # says so and reads the first run's predictions; --no-reuse trains it again.
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    shared, own = presets.expand("smoke", 1, {"tracking_uri": uri},
+                                 {"method": ["regression"]})
+
+    def sweep(name, cells, reuse=True):
+        store = claims.SweepStore(uri, "viewbench", name, "smoke", f"bench sweep {name}")
+        return executors.execute(cells, store, parallel="1", reuse=reuse)
+
+    assert sweep("first", [shared]) == (1, {cell_id(shared): "FINISHED"})
+    ran, status = sweep("second", [shared, own])
+    assert ran == 1 and status == {cell_id(shared): "REUSED", cell_id(own): "FINISHED"}
+    assert "1 reused from other sweeps, 1 to run" in capfd.readouterr().err
+    (original,), second = finished_children(uri, "first"), finished_children(uri, "second")
+    copy = next(r for r in second if r.data.tags[tracking.CELL_TAG] == cell_id(shared))
+    assert copy.data.tags[tracking.REUSED_TAG] == original.info.run_id
+    assert copy.data.tags[tracking.REUSED_SWEEP_TAG] == "first"
+    assert copy.data.metrics == original.data.metrics
+    assert copy.data.params == original.data.params
+    assert copy.data.tags["mlflow.parentRunId"] != original.data.tags["mlflow.parentRunId"]
+    trained = [r for r in second if r is not copy]
+    assert trained[0].data.tags[tracking.CODE_TAG] == original.data.tags[tracking.CODE_TAG]
+    # a sweep resumed later counts the linked run as its own finished cell
+    assert sweep("second", [shared, own]) == (0, dict.fromkeys(
+        [cell_id(shared), cell_id(own)], "FINISHED"))
+    from bench.report import build_report
+
+    store = tracking.client(uri)
+    experiment = store.get_experiment_by_name("viewbench").experiment_id
+    text = Path(build_report(store, experiment, "second", tmp_path / "reports")["written"][0])
+    assert "1 of them reused from the same cells (identity and code version) of other " \
+           "sweeps: `first` (1)" in text.read_text()
+    assert sweep("third", [shared], reuse=False) == (1, {cell_id(shared): "FINISHED"})
+    assert sweep("fourth", [shared]) == (0, {cell_id(shared): "REUSED"})
+    # another code version (an edited method, a new library) is another experiment
+    with_other_code = {cell_id(shared): "0" * 16}
+    store = claims.SweepStore(uri, "viewbench", "fifth", "smoke", "bench sweep fifth")
+    assert store.reuse(with_other_code) == {}
+
+
+def test_the_code_version_follows_the_code_that_makes_the_numbers(tmp_path, monkeypatch):
+    from bench import cells
+
+    cfg = presets.expand("smoke", 1, {}, {"method": ["regression"]})[0]
+    before = cells.code_version(cfg)
+    assert cells.code_version(dataclasses.replace(cfg, seed=7)) == before
+    assert cells.code_version(dataclasses.replace(cfg, method="ours")) == before  # one folder
+    for folder in ("bench", "methods"):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "runner.py").write_text("steps = 1\n")
+        (tmp_path / folder / "report.py").write_text("bold = True\n")
+    monkeypatch.setattr(cells, "PACKAGE_ROOT", tmp_path)
+    edited = cells.code_version(cfg)
+    assert edited != before
+    cells._source_digest.cache_clear()
+    (tmp_path / "bench" / "report.py").write_text("bold = False\n")  # reporting only
+    assert cells.code_version(cfg) == edited
+    cells._source_digest.cache_clear()
+    (tmp_path / "methods" / "report.py").write_text("bold = False\n")  # a method's file
+    assert cells.code_version(cfg) != edited
+    cells._source_digest.cache_clear()
 
 
 def test_a_cell_taken_after_the_sweep_started_is_not_run_again(tmp_path):
     # Another command of the sweep finished one cell and is running another after this
     # command made its claims: checked again just before each run, neither runs twice.
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    first, second = sweep.expand("smoke", 1, {"tracking_uri": uri,
+    first, second = presets.expand("smoke", 1, {"tracking_uri": uri,
                                               "cache_dir": str(tmp_path / "cache")},
                                  {"method": ["regression"]})
-    store = sweep.SweepStore(uri, "viewbench", "late", "smoke", "bench sweep smoke")
+    store = claims.SweepStore(uri, "viewbench", "late", "smoke", "bench sweep smoke")
     for cfg, process, status in ((first, "another-host:1:1", "FINISHED"),
-                                 (second, sweep.this_process(), None)):
+                                 (second, claims.this_process(), None)):
         run = store.store.create_run(store.experiment, tags={
-            tracking.SWEEP_TAG: "late", tracking.CELL_TAG: sweep.cell_id(cfg),
+            tracking.SWEEP_TAG: "late", tracking.CELL_TAG: cell_id(cfg),
             tracking.PROCESS_TAG: process})
         if status:
             store.store.set_terminated(run.info.run_id, status)
     store.claimed_cells = lambda: (set(), set())  # the claims this command made at start
-    ran, status = sweep.execute([first, second], store, "local", "1", None)
+    ran, status = executors.execute([first, second], store, parallel="1")
     assert ran == 0
-    assert status == {sweep.cell_id(first): "FINISHED", sweep.cell_id(second): "RUNNING"}
+    assert status == {cell_id(first): "FINISHED", cell_id(second): "RUNNING"}
     assert len(finished_children(uri, "late")) == 2  # the two runs made above, no more
     # a cell whose only run was left by a dead process is free again, and that run KILLED
     gone = store.store.search_runs([store.experiment], "", max_results=10)
     running = next(r for r in gone if r.info.status == "RUNNING")
     store.store.set_tag(running.info.run_id, tracking.PROCESS_TAG, "another-host:1:1")
-    assert sweep.claim(second, "late", sweep.cell_id(second)) is None
+    assert claims.claim(second, "late", cell_id(second)) is None
     assert store.store.get_run(running.info.run_id).info.status == "KILLED"
 
 
@@ -434,12 +502,12 @@ def test_a_sweep_sees_the_other_bench_commands_that_share_its_cores():
                               "/somewhere/bin/bench", "sweep", "table1"])
     try:
         time.sleep(0.2)
-        assert other.pid in sweep.other_bench_commands()
-        assert os.getpid() not in sweep.other_bench_commands()
+        assert other.pid in executors.other_bench_commands()
+        assert os.getpid() not in executors.other_bench_commands()
     finally:
         other.kill()
         other.wait()
-    assert other.pid not in sweep.other_bench_commands()
+    assert other.pid not in executors.other_bench_commands()
 
 
 def test_a_lambda_sweep_lists_lambda_by_size_and_pairs_each_with_regression():

@@ -1,0 +1,140 @@
+"""Sweep presets as data, and their expansion into cells (one resolved RunConfig each).
+
+A preset maps axes to values; every combination is one cell, crossed with its seeds.
+Special keys: ``seeds`` (seed count per label percent), ``defaults`` (settings a run flag
+replaces) and the ``settings`` axis (dicts of run settings set together).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from itertools import product
+
+from bench.cells import cell_id
+from bench.config import RunConfig, resolve
+from bench.errors import ConfigError
+from bench.registry import METHODS
+
+EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
+EVERY = [EVERY_CATEGORY]
+
+# Each preset's axes; every combination is one cell (before --seeds).
+PRESETS: dict[str, dict] = {
+    "table1": dict(method=["regression", "ours"], labels=[100, 25, 10, 5, 1],
+                   category=EVERY),
+    # The supervised baseline runs too, so every method has a paired reference, and
+    # each method both with and without the shared perturbations (bench/augment.py).
+    "table2": dict(method=["regression", "mean_teacher", "ours"], labels=[10, 1],
+                   augment=["none", "light"], category=EVERY,
+                   seeds={10: 5, 1: 10}),  # the 1% cells hang on the labelled set
+    # Mean Teacher's consistency weight and EMA, chosen on the validation split.
+    "mt_tuning": dict(method=["mean_teacher"], labels=[10], category=["car"],
+                      method_options=[(("consistency", c), ("ema", e))
+                                      for c in (1.0, 10.0, 30.0) for e in (0.99, 0.999)],
+                      seeds={10: 2}),
+    # FixMatch's agreement threshold tau, chosen on the validation split.
+    "fixmatch_tuning": dict(method=["fixmatch"], labels=[10, 1], category=["car"],
+                            augment=["light"], seeds={10: 1, 1: 1},
+                            method_options=[(("tau", t),) for t in (10.0, 20.0, 40.0)]),
+    # FixMatch against the supervised baseline with the same shared perturbation.
+    "fixmatch": dict(method=["regression", "fixmatch"], labels=[10, 1], category=["car"],
+                     augment=["light"], seeds={10: 3, 1: 3}),
+    # The protocol itself: full validation labels, a labelled validation set the size
+    # of the labelled training set, and no validation at all (fixed length, last state).
+    "protocol": dict(method=["regression", "mean_teacher", "ours", "fixmatch"],
+                     labels=[1], category=["car"], augment=["light"], seeds={1: 10},
+                     settings=[{}, {"val_labels": "budget"}, {"select": "last"}]),
+    # Views per model at one training-set size (that of 2 views), with the baseline.
+    "table3": dict(method=["regression", "ours"], labels=[10], views=[2, 5, 10],
+                   truncate_to_views=[2], category=EVERY),
+    # λ = 0 trains f_v on the labels alone: regression beside it says whether it
+    # matches the supervised baseline, seed by seed.
+    "lambda": dict(method=["regression", "ours"], labels=[10, 1], category=EVERY,
+                   lam=["0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto"]),
+    # The octahedron by default; `--dataset default --category car` gives the paper's
+    # cars without labels, into the same sweep.
+    "unsupervised": dict(method=["ours"], labels=[0], category=EVERY,
+                         defaults=dict(dataset="octahedron")),
+    "smoke": dict(method=["regression", "mean_teacher", "ours", "ours_jax"],
+                  labels=[50, 10], category=["car"], profile=["smoke"]),
+}
+
+
+def preset_grid(preset: str) -> dict:
+    """The axes of one preset (a copy: expanding it must not change the table)."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown sweep preset {preset!r}; known: {', '.join(PRESETS)}")
+    return dict(PRESETS[preset])
+
+
+DEFAULT_SEEDS = 3
+SETTINGS_AXIS = "settings"  # an axis whose values are dicts of run settings, set together
+
+
+def expand(preset: str, seeds: int | None, base: dict, keep: dict,
+           label_seeds: int | None = None) -> list[RunConfig]:
+    """All cells of a preset, narrowed by ``keep`` (axis -> allowed values). ``seeds``
+    None: the preset's seed count per label percent, else DEFAULT_SEEDS. ``label_seeds``
+    K crosses K label seeds (which models are labelled) with the seeds (initialisation
+    and draw order); None: one seed sets both."""
+    if seeds is not None and seeds < 1:
+        raise ConfigError(f"--seeds must be >= 1, got {seeds}")
+    if label_seeds is not None and label_seeds < 1:
+        raise ConfigError(f"--label-seeds must be >= 1, got {label_seeds}")
+    grid = preset_grid(preset)
+    seeds_by_labels = grid.pop("seeds", {})
+    # a preset's defaults are settings, not axes: a run flag replaces them
+    base = {**grid.pop("defaults", {}), **{k: v for k, v in base.items() if v is not None}}
+    if grid["category"] == [EVERY_CATEGORY]:
+        from bench.data.spec import load_spec
+
+        # the dataset the cells resolve to (a --profile or --dataset flag can change it)
+        narrowed = {axis: values[0] for axis, values in keep.items()
+                    if axis in ("profile", "dataset") and len(values) == 1}
+        grid["category"] = list(load_spec(resolve({**base, **narrowed}).dataset).categories)
+    for axis, allowed in keep.items():
+        if axis not in grid or axis == "method":  # --methods may also swap in ours_jax
+            grid[axis] = allowed
+            continue
+        grid[axis] = [v for v in grid[axis] if any(_same(v, a) for a in allowed)]
+        if not grid[axis]:
+            raise ConfigError(f"--{axis} leaves no cells in preset {preset}")
+    axes = list(grid)
+    cells = []
+    for values in product(*(grid[a] for a in axes)):
+        overrides = {**{k: v for k, v in base.items() if v is not None},
+                     **dict(zip(axes, values, strict=True))}
+        overrides.update(overrides.pop(SETTINGS_AXIS, None) or {})
+        count = seeds or seeds_by_labels.get(overrides.get("labels"), DEFAULT_SEEDS)
+        crossed = [{}] if label_seeds is None else [{"label_seed": label} for label in
+                                                    range(label_seeds)]
+        cells += [resolve({**overrides, "seed": seed, **label}) for seed in range(count)
+                  for label in crossed]
+    # Seed-major: a sweep stopped part-way leaves every arm with the same seeds, which is
+    # what the paired comparisons of its report need.
+    return sorted(cells, key=lambda cell: (cell.seed, cell.label_seed))
+
+
+def _same(a, b) -> bool:
+    try:
+        return float(a) == float(b)
+    except (TypeError, ValueError):
+        return str(a) == str(b)
+
+
+def own_options_only(cells: list[RunConfig]) -> list[RunConfig]:
+    """A sweep's --set options go to the cells whose method has them (--set points=128
+    changes ours, not regression); an option no method of the sweep has is an error.
+    Cells that become one (regression on every λ of the lambda preset) are kept once."""
+    fields = {}
+    for method in {c.method for c in cells}:
+        fields[method] = {f.name for f in dataclasses.fields(METHODS.load(method).Options)}
+    given = {name for c in cells for name, _ in c.method_options}
+    unknown = given - set().union(*fields.values())
+    if unknown:
+        raise ConfigError(f"no method of this sweep has the option(s) {', '.join(sorted(unknown))}")
+    own = [dataclasses.replace(c, method_options=tuple(
+        (k, v) for k, v in c.method_options if k in fields[c.method])) for c in cells]
+    return list({cell_id(c): c for c in own}.values())
+
+
