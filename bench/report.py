@@ -101,6 +101,7 @@ def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
     """Fill ANGLE_COLUMNS from each run's predictions.csv (every run has one, including
     runs from before these columns existed); NaN where it cannot be read."""
     frame = frame.copy()
+    frame["test_acc30_by_model"] = None
     for index, run_id in frame.run_id.items():
         with tempfile.TemporaryDirectory() as folder:
             try:
@@ -110,10 +111,15 @@ def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
                           table.pred_elevation)
                 found = {**geometry.angle_summary(*angles),
                          **geometry.mirror_summary(*angles)}
+                # Acc@30 of each test model: the test split's own sampling error
+                by_model = ((table.error_deg <= geometry.ACC_THRESHOLD_DEG).groupby(
+                    table.model_id).mean() * 100.0).to_dict() \
+                    if {"model_id", "error_deg"} <= set(table) else None
             except Exception:  # noqa: BLE001 - an old or partial run: leave it NaN
                 continue
         for column in ANGLE_COLUMNS:
             frame.loc[index, column] = found[column.removeprefix("test_")]
+        frame.at[index, "test_acc30_by_model"] = by_model
     return frame
 
 
@@ -242,7 +248,8 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
         "MedErr in degrees (geodesic error of the look-at rotation)",
         "- **bold** = best mean in its column and setting *and* ahead of every other method "
         "there in the paired t-test over shared seeds, at p < 0.05 after Holm's adjustment "
-        "over the planned contrasts (below); no bold = not resolved at this n\n",
+        "over the planned contrasts (below) and outside the test split's own noise "
+        "(Verdicts); no bold = not resolved at this n\n",
         *tuning_section(preset, frame, categories),
         "## Results (test split)\n", markdown_table(frame, categories),
     ]
@@ -254,8 +261,13 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
                   "that differ in one thing (the method, or one setting such as the "
                   "augmentation). They are the family of Holm's adjustment; a verdict needs "
                   "the adjusted p < 0.05 (B ahead: the first-named arm; A ahead: the "
-                  "second). Intervals are 95% t intervals over seeds: they cover the spread "
-                  "over seeds, not the sampling of the fixed test split.\n", verdicts]
+                  "second). The 95% CI is a t interval over seeds: it covers the spread "
+                  "over seeds, not the sampling of the fixed test split. Where each run's "
+                  "predictions are at hand, the next column widens it by that too (the "
+                  "variance over test models of each model's seed-mean difference, over "
+                  "the number of models, added to the squared standard error over seeds; "
+                  "`bench/stats.py`), and a verdict also needs that interval to exclude "
+                  "0.\n", verdicts]
     paired = paired_table(frame, categories, contrasts)
     if paired:
         parts += ["## Paired differences\n",

@@ -51,6 +51,26 @@ def paired(a, b) -> dict:
     return result
 
 
+def with_test_models(differences: list, level: float = LEVEL) -> list[float] | None:
+    """The interval for a mean paired difference that also covers the sampling of the
+    fixed test split: ``differences`` holds, per seed, the difference b - a on each test
+    model (the same models, in the same order, for every seed). Its standard error adds
+    the seeds' share (the variance over seeds of each seed's mean difference, over the
+    number of seeds) to the test split's (the variance over test models of each model's
+    difference averaged over seeds, over the number of models), the latter because a
+    report's every seed is scored on the same models; t quantile with n - 1 degrees of
+    freedom. None under T_MIN_N seeds."""
+    table = np.asarray(differences, dtype=np.float64)  # seeds x test models
+    if table.ndim != 2 or table.shape[0] < T_MIN_N or table.shape[1] < 2:
+        return None
+    seeds, models = table.shape
+    error = math.sqrt(table.mean(axis=1).var(ddof=1) / seeds
+                      + table.mean(axis=0).var(ddof=1) / models)
+    half = stats.t.ppf(0.5 + level / 2, seeds - 1) * error
+    mean = float(table.mean())
+    return [float(mean - half), float(mean + half)]
+
+
 def holm(p_values: list[float | None]) -> list[float | None]:
     """Holm's step-down adjustment of a family of p-values (None: not tested, left out).
     It keeps the chance of any false "p < 0.05" in the family at 5%, where a report

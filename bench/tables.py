@@ -405,17 +405,35 @@ def planned(a: pd.DataFrame, b: pd.DataFrame, axes: list[str]) -> bool:
 
 
 def verdict(record: dict, higher_is_better: bool) -> str:
-    """A planned contrast's reading at the Holm-adjusted p: which arm is ahead, or neither."""
-    p = record.get("p_t_holm")
+    """A planned contrast's reading: which arm is ahead, or neither. Ahead needs the
+    Holm-adjusted p < ALPHA and, where the test models' interval is known, that interval
+    to exclude 0 (a gap inside the test split's own sampling noise is not resolved)."""
+    p, wider = record.get("p_t_holm"), record.get("ci_test")
     if not record.get("planned"):
         return "exploratory"
-    if p is None or p >= stats.ALPHA:
+    if p is None or p >= stats.ALPHA or (wider and wider[0] <= 0 <= wider[1]):
         return "not resolved"
     return "B ahead" if (record["mean"] > 0) == higher_is_better else "A ahead"
 
 
 def _is_plain(arm: pd.DataFrame, axes: list[str]) -> bool:
     return all(arm[a].iloc[0] in ("", PLAIN_VALUES.get(a)) for a in axes)
+
+
+def model_differences(a: pd.DataFrame, b: pd.DataFrame) -> list[list[float]]:
+    """Per shared seed, arm b's Acc@30 minus arm a's on each test model (the column
+    test_acc30_by_model: model id -> Acc@30); empty where a run lacks it."""
+    if "test_acc30_by_model" not in a or "test_acc30_by_model" not in b:
+        return []
+    by_a, by_b = (_by_replicate(rows)["test_acc30_by_model"].first() for rows in (a, b))
+    table = []
+    for seed in by_a.index.intersection(by_b.index):
+        model_a, model_b = by_a[seed], by_b[seed]
+        if not isinstance(model_a, dict) or not isinstance(model_b, dict) \
+                or set(model_a) != set(model_b):
+            return []
+        table.append([model_b[m] - model_a[m] for m in sorted(model_a)])
+    return table if len({len(row) for row in table}) == 1 else []
 
 
 def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
@@ -456,6 +474,8 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
                     seeds = values_a.index.intersection(values_b.index)
                     record[column] = {**stats.paired(values_a[seeds], values_b[seeds]),
                                       "planned": record["planned"]}
+                record["test_acc30"]["ci_test"] = stats.with_test_models(
+                    model_differences(a, b))
                 family.append(record)
             for column, _, higher in METRICS:  # a group's planned contrasts: one family
                 adjusted = stats.holm([record[column]["p_t"] if record["planned"] else None
@@ -527,15 +547,22 @@ def verdict_table(frame: pd.DataFrame, categories=None, rows=None) -> str | None
             if row["planned"]]
     if not rows:
         return None
-    lines = ["| B − A | Category | Labels | Pairs | ΔAcc@30 [95% CI] | p (t, Holm) | Verdict |",
-             "|---|---|---|---:|---:|---:|---|"]
+    with_test = any(row["test_acc30"].get("ci_test") for row in rows)
+    lines = ["| B − A | Category | Labels | Pairs | ΔAcc@30 [95% CI] | "
+             + ("95% CI with the test models | " if with_test else "")
+             + "p (t, Holm) | Verdict |",
+             "|---|---|---|---:|---:|" + ("---:|" if with_test else "") + "---:|---|"]
     for row in rows:
         result = row["test_acc30"]
         ci = f" [{result['ci'][0]:+.1f}, {result['ci'][1]:+.1f}]" if result["ci"] else ""
         mean = f"{result['mean']:+.1f}{ci}" if result["n"] else "–"
-        lines.append(f"| {row['b']} − {row['a']} | {row['category']} | "
-                     f"{value_label(row['labels'])} | {result['n']} | {mean} | "
-                     f"{stats.fmt_p(result['p_t_holm'], result['n'])} | {result['verdict']} |")
+        wider = result.get("ci_test")
+        test = ([f"[{wider[0]:+.1f}, {wider[1]:+.1f}]" if wider else "–"] if with_test
+                else [])
+        lines.append(" | ".join([f"| {row['b']} − {row['a']}", row["category"],
+                                 value_label(row["labels"]), str(result["n"]), mean, *test,
+                                 stats.fmt_p(result["p_t_holm"], result["n"]),
+                                 f"{result['verdict']} |"]))
     return "\n".join(lines) + "\n"
 
 

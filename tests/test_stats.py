@@ -264,3 +264,50 @@ def test_with_many_arms_every_two_methods_under_the_same_settings_are_still_comp
     for augment in ("none", "light", "other"):  # 9 arms: more than every pair is listed for
         assert pairs[(f"mean_teacher [augment={augment}]", f"ours [augment={augment}]")]
     assert ("mean_teacher [augment=light]", "ours [augment=other]") not in pairs
+
+
+def test_the_test_models_widen_an_interval_only_by_their_own_spread():
+    rng = np.random.default_rng(3)
+    per_seed = rng.normal(5.0, 2.0, size=5)
+    flat = np.repeat(per_seed[:, None], 12, axis=1)  # every model moved alike
+    assert stats.with_test_models(flat) == pytest.approx(list(stats.t_interval(per_seed)))
+    varied = flat + rng.normal(0.0, 10.0, size=12)  # the same models in every seed
+    low, high = stats.with_test_models(varied)
+    seed_low, seed_high = stats.t_interval(varied.mean(axis=1))
+    assert low < seed_low and high > seed_high  # wider: the test split is a sample too
+    assert stats.with_test_models(flat[:2]) is None  # under three seeds: nothing
+
+
+def test_a_verdict_needs_the_gap_beyond_the_test_splits_noise_too():
+    from bench.tables import verdict
+
+    ahead = {"planned": True, "p_t_holm": 0.01, "mean": 4.0}
+    assert verdict(ahead, higher_is_better=True) == "B ahead"
+    assert verdict({**ahead, "ci_test": [0.5, 7.5]}, True) == "B ahead"
+    assert verdict({**ahead, "ci_test": [-1.0, 9.0]}, True) == "not resolved"
+
+
+def test_the_report_pairs_each_test_model_across_arms(tmp_path):
+    from bench.report import with_angle_errors
+    from tests.test_sweep_report import _frame
+
+    frame = _frame()
+    models = [f"car-{i:05d}" for i in range(6)]
+
+    class Store:  # ours is right on every model; regression misses on models 0-2
+        def download_artifacts(self, run_id, artifact, folder):
+            wrong = 90.0 if run_id.startswith("regression") else 0.0
+            error = [wrong if i < 3 else 0.0 for i in range(6)]
+            path = Path(folder) / artifact
+            pd.DataFrame({"model_id": models, "gt_azimuth": 0.0, "gt_elevation": 5.0,
+                          "pred_azimuth": error, "pred_elevation": 5.0, "error_deg": error}
+                         ).to_csv(path, index=False)
+            return str(path)
+
+    frame = with_angle_errors(Store(), frame)
+    regression = frame[frame.method == "regression"].test_acc30_by_model.iloc[0]
+    assert regression == {m: (0.0 if i < 3 else 100.0) for i, m in enumerate(models)}
+    rows = [r for r in paired_rows(frame) if r["category"] == "car" and r["labels"] == 10]
+    (row,) = [r for r in rows if {r["a"], r["b"]} == {"regression", "ours"}]
+    assert row["test_acc30"]["ci_test"] is not None
+    assert "95% CI with the test models" in verdict_table(frame)
