@@ -44,6 +44,19 @@ PRESETS: dict[str, dict] = {
     "protocol": dict(method=["regression", "mean_teacher", "ours", "fixmatch"],
                      labels=[1], category=["car"], augment=["light"], seeds={1: 10},
                      settings=[{}, {"val_labels": "budget"}, {"select": "last"}]),
+    # Every method tuned alike: the same number of trials (its defaults and three
+    # changes of its main knobs), chosen on a labelled validation set the size of the
+    # labelled training set, on label seeds that no test sweep uses (those start at 0).
+    "tuning": dict(method=["regression", "mean_teacher", "ours", "fixmatch"], labels=[1],
+                   category=["car"], augment=["light"], label_seed=[100, 101],
+                   defaults=dict(val_labels="budget"), seeds={1: 1}, trials={
+                       "regression": [{}, {"lr": 3e-4}, {"lr": 3e-3}, {"lr": 1e-2}],
+                       "mean_teacher": [{}, *({"method_options": options} for options in (
+                           (("consistency", 1.0),), (("consistency", 30.0),),
+                           (("ema", 0.999),)))],
+                       "ours": [{}, {"lam": "0.3*auto"}, {"lam": "3*auto"}, {"lr": 3e-3}],
+                       "fixmatch": [{}, *({"method_options": options} for options in (
+                           (("tau", 20.0),), (("weight", 0.3),), (("weight", 3.0),)))]}),
     # Views per model at one training-set size (that of 2 views), with the baseline.
     "table3": dict(method=["regression", "ours"], labels=[10], views=[2, 5, 10],
                    truncate_to_views=[2], category=EVERY),
@@ -69,6 +82,7 @@ def preset_grid(preset: str) -> dict:
 
 DEFAULT_SEEDS = 3
 SETTINGS_AXIS = "settings"  # an axis whose values are dicts of run settings, set together
+TRIALS = "trials"  # method -> its own list of settings dicts, one cell each (for tuning)
 
 
 def expand(preset: str, seeds: int | None, base: dict, keep: dict,
@@ -83,6 +97,7 @@ def expand(preset: str, seeds: int | None, base: dict, keep: dict,
         raise ConfigError(f"--label-seeds must be >= 1, got {label_seeds}")
     grid = preset_grid(preset)
     seeds_by_labels = grid.pop("seeds", {})
+    trials = grid.pop(TRIALS, {})
     # a preset's defaults are settings, not axes: a run flag replaces them
     base = {**grid.pop("defaults", {}), **{k: v for k, v in base.items() if v is not None}}
     if grid["category"] == [EVERY_CATEGORY]:
@@ -108,8 +123,9 @@ def expand(preset: str, seeds: int | None, base: dict, keep: dict,
         count = seeds or seeds_by_labels.get(overrides.get("labels"), DEFAULT_SEEDS)
         crossed = [{}] if label_seeds is None else [{"label_seed": label} for label in
                                                     range(label_seeds)]
-        cells += [resolve({**overrides, "seed": seed, **label}) for seed in range(count)
-                  for label in crossed]
+        cells += [resolve({**overrides, **trial, "seed": seed, **label})
+                  for trial in trials.get(overrides.get("method"), [{}])
+                  for seed in range(count) for label in crossed]
     # Seed-major: a sweep stopped part-way leaves every arm with the same seeds, which is
     # what the paired comparisons of its report need.
     return sorted(cells, key=lambda cell: (cell.seed, cell.label_seed))

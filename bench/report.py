@@ -13,6 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 from bench import geometry, tracking
+from bench.config import RunConfig
 from bench.errors import ConfigError, RegistryError
 from bench.figures import write_figures
 from bench.registry import METHODS
@@ -39,7 +40,7 @@ ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_s
                  "test_acc30_mirror_y", "test_acc30_mirror_x")
 
 COLUMNS = ["run_id", "cell", "reused_from", "method", "category", "labels", "views", "lam",
-           "augment", "precision", "val_labels", "select", "options", "label_seed", "seed",
+           "lr", "augment", "precision", "val_labels", "select", "options", "label_seed", "seed",
            "profile", "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr",
            "val_acc30", "val_mederr", "wall_s",
            "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
@@ -67,6 +68,7 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
             # "" for a method without one
             "lam": params.get("method_options.lam", params.get("lam", _default_lam(
                 params["method"], defaults))),
+            "lr": float(params.get("lr", RunConfig.lr)),
             "augment": params.get("augment", "none"),
             "precision": params.get("precision", "fp32"),
             "val_labels": params.get("val_labels", "full"),
@@ -352,7 +354,7 @@ def reused_note(frame: pd.DataFrame) -> str:
                                                   in sorted(reused.items())))
 
 
-TUNING_PRESETS = ("mt_tuning", "fixmatch_tuning")
+TUNING_PRESETS = ("mt_tuning", "fixmatch_tuning", "tuning")
 
 
 def tuning_section(preset: str, frame: pd.DataFrame, categories) -> list[str]:

@@ -16,10 +16,11 @@ import pandas as pd
 
 from bench import stats
 from bench.augment import AUGMENTATIONS
+from bench.config import RunConfig
 
 # What a table row varies besides the method (those that vary in the frame are shown).
-SETTING_AXES = ("labels", "views", "lam", "augment", "precision", "val_labels", "select",
-                "options")
+SETTING_AXES = ("labels", "views", "lam", "lr", "augment", "precision", "val_labels",
+                "select", "options")
 GROUP_AXES = ("labels", "views")  # rows compared with each other share these
 METRICS = (("test_acc30", "Acc@30", True), ("test_mederr", "MedErr", False))
 
@@ -83,6 +84,8 @@ def _value_key(axis: str, value) -> tuple:
         return (0, 0.0, "")
     if axis == "augment" and value in AUGMENTATIONS:
         return (1, float(AUGMENTATIONS.index(value)), "")
+    if axis == "lr":  # the default first, then by size
+        return (0 if value == PLAIN_VALUES[axis] else 1, float(value), "")
     if axis in PLAIN_VALUES and axis != "lam":  # the plain value first, then by name
         return (0 if value == PLAIN_VALUES[axis] else 1, 0.0, str(value))
     if axis == "lam":
@@ -345,11 +348,11 @@ def published_table(preset: str) -> str | None:
 
 
 # What makes two rows of one group different arms.
-ARM_AXES = ("lam", "augment", "precision", "val_labels", "select", "options")
+ARM_AXES = ("lam", "lr", "augment", "precision", "val_labels", "select", "options")
 # Each arm axis's value that a method runs at unless told otherwise: the arm the others of
 # its method are compared with when a group has too many arms for every pair.
-PLAIN_VALUES = {"lam": "auto", "augment": "none", "precision": "fp32", "val_labels": "full",
-                "select": "best"}
+PLAIN_VALUES = {"lam": "auto", "lr": RunConfig.lr, "augment": "none", "precision": "fp32",
+                "val_labels": "full", "select": "best"}
 MAX_ALL_PAIRS = 6  # above this many arms in a group: the first and the plain arm only
 
 

@@ -311,3 +311,16 @@ def test_the_report_pairs_each_test_model_across_arms(tmp_path):
     (row,) = [r for r in rows if {r["a"], r["b"]} == {"regression", "ours"}]
     assert row["test_acc30"]["ci_test"] is not None
     assert "95% CI with the test models" in verdict_table(frame)
+
+
+def test_a_learning_rate_that_varies_is_an_arm_with_the_default_first():
+    from bench.tables import arm_labels, markdown_table
+    from tests.test_sweep_report import _frame
+
+    frame = _frame()
+    tuned = frame[frame.method == "regression"].assign(lr=3e-3, cell=lambda f: f.cell + "t")
+    frame = pd.concat([frame.assign(lr=1e-3), tuned], ignore_index=True)
+    assert set(arm_labels(frame)) == {"regression [lr=0.001]", "regression [lr=0.003]",
+                                      "ours [lr=0.001]"}
+    rows = [line for line in markdown_table(frame).splitlines() if "| regression" in line]
+    assert [line.split("|")[3].strip() for line in rows[:2]] == ["0.001", "0.003"]

@@ -96,6 +96,18 @@ def test_presets_expand_to_the_papers_grids():
     assert len({cell_id(c) for c in crossed}) == 6
     assert {cell_id(c) for c in plain} <= {cell_id(c) for c in crossed}
     assert len({group_id(c) for c in crossed}) == 1
+    # the tuning preset: every method the same number of trials, each its own knobs, on
+    # a budgeted validation set and label seeds that no test sweep uses
+    tuning = presets.own_options_only(presets.expand("tuning", None, {}, {}))
+    per_method = {m: [c for c in tuning if c.method == m] for m in {c.method for c in tuning}}
+    assert {m: len(c) for m, c in per_method.items()} == dict.fromkeys(
+        ["regression", "mean_teacher", "ours", "fixmatch"], 4 * 2)
+    assert {(c.label_seed, c.seed, c.val_labels) for c in tuning} == {
+        (100, 0, "budget"), (101, 0, "budget")}
+    assert sorted(c.lr for c in per_method["regression"][:4]) == [3e-4, 1e-3, 3e-3, 1e-2]
+    assert len({cell_id(c) for c in tuning}) == len(tuning) == 32
+    assert {c.method_options for c in per_method["fixmatch"][:4]} == {
+        (), (("tau", 20.0),), (("weight", 0.3),), (("weight", 3.0),)}
     again = presets.expand("table1", 3, {"tracking_uri": "http://elsewhere"}, {})
     assert {cell_id(c) for c in again} == ids  # where results go is not identity
     with pytest.raises(ConfigError, match="unknown sweep preset"):
