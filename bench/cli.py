@@ -120,8 +120,8 @@ def cmd_sweep(args) -> int:
 
     request = SweepRequest(
         preset=args.preset, name=args.name, seeds=args.seeds, label_seeds=args.label_seeds,
-        methods=tuple(args.methods.split(",")) if args.methods else (),
-        labels=tuple(args.labels_list.split(",")) if args.labels_list else (),
+        methods=() if args.methods is None else tuple(args.methods.split(",")),
+        labels=() if args.labels_list is None else tuple(args.labels_list.split(",")),
         executor=args.executor, parallel=args.parallel, address=args.address,
         cpus_per_cell=args.cpus_per_cell, reuse=not args.no_reuse, dry_run=args.dry_run,
         command=" ".join(["bench", *sys.argv[1:]]))

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from bench.augment import AUGMENTATIONS
-from bench.errors import ConfigError
+from bench.errors import ConfigError, check_name
 from bench.paths import default_cache_dir
 
 
@@ -259,6 +259,7 @@ def validate(cfg: RunConfig) -> None:
     validation_images(cfg.val_labels, 1)  # refuses a malformed --val-labels
     if cfg.device not in ("auto", "cpu", "cuda"):
         raise ConfigError(f"--device must be auto, cpu or cuda, got {cfg.device!r}")
+    check_name("--experiment", cfg.experiment)
 
 
 def cache_dir(cfg: RunConfig | None = None) -> Path:

@@ -5,6 +5,21 @@ class ConfigError(ValueError):
     """A bad configuration value or argument, found before anything is written."""
 
 
+# A name that becomes a file or folder name, or a value in an MLflow query: letters,
+# digits, "_", "-" and "." (not first), so it can name no other folder and needs no quoting.
+NAME_ALPHABET = "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-."
+NAME_MAX = 100
+
+
+def check_name(what: str, name: str) -> str:
+    """``name`` if it is a safe name, else a ConfigError saying what it is for."""
+    if not name or len(name) > NAME_MAX or name[0] == "." \
+            or any(c not in NAME_ALPHABET for c in name):
+        raise ConfigError(f"{what} must be 1-{NAME_MAX} letters, digits, '_', '-' or '.' "
+                          f"(not first), got {name!r}")
+    return name
+
+
 # Optional dependencies and the extra of viewbench that installs each.
 EXTRAS = {"jax": "jax", "jaxlib": "jax", "flax": "jax", "optax": "jax", "ray": "ray"}
 

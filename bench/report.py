@@ -14,7 +14,7 @@ import pandas as pd
 
 from bench import geometry, tracking
 from bench.config import RunConfig
-from bench.errors import ConfigError, RegistryError
+from bench.errors import ConfigError, RegistryError, check_name
 from bench.figures import write_figures
 from bench.registry import METHODS
 from bench.tables import (
@@ -379,9 +379,11 @@ def legacy_preset(command: str, sweep: str) -> str:
 
 def report_command(args) -> dict:
     where = parse_where(getattr(args, "where", None))
+    check_name("the sweep name", args.sweep)
+    check_name("--experiment", args.experiment)
     name = getattr(args, "as_name", None)
-    if name is not None and (not name or any(c in name for c in "/\\") or name in (".", "..")):
-        raise ConfigError(f"--as takes a file name without a folder, got {name!r}")
+    if name is not None:
+        check_name("--as", name)
     uri = args.tracking_uri or tracking.tracking_uri()
     store = tracking.client(uri)
     experiment = store.get_experiment_by_name(args.experiment)

@@ -18,7 +18,7 @@ from bench import tracking
 from bench.cells import cell_id, describe_cell
 from bench.claims import SweepStore
 from bench.config import RunConfig, method_option, method_options, validate
-from bench.errors import ConfigError, missing_extra
+from bench.errors import ConfigError, check_name, missing_extra
 from bench.executors import execute, local_workers
 from bench.presets import expand, own_options_only
 from bench.registry import METHODS
@@ -60,6 +60,12 @@ def render_needed(cells: list[RunConfig]) -> None:
 def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     """Expand, check and run a sweep; returns the exit code and its summary (with the
     human text under "text")."""
+    if request.name is not None:
+        check_name("--name", request.name)
+    for flag, values in (("--methods", request.methods), ("--labels-list", request.labels)):
+        if any(not value for value in values):
+            raise ConfigError(f"{flag} takes a comma-separated list with no empty entry, "
+                              f"got {','.join(values)!r}")
     if request.executor not in EXECUTORS:
         raise ConfigError(f"--executor must be local or ray, got {request.executor!r}")
     base = {k: v for k, v in overrides.items() if k not in ("method", "seed", "label_seed")}

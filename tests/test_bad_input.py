@@ -65,7 +65,18 @@ BAD_INPUTS = [
     (["sweep", "smoke", "--label-seeds", "0"], "--label-seeds"),
     (["report", "x", "--where", "lr=1"], "--where takes SETTING=VALUE"),
     (["report", "x", "--where", "labels"], "--where takes SETTING=VALUE"),
-    (["report", "x", "--as", "../escape"], "--as takes a file name"),
+    (["report", "x", "--as", "../escape"], "--as must be 1-100 letters"),
+    (SWEEP + ["--name", "../../evil"], "--name must be 1-100 letters"),
+    (SWEEP + ["--name", "it's"], "--name must be 1-100 letters"),
+    (SWEEP + ["--name", ""], "--name must be 1-100 letters"),
+    (SWEEP + ["--methods", ""], "--methods takes a comma-separated list with no empty"),
+    (SWEEP + ["--methods", "regression,"], "--methods takes a comma-separated list"),
+    (SWEEP + ["--labels-list", ""], "--labels-list takes a comma-separated list"),
+    (["report", "../../evil", "--out", "{tmp}/a/b"], "the sweep name must be 1-100"),
+    (["report", "it's"], "the sweep name must be 1-100"),
+    (RUN + ["--experiment", ""], "--experiment must be 1-100 letters"),
+    (["report", "x", "--experiment", "a/b"], "--experiment must be 1-100 letters"),
+    (["render", "--dataset", "{tmp}/escape.toml"], "dataset ../escape: name must be"),
 ]
 
 
@@ -88,6 +99,8 @@ def store_template(tmp_path_factory):
     tracking.experiment_id(tracking.client(uri), "viewbench", uri)
     cache.render_category(load_spec("smoke"), root / "cache", "car", quiet=True)
     (root / "bad.csv").write_text("gt_azimuth,pred_azimuth\n1,2\n")
+    (root / "escape.toml").write_text('name = "../escape"\ncategories = ["car"]\n'
+                                      'models_per_category = 6\n')
     return root
 
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bench.data.procedural import FAMILIES
-from bench.errors import ConfigError
+from bench.errors import ConfigError, check_name
 from bench.paths import SPEC_DIR
 
 # Bump when rendering or mesh generation changes, so old caches are never reused.
@@ -80,6 +80,10 @@ def validate_spec(spec: DatasetSpec) -> None:
     def fail(message):
         raise ConfigError(f"dataset {spec.name}: {message}")
 
+    try:  # it names the cache folder and the split manifest
+        check_name("name", spec.name)
+    except ConfigError as err:
+        fail(str(err))
     if spec.image_size <= 0:
         fail(f"image_size must be > 0, got {spec.image_size}")
     low, high = spec.elevation
