@@ -134,8 +134,19 @@ def cmd_report(args) -> int:
     from bench.report import report_command
 
     summary = report_command(args)
+    if args.summary and not args.json:  # Markdown on stdout, the files written on stderr
+        print("\n".join(summary["written"]), file=sys.stderr)
+        print(summary["summary"])
+        return 0
     emit(args, "\n".join(summary["written"]), summary)
     return 0
+
+
+def cmd_ui(args) -> int:
+    from bench.tracking import tracking_uri
+    from bench.ui import serve
+
+    return serve(args.tracking_uri or tracking_uri(), args.port, args.experiment, args.sweep)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -219,9 +230,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write NAME.md and NAME_* figures (default: the sweep's name)")
     p.add_argument("--tracking-uri", default="", help="MLflow tracking URI")
     p.add_argument("--experiment", default="viewbench", help="MLflow experiment name")
+    p.add_argument("--summary", action="store_true", help="stdout: the report in brief, as "
+                   "Markdown (results, verdicts, compute), e.g. >> \"$GITHUB_STEP_SUMMARY\"; "
+                   "the full report is written as usual")
     p.add_argument("--json", action="store_true", help="stdout: one JSON document (files "
                    "written, the tables as data)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("ui", help="MLflow's web UI on the tracking store (127.0.0.1; Ctrl-C "
+                       "stops it)")
+    p.add_argument("--tracking-uri", default="", help="the sqlite store (default: "
+                   "results/mlflow.db, or $MLFLOW_TRACKING_URI)")
+    p.add_argument("--port", type=int, default=0, help="port (default: a free one)")
+    p.add_argument("--experiment", default="viewbench", help="MLflow experiment name")
+    p.add_argument("--sweep", help="also print the address of this sweep's parent run")
+    p.set_defaults(func=cmd_ui)
     return parser
 
 

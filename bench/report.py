@@ -341,7 +341,23 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
     path = out / f"{name}.md"
     path.write_text("\n".join(parts))
     return {"written": [str(path), *(str(out / f) for f in figures)],
-            "tables": {"results": summary_rows(frame), "paired": contrasts}}
+            "tables": {"results": summary_rows(frame), "paired": contrasts},
+            "summary": short_summary(frame, categories, verdicts, name, invocation, path)}
+
+
+def short_summary(frame: pd.DataFrame, categories, verdicts: str | None, name: str,
+                  invocation: str, path: Path) -> str:
+    """The report in brief, GitHub-flavoured Markdown for a CI job's summary page or a
+    pull-request comment: results, verdicts, one line of compute, where the rest is."""
+    hours = frame.wall_s.sum() / 3600
+    parts = [f"### viewbench: `{name}`\n",
+             f"{len(frame)} finished runs ({', '.join(sorted(frame.profile.unique()))} "
+             f"profile), {hours:.2f} h of run wall time; test split, mean ± std [95% t "
+             f"interval] (n) over seeds.\n", markdown_table(frame, categories)]
+    if verdicts:
+        parts += ["Planned contrasts (Holm-adjusted):\n", verdicts]
+    parts.append(f"Full report: `{path}` (from `{invocation}`).\n")
+    return "\n".join(parts)
 
 
 def reused_note(frame: pd.DataFrame) -> str:

@@ -273,7 +273,39 @@ def test_smoke_sweep_report_and_mlflow_server(tmp_path):
     assert "## Mirror folds" in text and "a → 180° − a forgiven |" in text
     for figure in ("ci_vs_labels.png", "ci_val_curves.png", "ci_novel_views_ours_car_10.png"):
         assert f"]({figure})" in text and (tmp_path / "reports" / figure).stat().st_size > 1000
+    summary = bench("report", "ci", "--out", tmp_path / "reports", "--summary", env=env)
+    assert summary.returncode == 0, summary.stderr[-2000:]
+    assert_markdown_tables(summary.stdout, results=3 * 2, verdicts=3 * 2)
     _check_mlflow_server(env, tmp_path)
+
+
+def assert_markdown_tables(text: str, results: int, verdicts: int) -> None:
+    """``text`` parses as Markdown into a results table and a verdict table with these
+    many body rows (GitHub's table extension, as markdown-it implements it)."""
+    from markdown_it import MarkdownIt
+
+    tokens = MarkdownIt("commonmark").enable("table").parse(text)
+    rows, table = [], None
+    for token in tokens:
+        if token.type == "table_open":
+            table = 0
+        elif token.type == "tr_open" and table is not None:
+            table += 1
+        elif token.type == "table_close":
+            rows.append(table - 1)  # less the header row
+            table = None
+    assert rows == [results, verdicts], rows
+
+
+def test_the_summary_is_two_markdown_tables_and_a_pointer(tmp_path):
+    from bench.report import short_summary
+    from bench.tables import verdict_table
+
+    frame = _frame().assign(profile="smoke")
+    text = short_summary(frame, None, verdict_table(frame), "ci", "bench report ci",
+                         tmp_path / "ci.md")
+    assert_markdown_tables(text, results=2 * 2, verdicts=2 * 2)
+    assert text.startswith("### viewbench: `ci`") and f"`{tmp_path / 'ci.md'}`" in text
 
 
 def _check_mlflow_server(env, tmp_path):

@@ -1,0 +1,152 @@
+"""`bench ui`: MLflow's web UI on a tracking store, started the safe way.
+
+The server listens on 127.0.0.1 only, with one worker and MLflow's job execution off; the
+addresses printed open the experiment's runs table (MLflow 3 otherwise may open on its
+GenAI overview) and, given a sweep, the sweep's parent run. Ctrl-C stops the server's
+whole process group.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.error
+import urllib.parse
+import urllib.request
+from pathlib import Path
+
+from bench import tracking
+from bench.errors import ConfigError, check_name
+
+RUNS_TABLE = "?workflowType=machine_learning"  # opens on the runs, not the GenAI view
+START_TIMEOUT_S = 120.0
+
+
+def runs_table(base: str, experiment_id: str) -> str:
+    return f"{base}/#/experiments/{experiment_id}/runs{RUNS_TABLE}"
+
+
+def run_page(base: str, experiment_id: str, run_id: str) -> str:
+    return f"{base}/#/experiments/{experiment_id}/runs/{run_id}"
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def _get(url: str) -> dict:
+    with urllib.request.urlopen(url, timeout=10) as response:
+        return json.loads(response.read())
+
+
+def _search(base: str, body: dict) -> list:
+    request = urllib.request.Request(f"{base}/api/2.0/mlflow/runs/search",
+                                     json.dumps(body).encode(),
+                                     {"Content-Type": "application/json"})
+    with urllib.request.urlopen(request, timeout=10) as response:
+        return json.loads(response.read()).get("runs", [])
+
+
+def store_path(uri: str) -> Path:
+    """The sqlite file of a local store; a store that does not exist is an error (the UI
+    reads a store, it does not make one)."""
+    if not uri.startswith("sqlite:///"):
+        raise ConfigError(f"bench ui serves a local sqlite store; got {uri} (a server "
+                          f"already has its own UI)")
+    path = Path(uri.removeprefix("sqlite:///"))
+    if not path.is_file():
+        raise ConfigError(f"no tracking store at {path}")
+    return path
+
+
+def serve(uri: str, port: int, experiment: str, sweep: str | None) -> int:
+    """Start the server, print where to look, wait for Ctrl-C; returns the exit code."""
+    check_name("--experiment", experiment)
+    if sweep is not None:
+        check_name("--sweep", sweep)
+    path = store_path(uri)
+    port = port or free_port()
+    base = f"http://127.0.0.1:{port}"
+    env = {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+    mlflow = Path(sys.executable).parent / "mlflow"
+    log = tempfile.TemporaryFile()  # the server's own messages, read only if it fails
+    server = subprocess.Popen(
+        [str(mlflow), "server", "--backend-store-uri", uri, "--artifacts-destination",
+         str(path.parent / "artifacts"), "--host", "127.0.0.1", "--port", str(port),
+         "--workers", "1"], env=env, stdout=log, stderr=log, start_new_session=True)
+    server.log = log
+    # a SIGTERM to this command stops the server too, as Ctrl-C does
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        _wait_until_up(base, server)
+        found = _get(f"{base}/api/2.0/mlflow/experiments/get-by-name?"
+                     + urllib.parse.urlencode({"experiment_name": experiment}))
+        experiment_id = found["experiment"]["experiment_id"]
+        print(f"bench ui: runs table: {runs_table(base, experiment_id)}", flush=True)
+        if sweep is not None:
+            parents = _search(base, {"experiment_ids": [experiment_id], "max_results": 1,
+                                     "filter": f"tags.`{tracking.SWEEP_TAG}` = '{sweep}' "
+                                               f"and tags.{tracking.KIND_TAG} = 'sweep'"})
+            if not parents:
+                raise ConfigError(f"no sweep {sweep!r} in {uri}")
+            print(f"bench ui: sweep {sweep}: "
+                  f"{run_page(base, experiment_id, parents[0]['info']['run_id'])}", flush=True)
+        print("bench ui: Ctrl-C stops the server", flush=True)
+        server.wait()
+        raise ConfigError(f"the MLflow server stopped: {_last_line(server)}")
+    except urllib.error.HTTPError as err:
+        if err.code == 404:
+            raise ConfigError(f"no experiment {experiment!r} in {uri}") from None
+        raise
+    except KeyboardInterrupt:
+        print("bench ui: stopped", file=sys.stderr)
+        return 0
+    finally:
+        _stop(server)
+
+
+def _wait_until_up(base: str, server: subprocess.Popen) -> None:
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while True:
+        try:
+            urllib.request.urlopen(f"{base}/health", timeout=2).close()
+            return
+        except OSError:
+            if server.poll() is not None:
+                raise ConfigError(f"the MLflow server did not start: {_last_line(server)}")\
+                    from None
+            if time.monotonic() > deadline:
+                raise ConfigError(f"the MLflow server did not answer at {base} within "
+                                  f"{START_TIMEOUT_S:.0f} s") from None
+            time.sleep(0.3)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _last_line(server: subprocess.Popen) -> str:
+    server.log.seek(0)
+    lines = server.log.read().decode(errors="replace").strip().splitlines()
+    return lines[-1] if lines else f"exit status {server.returncode}"
+
+
+def _stop(server: subprocess.Popen) -> None:
+    if server.poll() is not None:
+        server.log.close()
+        return
+    os.killpg(server.pid, signal.SIGTERM)
+    try:
+        server.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        os.killpg(server.pid, signal.SIGKILL)
+        server.wait()
+    server.log.close()

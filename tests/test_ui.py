@@ -1,0 +1,53 @@
+"""`bench ui`: MLflow's UI on the store, on 127.0.0.1, stopped cleanly by Ctrl-C."""
+
+import os
+import signal
+import subprocess
+import sys
+import urllib.request
+
+from bench import claims, tracking
+from tests.helpers import REPO, bench
+
+
+def test_bench_ui_serves_the_runs_table_and_the_sweep_and_stops_on_ctrl_c(tmp_path):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    store = claims.SweepStore(uri, "viewbench", "demo", "smoke", "bench sweep smoke")
+    ui = subprocess.Popen([sys.executable, "-m", "bench.cli", "ui", "--tracking-uri", uri,
+                           "--sweep", "demo"], cwd=REPO, stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True)
+    try:
+        runs_line, sweep_line = ui.stdout.readline(), ui.stdout.readline()
+        assert runs_line.startswith("bench ui: runs table: http://127.0.0.1:"), runs_line
+        table = runs_line.split(": ", 2)[2].strip()
+        assert table.endswith(f"/#/experiments/{store.experiment}/runs"
+                              "?workflowType=machine_learning")
+        assert sweep_line.strip().endswith(f"/runs/{store.parent}")
+        base = table.split("/#/")[0]
+        assert urllib.request.urlopen(f"{base}/health", timeout=10).status == 200
+        assert urllib.request.urlopen(table, timeout=10).status == 200
+        ui.send_signal(signal.SIGINT)
+        assert ui.wait(timeout=60) == 0
+        assert "bench ui: stopped" in ui.stderr.read()
+        try:
+            urllib.request.urlopen(f"{base}/health", timeout=5)
+            raise AssertionError("the server still answers")
+        except OSError:
+            pass  # gone with the command
+    finally:
+        if ui.poll() is None:
+            ui.kill()
+
+
+def test_bench_ui_refuses_a_store_that_does_not_exist_and_creates_nothing(tmp_path):
+    missing = tmp_path / "nowhere" / "mlflow.db"
+    out = bench("ui", "--tracking-uri", f"sqlite:///{missing}",
+                env={**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{missing}"})
+    assert out.returncode == 2 and out.stderr.strip() == f"bench: error: no tracking store " \
+        f"at {missing}"
+    assert not (tmp_path / "nowhere").exists()
+    out = bench("ui", "--tracking-uri", "http://127.0.0.1:9")
+    assert out.returncode == 2 and "a server already has its own UI" in out.stderr
+    tracking.client(f"sqlite:///{tmp_path / 'empty.db'}")  # a store without the experiment
+    out = bench("ui", "--tracking-uri", f"sqlite:///{tmp_path / 'empty.db'}")
+    assert out.returncode == 2 and "no experiment 'viewbench'" in out.stderr, out.stderr
