@@ -230,6 +230,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write NAME.md and NAME_* figures (default: the sweep's name)")
     p.add_argument("--tracking-uri", default="", help="MLflow tracking URI")
     p.add_argument("--experiment", default="viewbench", help="MLflow experiment name")
+    p.add_argument("--against", metavar="OTHER", help="also pair this sweep's cells with the "
+                   "same cells of sweep OTHER (e.g. before a change to a method), seed by "
+                   "seed, per arm")
+    p.add_argument("--against-tracking-uri", default="", metavar="URI", help="the store of "
+                   "--against's sweep (default: this report's)")
     p.add_argument("--summary", action="store_true", help="stdout: the report in brief, as "
                    "Markdown (results, verdicts, compute), e.g. >> \"$GITHUB_STEP_SUMMARY\"; "
                    "the full report is written as usual")

@@ -18,6 +18,8 @@ from bench.errors import ConfigError, RegistryError, check_name
 from bench.figures import write_figures
 from bench.registry import METHODS
 from bench.tables import (
+    against_rows,
+    against_table,
     angles_table,
     compute_table,
     diagnostics_table,
@@ -211,15 +213,25 @@ def select_runs(frame: pd.DataFrame, where: dict[str, set[str]]) -> pd.DataFrame
 
 
 def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
-                 name: str | None = None) -> dict:
+                 name: str | None = None, against: tuple | None = None) -> dict:
     """Write reports/NAME.md (NAME: the sweep's, unless given) and its figures from the
-    sweep's runs, or from those that ``where`` selects; returns the files and tables."""
+    sweep's runs, or from those that ``where`` selects; returns the files and tables.
+    ``against``: (store, experiment id, sweep) of another sweep of the same cells, paired
+    cell by cell in a section of its own."""
     frame = runs_frame(store, experiment_id, sweep)
     if frame.empty:
         raise ConfigError(f"no finished runs of sweep {sweep!r} in the tracking store")
     frame = select_runs(frame, where or {})
     if frame.empty:
         raise ConfigError(f"no finished run of sweep {sweep!r} matches --where")
+    compared = []
+    if against is not None:
+        other_store, other_experiment, other = against
+        other_frame = select_runs(runs_frame(other_store, other_experiment, other),
+                                  where or {})
+        compared = against_rows(frame, other_frame)
+        if not compared:
+            raise ConfigError(f"sweeps {sweep!r} and {other!r} share no finished cell")
     name = name or sweep
     frame = with_angle_errors(store, frame)
     categories = dataset_categories(frame)
@@ -319,6 +331,13 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
                   "whose front faces the 0° camera, the first takes a view from the front "
                   "for one from the back on the same side, the second a left view for a "
                   "right one. The flips above are both mirrors at once.\n", mirrors]
+    if compared:
+        parts += [f"## Against `{against[2]}`\n",
+                  f"The cells this sweep shares with sweep `{against[2]}` (equal identity: "
+                  "the same config and seed, e.g. before and after a change to a method), "
+                  "paired cell by cell: this sweep's number minus the other's, the 95% t "
+                  "interval over the pairs, the paired t-test and Holm's adjustment over "
+                  "the arms.\n", against_table(compared, sweep, against[2])]
     parts += ["## Compute\n", compute_table(frame)]
     diagnostics = diagnostics_table(frame, categories)
     if diagnostics:
@@ -341,12 +360,15 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
     path = out / f"{name}.md"
     path.write_text("\n".join(parts))
     return {"written": [str(path), *(str(out / f) for f in figures)],
-            "tables": {"results": summary_rows(frame), "paired": contrasts},
-            "summary": short_summary(frame, categories, verdicts, name, invocation, path)}
+            "tables": {"results": summary_rows(frame), "paired": contrasts,
+                       "against": compared},
+            "summary": short_summary(frame, categories, verdicts, name, invocation, path,
+                                     against_table(compared, sweep, against[2])
+                                     if compared else None)}
 
 
 def short_summary(frame: pd.DataFrame, categories, verdicts: str | None, name: str,
-                  invocation: str, path: Path) -> str:
+                  invocation: str, path: Path, against: str | None = None) -> str:
     """The report in brief, GitHub-flavoured Markdown for a CI job's summary page or a
     pull-request comment: results, verdicts, one line of compute, where the rest is."""
     hours = frame.wall_s.sum() / 3600
@@ -356,6 +378,8 @@ def short_summary(frame: pd.DataFrame, categories, verdicts: str | None, name: s
              f"interval] (n) over seeds.\n", markdown_table(frame, categories)]
     if verdicts:
         parts += ["Planned contrasts (Holm-adjusted):\n", verdicts]
+    if against:
+        parts += ["The same cells against the other sweep:\n", against]
     parts.append(f"Full report: `{path}` (from `{invocation}`).\n")
     return "\n".join(parts)
 
@@ -405,5 +429,17 @@ def report_command(args) -> dict:
     experiment = store.get_experiment_by_name(args.experiment)
     if experiment is None:
         raise ConfigError(f"no experiment {args.experiment!r} in {uri}")
+    against = None
+    if getattr(args, "against", None):
+        check_name("--against", args.against)
+        other_uri = args.against_tracking_uri or uri
+        if other_uri.startswith("sqlite:///") and \
+                not Path(other_uri.removeprefix("sqlite:///")).is_file():
+            raise ConfigError(f"no tracking store at {other_uri.removeprefix('sqlite:///')}")
+        other_store = tracking.client(other_uri)
+        other_experiment = other_store.get_experiment_by_name(args.experiment)
+        if other_experiment is None:
+            raise ConfigError(f"no experiment {args.experiment!r} in {other_uri}")
+        against = (other_store, other_experiment.experiment_id, args.against)
     return build_report(store, experiment.experiment_id, args.sweep, Path(args.out), where,
-                        name)
+                        name, against)

@@ -609,3 +609,45 @@ def spread_table(frame: pd.DataFrame, categories=None) -> str | None:
               f"{r['sd_initialisation']:.1f} | {100 * r['labelled_set_share']:.0f}% |"
               for r in rows]
     return "\n".join(lines) + "\n"
+
+
+def against_rows(frame: pd.DataFrame, other: pd.DataFrame) -> list[dict]:
+    """The same cells (equal identity, so equal seed too) in two sweeps, e.g. before and
+    after a change to a method: per arm, this sweep's runs minus the other's, paired by
+    cell; Holm's adjustment runs over the arms of each metric."""
+    columns = [column for column, _, _ in METRICS]
+    both = frame.merge(other[["cell", *columns]], on="cell", suffixes=("", "_other"))
+    rows = []
+    for category in category_order(both):
+        in_category = both[both.category == category]
+        for _, key in _settings(in_category, GROUP_AXES).iterrows():
+            group = _where(in_category, key, GROUP_AXES)
+            for name, arm in _arms(group, arm_axes(frame)):
+                record = {"arm": name, "category": category,
+                          **{k: group[k].iloc[0].item() for k in GROUP_AXES}}
+                for column in columns:
+                    record[column] = stats.paired(arm[f"{column}_other"], arm[column])
+                rows.append(record)
+    for column in columns:
+        adjusted = stats.holm([row[column]["p_t"] for row in rows])
+        for row, p in zip(rows, adjusted, strict=True):
+            row[column]["p_t_holm"] = p
+    return rows
+
+
+def against_table(rows: list[dict], name: str, other: str) -> str | None:
+    if not rows:
+        return None
+    lines = [f"| Arm | Category | Labels | Pairs | ΔAcc@30 ({name} − {other}) [95% CI] | "
+             "p (t) | p (t, Holm) | ΔMedErr [95% CI] | p (t) | p (t, Holm) |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for row in rows:
+        cells = [row["arm"], row["category"], value_label(row["labels"]),
+                 str(row["test_acc30"]["n"])]
+        for column, _, _ in METRICS:
+            result = row[column]
+            ci = f" [{result['ci'][0]:+.1f}, {result['ci'][1]:+.1f}]" if result["ci"] else ""
+            cells += [f"{result['mean']:+.1f}{ci}", stats.fmt_p(result["p_t"], result["n"]),
+                      stats.fmt_p(result["p_t_holm"], result["n"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -490,6 +490,35 @@ def test_a_cell_another_sweep_finished_is_reused_not_trained_again(tmp_path, cap
     assert store.reuse(with_other_code) == {}
 
 
+def test_a_report_against_another_sweep_pairs_the_same_cells(tmp_path, capfd):
+    # Two sweeps of the same cells (as before and after a change to a method): --against
+    # pairs them cell by cell, per arm; here the same code, so every difference is 0.
+    from bench import cells as cells_module
+    from bench.cli import main
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    cells = presets.expand("smoke", 3, {"tracking_uri": uri},
+                           {"method": ["regression"], "labels": ["50"]})
+    before = claims.SweepStore(uri, "viewbench", "before", "smoke", "bench sweep before")
+    executors.execute(cells, before, parallel="1")
+    after = claims.SweepStore(uri, "viewbench", "after", "smoke", "bench sweep after")
+    after.reuse({cell_id(c): cells_module.code_version(c) for c in cells})  # the same runs
+    capfd.readouterr()
+    out = tmp_path / "reports"
+    args = ["report", "after", "--against", "before", "--tracking-uri", uri, "--out", str(out)]
+    assert main([*args, "--summary"]) == 0
+    summary = capfd.readouterr().out
+    against = summary[summary.index("against the other sweep"):]
+    row = next(line for line in against.splitlines() if line.startswith("| regression |"))
+    assert row.split(" | ")[3:6] == ["3", "+0.0 [+0.0, +0.0]", "1.000"]
+    assert "## Against `before`" in (out / "after.md").read_text()
+    assert main(["report", "after", "--against", "nothing", "--tracking-uri", uri,
+                 "--out", str(out / "b")]) == 2
+    assert "share no finished cell" in capfd.readouterr().err and not (out / "b").exists()
+    assert main([*args, "--against-tracking-uri", f"sqlite:///{tmp_path / 'no.db'}"]) == 2
+    assert not (tmp_path / "no.db").exists()
+
+
 def test_the_code_version_follows_the_code_that_makes_the_numbers(tmp_path, monkeypatch):
     from bench import cells
 
