@@ -57,8 +57,8 @@ def zoom(images: np.ndarray, scales: np.ndarray) -> np.ndarray:
     Output pixel centre u samples the input at c + scale (u - c).
 
     Bilinear interpolation is separable, so it is two batched matrix products with
-    per-image (size x size) interpolation matrices: ten times faster than gathering the
-    four neighbours of every pixel (Mean Teacher perturbs two batches a step)."""
+    per-image (size x size) interpolation matrices, much cheaper than gathering the four
+    neighbours of every pixel (Mean Teacher perturbs two batches a step)."""
     n, h, w, channels = images.shape
 
     def interpolation(size: int) -> np.ndarray:

@@ -39,7 +39,7 @@ class PatchConv(nnx.Conv):
     """A 3x3 convolution computed as (image patches) @ (kernel as a matrix): the same
     numbers as nnx.Conv and the same parameters, but faster in XLA's CPU backend for the
     layers :func:`lowered_as_patches` names. The patches are nine strided slices of the
-    padded input; XLA's own conv_general_dilated_patches measured 10-30x slower."""
+    padded input; XLA's own conv_general_dilated_patches measured slower still."""
 
     def __call__(self, x):
         kernel = self.kernel[...]
