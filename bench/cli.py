@@ -92,8 +92,8 @@ def cmd_run(args) -> int:
     emit(args, f"{result['method']} {result['category']} {result['labels']:g}% labels seed "
          f"{result['seed']}: test Acc@30 {test['acc30']:.1f}%  MedErr {test['mederr']:.1f}°"
          f" | val {val['acc30']:.1f}% {val['mederr']:.1f}° | {result['steps']} steps "
-         f"({result['stopped_by']}), {result['wall_s']:.0f}s{aligned}; run {result['run_id']}",
-         result)
+         f"({result['stopped_by']}), {result['wall_s']:.0f}s{aligned}; run {result['run_id']}"
+         + (f"\n  {result['address']}" if result["address"] else ""), result)
     return 0
 
 

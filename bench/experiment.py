@@ -16,7 +16,7 @@ from bench.errors import failure
 from bench.synth import novel_view_rows
 
 
-def summary(result, options, run_id: str, uri: str) -> dict:
+def summary(result, options, run_id: str, uri: str, experiment_id: str) -> dict:
     cfg = result.cfg
     return {
         "method": cfg.method, "framework": result.method.framework,
@@ -34,6 +34,7 @@ def summary(result, options, run_id: str, uri: str) -> dict:
         "diagnostics": {k: round(v, 4) for k, v in result.diagnostics.items()},
         "numerics": result.method.numerics(),
         "run_id": run_id, "tracking_uri": uri,
+        "address": tracking.run_address(uri, experiment_id, run_id),
     }
 
 
@@ -73,7 +74,8 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
                     None if killed else traceback.format_exc())
         raise
     tracker.end("FINISHED")
-    return summary(result, prepared.options, tracker.run_id, tracker.uri)
+    return summary(result, prepared.options, tracker.run_id, tracker.uri,
+                   tracker.experiment_id)
 
 
 def write_artifacts(result, prepared, folder: Path) -> None:

@@ -111,11 +111,13 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
         cell["status"] = status[cell["cell"]]
     elsewhere = sum(cell["status"] == "RUNNING" for cell in listed)
     reused = sum(cell["status"] == "REUSED" for cell in listed)
+    address = tracking.run_address(uri, store.experiment, store.parent)
     return (1 if failed else 0), {
         "text": f"sweep {name}: {len(cells)} cells, ran {ran}, "
                 f"{f'reused {reused}, ' if reused else ''}{failed} failed"
                 f"{f', {elsewhere} still running in another process' if elsewhere else ''}; "
-                f"report with: bench report {name}",
+                f"report with: bench report {name}" + (f"\n  {address}" if address else ""),
+        "address": address,
         "sweep": name, "parent_run_id": store.parent, "cells": listed,
         "counts": {"total": len(cells),
                    "already_finished": len(cells) - ran - elsewhere - reused,

@@ -55,6 +55,14 @@ def tracking_uri(cfg: RunConfig | None = None) -> str:
     return (cfg.tracking_uri if cfg and cfg.tracking_uri else "") or default_tracking_uri()
 
 
+def run_address(uri: str, experiment: str, run_id: str) -> str | None:
+    """Where a browser shows a run: on a tracking server, its run page; None for a local
+    store (`bench ui` serves one)."""
+    if is_local_store(uri):
+        return None
+    return f"{uri.rstrip('/')}/#/experiments/{experiment}/runs/{run_id}"
+
+
 def is_local_store(uri: str) -> bool:
     """A store only this machine can open (a sqlite file or a folder), not a server."""
     return not uri.startswith(("http://", "https://", "databricks"))
@@ -182,7 +190,7 @@ class RunTracker:
         if parent_run_id:
             tags["mlflow.parentRunId"] = parent_run_id
         run = self.store.create_run(exp, tags=tags, run_name=run_name)
-        self.run_id = run.info.run_id
+        self.run_id, self.experiment_id = run.info.run_id, exp
         self._pending: list = []
         # the method's resolved options, not only those set on the command line
         params = flatten({**cfg.to_dict(), "method_options": options or {}})

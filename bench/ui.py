@@ -32,10 +32,6 @@ def runs_table(base: str, experiment_id: str) -> str:
     return f"{base}/#/experiments/{experiment_id}/runs{RUNS_TABLE}"
 
 
-def run_page(base: str, experiment_id: str, run_id: str) -> str:
-    return f"{base}/#/experiments/{experiment_id}/runs/{run_id}"
-
-
 def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
@@ -97,8 +93,9 @@ def serve(uri: str, port: int, experiment: str, sweep: str | None) -> int:
                                                f"and tags.{tracking.KIND_TAG} = 'sweep'"})
             if not parents:
                 raise ConfigError(f"no sweep {sweep!r} in {uri}")
+            parent = parents[0]["info"]["run_id"]
             print(f"bench ui: sweep {sweep}: "
-                  f"{run_page(base, experiment_id, parents[0]['info']['run_id'])}", flush=True)
+                  f"{tracking.run_address(base, experiment_id, parent)}", flush=True)
         print("bench ui: Ctrl-C stops the server", flush=True)
         server.wait()
         raise ConfigError(f"the MLflow server stopped: {_last_line(server)}")
