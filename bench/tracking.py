@@ -35,6 +35,7 @@ REUSED_SWEEP_TAG = "viewbench.reused_from_sweep"  # ... and that run's sweep
 # in a browser that remembers, or defaults to, GenAI; ?workflowType=machine_learning opens
 # the runs table.)
 EXPERIMENT_KIND_TAG, MODEL_TRAINING = "mlflow.experimentKind", "custom_model_development"
+TRAINING_VIEW = "?workflowType=machine_learning"  # a UI address's query: not the GenAI view
 PAGE = 1000  # runs per search request; searches page through all of them
 COMMAND_TAG = "command"  # on a sweep's parent run: every command that ran it
 COMMANDS_SEPARATOR = " ; "  # between the commands of an extended sweep, in its tag
@@ -60,7 +61,7 @@ def run_address(uri: str, experiment: str, run_id: str) -> str | None:
     store (`bench ui` serves one)."""
     if is_local_store(uri):
         return None
-    return f"{uri.rstrip('/')}/#/experiments/{experiment}/runs/{run_id}"
+    return f"{uri.rstrip('/')}/#/experiments/{experiment}/runs/{run_id}{TRAINING_VIEW}"
 
 
 def is_local_store(uri: str) -> bool:

@@ -24,12 +24,11 @@ from pathlib import Path
 from bench import tracking
 from bench.errors import ConfigError, check_name
 
-RUNS_TABLE = "?workflowType=machine_learning"  # opens on the runs, not the GenAI view
 START_TIMEOUT_S = 120.0
 
 
 def runs_table(base: str, experiment_id: str) -> str:
-    return f"{base}/#/experiments/{experiment_id}/runs{RUNS_TABLE}"
+    return f"{base}/#/experiments/{experiment_id}/runs{tracking.TRAINING_VIEW}"
 
 
 def free_port() -> int:
@@ -79,8 +78,10 @@ def serve(uri: str, port: int, experiment: str, sweep: str | None) -> int:
          str(path.parent / "artifacts"), "--host", "127.0.0.1", "--port", str(port),
          "--workers", "1"], env=env, stdout=log, stderr=log, start_new_session=True)
     server.log = log
-    # a SIGTERM to this command stops the server too, as Ctrl-C does
-    signal.signal(signal.SIGTERM, _interrupt)
+    # SIGTERM stops the server as Ctrl-C does, and so does SIGINT where the shell that
+    # started this command in the background set it to be ignored
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _interrupt)
     try:
         _wait_until_up(base, server)
         found = _get(f"{base}/api/2.0/mlflow/experiments/get-by-name?"

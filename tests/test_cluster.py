@@ -68,7 +68,7 @@ def test_a_sweep_spreads_over_two_nodes_into_one_server_and_survives_a_killed_wo
         assert {r.data.tags["mlflow.parentRunId"] for r in runs} == {parent.info.run_id}
         # on a server, the sweep says where its parent run is shown
         assert f"{url}/#/experiments/{runs[0].info.experiment_id}/runs/" \
-            f"{parent.info.run_id}" in out.stdout
+            f"{parent.info.run_id}?workflowType=machine_learning" in out.stdout
         hosts = [r.data.tags[tracking.HOST_TAG] for r in runs]
         print("cells per node:", {h: hosts.count(h) for h in set(hosts)})
         assert len(set(hosts)) == 2, hosts  # both nodes ran cells

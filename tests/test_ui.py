@@ -22,7 +22,7 @@ def test_bench_ui_serves_the_runs_table_and_the_sweep_and_stops_on_ctrl_c(tmp_pa
         table = runs_line.split(": ", 2)[2].strip()
         assert table.endswith(f"/#/experiments/{store.experiment}/runs"
                               "?workflowType=machine_learning")
-        assert sweep_line.strip().endswith(f"/runs/{store.parent}")
+        assert sweep_line.strip().endswith(f"/runs/{store.parent}?workflowType=machine_learning")
         base = table.split("/#/")[0]
         assert urllib.request.urlopen(f"{base}/health", timeout=10).status == 200
         assert urllib.request.urlopen(table, timeout=10).status == 200
