@@ -13,8 +13,10 @@ $(STAMP): pyproject.toml constraints.txt scripts/setup.sh
 demo: setup
 	$(VENV)/bin/bench run --method ours --labels 1
 
+# Every test, spread over the cores (pytest-xdist), with the ten slowest listed and the
+# whole run held to its time budget (tests/time_budget.py).
 test: setup
-	$(VENV)/bin/python -m pytest
+	$(VENV)/bin/python -m pytest -n auto --maxprocesses 4 -p tests.time_budget --durations=10
 
 lint: setup
 	$(VENV)/bin/ruff check .
