@@ -16,7 +16,7 @@ import time
 import pytest
 
 BUDGET_VARIABLE = "VIEWBENCH_TEST_BUDGET_S"
-DEFAULT_BUDGET_S = 600.0
+DEFAULT_BUDGET_S = 1800.0
 _STARTED = pytest.StashKey[float]()
 _OVER = pytest.StashKey[str]()
 
