@@ -61,7 +61,7 @@ def run_cell(job: Job, threads: int) -> dict:
 
 class Progress:
     """A tqdm bar over the cells to run: done/total, failed, and an ETA from the wall
-    times of the finished cells of each method (methods differ by up to 5x)."""
+    times of the finished cells of each method (methods differ several-fold)."""
 
     def __init__(self, todo: list[RunConfig], workers: int, label: str):
         from tqdm.auto import tqdm
