@@ -371,10 +371,11 @@ def short_summary(frame: pd.DataFrame, categories, verdicts: str | None, name: s
                   invocation: str, path: Path, against: str | None = None) -> str:
     """The report in brief, GitHub-flavoured Markdown for a CI job's summary page or a
     pull-request comment: results, verdicts, one line of compute, where the rest is."""
-    hours = frame.wall_s.sum() / 3600
+    minutes = frame.wall_s.sum() / 60
+    spent = f"{minutes / 60:.1f} h" if minutes >= 60 else f"{minutes:.1f} min"
     parts = [f"### viewbench: `{name}`\n",
              f"{len(frame)} finished runs ({', '.join(sorted(frame.profile.unique()))} "
-             f"profile), {hours:.2f} h of run wall time; test split, mean ± std [95% t "
+             f"profile), {spent} of run wall time; test split, mean ± std [95% t "
              f"interval] (n) over seeds.\n", markdown_table(frame, categories)]
     if verdicts:
         parts += ["Planned contrasts (Holm-adjusted):\n", verdicts]
