@@ -331,13 +331,14 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
                   "whose front faces the 0° camera, the first takes a view from the front "
                   "for one from the back on the same side, the second a left view for a "
                   "right one. The flips above are both mirrors at once.\n", mirrors]
-    if compared:
+    against_text = against_table(compared, sweep, against[2]) if compared else None
+    if against_text:
         parts += [f"## Against `{against[2]}`\n",
                   f"The cells this sweep shares with sweep `{against[2]}` (equal identity: "
                   "the same config and seed, e.g. before and after a change to a method), "
                   "paired cell by cell: this sweep's number minus the other's, the 95% t "
                   "interval over the pairs, the paired t-test and Holm's adjustment over "
-                  "the arms.\n", against_table(compared, sweep, against[2])]
+                  "the arms.\n", against_text]
     parts += ["## Compute\n", compute_table(frame)]
     diagnostics = diagnostics_table(frame, categories)
     if diagnostics:
@@ -363,8 +364,7 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
             "tables": {"results": summary_rows(frame), "paired": contrasts,
                        "against": compared},
             "summary": short_summary(frame, categories, verdicts, name, invocation, path,
-                                     against_table(compared, sweep, against[2])
-                                     if compared else None)}
+                                     against_text)}
 
 
 def short_summary(frame: pd.DataFrame, categories, verdicts: str | None, name: str,
@@ -433,10 +433,7 @@ def report_command(args) -> dict:
     against = None
     if getattr(args, "against", None):
         check_name("--against", args.against)
-        other_uri = args.against_tracking_uri or uri
-        if other_uri.startswith("sqlite:///") and \
-                not Path(other_uri.removeprefix("sqlite:///")).is_file():
-            raise ConfigError(f"no tracking store at {other_uri.removeprefix('sqlite:///')}")
+        other_uri = tracking.existing_store(args.against_tracking_uri or uri)
         other_store = tracking.client(other_uri)
         other_experiment = other_store.get_experiment_by_name(args.experiment)
         if other_experiment is None:

@@ -64,6 +64,11 @@ def value_label(value) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 
+def difference_interval(interval) -> str:
+    """A paired difference's interval as reports print it: "[-1.2, +3.4]"."""
+    return f"[{interval[0]:+.1f}, {interval[1]:+.1f}]"
+
+
 def varies(frame: pd.DataFrame, axis: str) -> bool:
     """Whether ``axis`` takes more than one value among the runs that have it ("" is a
     method without that setting, as regression has no λ)."""
@@ -508,7 +513,7 @@ def paired_table(frame: pd.DataFrame, categories=None, rows=None) -> str | None:
             if result["n"] == 0:
                 cells += ["–"] * 5
                 continue
-            ci = f" [{result['ci'][0]:+.1f}, {result['ci'][1]:+.1f}]" if result["ci"] else ""
+            ci = f" {difference_interval(result['ci'])}" if result["ci"] else ""
             holm = (stats.fmt_p(result["p_t_holm"], result["n"]) if result["planned"]
                     else "–")
             cells += [f"{result['mean']:+.1f}{ci}", stats.fmt_p(result["p_t"], result["n"]),
@@ -557,11 +562,10 @@ def verdict_table(frame: pd.DataFrame, categories=None, rows=None) -> str | None
              "|---|---|---|---:|---:|" + ("---:|" if with_test else "") + "---:|---|"]
     for row in rows:
         result = row["test_acc30"]
-        ci = f" [{result['ci'][0]:+.1f}, {result['ci'][1]:+.1f}]" if result["ci"] else ""
+        ci = f" {difference_interval(result['ci'])}" if result["ci"] else ""
         mean = f"{result['mean']:+.1f}{ci}" if result["n"] else "–"
         wider = result.get("ci_test")
-        test = ([f"[{wider[0]:+.1f}, {wider[1]:+.1f}]" if wider else "–"] if with_test
-                else [])
+        test = ([difference_interval(wider) if wider else "–"] if with_test else [])
         lines.append(" | ".join([f"| {row['b']} − {row['a']}", row["category"],
                                  value_label(row["labels"]), str(result["n"]), mean, *test,
                                  stats.fmt_p(result["p_t_holm"], result["n"]),
@@ -646,7 +650,7 @@ def against_table(rows: list[dict], name: str, other: str) -> str | None:
                  str(row["test_acc30"]["n"])]
         for column, _, _ in METRICS:
             result = row[column]
-            ci = f" [{result['ci'][0]:+.1f}, {result['ci'][1]:+.1f}]" if result["ci"] else ""
+            ci = f" {difference_interval(result['ci'])}" if result["ci"] else ""
             cells += [f"{result['mean']:+.1f}{ci}", stats.fmt_p(result["p_t"], result["n"]),
                       stats.fmt_p(result["p_t_holm"], result["n"])]
         lines.append("| " + " | ".join(cells) + " |")

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.config import RunConfig
+from bench.errors import ConfigError
 from bench.paths import REPO_ROOT, default_tracking_uri
 
 SWEEP_TAG = "viewbench.sweep"  # the sweep a run (or a sweep's parent run) belongs to
@@ -62,6 +63,15 @@ def run_address(uri: str, experiment: str, run_id: str) -> str | None:
     if is_local_store(uri):
         return None
     return f"{uri.rstrip('/')}/#/experiments/{experiment}/runs/{run_id}{TRAINING_VIEW}"
+
+
+def existing_store(uri: str) -> str:
+    """``uri``, unless it names a sqlite store that does not exist: a command that only
+    reads a store must not create one."""
+    path = Path(uri.removeprefix("sqlite:///"))
+    if uri.startswith("sqlite:///") and not path.is_file():
+        raise ConfigError(f"no tracking store at {path}")
+    return uri
 
 
 def is_local_store(uri: str) -> bool:

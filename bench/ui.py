@@ -8,6 +8,8 @@ whole process group.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
 import os
 import signal
@@ -16,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import typing
 import urllib.error
 import urllib.parse
 import urllib.request
@@ -56,10 +59,42 @@ def store_path(uri: str) -> Path:
     if not uri.startswith("sqlite:///"):
         raise ConfigError(f"bench ui serves a local sqlite store; got {uri} (a server "
                           f"already has its own UI)")
-    path = Path(uri.removeprefix("sqlite:///"))
-    if not path.is_file():
-        raise ConfigError(f"no tracking store at {path}")
-    return path
+    return Path(tracking.existing_store(uri).removeprefix("sqlite:///"))
+
+
+@dataclasses.dataclass
+class Server:
+    """A running MLflow server: its address, its process and where it writes."""
+
+    base: str
+    process: subprocess.Popen
+    log: typing.IO[bytes]
+
+    def last_line(self) -> str:
+        self.log.seek(0)
+        lines = self.log.read().decode(errors="replace").strip().splitlines()
+        return lines[-1] if lines else f"exit status {self.process.returncode}"
+
+
+@contextlib.contextmanager
+def mlflow_server(uri: str, artifacts: Path, port: int = 0, env: dict | None = None,
+                  timeout_s: float = START_TIMEOUT_S):
+    """MLflow's server on the store ``uri``, on 127.0.0.1 with one worker and job
+    execution off; yields it once it answers, and stops its whole process group after."""
+    port = port or free_port()
+    env = {**(env or os.environ), "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+    mlflow = Path(sys.executable).parent / "mlflow"
+    with tempfile.TemporaryFile() as log:  # the server's own messages, read if it fails
+        process = subprocess.Popen(
+            [str(mlflow), "server", "--backend-store-uri", uri, "--artifacts-destination",
+             str(artifacts), "--host", "127.0.0.1", "--port", str(port), "--workers", "1"],
+            env=env, stdout=log, stderr=log, start_new_session=True)
+        server = Server(f"http://127.0.0.1:{port}", process, log)
+        try:
+            _wait_until_up(server, timeout_s)
+            yield server
+        finally:
+            _stop(process)
 
 
 def serve(uri: str, port: int, experiment: str, sweep: str | None) -> int:
@@ -68,38 +103,30 @@ def serve(uri: str, port: int, experiment: str, sweep: str | None) -> int:
     if sweep is not None:
         check_name("--sweep", sweep)
     path = store_path(uri)
-    port = port or free_port()
-    base = f"http://127.0.0.1:{port}"
-    env = {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
-    mlflow = Path(sys.executable).parent / "mlflow"
-    log = tempfile.TemporaryFile()  # the server's own messages, read only if it fails
-    server = subprocess.Popen(
-        [str(mlflow), "server", "--backend-store-uri", uri, "--artifacts-destination",
-         str(path.parent / "artifacts"), "--host", "127.0.0.1", "--port", str(port),
-         "--workers", "1"], env=env, stdout=log, stderr=log, start_new_session=True)
-    server.log = log
     # SIGTERM stops the server as Ctrl-C does, and so does SIGINT where the shell that
     # started this command in the background set it to be ignored
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _interrupt)
     try:
-        _wait_until_up(base, server)
-        found = _get(f"{base}/api/2.0/mlflow/experiments/get-by-name?"
-                     + urllib.parse.urlencode({"experiment_name": experiment}))
-        experiment_id = found["experiment"]["experiment_id"]
-        print(f"bench ui: runs table: {runs_table(base, experiment_id)}", flush=True)
-        if sweep is not None:
-            parents = _search(base, {"experiment_ids": [experiment_id], "max_results": 1,
-                                     "filter": f"tags.`{tracking.SWEEP_TAG}` = '{sweep}' "
-                                               f"and tags.{tracking.KIND_TAG} = 'sweep'"})
-            if not parents:
-                raise ConfigError(f"no sweep {sweep!r} in {uri}")
-            parent = parents[0]["info"]["run_id"]
-            print(f"bench ui: sweep {sweep}: "
-                  f"{tracking.run_address(base, experiment_id, parent)}", flush=True)
-        print("bench ui: Ctrl-C stops the server", flush=True)
-        server.wait()
-        raise ConfigError(f"the MLflow server stopped: {_last_line(server)}")
+        with mlflow_server(uri, path.parent / "artifacts", port) as server:
+            base = server.base
+            found = _get(f"{base}/api/2.0/mlflow/experiments/get-by-name?"
+                         + urllib.parse.urlencode({"experiment_name": experiment}))
+            experiment_id = found["experiment"]["experiment_id"]
+            print(f"bench ui: runs table: {runs_table(base, experiment_id)}", flush=True)
+            if sweep is not None:
+                parents = _search(base, {
+                    "experiment_ids": [experiment_id], "max_results": 1,
+                    "filter": f"tags.`{tracking.SWEEP_TAG}` = '{sweep}' "
+                              f"and tags.{tracking.KIND_TAG} = 'sweep'"})
+                if not parents:
+                    raise ConfigError(f"no sweep {sweep!r} in {uri}")
+                parent = parents[0]["info"]["run_id"]
+                print(f"bench ui: sweep {sweep}: "
+                      f"{tracking.run_address(base, experiment_id, parent)}", flush=True)
+            print("bench ui: Ctrl-C stops the server", flush=True)
+            server.process.wait()
+            raise ConfigError(f"the MLflow server stopped: {server.last_line()}")
     except urllib.error.HTTPError as err:
         if err.code == 404:
             raise ConfigError(f"no experiment {experiment!r} in {uri}") from None
@@ -107,23 +134,21 @@ def serve(uri: str, port: int, experiment: str, sweep: str | None) -> int:
     except KeyboardInterrupt:
         print("bench ui: stopped", file=sys.stderr)
         return 0
-    finally:
-        _stop(server)
 
 
-def _wait_until_up(base: str, server: subprocess.Popen) -> None:
-    deadline = time.monotonic() + START_TIMEOUT_S
+def _wait_until_up(server: Server, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
     while True:
         try:
-            urllib.request.urlopen(f"{base}/health", timeout=2).close()
+            urllib.request.urlopen(f"{server.base}/health", timeout=2).close()
             return
         except OSError:
-            if server.poll() is not None:
-                raise ConfigError(f"the MLflow server did not start: {_last_line(server)}")\
+            if server.process.poll() is not None:
+                raise ConfigError(f"the MLflow server did not start: {server.last_line()}")\
                     from None
             if time.monotonic() > deadline:
-                raise ConfigError(f"the MLflow server did not answer at {base} within "
-                                  f"{START_TIMEOUT_S:.0f} s") from None
+                raise ConfigError(f"the MLflow server did not answer at {server.base} "
+                                  f"within {timeout_s:.0f} s") from None
             time.sleep(0.3)
 
 
@@ -131,20 +156,12 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def _last_line(server: subprocess.Popen) -> str:
-    server.log.seek(0)
-    lines = server.log.read().decode(errors="replace").strip().splitlines()
-    return lines[-1] if lines else f"exit status {server.returncode}"
-
-
-def _stop(server: subprocess.Popen) -> None:
-    if server.poll() is not None:
-        server.log.close()
+def _stop(process: subprocess.Popen) -> None:
+    if process.poll() is not None:
         return
-    os.killpg(server.pid, signal.SIGTERM)
+    os.killpg(process.pid, signal.SIGTERM)
     try:
-        server.wait(timeout=20)
+        process.wait(timeout=20)
     except subprocess.TimeoutExpired:
-        os.killpg(server.pid, signal.SIGKILL)
-        server.wait()
-    server.log.close()
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
