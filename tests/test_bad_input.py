@@ -77,6 +77,9 @@ BAD_INPUTS = [
     (RUN + ["--experiment", ""], "--experiment must be 1-100 letters"),
     (["report", "x", "--experiment", "a/b"], "--experiment must be 1-100 letters"),
     (["render", "--dataset", "{tmp}/escape.toml"], "dataset ../escape: name must be"),
+    (["report", "x", "--against", "a/b"], "--against must be 1-100 letters"),
+    (["ui", "--tracking-uri", "sqlite:///{tmp}/nowhere/mlflow.db"], "no tracking store at"),
+    (["ui", "--sweep", "../x"], "--sweep must be 1-100 letters"),
 ]
 
 
@@ -127,7 +130,7 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(argv, message, writt
     assert snapshot(written_store) == before  # store and cache untouched, nothing added
 
 
-def test_there_are_at_least_thirty_bad_inputs_over_six_commands():
+def test_there_are_at_least_thirty_bad_inputs_over_seven_commands():
     assert len(BAD_INPUTS) >= 30
     assert {argv[0] for argv, _ in BAD_INPUTS} == {"run", "sweep", "render", "report", "score",
-                                                   "synth"}
+                                                   "synth", "ui"}
