@@ -2,7 +2,7 @@
 VENV := .venv
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint perf compile-verdicts
+.PHONY: setup demo test test-all lint perf compile-verdicts
 
 setup: $(STAMP)
 
@@ -13,10 +13,16 @@ $(STAMP): pyproject.toml constraints.txt scripts/setup.sh
 demo: setup
 	$(VENV)/bin/bench run --method ours --labels 1
 
-# Every test, spread over the cores (pytest-xdist), with the ten slowest listed and the
-# whole run held to its time budget (tests/time_budget.py).
+# The tests spread over the cores (pytest-xdist), the ten slowest listed and the whole run
+# held to its time budget (tests/time_budget.py). `test` leaves out the end-to-end tests
+# marked slow (the developer loop); `test-all` runs every test: what CI runs (.ci/run).
+PYTEST := $(VENV)/bin/python -m pytest -n auto --maxprocesses 4 -p tests.time_budget --durations=10
+
 test: setup
-	$(VENV)/bin/python -m pytest -n auto --maxprocesses 4 -p tests.time_budget --durations=10
+	$(PYTEST) -m "not slow"
+
+test-all: setup
+	$(PYTEST) --time-budget 1800
 
 lint: setup
 	$(VENV)/bin/ruff check .

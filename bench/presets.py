@@ -11,7 +11,7 @@ import dataclasses
 from itertools import product
 
 from bench.cells import cell_id
-from bench.config import RunConfig, resolve
+from bench.config import RunConfig, method_options, resolve
 from bench.errors import ConfigError
 from bench.registry import METHODS
 
@@ -149,8 +149,22 @@ def own_options_only(cells: list[RunConfig]) -> list[RunConfig]:
     unknown = given - set().union(*fields.values())
     if unknown:
         raise ConfigError(f"no method of this sweep has the option(s) {', '.join(sorted(unknown))}")
-    own = [dataclasses.replace(c, method_options=tuple(
-        (k, v) for k, v in c.method_options if k in fields[c.method])) for c in cells]
+    own = [_without_defaults(dataclasses.replace(c, method_options=tuple(
+        (k, v) for k, v in c.method_options if k in fields[c.method]))) for c in cells]
     return list({cell_id(c): c for c in own}.values())
+
+
+def _without_defaults(cell: RunConfig) -> RunConfig:
+    """The cell less the options that only restate what its method and profile give
+    anyway (λ = auto of the lambda preset): it is then the same cell as the other
+    presets' default one, so a sweep can reuse that run instead of training it again."""
+    options_cls = METHODS.load(cell.method).Options
+    kept = list(cell.method_options)
+    for option in cell.method_options:
+        fewer = [o for o in kept if o != option]
+        if method_options(options_cls, dataclasses.replace(cell, method_options=tuple(fewer))) \
+                == method_options(options_cls, cell):
+            kept = fewer
+    return dataclasses.replace(cell, method_options=tuple(kept))
 
 

@@ -41,8 +41,11 @@ class JaxMethod(Method):
             os.environ["XLA_FLAGS"] = f"{flags} {ONE_THREAD_XLA_FLAGS}".strip()
         if not jax.config.jax_compilation_cache_dir:
             # Every run of a sweep compiles the same step for the same shapes; XLA's
-            # persistent cache lets the second and later runs skip that compilation.
+            # persistent cache lets the second and later runs skip that compilation. The
+            # small ones too (by default only those over a second are kept): drawing the
+            # initial weights compiles one sampler per weight shape.
             jax.config.update("jax_compilation_cache_dir", str(cache_dir(run) / "xla"))
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
         if run.device == "cuda" and jax.default_backend() != "gpu":
             raise RuntimeError("--device cuda was asked for but JAX sees no GPU "
                                "(install jax[cuda12])")

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+from pathlib import Path
 
 import pytest
 
@@ -14,12 +16,47 @@ def pytest_addoption(parser):
                      help="rewrite tests/golden/ from the current code (review the diff!)")
 
 
+def session_folder(tmp_path_factory) -> Path:
+    """A folder of this pytest session that all its xdist workers share."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
 @pytest.fixture(scope="session", autouse=True)
 def isolated_store(tmp_path_factory):
+    """A store of each worker's own, and one cache for the whole session: rendered data
+    and compiled XLA steps are made once, not once per worker (the cache's file locks
+    are the ones parallel sweep cells rely on)."""
     root = tmp_path_factory.mktemp("viewbench")
-    os.environ["VIEWBENCH_CACHE"] = str(root / "cache")
+    os.environ["VIEWBENCH_CACHE"] = str(session_folder(tmp_path_factory) / "viewbench-cache")
     os.environ["MLFLOW_TRACKING_URI"] = f"sqlite:///{root / 'mlflow' / 'mlflow.db'}"
     yield root
+
+
+@pytest.fixture(scope="session")
+def empty_store_file(tmp_path_factory):
+    """An MLflow sqlite store with its schema and nothing else, made once per session
+    (tracking.client creates it under a file lock): creating one runs MLflow's
+    migrations, which takes seconds every time."""
+    from bench import tracking
+
+    path = session_folder(tmp_path_factory) / "empty-store" / "mlflow.db"
+    tracking.client(f"sqlite:///{path}")
+    return path
+
+
+@pytest.fixture()
+def new_store(empty_store_file, tmp_path):
+    """The URI of a store of this test's own (a copy of the empty one) in tmp_path."""
+    path = tmp_path / "mlflow.db"
+    shutil.copyfile(empty_store_file, path)
+    return f"sqlite:///{path}"
+
+
+@pytest.fixture()
+def store_env(new_store):
+    """The environment of a subprocess that logs to this test's own store."""
+    return {**os.environ, "MLFLOW_TRACKING_URI": new_store}
 
 
 @pytest.fixture(scope="session")

@@ -93,10 +93,12 @@ def test_print_config_shows_the_resolved_config():
     (["--lr-drops", "-1"], "--lr-drops"),
     (["--patience", "0"], "patience"),
 ])
-def test_bad_run_values_exit_2_before_any_work(args, message):
-    out = bench("run", "--profile", "smoke", *args)
-    assert out.returncode == 2, out.stderr
-    assert message in out.stderr and len(out.stderr.strip().splitlines()) == 1
+def test_bad_run_values_exit_2_before_any_work(args, message, capsys):
+    from bench.cli import main
+
+    assert main(["run", "--profile", "smoke", *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_lambda_auto_and_its_per_batch_weight():

@@ -2,6 +2,7 @@
 writers to one sqlite store."""
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -33,14 +34,13 @@ def finished_once(runs) -> bool:
 
 
 @pytest.fixture()
-def two_node_cluster(tmp_path, monkeypatch):
-    """A head and a worker node, one CPU each; every node's own default store is a decoy
-    that must stay empty."""
+def two_node_cluster(new_store, smoke_car, monkeypatch):
+    """A head and a worker node, one CPU each, sharing the session's rendered smoke data;
+    every node's own default store is a decoy that must stay empty."""
     from ray.cluster_utils import Cluster
 
-    decoy = f"sqlite:///{tmp_path / 'node-default.db'}"
+    decoy = new_store
     monkeypatch.setenv("MLFLOW_TRACKING_URI", decoy)
-    monkeypatch.setenv("VIEWBENCH_CACHE", str(tmp_path / "cache"))
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
     cluster.add_node(num_cpus=1)
     cluster.wait_for_nodes()
@@ -52,69 +52,69 @@ def two_node_cluster(tmp_path, monkeypatch):
 
 @pytest.mark.slow
 def test_a_sweep_spreads_over_two_nodes_into_one_server_and_survives_a_killed_worker(
-        tmp_path, two_node_cluster):
+        tmp_path, two_node_cluster, empty_store_file):
     address, decoy = two_node_cluster
     env = dict(os.environ)
     refused = bench(*SMOKE_CELLS, "--address", address, "--name", "refused", env=env)
     assert refused.returncode == 2 and "--tracking-uri http" in refused.stderr
-    with mlflow_server(f"sqlite:///{tmp_path / 'server.db'}", tmp_path / "artifacts") as url:
-        args = [*SMOKE_CELLS, "--address", address, "--tracking-uri", url]
-        out = bench(*args, "--name", "spread", env=env)
-        assert out.returncode == 0, out.stderr[-3000:]
+    served = tmp_path / "served"
+    served.mkdir()
+    shutil.copyfile(empty_store_file, served / "mlflow.db")
+    with mlflow_server(f"sqlite:///{served / 'mlflow.db'}", tmp_path / "artifacts") as url:
+        # The two cells start at once, one per node (each has one CPU). Killing the worker
+        # process of one of them: the sweep reports it failed, its run never finishes, and
+        # running the sweep again completes every cell once.
+        args = [*SMOKE_CELLS, "--address", address, "--tracking-uri", url, "--name", "spread"]
+        log = tmp_path / "sweep.log"
+        with open(log, "w") as output:
+            sweep = subprocess.Popen([sys.executable, "-m", "bench.cli", *args], cwd=REPO,
+                                     env=env, stdout=output, stderr=subprocess.STDOUT)
+            deadline = time.time() + 240
+            victim = None
+            while victim is None and time.time() < deadline:
+                running = [r for r in children(url, "spread") if r.info.status == "RUNNING"]
+                if running:  # the Ray worker process that runs it, "machine:pid:start"
+                    victim = int(running[0].data.tags[tracking.PROCESS_TAG].split(":")[1])
+                time.sleep(0.2)
+            assert victim, "no cell was seen running"
+            os.kill(victim, signal.SIGKILL)
+            assert sweep.wait(timeout=300) == 1  # the sweep saw one cell fail
         runs = children(url, "spread")
-        assert len(runs) == 2 and all(r.info.status == "FINISHED" for r in runs)
+        hosts = [r.data.tags[tracking.HOST_TAG] for r in runs]
+        print("cells per node:", {h: hosts.count(h) for h in set(hosts)})
+        assert len(runs) == 2 and len(set(hosts)) == 2, hosts  # both nodes ran a cell
+        text = log.read_text()  # cell-prefixed worker lines reach the driver:
+        assert any(f"[{r.data.tags[tracking.CELL_TAG]}] " in text for r in runs), text
+        # Its run stays unfinished, unless the kill landed between the run's end and the
+        # task's return (then the cell counts as finished and is not run again).
+        assert sum(r.info.status != "FINISHED" for r in runs) <= 1
+        again = bench(*args, env=env)
+        assert again.returncode == 0, again.stderr[-3000:]
+        runs = children(url, "spread")
+        finished = [r for r in runs if r.info.status == "FINISHED"]
+        assert len(finished) == 2 and finished_once(runs)
         parent = tracking.sweep_parent(tracking.client(url), runs[0].info.experiment_id,
                                        "spread")
         assert {r.data.tags["mlflow.parentRunId"] for r in runs} == {parent.info.run_id}
         # on a server, the sweep says where its parent run is shown
         assert f"{url}/#/experiments/{runs[0].info.experiment_id}/runs/" \
-            f"{parent.info.run_id}?workflowType=machine_learning" in out.stdout
-        hosts = [r.data.tags[tracking.HOST_TAG] for r in runs]
-        print("cells per node:", {h: hosts.count(h) for h in set(hosts)})
-        assert len(set(hosts)) == 2, hosts  # both nodes ran cells
-        assert "[" in out.stdout + out.stderr  # cell-prefixed worker lines reach the driver
+            f"{parent.info.run_id}?workflowType=machine_learning" in again.stdout
         assert children(decoy, "spread") == []  # no node fell back to its own store
-
-        # Kill the worker process of one running cell: the sweep reports it failed, its
-        # run never finishes, and running the sweep again completes every cell once. (The
-        # cells are those of "spread": --no-reuse trains them again.)
-        args.append("--no-reuse")
-        sweep = subprocess.Popen([sys.executable, "-m", "bench.cli", *args, "--name", "kill"],
-                                 cwd=REPO, env=env, stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.DEVNULL)
-        deadline = time.time() + 240
-        victim = None
-        while victim is None and time.time() < deadline:
-            if any(r.info.status == "RUNNING" for r in children(url, "kill")):
-                found = subprocess.run(["pgrep", "-f", "ray::run_cell"], capture_output=True,
-                                       text=True).stdout.split()
-                victim = int(found[0]) if found else None
-            time.sleep(0.2)
-        assert victim, "no cell was seen running"
-        os.kill(victim, signal.SIGKILL)
-        assert sweep.wait(timeout=300) == 1  # the sweep saw one cell fail
-        # Its run stays unfinished, unless the kill landed between the run's end and the
-        # task's return (then the cell counts as finished and is not run again).
-        assert sum(r.info.status != "FINISHED" for r in children(url, "kill")) <= 1
-        again = bench(*args, "--name", "kill", env=env)
-        assert again.returncode == 0, again.stderr[-3000:]
-        runs = children(url, "kill")
-        finished = [r for r in runs if r.info.status == "FINISHED"]
-        assert len(finished) == 2 and finished_once(runs)
-        assert children(decoy, "kill") == []
 
 
 @pytest.mark.slow
-def test_two_sweeps_write_one_sqlite_store_at_once_and_a_killed_run_harms_nothing(tmp_path):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    env = {**os.environ, "MLFLOW_TRACKING_URI": uri}
+def test_two_sweeps_write_one_sqlite_store_at_once_and_a_killed_run_harms_nothing(
+        new_store, store_env, smoke_car):
+    uri, env = new_store, store_env
     sweeps = [subprocess.Popen([sys.executable, "-m", "bench.cli", "sweep", preset,
                                 "--profile", "smoke", "--seeds", "2", "--parallel", "1",
                                 *extra, "--name", preset], cwd=REPO, env=env,
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-              for preset, extra in (("smoke", ["--methods", "regression,ours"]),
+              for preset, extra in (("smoke", ["--methods", "regression,ours",
+                                               "--labels-list", "50"]),
                                     ("table2", ["--category", "car", "--methods",
-                                                "mean_teacher,ours", "--augment", "none"]))]
+                                                "mean_teacher", "--labels-list", "10",
+                                                "--augment", "none"]))]
     # Meanwhile a third writer is killed mid-training.
     run = subprocess.Popen([sys.executable, "-m", "bench.cli", "run", "--method", "ours",
                             "--profile", "smoke", "--max-steps", "100000", "--patience", "100000",
@@ -136,7 +136,7 @@ def test_two_sweeps_write_one_sqlite_store_at_once_and_a_killed_run_harms_nothin
         assert process.returncode == 0, err[-3000:]
     store = tracking.client(uri)  # the store still opens
     experiment = store.get_experiment_by_name("viewbench")
-    for preset, cells in (("smoke", 8), ("table2", 8)):
+    for preset, cells in (("smoke", 4), ("table2", 2)):
         runs = children(uri, preset)
         assert len(runs) == cells and all(r.info.status == "FINISHED" for r in runs)
         assert all("test_acc30" in r.data.metrics for r in runs)

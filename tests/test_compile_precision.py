@@ -79,7 +79,9 @@ def test_without_a_cpp_compiler_compile_says_so_and_stays_eager(smoke_splits, mo
     assert np.isfinite(method.train_step(batch)["loss"])
 
 
-@pytest.mark.parametrize("name", METHODS.names())
+# XLA compiles ours_jax's bf16 step for a minute or more: an end-to-end test, marked slow.
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "ours_jax"
+                                  else n for n in METHODS.names()])
 def test_bf16_trains_close_to_fp32_and_says_so(name, smoke_splits):
     fp32, batch = make_method(name, smoke_splits)
     bf16, _ = make_method(name, smoke_splits, precision="bf16")

@@ -11,6 +11,18 @@ def one_document(out):
     return json.loads(out.stdout)  # the whole of stdout, nothing before or after
 
 
+def one_document_in_process(argv, capfd):
+    """The same, from `bench` called in this process (stdout read at the file
+    descriptor, so a library's print would show too)."""
+    from bench.cli import main
+
+    capfd.readouterr()
+    code = main(list(map(str, argv)))
+    out = capfd.readouterr()
+    assert code == 0, out.err[-2000:]
+    return json.loads(out.out)
+
+
 def test_ls_and_options_as_json():
     listing = one_document(bench("ls", "--json"))
     assert {m["name"] for m in listing["methods"]} >= {"regression", "ours", "ours_jax"}
@@ -20,8 +32,9 @@ def test_ls_and_options_as_json():
                                                        "vgg_weights", "colour_offset"}
 
 
-def test_run_score_sweep_and_report_as_json(tmp_path):
-    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}"}
+def test_run_score_sweep_and_report_as_json(tmp_path, store_env, capfd, monkeypatch):
+    env = store_env
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", env["MLFLOW_TRACKING_URI"])
     run = one_document(bench("run", "--method", "regression", "--profile", "smoke", "--labels",
                              "50", "--json", "--quiet", env=env))
     assert run["method"] == "regression"
@@ -33,7 +46,7 @@ def test_run_score_sweep_and_report_as_json(tmp_path):
 
     csv = tmp_path / "p.csv"
     csv.write_text("gt_azimuth,gt_elevation,pred_azimuth,pred_elevation\n10,0,12,0\n")
-    score = one_document(bench("score", csv, "--json"))
+    score = one_document_in_process(["score", csv, "--json"], capfd)
     assert score["n"] == 1 and score["acc30"] == 100.0
 
     sweep = one_document(bench("sweep", "smoke", "--methods", "regression", "--labels-list",
@@ -42,11 +55,11 @@ def test_run_score_sweep_and_report_as_json(tmp_path):
                                "failed": 0, "running_elsewhere": 0}
     assert [c["status"] for c in sweep["cells"]] == ["FINISHED", "FINISHED"]
     assert sweep["parent_run_id"]
-    dry = one_document(bench("sweep", "smoke", "--dry-run", "--json"))
+    dry = one_document_in_process(["sweep", "smoke", "--dry-run", "--json"], capfd)
     assert dry["counts"]["total"] == len(dry["cells"]) == 4 * 2 * 3  # methods, labels, seeds
 
-    report = one_document(bench("report", "j", "--out", tmp_path / "reports", "--json",
-                                env=env))
+    report = one_document_in_process(["report", "j", "--out", tmp_path / "reports", "--json"],
+                                     capfd)
     assert report["written"][0].endswith("j.md") and os.path.exists(report["written"][0])
     (row,) = report["tables"]["results"]
     assert row["method"] == "regression" and row["n"] == 2 and row["seeds"] == [0, 1]

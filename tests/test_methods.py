@@ -18,7 +18,7 @@ def test_every_method_meets_the_contract(name, smoke_splits):
 
 @pytest.mark.parametrize("name", METHODS.names())
 def test_a_few_steps_lower_the_loss_on_a_fixed_batch(name, smoke_splits):
-    method, batch = make_method(name, smoke_splits, width=8, lr=3e-3)
+    method, batch = make_method(name, smoke_splits, lr=3e-3)
     batch = dataclasses.replace(batch, progress=1.0)  # ramp-ups finished: a fixed objective
     losses = [method.train_step(batch)["loss"] for _ in range(25)]
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:3]), losses

@@ -131,22 +131,28 @@ def test_perceptual_loss_without_weights_says_what_to_provide(tmp_path, monkeypa
     assert out.returncode == 2 and "vgg16-397923af.pth" in out.stderr
 
 
-def test_bench_synth_rebuilds_a_run(tmp_path):
+@pytest.fixture(scope="module")
+def ours_run():
+    """One finished smoke run of ours, trained by `bench run` (the summary it prints)."""
     import json
 
     from tests.helpers import bench
 
     out = bench("run", "--method", "ours", "--profile", "smoke", "--labels", "50", "--json",
                 "--quiet")
-    run_id = json.loads(out.stdout.splitlines()[-1])["run_id"]
-    target = tmp_path / "grid.png"
-    out = bench("synth", "--run", run_id, "--out", target)
     assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.splitlines()[-1])
+
+
+def test_bench_synth_rebuilds_a_run(ours_run, tmp_path, capsys):
     from PIL import Image
 
+    from bench.cli import main
+
+    target = tmp_path / "grid.png"
+    assert main(["synth", "--run", ours_run["run_id"], "--out", str(target)]) == 0
     assert Image.open(target).size == (13 * 32 * 3, 4 * 32 * 3)
-    out = bench("synth", "--run", "nope")
-    assert out.returncode == 2 and "no run" in out.stderr
+    assert main(["synth", "--run", "nope"]) == 2 and "no run" in capsys.readouterr().err
 
 
 class Payload:
@@ -160,16 +166,19 @@ class Payload:
 
 
 @pytest.mark.parametrize("kind", ["pickle", "npz with an object array"])
-def test_bench_synth_refuses_a_state_artifact_that_needs_pickle(tmp_path, kind):
-    import json
+def test_bench_synth_refuses_a_state_artifact_that_needs_pickle(ours_run, tmp_path, kind,
+                                                                capsys):
     import pickle
 
     from bench import tracking
-    from tests.helpers import bench
+    from bench.cli import main
 
-    out = bench("run", "--method", "ours", "--profile", "smoke", "--labels", "50", "--json",
-                "--quiet")
-    summary = json.loads(out.stdout.splitlines()[-1])
+    # A run of its own, with the trained run's config and a planted state file.
+    store = tracking.client(ours_run["tracking_uri"])
+    trained = store.get_run(ours_run["run_id"])
+    planted_run = store.create_run(trained.info.experiment_id).info.run_id
+    store.log_artifact(planted_run, store.download_artifacts(trained.info.run_id,
+                                                             "config.json", str(tmp_path)))
     marker = tmp_path / "payload-ran"
     planted = tmp_path / "planted" / tracking.STATE_FILE
     planted.parent.mkdir()
@@ -177,10 +186,9 @@ def test_bench_synth_refuses_a_state_artifact_that_needs_pickle(tmp_path, kind):
         planted.write_bytes(pickle.dumps(Payload(marker)))
     else:
         np.savez(planted, weights=np.array([Payload(marker)], dtype=object))
-    assert not marker.exists()
-    tracking.client(summary["tracking_uri"]).log_artifact(summary["run_id"], str(planted))
-    out = bench("synth", "--run", summary["run_id"], "--out", tmp_path / "grid.png")
-    assert out.returncode == 2 and "refused" in out.stderr, out.stderr[-2000:]
+    store.log_artifact(planted_run, str(planted))
+    assert main(["synth", "--run", planted_run, "--out", str(tmp_path / "grid.png")]) == 2
+    assert "refused" in capsys.readouterr().err
     assert not marker.exists() and not (tmp_path / "grid.png").exists()
 
 

@@ -77,6 +77,7 @@ def test_networks_agree_in_float32_with_running_statistics(smoke_splits, colour_
         _close(j, t)
 
 
+@pytest.mark.slow  # float64 steps of both frameworks, compiled for a minute or more
 def test_training_mode_loss_and_one_adam_step_agree_in_float64(smoke_splits):
     import jax
     import torch

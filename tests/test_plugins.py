@@ -48,13 +48,14 @@ class Broken(Toy):
 '''
 
 
-def plugin_env(tmp_path, mode: str, source: str = TOY_METHOD) -> dict:
-    """An environment in which `toy_regression` is known, by entry point or by name."""
+def plugin_env(tmp_path, store: str, mode: str, source: str = TOY_METHOD) -> dict:
+    """An environment in which `toy_regression` is known, by entry point or by name, and
+    runs log to ``store``."""
     folder = tmp_path / "plugins"
     folder.mkdir()
     (folder / "toy_plugin.py").write_text(source)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(folder), str(REPO)]),
-           "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}"}
+           "MLFLOW_TRACKING_URI": store}
     if mode == "entry_point":  # what `pip install` of a plugin package leaves behind
         info = folder / "toy_plugin-0.1.dist-info"
         info.mkdir()
@@ -67,8 +68,8 @@ def plugin_env(tmp_path, mode: str, source: str = TOY_METHOD) -> dict:
 
 
 @pytest.mark.parametrize("mode", ["entry_point", "environment"])
-def test_a_plugin_is_listed_and_runs(tmp_path, mode):
-    env = plugin_env(tmp_path, mode)
+def test_a_plugin_is_listed_and_runs(tmp_path, new_store, mode):
+    env = plugin_env(tmp_path, new_store, mode)
     out = bench("ls", env=env)
     assert out.returncode == 0, out.stderr
     assert "toy_regression" in out.stdout and "Toy regression written outside" in out.stdout
@@ -79,10 +80,10 @@ def test_a_plugin_is_listed_and_runs(tmp_path, mode):
     assert summary["method"] == "toy_regression" and summary["steps"] > 0
 
 
-def test_a_crashing_plugin_says_where_in_one_line_and_keeps_its_traceback(tmp_path):
+def test_a_crashing_plugin_says_where_in_one_line_and_keeps_its_traceback(tmp_path, new_store):
     from mlflow.tracking import MlflowClient
 
-    env = plugin_env(tmp_path, "environment", BROKEN_METHOD)
+    env = plugin_env(tmp_path, new_store, "environment", BROKEN_METHOD)
     args = ("run", "--method", "broken", "--profile", "smoke", "--quiet")
     out = bench(*args, env=env)
     assert out.returncode == 1
@@ -101,8 +102,8 @@ def test_a_crashing_plugin_says_where_in_one_line_and_keeps_its_traceback(tmp_pa
 
 
 @pytest.mark.slow
-def test_spawned_sweep_workers_see_the_plugin(tmp_path):
-    env = plugin_env(tmp_path, "environment")
+def test_spawned_sweep_workers_see_the_plugin(tmp_path, new_store):
+    env = plugin_env(tmp_path, new_store, "environment")
     out = bench("sweep", "smoke", "--methods", "toy_regression", "--labels-list", "50",
                 "--seeds", "2", "--parallel", "2", "--name", "toy", env=env)
     assert out.returncode == 0, out.stderr[-2000:]

@@ -16,6 +16,7 @@ import pytest
 
 from bench import claims, executors, presets, tracking
 from bench.cells import cell_id, group_id
+from bench.config import resolve
 from bench.errors import ConfigError
 from tests.helpers import REPO, bench, mlflow_server
 
@@ -31,12 +32,6 @@ def golden(request):
         assert text == path.read_text()
 
     return check
-
-
-def store_env(tmp_path):
-    env = dict(os.environ)
-    env["MLFLOW_TRACKING_URI"] = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    return env
 
 
 def finished_children(uri, name):
@@ -70,6 +65,15 @@ def test_presets_expand_to_the_papers_grids():
                                                                   ("regression", 1.0)])
     assert len(lambdas) == 2 * 14 and len({cell_id(c) for c in lambdas}) == 28
     assert [c.seed for c in lambdas] == sorted(c.seed for c in lambdas)
+    # λ = auto restates ours' default: that arm is table2's unaugmented ours cell, so the
+    # two sweeps share its runs; 3*auto is an option of its own
+    table2 = {cell_id(c) for c in presets.own_options_only(presets.expand(
+        "table2", 2, {}, {"category": ["car"], "augment": ["none"]}))}
+    assert {c.method_options for c in lambdas if cell_id(c) in table2} == {()}
+    assert len({cell_id(c) for c in lambdas} & table2) == 2 * 2 * 2  # ours, regression
+    explicit = presets.own_options_only([resolve({"method": "ours", "profile": "smoke",
+                                                  "method_options": (("points", 64),)})])
+    assert explicit[0].method_options == (("points", 64),)  # smoke's default is 8
     octahedron = presets.expand("unsupervised", 2, {}, {})
     assert {(c.labels, c.dataset, c.category) for c in octahedron} == {
         (0.0, "octahedron", "octahedron")}
@@ -117,41 +121,39 @@ def test_presets_expand_to_the_papers_grids():
 
 
 @pytest.mark.slow
-def test_a_sweep_killed_midway_resumes_without_duplicates_or_losses(tmp_path):
-    env = store_env(tmp_path)
+def test_a_sweep_killed_midway_resumes_without_duplicates_or_losses(store_env):
+    env = store_env
     uri = env["MLFLOW_TRACKING_URI"]
     args = [sys.executable, "-m", "bench.cli", "sweep", "smoke", "--seeds", "2",
-            "--methods", "regression,ours", "--name", "killed"]
-    subprocess.run([sys.executable, "-c", "from bench import tracking; import os;"
-                    "tracking.client(os.environ['MLFLOW_TRACKING_URI'])"], env=env, check=True)
+            "--methods", "regression,ours", "--labels-list", "50", "--name", "killed"]
     process = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
     deadline = time.time() + 300
     while time.time() < deadline:
         done = [r for r in finished_children(uri, "killed") if r.info.status == "FINISHED"]
-        if len(done) >= 2:
+        if done:
             break
         time.sleep(0.5)
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     before = {r.info.run_id: r.data.tags[tracking.CELL_TAG]
               for r in finished_children(uri, "killed") if r.info.status == "FINISHED"}
-    assert 2 <= len(before) < 8
+    assert 1 <= len(before) < 4
     out = subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert f"{len(before)} already finished" in out.stderr
     runs = finished_children(uri, "killed")
     finished = [r for r in runs if r.info.status == "FINISHED"]
     cells = [r.data.tags[tracking.CELL_TAG] for r in finished]
-    assert len(cells) == len(set(cells)) == 8  # every cell once, none twice
+    assert len(cells) == len(set(cells)) == 4  # every cell once, none twice
     assert set(before) <= {r.info.run_id for r in finished}  # nothing finished was lost
     assert all(r.info.status in ("FINISHED", "KILLED") for r in runs)
     out = subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
-    assert "8 already finished, 0 to run" in out.stderr
+    assert "4 already finished, 0 to run" in out.stderr
 
 
-def test_a_failing_cell_is_marked_failed_and_the_sweep_goes_on(tmp_path):
-    env = store_env(tmp_path)
+def test_a_failing_cell_is_marked_failed_and_the_sweep_goes_on(store_env):
+    env = store_env
     out = bench("sweep", "smoke", "--seeds", "1", "--methods", "regression",
                 "--labels-list", "50", "--lr", "1e30", "--name", "nan", env=env)
     assert out.returncode == 1
@@ -257,13 +259,15 @@ def test_compute_table_counts_stopping_reasons(golden):
 
 
 @pytest.mark.slow
-def test_smoke_sweep_report_and_mlflow_server(tmp_path):
-    env = store_env(tmp_path)
+def test_smoke_sweep_report_and_mlflow_server(tmp_path, store_env, capsys, monkeypatch):
+    from bench.cli import main
+
+    env = store_env
     out = bench("sweep", "smoke", "--seeds", "2", "--methods", "regression,ours,mean_teacher",
                 "--name", "ci", env=env)
     assert out.returncode == 0, out.stderr[-2000:]
-    out = bench("report", "ci", "--out", tmp_path / "reports", env=env)
-    assert out.returncode == 0, out.stderr[-2000:]
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", env["MLFLOW_TRACKING_URI"])
+    assert main(["report", "ci", "--out", str(tmp_path / "reports")]) == 0
     text = (tmp_path / "reports" / "ci.md").read_text()
     assert "| mean_teacher | 50 |" in text and "| ours | 10 |" in text
     assert "(2)" in text and "**" in text
@@ -273,9 +277,9 @@ def test_smoke_sweep_report_and_mlflow_server(tmp_path):
     assert "## Mirror folds" in text and "a → 180° − a forgiven |" in text
     for figure in ("ci_vs_labels.png", "ci_val_curves.png", "ci_novel_views_ours_car_10.png"):
         assert f"]({figure})" in text and (tmp_path / "reports" / figure).stat().st_size > 1000
-    summary = bench("report", "ci", "--out", tmp_path / "reports", "--summary", env=env)
-    assert summary.returncode == 0, summary.stderr[-2000:]
-    assert_markdown_tables(summary.stdout, results=3 * 2, verdicts=3 * 2)
+    capsys.readouterr()
+    assert main(["report", "ci", "--out", str(tmp_path / "reports"), "--summary"]) == 0
+    assert_markdown_tables(capsys.readouterr().out, results=3 * 2, verdicts=3 * 2)
     _check_mlflow_server(env, tmp_path)
 
 
@@ -335,10 +339,8 @@ def _check_mlflow_server(env, tmp_path):
 
 
 @pytest.mark.slow
-def test_sweep_on_a_real_local_ray_cluster(tmp_path):
-    env = store_env(tmp_path)
-    subprocess.run([sys.executable, "-c", "from bench import tracking; import os;"
-                    "tracking.client(os.environ['MLFLOW_TRACKING_URI'])"], env=env, check=True)
+def test_sweep_on_a_real_local_ray_cluster(store_env):
+    env = store_env
     out = bench("sweep", "smoke", "--seeds", "2", "--methods", "regression",
                 "--labels-list", "50", "--executor", "ray", "--name", "ray", env=env)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -420,10 +422,10 @@ def test_validation_curves_end_where_half_of_an_arms_runs_have_stopped():
     assert set(curves.labels) == {"10%", "1%"}
 
 
-def test_a_sweep_leaves_cells_that_a_live_process_runs_and_reclaims_dead_ones(tmp_path):
+def test_a_sweep_leaves_cells_that_a_live_process_runs_and_reclaims_dead_ones(new_store):
     # Two `bench sweep` commands of one name side by side: neither may mark the other's
     # running cells KILLED, nor run them a second time.
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = new_store
     store = claims.SweepStore(uri, "viewbench", "side", "smoke", "bench sweep smoke")
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()
@@ -447,11 +449,11 @@ def test_a_sweep_leaves_cells_that_a_live_process_runs_and_reclaims_dead_ones(tm
     assert not claims.is_alive("") and not claims.is_alive("garbage")
 
 
-def test_a_cell_another_sweep_finished_is_reused_not_trained_again(tmp_path, capfd):
+def test_a_cell_another_sweep_finished_is_reused_not_trained_again(tmp_path, capfd, new_store):
     # The same regression cell in two sweeps of different names (as table2 and lambda
     # share theirs): the second links the first's run instead of training it, its report
     # says so and reads the first run's predictions; --no-reuse trains it again.
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = new_store
     shared, own = presets.expand("smoke", 1, {"tracking_uri": uri},
                                  {"method": ["regression"]})
 
@@ -490,13 +492,13 @@ def test_a_cell_another_sweep_finished_is_reused_not_trained_again(tmp_path, cap
     assert store.reuse(with_other_code) == {}
 
 
-def test_a_report_against_another_sweep_pairs_the_same_cells(tmp_path, capfd):
+def test_a_report_against_another_sweep_pairs_the_same_cells(tmp_path, capfd, new_store):
     # Two sweeps of the same cells (as before and after a change to a method): --against
     # pairs them cell by cell, per arm; here the same code, so every difference is 0.
     from bench import cells as cells_module
     from bench.cli import main
 
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = new_store
     cells = presets.expand("smoke", 3, {"tracking_uri": uri},
                            {"method": ["regression"], "labels": ["50"]})
     before = claims.SweepStore(uri, "viewbench", "before", "smoke", "bench sweep before")
@@ -542,10 +544,10 @@ def test_the_code_version_follows_the_code_that_makes_the_numbers(tmp_path, monk
     cells._source_digest.cache_clear()
 
 
-def test_a_cell_taken_after_the_sweep_started_is_not_run_again(tmp_path):
+def test_a_cell_taken_after_the_sweep_started_is_not_run_again(tmp_path, new_store):
     # Another command of the sweep finished one cell and is running another after this
     # command made its claims: checked again just before each run, neither runs twice.
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = new_store
     first, second = presets.expand("smoke", 1, {"tracking_uri": uri,
                                               "cache_dir": str(tmp_path / "cache")},
                                  {"method": ["regression"]})

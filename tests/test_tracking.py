@@ -1,7 +1,6 @@
 """What a researcher sees in MLflow: experiment kind, source tags, dataset input, groups."""
 
 import json
-import os
 
 import pytest
 
@@ -9,8 +8,8 @@ from bench import tracking
 from tests.helpers import bench
 
 
-def test_runs_carry_what_the_mlflow_ui_shows(tmp_path, monkeypatch):
-    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path / 'mlflow.db'}"}
+def test_runs_carry_what_the_mlflow_ui_shows(store_env, monkeypatch):
+    env = store_env
     out = bench("sweep", "smoke", "--methods", "ours", "--labels-list", "50", "--seeds", "2",
                 "--name", "ui", "--json", env=env)
     assert out.returncode == 0, out.stderr[-2000:]
@@ -41,12 +40,12 @@ def test_runs_carry_what_the_mlflow_ui_shows(tmp_path, monkeypatch):
     assert len(tracking.search_all(store, [experiment.experiment_id])) == 3
 
 
-def test_a_run_that_loses_the_race_to_create_its_dataset_still_logs_it(tmp_path):
+def test_a_run_that_loses_the_race_to_create_its_dataset_still_logs_it(new_store):
     # Two processes logging one new dataset at once: MLflow's check-then-insert lets both
     # miss it, and the later insert fails on the UNIQUE constraint (seen in CI).
     from mlflow.exceptions import MlflowException
 
-    store = tracking.client(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    store = tracking.client(new_store)
     experiment = store.create_experiment("race")
     winner, loser = (store.create_run(experiment).info.run_id for _ in range(2))
     dataset = tracking._mlflow().entities.DatasetInput(

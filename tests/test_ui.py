@@ -6,12 +6,12 @@ import subprocess
 import sys
 import urllib.request
 
-from bench import claims, tracking
+from bench import claims
 from tests.helpers import REPO, bench
 
 
-def test_bench_ui_serves_the_runs_table_and_the_sweep_and_stops_on_ctrl_c(tmp_path):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+def test_bench_ui_serves_the_runs_table_and_the_sweep_and_stops_on_ctrl_c(new_store):
+    uri = new_store
     store = claims.SweepStore(uri, "viewbench", "demo", "smoke", "bench sweep smoke")
     ui = subprocess.Popen([sys.executable, "-m", "bench.cli", "ui", "--tracking-uri", uri,
                            "--sweep", "demo"], cwd=REPO, stdout=subprocess.PIPE,
@@ -39,7 +39,7 @@ def test_bench_ui_serves_the_runs_table_and_the_sweep_and_stops_on_ctrl_c(tmp_pa
             ui.kill()
 
 
-def test_bench_ui_refuses_a_store_that_does_not_exist_and_creates_nothing(tmp_path):
+def test_bench_ui_refuses_a_store_that_does_not_exist_and_creates_nothing(tmp_path, new_store):
     missing = tmp_path / "nowhere" / "mlflow.db"
     out = bench("ui", "--tracking-uri", f"sqlite:///{missing}",
                 env={**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{missing}"})
@@ -48,6 +48,5 @@ def test_bench_ui_refuses_a_store_that_does_not_exist_and_creates_nothing(tmp_pa
     assert not (tmp_path / "nowhere").exists()
     out = bench("ui", "--tracking-uri", "http://127.0.0.1:9")
     assert out.returncode == 2 and "a server already has its own UI" in out.stderr
-    tracking.client(f"sqlite:///{tmp_path / 'empty.db'}")  # a store without the experiment
-    out = bench("ui", "--tracking-uri", f"sqlite:///{tmp_path / 'empty.db'}")
+    out = bench("ui", "--tracking-uri", new_store)  # a store without the experiment
     assert out.returncode == 2 and "no experiment 'viewbench'" in out.stderr, out.stderr

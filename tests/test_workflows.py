@@ -67,3 +67,12 @@ def test_every_command_a_workflow_runs_exists_and_parses(path: Path):
         else:
             raise AssertionError(f"{path.name}: unknown command {line!r}")
     assert "make test" in found or "make setup" in found
+
+
+def test_ci_and_its_workflow_run_every_test_and_make_test_leaves_out_only_the_slow_ones():
+    assert (REPO / ".ci" / "run").read_text().strip().splitlines()[-1] == "make test-all"
+    workflow = yaml.safe_load((REPO / ".github" / "workflows" / "ci.yml").read_text())
+    assert "make test-all" in commands(workflow)
+    recipes = dict(re.findall(r"(?m)^([\w-]+): setup\n\t(.+)$", (REPO / "Makefile").read_text()))
+    assert recipes["test"] == '$(PYTEST) -m "not slow"'
+    assert recipes["test-all"].startswith("$(PYTEST)") and " -m " not in recipes["test-all"]

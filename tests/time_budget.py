@@ -1,11 +1,11 @@
 """A wall-time budget for the whole suite, read from the clock of the machine it runs on.
 
-Loaded by `make test` (``-p tests.time_budget``). When the session took longer than
-``--time-budget`` seconds (default: $VIEWBENCH_TEST_BUDGET_S, else DEFAULT_BUDGET_S), the
-run fails after the tests have run and says so under pytest's list of the slowest
-tests (``--durations``), so the next slow test is noticed when it is added. No test
-asserts a time: a loaded machine makes the whole suite slower, and this is the one
-place where that is judged.
+Loaded by `make test` and `make test-all` (``-p tests.time_budget``). When the session
+took longer than ``--time-budget`` seconds (default: $VIEWBENCH_TEST_BUDGET_S, else
+DEFAULT_BUDGET_S, the ten minutes `make test` must fit in), the run fails after the tests
+have run and says so under pytest's list of the slowest tests (``--durations``), so the
+next slow test is noticed when it is added. No test asserts a time: a loaded machine
+makes the whole suite slower, and this is the one place where that is judged.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import time
 import pytest
 
 BUDGET_VARIABLE = "VIEWBENCH_TEST_BUDGET_S"
-DEFAULT_BUDGET_S = 1800.0
+DEFAULT_BUDGET_S = 600.0
 _STARTED = pytest.StashKey[float]()
 _OVER = pytest.StashKey[str]()
 

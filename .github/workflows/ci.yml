@@ -1,4 +1,4 @@
-# The README's set-up and test command, then a smoke sweep whose report in brief lands on
+# The README's set-up and its command for every test (what .ci/run runs), then a smoke sweep whose report in brief lands on
 # the job's summary page; the reports and the tracking store are kept as artefacts.
 name: ci
 on:
@@ -19,7 +19,7 @@ jobs:
           sudo apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 libosmesa6
           make setup
       - name: Test
-        run: make test
+        run: make test-all
       - name: Smoke sweep
         run: |
           .venv/bin/bench sweep smoke --methods regression,ours --seeds 3 --name ci
