@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -184,6 +185,7 @@ def _coerce(name: str, default, value):
             return value
         raise ConfigError(f"method option {name} takes true or false, got {value!r}")
     if kind in (int, float) and (isinstance(value, bool) or not isinstance(value, int | float)
+                                 or not math.isfinite(value)
                                  or (kind is int and value != int(value))):
         wanted = "an integer" if kind is int else "a number"
         raise ConfigError(f"method option {name} takes {wanted}, got {value!r}")
@@ -222,8 +224,8 @@ RANGES = {
     "labels": (lambda v: 0 <= v <= 100, "a percentage in [0, 100] (0: unsupervised)"),
     "views": (lambda v: v == 0 or v >= 2, ">= 2 (pairs need two views), or 0 for all"),
     "truncate_to_views": (lambda v: v >= 0, ">= 0"),
-    "seed": (lambda v: v >= 0, ">= 0"),
-    "label_seed": (lambda v: v >= -1, ">= 0, or -1 for the same as --seed"),
+    "seed": (lambda v: 0 <= v < 2**32, ">= 0 and < 2**32 (numpy's seed range)"),
+    "label_seed": (lambda v: -1 <= v < 2**32, ">= 0 and < 2**32, or -1 for the same as --seed"),
     "batch_size": (lambda v: v >= 1, ">= 1"),
     "lr": (lambda v: 0 < v < float("inf"), "a positive number"),
     "width": (lambda v: v >= 1, ">= 1"),
@@ -243,7 +245,8 @@ def validate(cfg: RunConfig) -> None:
     for name, (ok, wanted) in RANGES.items():
         value = getattr(cfg, name)
         if not ok(value):
-            raise ConfigError(f"--{name.replace('_', '-')} must be {wanted}, got {value:g}")
+            shown = value if isinstance(value, int) else f"{value:g}"
+            raise ConfigError(f"--{name.replace('_', '-')} must be {wanted}, got {shown}")
     if cfg.augment not in AUGMENTATIONS:
         raise ConfigError(f"--augment must be one of {', '.join(AUGMENTATIONS)}, got "
                           f"{cfg.augment!r}")

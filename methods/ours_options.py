@@ -52,8 +52,8 @@ def paper_lambda(lam: str, labelled: int, unlabelled: int) -> float:
     except ValueError:
         raise ConfigError(f"lam must be 'auto', 'F*auto' or a number, got {lam!r}") from None
     value *= factor
-    if not value >= 0:
-        raise ConfigError(f"lam must be >= 0, got {lam!r}")
+    if not 0 <= value < float("inf"):
+        raise ConfigError(f"lam must be a finite number >= 0, got {lam!r}")
     return value
 
 
