@@ -97,6 +97,9 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
     validate(cfg)
     method_cls = METHODS.load(cfg.method)
     options = method_options(method_cls.Options, cfg)
+    if cfg.device == "cuda" and not sees_a_gpu(method_cls.framework):
+        raise ConfigError(f"--device cuda: {method_cls.framework} sees no CUDA device on this "
+                          f"machine (use --device cpu, or auto)")
     if cfg.labels == 0 and not method_cls.supports_unsupervised:
         raise ConfigError(f"--labels 0 (unsupervised) is not supported by {cfg.method}; "
                           f"use a percentage in (0, 100]")
@@ -115,6 +118,20 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
     splits = splitting.make_splits(spec, rendered, cfg.labels, label_seed(cfg), cfg.views,
                                    cfg.truncate_to_views, cfg.val_labels)
     return Prepared(cfg, method_cls, options, spec, rendered, splits)
+
+
+def sees_a_gpu(framework: str) -> bool:
+    """Whether a method's framework sees a GPU; a framework this file does not know is
+    left to say so itself when the method is built."""
+    if framework == "torch":
+        import torch
+
+        return torch.cuda.is_available()
+    if framework == "jax":
+        import jax
+
+        return jax.default_backend() == "gpu"
+    return True
 
 
 def label_seed(cfg: RunConfig) -> int:

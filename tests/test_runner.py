@@ -210,3 +210,20 @@ def test_protocol_settings_are_checked_before_anything_runs(setting, message):
 
     with pytest.raises(ConfigError, match=message):
         runner.prepare(smoke_cfg(method="regression", **setting), True)
+
+
+@pytest.mark.parametrize("method", ["regression", "ours_jax"])
+def test_cuda_on_a_machine_without_one_is_refused_before_a_run_is_stored(method, new_store,
+                                                                         monkeypatch, capsys):
+    from bench import tracking
+    from bench.cli import main
+
+    if runner.sees_a_gpu(runner.METHODS.load(method).framework):
+        pytest.skip("this machine has a GPU")
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", new_store)
+    assert main(["run", "--method", method, "--profile", "smoke", "--device", "cuda"]) == 2
+    err = capsys.readouterr().err
+    assert "sees no CUDA device on this machine" in err and len(err.strip().splitlines()) == 1
+    experiment = tracking.client(new_store).get_experiment_by_name("viewbench")
+    assert experiment is None or not tracking.client(new_store).search_runs(
+        [experiment.experiment_id])
