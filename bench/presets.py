@@ -159,11 +159,12 @@ def _without_defaults(cell: RunConfig) -> RunConfig:
     anyway (λ = auto of the lambda preset): it is then the same cell as the other
     presets' default one, so a sweep can reuse that run instead of training it again."""
     options_cls = METHODS.load(cell.method).Options
+    wanted = method_options(options_cls, cell)
     kept = list(cell.method_options)
     for option in cell.method_options:
         fewer = [o for o in kept if o != option]
         if method_options(options_cls, dataclasses.replace(cell, method_options=tuple(fewer))) \
-                == method_options(options_cls, cell):
+                == wanted:
             kept = fewer
     return dataclasses.replace(cell, method_options=tuple(kept))
 

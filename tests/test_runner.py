@@ -224,6 +224,6 @@ def test_cuda_on_a_machine_without_one_is_refused_before_a_run_is_stored(method,
     assert main(["run", "--method", method, "--profile", "smoke", "--device", "cuda"]) == 2
     err = capsys.readouterr().err
     assert "sees no CUDA device on this machine" in err and len(err.strip().splitlines()) == 1
-    experiment = tracking.client(new_store).get_experiment_by_name("viewbench")
-    assert experiment is None or not tracking.client(new_store).search_runs(
-        [experiment.experiment_id])
+    store = tracking.client(new_store)
+    experiment = store.get_experiment_by_name("viewbench")
+    assert experiment is None or not store.search_runs([experiment.experiment_id])
