@@ -11,11 +11,12 @@ import traceback
 
 from bench import __version__
 from bench.config import RunConfig
-from bench.errors import ConfigError, RegistryError, failure
+from bench.errors import ConfigError, RegistryError, Terminated, failure, stop_on_sigterm
 from bench.presets import PRESETS
 
 DEBUG_VARIABLE = "VIEWBENCH_DEBUG"  # set (not 0): as --debug
 
+BACKENDS = ("auto", "egl", "osmesa")  # OpenGL backends of the renderer
 RUN_FLAGS = [f for f in dataclasses.fields(RunConfig) if f.name != "method_options"]
 
 
@@ -72,15 +73,16 @@ def cmd_render(args) -> int:
     from bench.data.render_command import render_dataset
 
     render_dataset(args.dataset, args.category, args.workers, args.backend, args.force,
-                   args.cache_dir)
+                   args.cache_dir, args.skip_bad_meshes)
     return 0
 
 
 def cmd_run(args) -> int:
-    from bench.config import resolve
+    from bench.config import resolve, validate
 
     cfg = resolve(_overrides(args), args.config)
     if args.print_config:
+        validate(cfg)  # print only a config that would run
         print(cfg.to_json())
         return 0
     from bench.experiment import run_experiment
@@ -149,8 +151,16 @@ def cmd_ui(args) -> int:
     return serve(args.tracking_uri or tracking_uri(), args.port, args.experiment, args.sweep)
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """Bad flags are one line and exit 2, like every other bad input (argparse's own error
+    prints the whole usage block first); --help still prints the usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="bench", description="viewbench: semi-supervised viewpoint estimation benchmark",
         epilog="Rendered datasets are cached in ./.cache/ and runs tracked in "
                "./results/mlflow.db, in the current folder ($VIEWBENCH_CACHE and "
@@ -170,8 +180,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dataset", default="default", help="spec name or path (default: default)")
     p.add_argument("--category", help="render only this category")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
-    p.add_argument("--backend", default="auto", help="auto | egl | osmesa")
+    p.add_argument("--backend", default="auto", choices=BACKENDS, help="auto | egl | osmesa")
     p.add_argument("--force", action="store_true", help="re-render even if cached")
+    p.add_argument("--skip-bad-meshes", action="store_true", help="leave out meshes that "
+                   "cannot be rendered (unreadable, empty, non-finite) instead of stopping")
     p.add_argument("--cache-dir", default="", help="cache folder (default: .cache/)")
     p.set_defaults(func=cmd_render)
 
@@ -254,15 +266,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as done:  # a bad flag (one line, exit 2), --help or --version
+        return done.code
     debug = args.debug or os.environ.get(DEBUG_VARIABLE, "") not in ("", "0")
     # MLflow's INFO lines (creating a store's tables) are noise to a user; --debug keeps them
     os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "INFO" if debug else "WARNING")
+    if args.command in ("run", "sweep"):  # a killed run ends KILLED, not RUNNING forever
+        stop_on_sigterm()
     try:
         return args.func(args)
     except (ConfigError, RegistryError, FileNotFoundError) as err:
         print(f"bench: error: {err}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("bench: stopped by SIGTERM", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("bench: interrupted", file=sys.stderr)
         return 130

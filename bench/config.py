@@ -137,17 +137,27 @@ def resolve(overrides: dict | None = None, config_file: str | None = None) -> Ru
     from_file: dict = {}
     if config_file:
         try:
-            from_file = tomllib.loads(Path(config_file).read_text())
-        except (OSError, tomllib.TOMLDecodeError) as err:
+            from_file = tomllib.loads(Path(config_file).read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
             raise ConfigError(f"cannot read config file {config_file}: {err}") from None
+    # `method = "ours"` names the method; a `[method]` table holds its options
     method_table = from_file.pop("method", {})
+    if isinstance(method_table, str):
+        from_file["method"], method_table = method_table, {}
+    if not isinstance(method_table, dict):
+        raise ConfigError(f"{config_file}: method must be a method name or a [method] table "
+                          f"of its options, got {method_table!r}")
+    if not isinstance(from_file.get("profile", ""), str):
+        raise ConfigError(f"{config_file}: profile takes a name, got {from_file['profile']!r}")
     profile = overrides.get("profile", from_file.get("profile", "default"))
     if profile not in PROFILES:
         raise ConfigError(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
-    known = {f.name for f in dataclasses.fields(RunConfig)}
+    kinds = {f.name: f.type for f in dataclasses.fields(RunConfig)}
     for key in list(from_file) + list(overrides):
-        if key not in known and key not in METHOD_OPTION_FLAGS:
+        if key not in kinds and key not in METHOD_OPTION_FLAGS:
             raise ConfigError(f"unknown config key {key!r}")
+    for key, value in from_file.items():
+        _check_file_type(config_file, key, value, kinds.get(key, "str"))
     scale = {k: v for k, v in PROFILES[profile].items() if k != "method"}
     values = {**scale, **from_file, **overrides, "profile": profile}
     options = dict(method_table)
@@ -161,6 +171,24 @@ def resolve(overrides: dict | None = None, config_file: str | None = None) -> Ru
         if key in values:  # 10 and 10.0 must give the same config (and sweep cell id)
             values[key] = kind(values[key])
     return RunConfig(**values)
+
+
+def _check_file_type(config_file: str, key: str, value, kind: str) -> None:
+    """A config file's ``key = value`` has the type of the RunConfig field it sets
+    (TOML has types; a flag's text was already converted by the parser)."""
+    if key in METHOD_OPTION_FLAGS:  # --lam takes a number or an expression such as 3*auto
+        ok, wanted = isinstance(value, int | float | str) and not isinstance(value, bool), \
+            "a number or an expression"
+    elif kind == "int":
+        ok, wanted = isinstance(value, int) and not isinstance(value, bool), "an integer"
+    elif kind == "float":
+        ok, wanted = isinstance(value, int | float) and not isinstance(value, bool), "a number"
+    elif kind == "str":
+        ok, wanted = isinstance(value, str), "a string"
+    else:  # method_options: set through the [method] table
+        ok, wanted = False, "a [method] table, not a top-level key"
+    if not ok:
+        raise ConfigError(f"{config_file}: {key} takes {wanted}, got {value!r}")
 
 
 def parse_assignments(pairs: list[str]) -> tuple:

@@ -14,7 +14,7 @@ from bench import tracking
 from bench.cells import cell_id, code_version, describe_cell, group_id
 from bench.claims import SweepStore, claim, host, this_process
 from bench.config import RunConfig
-from bench.errors import ConfigError, failure
+from bench.errors import ConfigError, Terminated, failure
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,14 +135,35 @@ def other_bench_commands() -> list[int]:
     return sorted(found)
 
 
-def _die_with_parent() -> None:
+_BUSY = []  # in a local worker: non-empty while a cell runs
+
+
+def _init_worker() -> None:
     """In a local worker: if the sweep's process is killed, stop too (Linux), so no cell
-    finishes behind a resumed sweep's back."""
+    finishes behind a resumed sweep's back. Ctrl-C reaches the sweep, which stops its
+    workers with SIGTERM: a running cell then ends KILLED, an idle worker just exits."""
+    import signal
+
     if sys.platform.startswith("linux"):
         import ctypes
-        import signal
 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def stop(signum, frame):
+        if _BUSY:
+            raise Terminated("SIGTERM")
+        sys.exit(143)  # waiting for work: nothing to record, and no traceback
+
+    signal.signal(signal.SIGTERM, stop)
+
+
+def _run_in_worker(job: Job, threads: int) -> dict:
+    _BUSY.append(job.cell)
+    try:
+        return run_cell(job, threads)
+    finally:
+        _BUSY.clear()
 
 
 class InProcess:
@@ -166,11 +187,23 @@ class LocalPool:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(self.workers, mp_context=context,
-                                 initializer=_die_with_parent) as pool:
-            futures = [pool.submit(run_cell, job, self.threads) for job in jobs]
+        pool = ProcessPoolExecutor(self.workers, mp_context=context, initializer=_init_worker)
+        futures = []
+        try:
+            futures = [pool.submit(_run_in_worker, job, self.threads) for job in jobs]
             for future in as_completed(futures):
                 yield future.result()
+        except BaseException:
+            # Interrupted: no queued cell starts, and the running ones end KILLED. The
+            # executor has no public way to signal its workers, hence _processes.
+            for future in futures:
+                future.cancel()
+            for process in list(getattr(pool, "_processes", {}).values()):
+                if process.is_alive():
+                    process.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
 
 
 def local_executor(parallel: str, cells: int) -> InProcess | LocalPool:

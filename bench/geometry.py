@@ -5,9 +5,9 @@ Convention, used everywhere (renderer, methods, metric, reports):
 * azimuth ``a`` and elevation ``e`` in degrees; the camera sits on the unit sphere at
   ``p = (cos e sin a, cos e cos a, sin e)`` in object coordinates, +z is up.
 * the look-at rotation ``R = [x y z]`` (columns) is the camera-to-object rotation of an
-  OpenGL camera at ``p`` looking at the origin: ``z = p``, ``x = up × z / |up × z|``,
-  ``y = z × x``. An in-plane angle ``t`` turns the camera about its own z axis:
-  ``R @ Rz(t)``.
+  OpenGL camera at ``p`` looking at the origin: ``z = p``, ``x = up × z / |up × z|``
+  (at the poles, where that vanishes, the limit from the camera's azimuth), ``y = z × x``.
+  An in-plane angle ``t`` turns the camera about its own z axis: ``R @ Rz(t)``.
 * the error between two rotations is the geodesic angle
   ``θ = arccos(clip((tr(R1ᵀ R2) − 1) / 2, −1, 1))`` in degrees, over the full [0°, 180°].
 
@@ -56,9 +56,11 @@ def look_at_rotation(position, inplane_deg=None) -> np.ndarray:
     """Camera-to-object rotation(s) ``(..., 3, 3)`` for camera position(s) ``(..., 3)``."""
     p = np.asarray(position, dtype=np.float64)
     z = p / np.maximum(np.linalg.norm(p, axis=-1, keepdims=True), EPS)
-    up = np.broadcast_to(np.array([0.0, 0.0, 1.0]), z.shape)
-    x = np.cross(up, z)
-    x = x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), EPS)
+    # x from the camera's azimuth instead of normalising up × z: the same wherever up × z
+    # is non-zero, and still a frame straight above or below the object, where it vanishes
+    # (there the azimuth, atan2 of the tiny horizontal part, says which way the camera rolls)
+    azimuth = np.arctan2(z[..., 0], z[..., 1])
+    x = np.stack([-np.cos(azimuth), np.sin(azimuth), np.zeros_like(azimuth)], axis=-1)
     y = np.cross(z, x)
     rotation = np.stack([x, y, z], axis=-1)
     if inplane_deg is not None:

@@ -426,15 +426,15 @@ def report_command(args) -> dict:
     if name is not None:
         check_name("--as", name)
     uri = args.tracking_uri or tracking.tracking_uri()
-    store = tracking.client(uri)
+    store = tracking.reading_client(uri)
     experiment = store.get_experiment_by_name(args.experiment)
     if experiment is None:
         raise ConfigError(f"no experiment {args.experiment!r} in {uri}")
     against = None
     if getattr(args, "against", None):
         check_name("--against", args.against)
-        other_uri = tracking.existing_store(args.against_tracking_uri or uri)
-        other_store = tracking.client(other_uri)
+        other_uri = args.against_tracking_uri or uri
+        other_store = tracking.reading_client(other_uri)
         other_experiment = other_store.get_experiment_by_name(args.experiment)
         if other_experiment is None:
             raise ConfigError(f"no experiment {args.experiment!r} in {other_uri}")

@@ -28,6 +28,15 @@ def _column(rows, name, header_row=1) -> np.ndarray:
     return np.array(values)
 
 
+def _elevations(rows, name) -> np.ndarray:
+    values = _column(rows, name)
+    outside = np.flatnonzero(np.abs(values) > 90)
+    if outside.size:
+        raise ConfigError(f"row {outside[0] + 2}: column {name!r} must be in [-90, 90], got "
+                          f"{values[outside[0]]:g}")
+    return values
+
+
 def score_file(path: str) -> dict:
     try:
         with open(path, newline="") as handle:
@@ -43,7 +52,7 @@ def score_file(path: str) -> dict:
             raise ConfigError(f"{path}: missing column {required!r}")
     if not rows:
         raise ConfigError(f"{path}: no prediction rows")
-    gt = geometry.camera_position(_column(rows, "gt_azimuth"), _column(rows, "gt_elevation"))
+    gt = geometry.camera_position(_column(rows, "gt_azimuth"), _elevations(rows, "gt_elevation"))
     gt_inplane = _column(rows, "gt_inplane") if "gt_inplane" in columns else None
     if all(c in columns for c in VECTOR_COLUMNS):
         pred = np.stack([_column(rows, c) for c in VECTOR_COLUMNS], axis=-1)
@@ -51,7 +60,8 @@ def score_file(path: str) -> dict:
         if zero.size:
             raise ConfigError(f"row {zero[0] + 2}: predicted camera position is the zero vector")
     elif all(c in columns for c in ANGLE_COLUMNS):
-        pred = geometry.camera_position(*(_column(rows, c) for c in ANGLE_COLUMNS))
+        pred = geometry.camera_position(_column(rows, "pred_azimuth"),
+                                        _elevations(rows, "pred_elevation"))
     else:
         raise ConfigError(f"{path}: needs columns {', '.join(ANGLE_COLUMNS)} or "
                           f"{', '.join(VECTOR_COLUMNS)}")

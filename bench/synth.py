@@ -29,12 +29,20 @@ def novel_view_rows(method, viewset, models: int = 4):
     return rows
 
 
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")  # what the novel-view grid can be saved as
+
+
 def synth_from_run(run_id: str, tracking_uri: str, out_path: str) -> str:
     """Rebuild a finished run's model from its artifacts and write its novel-view grid."""
     from bench import plots, runner, tracking
     from bench.config import RunConfig
 
-    store = tracking.client(tracking_uri)
+    if Path(out_path).suffix.lower() not in IMAGE_SUFFIXES or Path(out_path).is_dir():
+        raise ConfigError(f"--out must be an image file ({', '.join(IMAGE_SUFFIXES)}), got "
+                          f"{out_path}")
+    if not Path(out_path).parent.is_dir():
+        raise ConfigError(f"--out {out_path}: folder {Path(out_path).parent} does not exist")
+    store = tracking.reading_client(tracking_uri)
     try:
         store.get_run(run_id)
     except Exception:

@@ -10,9 +10,11 @@ import fcntl
 import functools
 import json
 import os
+import sqlite3
 import subprocess
 import tempfile
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -65,13 +67,35 @@ def run_address(uri: str, experiment: str, run_id: str) -> str | None:
     return f"{uri.rstrip('/')}/#/experiments/{experiment}/runs/{run_id}{TRAINING_VIEW}"
 
 
+# Tables every MLflow sqlite store has (the schema's own version among them).
+MLFLOW_TABLES = {"experiments", "runs", "alembic_version"}
+
+
 def existing_store(uri: str) -> str:
-    """``uri``, unless it names a sqlite store that does not exist: a command that only
-    reads a store must not create one."""
+    """``uri``, unless it names a sqlite file that does not exist or is not an MLflow
+    store: a command that only reads a store must not create, migrate or lock one (the
+    file is opened read-only to look)."""
+    if not uri.startswith("sqlite:///"):
+        return uri
     path = Path(uri.removeprefix("sqlite:///"))
-    if uri.startswith("sqlite:///") and not path.is_file():
-        raise ConfigError(f"no tracking store at {path}")
+    if not uri.removeprefix("sqlite:///") or not path.is_file():
+        raise ConfigError(f"no tracking store at {uri}")
+    try:
+        with contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro",
+                                                uri=True)) as db:
+            tables = {row[0] for row in
+                      db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    except sqlite3.DatabaseError as err:
+        raise ConfigError(f"{path} is not an MLflow store ({err})") from None
+    if not MLFLOW_TABLES <= tables:
+        raise ConfigError(f"{path} is not an MLflow store (it has no "
+                          f"{', '.join(sorted(MLFLOW_TABLES - tables))} table)")
     return uri
+
+
+def reading_client(uri: str):
+    """An MlflowClient for a command that only reads ``uri`` (see existing_store)."""
+    return _mlflow().MlflowClient(tracking_uri=existing_store(uri))
 
 
 def is_local_store(uri: str) -> bool:
@@ -247,8 +271,11 @@ def save_state(state: dict, path: Path) -> None:
 
 def load_state(path) -> dict:
     """Arrays only: a file that would need pickle to load is refused, never executed."""
-    with np.load(path, allow_pickle=False) as arrays:
-        return {name: arrays[name] for name in arrays.files}
+    try:
+        with np.load(path, allow_pickle=False) as arrays:
+            return {name: arrays[name] for name in arrays.files}
+    except (zipfile.BadZipFile, EOFError, OSError) as err:  # truncated or not an .npz
+        raise ValueError(f"unreadable ({type(err).__name__}: {err})") from None
 
 
 def summary_metrics(result) -> dict[str, float]:

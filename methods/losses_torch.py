@@ -8,12 +8,14 @@ loads them from ``--vgg-weights`` or the torch hub cache and says what to provid
 from __future__ import annotations
 
 import os
+import zipfile
 from pathlib import Path
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
+from bench.errors import ConfigError
 from methods import ssim
 
 VGG_FILE = "vgg16-397923af.pth"  # torchvision's name for the ImageNet VGG16 weights
@@ -51,16 +53,26 @@ def vgg16_relu2_2() -> nn.Sequential:
 
 
 def find_vgg_weights(path: str = "") -> Path:
+    """The VGG16 weights file: ``path``, else the torch hub cache's copy. A missing file,
+    or one that is neither of torch.save's formats (a zip, or a pickle from before torch
+    1.6), is a ConfigError, so a run is refused before it is stored."""
     candidates = [Path(path)] if path else []
     hub = Path(os.environ.get("TORCH_HOME", Path.home() / ".cache" / "torch"))
     candidates.append(hub / "hub" / "checkpoints" / VGG_FILE)
     for candidate in candidates:
         if candidate.is_file():
+            with open(candidate, "rb") as handle:
+                start = handle.read(2)
+            if not (zipfile.is_zipfile(candidate) or start[:1] == PICKLE_PROTOCOL_BYTE):
+                raise ConfigError(f"vgg_weights {candidate} is not a torch weights file")
             return candidate
-    raise FileNotFoundError(
+    raise ConfigError(
         f"the perceptual loss needs ImageNet VGG16 weights ({VGG_FILE}, torchvision's "
-        f"state dict); none at {', '.join(map(str, candidates))}. Pass --vgg-weights FILE "
+        f"state dict); none at {', '.join(map(str, candidates))}. Pass --set vgg_weights=FILE "
         f"or put the file in the torch hub cache; this harness never downloads it")
+
+
+PICKLE_PROTOCOL_BYTE = b"\x80"  # how a pickle of protocol 2 or later starts
 
 
 class Perceptual(nn.Module):

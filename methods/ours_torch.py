@@ -11,6 +11,8 @@ w is the per-batch form of the paper's λ (methods/ours_options.py).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
@@ -20,13 +22,24 @@ from methods.ours_options import OursOptions, recon_weight
 from methods.torch_base import TorchMethod
 
 
+@dataclass(frozen=True)
+class OursTorchOptions(OursOptions):
+    """The options of ours; the perceptual loss's weights file is checked here, when the
+    options are made, so a missing or wrong file refuses the run before it is stored."""
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.recon_loss == "perceptual":
+            losses_torch.find_vgg_weights(self.vgg_weights)
+
+
 class Ours(TorchMethod):
     name = "ours"
     report_order = 20
     supports_unsupervised = True
     has_decoder = True
     needs = ("pairs",)
-    Options = OursOptions
+    Options = OursTorchOptions
 
     def build(self, data):
         size, width, k = data.image_size, self.run.width, self.options.points

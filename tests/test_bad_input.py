@@ -2,6 +2,8 @@
 
 import hashlib
 import shutil
+import sqlite3
+from contextlib import closing
 from pathlib import Path
 
 import pytest
@@ -9,6 +11,35 @@ import pytest
 from bench.cli import main
 
 RUN = ["run", "--profile", "smoke", "--quiet"]
+# A tetrahedron as OBJ text; VERTEX is the first vertex.
+TETRAHEDRON = "v {vertex}\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n"
+# name -> (TOML text, what the error says)
+CONFIG_FILES = {
+    "labels_text": ('labels = "ten"\n', "labels takes a number, got 'ten'"),
+    "lr_text": ('lr = "fast"\n', "lr takes a number"),
+    "profile_list": ('profile = ["smoke"]\n', "profile takes a name"),
+    "steps_fraction": ("max_steps = 2.5\n", "max_steps takes an integer, got 2.5"),
+    "method_number": ("method = 3\n", "method must be a method name or a [method] table"),
+    "not_utf8": (b"lr = 0.1 # \xff\n", "cannot read config file"),
+}
+SPEC = 'name = "user"\ncategories = ["car"]\nmodels_per_category = 10\n'
+COLLECTION = 'name = "mine"\nsource = "collection"\ncategories = ["widget"]\n' \
+             'models_per_category = 10\nviews = 2\nimage_size = 16\n'
+SPEC_FILES = {
+    "few_models": (SPEC.replace("10", "3"), "leaves a split empty"),
+    "thin_split": (SPEC + "split = [0.96, 0.02, 0.02]\n", "leaves a split empty"),
+    "no_categories": (SPEC.replace('["car"]', "[]"), "categories takes a list of one or more"),
+    "views_text": (SPEC + 'views = "ten"\n', "views takes an integer"),
+    "azimuth_one": (SPEC + "azimuth = [0.0]\n", "azimuth takes a list of 2 finite numbers"),
+    "elevation_three": (SPEC + "elevation = [0.0, 1.0, 2.0]\n", "elevation takes a list of 2"),
+    "azimuth_inf": (SPEC + "azimuth = [0, inf]\n", "azimuth takes a list of 2 finite"),
+    "seed_negative": (SPEC + "seed = -1\n", "seed must be >= 0"),
+    "size_fraction": (SPEC + "image_size = 16.5\n", "image_size takes an integer"),
+    "size_huge": (SPEC + "image_size = 100000\n", "image_size must be in [8, 1024]"),
+    "up_x": (COLLECTION + 'path = "meshes"\nup = "x"\n', "up must be one of y, z"),
+    "path_file": (COLLECTION + 'path = "bad.csv"\n', "path must be a folder or a .zip"),
+    "nan_mesh": (COLLECTION + 'path = "meshes"\n', "1 of 6 meshes cannot be rendered"),
+}
 SWEEP = ["sweep", "smoke", "--seeds", "1"]
 BAD_INPUTS = [
     (RUN + ["--lr", "-1"], "--lr must be"),
@@ -86,6 +117,24 @@ BAD_INPUTS = [
     (["report", "x", "--against", "a/b"], "--against must be 1-100 letters"),
     (["ui", "--tracking-uri", "sqlite:///{tmp}/nowhere/mlflow.db"], "no tracking store at"),
     (["ui", "--sweep", "../x"], "--sweep must be 1-100 letters"),
+    # file contents: config files, dataset specs, stores, CSVs, weights, meshes
+    *((RUN + ["--config", f"{{tmp}}/{name}.toml"], message) for name, (_, message) in
+      CONFIG_FILES.items()),
+    *((["render", "--workers", "1", "--dataset", f"{{tmp}}/{name}.toml"], message)
+      for name, (_, message) in SPEC_FILES.items()),
+    (["report", "x", "--tracking-uri", "sqlite:///{tmp}/other.db"], "is not an MLflow store"),
+    (["report", "x", "--tracking-uri", "sqlite:///{tmp}/garbage.db"], "is not an MLflow store"),
+    (["report", "x", "--tracking-uri", "sqlite:///{tmp}/none/mlflow.db"], "no tracking store"),
+    (["report", "x", "--tracking-uri", "sqlite:///"], "no tracking store at sqlite:///"),
+    (["synth", "--run", "x", "--tracking-uri", "sqlite:///{tmp}/none.db"], "no tracking store"),
+    (["synth", "--run", "x", "--out", "{tmp}/grid.txt"], "--out must be an image file"),
+    (["synth", "--run", "x", "--out", "{tmp}"], "--out must be an image file"),
+    (["score", "{tmp}/elevation.csv"], "'gt_elevation' must be in [-90, 90], got 120"),
+    (RUN + ["--set", "recon_loss=perceptual", "--set", "vgg_weights={tmp}/bad.csv"],
+     "is not a torch weights file"),
+    (RUN + ["--print-config", "--lr", "-1"], "--lr must be"),
+    (RUN + ["--seed", "1.5"], "invalid int value: '1.5'"),
+    (["render", "--backend", "bogus"], "invalid choice: 'bogus'"),
 ]
 
 
@@ -110,6 +159,21 @@ def store_template(tmp_path_factory):
     (root / "bad.csv").write_text("gt_azimuth,pred_azimuth\n1,2\n")
     (root / "escape.toml").write_text('name = "../escape"\ncategories = ["car"]\n'
                                       'models_per_category = 6\n')
+    (root / "elevation.csv").write_text("gt_azimuth,gt_elevation,pred_azimuth,pred_elevation\n"
+                                        "0,120,0,90\n")
+    for name, (text, _) in {**CONFIG_FILES, **SPEC_FILES}.items():
+        path = root / f"{name}.toml"
+        path.write_bytes(text) if isinstance(text, bytes) else path.write_text(text)
+    widgets = root / "meshes" / "widget"
+    widgets.mkdir(parents=True)
+    for i in range(6):  # the last one has a NaN vertex
+        (widgets / f"m{i}.obj").write_text(TETRAHEDRON.format(
+            vertex="nan 0 0" if i == 5 else f"0 0 {i * 0.1}"))
+    (root / "other.db").touch()
+    with closing(sqlite3.connect(root / "other.db")) as db:  # a sqlite file, not MLflow's
+        db.execute("CREATE TABLE notes (text)")
+        db.commit()
+    (root / "garbage.db").write_bytes(bytes(range(256)) * 20)
     return root
 
 

@@ -62,6 +62,9 @@ def test_precedence_defaults_profile_file_flags(tmp_path):
     assert dict(from_file.method_options) == {"ema": 0.9}
     flags = resolve({"width": 8, "lr": None}, str(file))
     assert (flags.width, flags.lr) == (8, 0.01)
+    file.write_text('method = "regression"\n')  # a name names the method, a table its options
+    assert (resolve({}, str(file)).method, resolve({}, str(file)).method_options) == \
+        ("regression", ())
     with pytest.raises(ConfigError, match="unknown config key"):
         resolve({"nonsense": 1})
     with pytest.raises(ConfigError, match="unknown profile"):

@@ -72,6 +72,16 @@ def test_the_committed_split_manifest_is_checked(smoke_spec, smoke_car, tmp_path
         splits.manifest_splits(spec, "car", smoke_car.model_names)
 
 
+def test_a_user_spec_named_like_a_shipped_one_keeps_its_manifest_beside_it(tmp_path):
+    from bench.paths import SPEC_DIR
+
+    (tmp_path / "smoke.toml").write_text('categories = ["car"]\nmodels_per_category = 6\n')
+    spec = load_spec(str(tmp_path / "smoke.toml"))
+    assert spec.splits_path() == tmp_path / "smoke.splits.json"
+    assert load_spec("smoke").splits_path() == SPEC_DIR / "smoke.splits.json"
+    assert spec.digest() == load_spec(str(tmp_path / "smoke.toml")).digest()
+
+
 def test_rerender_is_bit_identical(smoke_spec, smoke_car, tmp_path):
     folder = cache.render_category(smoke_spec, tmp_path, "car", workers=2, quiet=True)
     again = np.load(folder / "images.npy")
@@ -90,7 +100,7 @@ def test_views_record_the_convention(smoke_car, smoke_spec):
     assert smoke_car.elevation.min() >= low and smoke_car.elevation.max() <= high
 
 
-def test_a_flipped_byte_is_caught_and_rerendered(smoke_spec, tmp_path):
+def test_a_flipped_byte_or_a_corrupt_manifest_is_caught_and_rerendered(smoke_spec, tmp_path):
     folder = cache.render_category(smoke_spec, tmp_path, "chair", workers=1, quiet=True)
     images = folder / "images.npy"
     original = images.read_bytes()
@@ -101,6 +111,11 @@ def test_a_flipped_byte_is_caught_and_rerendered(smoke_spec, tmp_path):
         cache.load_category(smoke_spec, tmp_path, "chair")
     cache.render_category(smoke_spec, tmp_path, "chair", workers=1, quiet=True)
     assert images.read_bytes() == original
+    (folder / "manifest.json").write_text("{}")  # a manifest that is not one
+    with pytest.raises(cache.CacheError, match="not a cache manifest"):
+        cache.load_category(smoke_spec, tmp_path, "chair")
+    cache.render_category(smoke_spec, tmp_path, "chair", workers=1, quiet=True)
+    assert cache.verify(folder)["files"]
 
 
 def test_an_interrupted_render_leaves_no_finished_looking_cache(smoke_spec, tmp_path,
@@ -149,20 +164,24 @@ def _write_meshes(root):
 
 
 @pytest.mark.parametrize("layout", ["plain", "shapenet", "zip"])
-def test_importer_renders_real_collections_and_skips_broken_models(tmp_path, layout):
+def test_importer_renders_real_collections_and_skips_broken_models_if_asked(tmp_path, layout,
+                                                                            capsys):
     plain, shapenet, archive = _write_meshes(tmp_path)
     root = {"plain": plain, "shapenet": shapenet, "zip": archive}[layout]
     category = "car" if layout == "shapenet" else "widget"
     spec_file = tmp_path / f"{layout}.toml"
     spec_file.write_text(f'source = "collection"\npath = "{root}"\nup = "y"\n'
                          f'categories = ["{category}"]\nmodels_per_category = 10\nviews = 2\n'
-                         f'image_size = 32\n')
+                         f'image_size = 32\nsplit = [0.5, 0.25, 0.25]\n')
     spec = load_spec(str(spec_file))
     found = sources.discover(str(root), "y")
     assert category in found
-    with pytest.warns(UserWarning, match="skipped 1 unreadable"):
-        folder = cache.render_category(spec, tmp_path / "cache", category, workers=1,
-                                       quiet=True)
+    with pytest.raises(ConfigError, match="1 of .* meshes cannot be rendered"):
+        cache.render_category(spec, tmp_path / "cache", category, workers=1, quiet=True)
+    assert not (tmp_path / "cache").exists()  # refused before anything was written
+    folder = cache.render_category(spec, tmp_path / "cache", category, workers=1, quiet=True,
+                                   skip_bad=True)
+    assert "left out 1 of" in capsys.readouterr().err
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["skipped_models"] == 1
     assert manifest["models"] == len(found[category]) - 1
@@ -204,13 +223,13 @@ def test_symmetric_cars_are_mirror_symmetric_front_to_back():
 
 
 @pytest.mark.parametrize("spec_text, message", [
-    ('categories = ["car"]\nmodels_per_category = 5\nimage_size = 0\n', "image_size"),
-    ('categories = ["car"]\nmodels_per_category = 5\nelevation = [40.0, -20.0]\n',
+    ('categories = ["car"]\nmodels_per_category = 6\nimage_size = 0\n', "image_size"),
+    ('categories = ["car"]\nmodels_per_category = 6\nelevation = [40.0, -20.0]\n',
      "elevation"),
-    ('categories = ["boat"]\nmodels_per_category = 5\n', "unknown dataset family"),
-    ('categories = ["car"]\nmodels_per_category = 5\nviews = 1\n', "views"),
+    ('categories = ["boat"]\nmodels_per_category = 6\n', "unknown dataset family"),
+    ('categories = ["car"]\nmodels_per_category = 6\nviews = 1\n', "views"),
     ('source = "collection"\npath = "/nonexistent/meshes"\ncategories = ["car"]\n'
-     'models_per_category = 5\n', "does not exist"),
+     'models_per_category = 6\n', "does not exist"),
 ])
 def test_render_rejects_bad_specs_with_exit_2(tmp_path, spec_text, message):
     spec = tmp_path / "bad.toml"
@@ -229,7 +248,7 @@ def test_render_rejects_unknown_dataset_and_category(tmp_path):
     empty.mkdir()
     spec = tmp_path / "empty.toml"
     spec.write_text(f'source = "collection"\npath = "{empty}"\ncategories = ["x"]\n'
-                    'models_per_category = 5\n')
+                    'models_per_category = 6\n')
     out = bench("render", "--dataset", spec, "--cache-dir", tmp_path / "c")
     assert out.returncode == 2 and "no meshes found" in out.stderr
 

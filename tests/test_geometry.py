@@ -35,6 +35,23 @@ def test_look_at_is_a_rotation_whose_z_axis_is_the_camera_position():
     assert (geometry.look_at_rotation(p)[..., 2, 1] >= 0).all()
 
 
+@pytest.mark.parametrize("pole", [90.0, -90.0])
+def test_the_metric_stays_defined_at_and_near_the_poles(pole):
+    near = pole - np.sign(pole) * 1e-6
+    error = geometry.geodesic_error_deg
+    rotation = geometry.rotation_from_angles
+    for azimuth in (0.0, 37.0, 200.0):
+        for truth, prediction in ((pole, pole), (near, pole), (near, near)):
+            r = rotation(azimuth, truth)
+            np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-9)  # a rotation
+            assert error(r, rotation(azimuth, prediction)) < 1e-3
+    # at the pole a change of azimuth only rolls the camera: the error is that angle
+    assert error(rotation(10.0, pole), rotation(40.0, pole)) == pytest.approx(30.0)
+    # a predicted vector straight up or down is a frame too
+    straight = np.array([0.0, 0.0, np.sign(pole)])
+    assert geometry.viewpoint_error_deg(straight, straight) == pytest.approx(0.0)
+
+
 def test_geodesic_error_matches_scipy_on_random_rotations():
     a, b = random_rotations(1000, 0), random_rotations(1000, 1)
     expected = np.rad2deg((a.inv() * b).magnitude())

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from bench.errors import ConfigError
 from methods import losses_torch
 from methods import nets_torch as nets
 from tests.helpers import make_method
@@ -120,8 +121,11 @@ def test_perceptual_loss_loads_user_weights_and_gives_gradients(tmp_path):
 
 def test_perceptual_loss_without_weights_says_what_to_provide(tmp_path, monkeypatch):
     monkeypatch.setenv("TORCH_HOME", str(tmp_path))
-    with pytest.raises(FileNotFoundError, match="--vgg-weights"):
+    with pytest.raises(ConfigError, match="vgg_weights=FILE"):
         losses_torch.Perceptual("")
+    (tmp_path / "text.pth").write_text("root:x:0:0:root:/root:/bin/bash\n")
+    with pytest.raises(ConfigError, match="not a torch weights file"):
+        losses_torch.Perceptual(str(tmp_path / "text.pth"))
     from tests.helpers import bench
 
     # TORCH_HOME last, so a hub cache of the caller's cannot satisfy the loader

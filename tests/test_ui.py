@@ -44,7 +44,7 @@ def test_bench_ui_refuses_a_store_that_does_not_exist_and_creates_nothing(tmp_pa
     out = bench("ui", "--tracking-uri", f"sqlite:///{missing}",
                 env={**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{missing}"})
     assert out.returncode == 2 and out.stderr.strip() == f"bench: error: no tracking store " \
-        f"at {missing}"
+        f"at sqlite:///{missing}"
     assert not (tmp_path / "nowhere").exists()
     out = bench("ui", "--tracking-uri", "http://127.0.0.1:9")
     assert out.returncode == 2 and "a server already has its own UI" in out.stderr

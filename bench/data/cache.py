@@ -18,7 +18,6 @@ import platform
 import shutil
 import sys
 import time
-import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -26,7 +25,8 @@ import numpy as np
 
 from bench import geometry
 from bench.data import render, sources
-from bench.data.spec import DatasetSpec
+from bench.data.spec import DatasetSpec, split_sizes
+from bench.errors import ConfigError
 
 
 class CacheError(RuntimeError):
@@ -56,10 +56,13 @@ def model_sources(spec: DatasetSpec, category: str) -> list[tuple[str, tuple]]:
                 for i in range(spec.models_per_category)]
     found = sources.discover(spec.path, spec.up)
     if category not in found:
-        from bench.errors import ConfigError
         raise ConfigError(f"category {category!r} not in {spec.path}; found: "
                           f"{', '.join(sorted(found))}")
-    return found[category][: spec.models_per_category]
+    models = found[category][: spec.models_per_category]
+    if min(split_sizes(spec.split, len(models))) < 1:
+        raise ConfigError(f"category {category!r} of {spec.path} has {len(models)} meshes: too "
+                          f"few for split {list(spec.split)} to give every split a model")
+    return models
 
 
 def draw_views(spec: DatasetSpec, category: str, count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -83,19 +86,34 @@ def _sha256(path: Path) -> str:
 
 
 def render_category(spec: DatasetSpec, cache_root: Path, category: str, workers: int = 1,
-                    backend: str = "auto", force: bool = False, quiet: bool = False) -> Path:
-    """Render one category into the cache (unless a verified copy is there)."""
+                    backend: str = "auto", force: bool = False, quiet: bool = False,
+                    skip_bad: bool = False) -> Path:
+    """Render one category into the cache (unless a verified copy is there). A mesh that
+    cannot be rendered is a ConfigError naming it, unless ``skip_bad`` leaves such meshes
+    out with a one-line count."""
     from filelock import FileLock
 
     target = category_dir(spec, cache_root, category)
     if not force and _verified(target):
         return target
+    made = [p for p in (target.parent, target.parent.parent) if not p.exists()]
     target.parent.mkdir(parents=True, exist_ok=True)
-    with FileLock(str(target.parent / f".{category}.lock")):
-        # Another process may have rendered it while this one waited for the lock.
-        if not force and _verified(target, quiet):
-            return target
-        return _render(spec, target, category, workers, backend, quiet)
+    lock = target.parent / f".{category}.lock"
+    try:
+        with FileLock(str(lock)):
+            # Another process may have rendered it while this one waited for the lock.
+            if not force and _verified(target, quiet):
+                return target
+            return _render(spec, target, category, workers, backend, quiet, skip_bad)
+    except BaseException:
+        # A failed render leaves the cache as it found it. Unlinking a lock file another
+        # process waits on can let two render at once; their results are renamed into
+        # place whole, so that costs time, never a corrupt cache.
+        lock.unlink(missing_ok=True)
+        for folder in made:
+            if folder.exists() and not any(folder.iterdir()):
+                folder.rmdir()
+        raise
 
 
 def _verified(target: Path, quiet: bool = True) -> bool:
@@ -111,30 +129,41 @@ def _verified(target: Path, quiet: bool = True) -> bool:
 
 
 def _render(spec: DatasetSpec, target: Path, category: str, workers: int, backend: str,
-            quiet: bool) -> Path:
+            quiet: bool, skip_bad: bool) -> Path:
     from tqdm.auto import tqdm
 
     models = model_sources(spec, category)
+    # views are drawn for every model, so leaving one out changes no other model's views
     azimuth, elevation = draw_views(spec, category, len(models))
+    bad = {} if spec.source == "procedural" else sources.unrenderable(m for _, m in models)
+    if bad:  # found before anything is rendered or written
+        first = bad[min(bad)]
+        if not skip_bad:
+            raise ConfigError(f"{category}: {len(bad)} of {len(models)} meshes cannot be "
+                              f"rendered (first: {first}); fix or remove them, or leave them "
+                              f"out with bench render --skip-bad-meshes")
+        print(f"bench: warning: {category}: left out {len(bad)} of {len(models)} meshes "
+              f"that cannot be rendered (first: {first})", file=sys.stderr)
+    keep = [i for i in range(len(models)) if i not in bad]
+    if min(split_sizes(spec.split, len(keep))) < 1:
+        raise ConfigError(f"{category}: {len(keep)} meshes left out of {len(models)}: too few "
+                          f"for split {list(spec.split)} to give every split a model")
     backend = render.pick_backend(backend)
     settings = render.RenderSettings(spec.image_size, spec.background, backend)
-    tasks = [(src, azimuth[i], elevation[i]) for i, (_, src) in enumerate(models)]
+    tasks = [(models[i][1], azimuth[i], elevation[i]) for i in keep]
     started = time.perf_counter()
     with tqdm(total=len(tasks), desc=f"render {category}", unit="model", disable=quiet,
               mininterval=1.0) as bar:
         images, errors = render.render_models(settings, tasks, workers, bar)
     seconds = time.perf_counter() - started
-    keep = [i for i, imgs in enumerate(images) if imgs is not None]
-    if errors:
-        warnings.warn(f"{category}: skipped {len(errors)} unreadable of {len(models)} models "
-                      f"(first: {next(iter(errors.values()))})", stacklevel=2)
-    if len(keep) < 3:
-        raise CacheError(f"{category}: only {len(keep)} readable models; need at least 3")
-    stacked = np.stack([images[i] for i in keep])
+    if errors:  # the meshes loaded above, so this is the renderer's failure, not the input's
+        raise CacheError(f"{category}: {len(errors)} meshes failed to render (first: "
+                         f"{errors[min(errors)]})")
+    stacked = np.stack(images)
     names = [models[i][0] for i in keep]
     positions = geometry.camera_position(azimuth[keep], elevation[keep]).astype(np.float32)
     _write(target, spec, category, stacked, names, azimuth[keep], elevation[keep], positions,
-           backend, seconds, len(errors))
+           backend, seconds, len(bad))
     return target
 
 
@@ -177,8 +206,13 @@ def verify(folder: Path) -> dict:
     manifest_path = Path(folder) / "manifest.json"
     if not manifest_path.exists():
         raise CacheError(f"{folder}: no manifest (incomplete render)")
-    manifest = json.loads(manifest_path.read_text())
-    for name, expected in manifest["files"].items():
+    try:
+        manifest = json.loads(manifest_path.read_text())
+        files = dict(manifest["files"])
+    except (ValueError, KeyError, TypeError) as err:
+        raise CacheError(f"{manifest_path}: not a cache manifest ({type(err).__name__}); "
+                         f"run `bench render --force` to rebuild it") from None
+    for name, expected in files.items():
         path = Path(folder) / name
         if not path.exists() or _sha256(path) != expected:
             raise CacheError(f"{path}: missing or its hash does not match the manifest; the "

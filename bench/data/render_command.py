@@ -12,7 +12,8 @@ from bench.paths import default_cache_dir
 
 
 def render_dataset(dataset: str, category: str | None, workers: int, backend: str = "auto",
-                   force: bool = False, cache_folder: str = "") -> list[Path]:
+                   force: bool = False, cache_folder: str = "",
+                   skip_bad: bool = False) -> list[Path]:
     spec = load_spec(dataset)
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
@@ -22,7 +23,8 @@ def render_dataset(dataset: str, category: str | None, workers: int, backend: st
     root = Path(cache_folder) if cache_folder else default_cache_dir()
     folders = []
     for name in [category] if category else spec.categories:
-        folder = cache.render_category(spec, root, name, workers, backend, force)
+        folder = cache.render_category(spec, root, name, workers, backend, force,
+                                       skip_bad=skip_bad)
         rendered = cache.load_category(spec, root, name)
         splits.manifest_splits(spec, name, rendered.model_names)
         manifest = json.loads((folder / "manifest.json").read_text())

@@ -22,6 +22,7 @@ import numpy as np
 import trimesh
 
 from bench.data.procedural import FAMILIES
+from bench.data.spec import UP_AXES
 
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".off", ".stl")
 SHAPENET_FILE = "model_normalized.obj"
@@ -55,7 +56,21 @@ def load_meshes(source: tuple) -> list[trimesh.Trimesh]:
         raise UnreadableMesh(f"{source[1]}: {type(err).__name__}: {err}") from None
     if not meshes:
         raise UnreadableMesh(f"{source[1]}: no triangles")
+    if not all(np.isfinite(m.vertices).all() for m in meshes):
+        raise UnreadableMesh(f"{source[1]}: vertex coordinates that are NaN or infinite")
     return normalize_collection([_renderable(m) for m in meshes], up)
+
+
+def unrenderable(model_sources) -> dict[int, str]:
+    """Index -> why, for each source that load_meshes refuses (loading is cheap next to
+    rendering, so a collection is checked whole before any of it is rendered)."""
+    bad = {}
+    for index, source in enumerate(model_sources):
+        try:
+            load_meshes(source)
+        except UnreadableMesh as err:
+            bad[index] = str(err)
+    return bad
 
 
 def _renderable(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
@@ -85,7 +100,7 @@ def _material_colour(material) -> np.ndarray:
 
 def normalize_collection(meshes, up: str) -> list[trimesh.Trimesh]:
     """Turn the up axis into +z, centre on the joint bounding box, scale to the unit sphere."""
-    if up not in ("y", "z"):
+    if up not in UP_AXES:
         raise ValueError(f"up axis must be 'y' or 'z', got {up!r}")
     meshes = [m.copy() for m in meshes]
     if up == "y":  # y-up (ShapeNet, glTF) to z-up: rotate +90° about x

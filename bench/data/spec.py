@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,6 +13,10 @@ from pathlib import Path
 from bench.data.procedural import FAMILIES
 from bench.errors import ConfigError, check_name
 from bench.paths import SPEC_DIR
+
+MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = 8, 1024  # pixels; the offscreen framebuffer's sane range
+MAX_VIEWS = 1000
+UP_AXES = ("y", "z")  # the collection axes sources.normalize_collection turns into +z
 
 # Bump when rendering or mesh generation changes, so old caches are never reused.
 RENDER_VERSION = 1
@@ -34,15 +39,26 @@ class DatasetSpec:
     up: str = "z"
     version: int = 1
     description: str = ""
+    splits_file: str = ""  # set by load_spec for a spec outside datasets/; not a TOML key
 
     def digest(self) -> str:
         payload = dataclasses.asdict(self)
         payload.pop("description")
+        payload.pop("splits_file")
         payload["render_version"] = RENDER_VERSION
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
     def splits_path(self) -> Path:
-        return SPEC_DIR / f"{self.name}.splits.json"
+        """The committed split manifest: in datasets/ for a shipped spec, beside the spec
+        file for a user's."""
+        return Path(self.splits_file or SPEC_DIR / f"{self.name}.splits.json")
+
+
+def split_sizes(fractions: tuple[float, float, float], models: int) -> tuple[int, int, int]:
+    """Train, validation and test model counts of ``models`` split by ``fractions``."""
+    train = int(round(fractions[0] * models))
+    val = max(1, int(round(fractions[1] * models)))
+    return train, val, models - train - val
 
 
 def spec_names() -> list[str]:
@@ -62,18 +78,57 @@ def load_spec(name_or_path: str, **overrides) -> DatasetSpec:
         raise ConfigError(f"cannot read dataset spec {path}: {err}") from None
     raw.setdefault("name", path.stem)
     raw.update({k: v for k, v in overrides.items() if v is not None})
-    known = {f.name for f in dataclasses.fields(DatasetSpec)}
-    unknown = set(raw) - known
+    unknown = set(raw) - set(SPEC_TYPES)
     if unknown:
         raise ConfigError(f"{path}: unknown spec keys {', '.join(sorted(unknown))}")
-    for key in ("categories", "azimuth", "elevation", "background", "split"):
-        if key in raw:
-            raw[key] = tuple(raw[key])
+    for key, value in raw.items():
+        raw[key] = _typed(raw["name"], key, value)
     if raw.get("path") and not Path(raw["path"]).is_absolute():
         raw["path"] = str((path.parent / raw["path"]).resolve())
+    if path.resolve().parent != SPEC_DIR.resolve():
+        # a user's spec keeps its split manifest beside it, never in the shipped datasets/
+        raw["splits_file"] = str(path.resolve().with_suffix(".splits.json"))
     spec = DatasetSpec(**raw)
     validate_spec(spec)
     return spec
+
+
+# The TOML type of every spec key: a scalar kind, or (kind, item count; 0: one or more).
+SPEC_TYPES = {"name": "str", "categories": ("str", 0), "models_per_category": "int",
+              "views": "int", "image_size": "int", "azimuth": ("float", 2),
+              "elevation": ("float", 2), "background": ("float", 3), "seed": "int",
+              "split": ("float", 3), "source": "str", "path": "str", "up": "str",
+              "version": "int", "description": "str"}
+
+
+def _is(kind: str, value) -> bool:
+    if kind == "str":
+        return isinstance(value, str)
+    if isinstance(value, bool):
+        return False
+    if kind == "int":
+        return isinstance(value, int)
+    return isinstance(value, int | float) and math.isfinite(value)
+
+
+def _typed(spec_name: str, key: str, value):
+    """``value`` of spec key ``key`` as the DatasetSpec field wants it, or a ConfigError."""
+    kind = SPEC_TYPES[key]
+    if isinstance(kind, str):
+        if not _is(kind, value):
+            raise ConfigError(f"dataset {spec_name}: {key} takes {_KIND_WORDS[kind]}, got "
+                              f"{value!r}")
+        return value
+    kind, count = kind
+    if not isinstance(value, list) or not all(_is(kind, v) for v in value) \
+            or (len(value) != count if count else not value):
+        items = f"{count} {_PLURALS[kind]}" if count else f"one or more {_PLURALS[kind]}"
+        raise ConfigError(f"dataset {spec_name}: {key} takes a list of {items}, got {value!r}")
+    return tuple(value)
+
+
+_KIND_WORDS = {"str": "a string", "int": "an integer", "float": "a finite number"}
+_PLURALS = {"str": "strings", "int": "integers", "float": "finite numbers"}
 
 
 def validate_spec(spec: DatasetSpec) -> None:
@@ -84,8 +139,13 @@ def validate_spec(spec: DatasetSpec) -> None:
         check_name("name", spec.name)
     except ConfigError as err:
         fail(str(err))
-    if spec.image_size <= 0:
-        fail(f"image_size must be > 0, got {spec.image_size}")
+    if not MIN_IMAGE_SIZE <= spec.image_size <= MAX_IMAGE_SIZE:
+        fail(f"image_size must be in [{MIN_IMAGE_SIZE}, {MAX_IMAGE_SIZE}] pixels, got "
+             f"{spec.image_size}")
+    if not 0 <= spec.seed < 2**32:
+        fail(f"seed must be >= 0 and < 2**32 (numpy's seed range), got {spec.seed}")
+    if not all(0 <= c <= 1 for c in spec.background):
+        fail(f"background takes three values in [0, 1], got {list(spec.background)}")
     low, high = spec.elevation
     if not -90 < low <= high < 90:
         fail(f"elevation range must satisfy -90 < low <= high < 90, got [{low}, {high}]")
@@ -93,15 +153,28 @@ def validate_spec(spec: DatasetSpec) -> None:
         fail(f"azimuth range is inverted: [{spec.azimuth[0]}, {spec.azimuth[1]}]")
     if spec.views < 2:
         fail(f"views must be >= 2 (pairs need two views of a model), got {spec.views}")
-    if spec.models_per_category < 3:
-        fail("models_per_category must be >= 3 (one per split at least)")
+    if spec.views > MAX_VIEWS:
+        fail(f"views must be <= {MAX_VIEWS}, got {spec.views}")
+    if not spec.categories:
+        fail("categories must name at least one category")
     if abs(sum(spec.split) - 1.0) > 1e-6 or min(spec.split) <= 0:
-        fail(f"split fractions must be positive and sum to 1, got {spec.split}")
+        fail(f"split fractions must be positive and sum to 1, got {list(spec.split)}")
+    sizes = split_sizes(spec.split, spec.models_per_category)
+    if min(sizes) < 1:
+        fail(f"models_per_category = {spec.models_per_category} with split "
+             f"{list(spec.split)} leaves a split empty (train, val, test models: "
+             f"{', '.join(map(str, sizes))})")
     if spec.source == "procedural":
         for category in spec.categories:
             FAMILIES.entry(category)
     elif spec.source == "collection":
         if not spec.path:
             fail("a collection needs path = a folder or zip of meshes")
+        where = Path(spec.path)
+        if not (where.is_dir() or (where.is_file() and where.suffix == ".zip")):
+            fail(f"path must be a folder or a .zip of meshes, got {spec.path}"
+                 + ("" if where.exists() else " (it does not exist)"))
+        if spec.up not in UP_AXES:
+            fail(f"up must be one of {', '.join(UP_AXES)}, got {spec.up!r}")
     else:
         fail(f"source must be 'procedural' or 'collection', got {spec.source!r}")

@@ -16,7 +16,7 @@ import numpy as np
 
 from bench.config import validation_images
 from bench.data.cache import RenderedCategory, _stable_int
-from bench.data.spec import DatasetSpec
+from bench.data.spec import DatasetSpec, split_sizes
 from bench.errors import ConfigError
 
 
@@ -54,8 +54,7 @@ class Splits:
 def split_models(spec: DatasetSpec, category: str, names: list[str]) -> dict[str, list[str]]:
     order = np.random.default_rng([spec.seed, _stable_int(category), 2]).permutation(len(names))
     shuffled = [names[i] for i in order]
-    n_train = int(round(spec.split[0] * len(names)))
-    n_val = max(1, int(round(spec.split[1] * len(names))))
+    n_train, n_val, _ = split_sizes(spec.split, len(names))
     return {"train": shuffled[:n_train], "val": shuffled[n_train:n_train + n_val],
             "test": shuffled[n_train + n_val:]}
 
