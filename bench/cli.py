@@ -11,8 +11,9 @@ import traceback
 
 from bench import __version__
 from bench.config import RunConfig
-from bench.errors import ConfigError, RegistryError, Terminated, failure, stop_on_sigterm
+from bench.errors import ConfigError, RegistryError, failure
 from bench.presets import PRESETS
+from bench.signals import Terminated, stop_on_signals
 
 DEBUG_VARIABLE = "VIEWBENCH_DEBUG"  # set (not 0): as --debug
 
@@ -274,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     # MLflow's INFO lines (creating a store's tables) are noise to a user; --debug keeps them
     os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "INFO" if debug else "WARNING")
     if args.command in ("run", "sweep"):  # a killed run ends KILLED, not RUNNING forever
-        stop_on_sigterm()
+        stop_on_signals()
     try:
         return args.func(args)
     except (ConfigError, RegistryError, FileNotFoundError) as err:

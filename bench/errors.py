@@ -33,20 +33,6 @@ def missing_extra(err: ModuleNotFoundError, what: str) -> ConfigError:
     return ConfigError(f"{what} cannot be imported: {err}")
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, handled as Ctrl-C is (the running run ends KILLED), but exit status 143."""
-
-
-def stop_on_sigterm() -> None:
-    """From now on SIGTERM raises Terminated in this process's main thread."""
-    import signal
-
-    def terminate(signum, frame):
-        raise Terminated("SIGTERM")
-
-    signal.signal(signal.SIGTERM, terminate)
-
-
 class RegistryError(KeyError):
     """An unknown or duplicate method, dataset family or plugin."""
 

@@ -10,11 +10,11 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from bench import tracking
+from bench import signals, tracking
 from bench.cells import cell_id, code_version, describe_cell, group_id
 from bench.claims import SweepStore, claim, host, this_process
 from bench.config import RunConfig
-from bench.errors import ConfigError, Terminated, failure
+from bench.errors import ConfigError, failure
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,13 +135,10 @@ def other_bench_commands() -> list[int]:
     return sorted(found)
 
 
-_BUSY = []  # in a local worker: non-empty while a cell runs
-
-
 def _init_worker() -> None:
     """In a local worker: if the sweep's process is killed, stop too (Linux), so no cell
     finishes behind a resumed sweep's back. Ctrl-C reaches the sweep, which stops its
-    workers with SIGTERM: a running cell then ends KILLED, an idle worker just exits."""
+    workers with SIGTERM: a running cell then ends KILLED."""
     import signal
 
     if sys.platform.startswith("linux"):
@@ -149,16 +146,20 @@ def _init_worker() -> None:
 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _stop_worker)
 
-    def stop(signum, frame):
-        if _BUSY:
-            raise Terminated("SIGTERM")
-        sys.exit(143)  # waiting for work: nothing to record, and no traceback
 
-    signal.signal(signal.SIGTERM, stop)
+_BUSY: list[str] = []  # in a local worker: the cell it runs, if any
+
+
+def _stop_worker(signum, frame) -> None:
+    # waiting for work, there is nothing to stop: the pool's shutdown ends the process
+    signals.handle(signum, frame, wait=not _BUSY)
 
 
 def _run_in_worker(job: Job, threads: int) -> dict:
+    if signals.asked():  # stopped: a cell the pool had already queued here never starts
+        return {"cell": job.cell, "status": "CANCELLED", "skipped": True}
     _BUSY.append(job.cell)
     try:
         return run_cell(job, threads)
@@ -246,9 +247,11 @@ def execute(cells: list[RunConfig], store: SweepStore, executor=None, parallel: 
             for c in todo]
     method_of = {cell_id(c): c.method for c in todo}
     progress = Progress(todo, workers, store.sweep)
-    for result in executor.run(jobs):
-        progress.finished(method_of[result["cell"]], result)
-    progress.close()
+    try:
+        for result in executor.run(jobs):
+            progress.finished(method_of[result["cell"]], result)
+    finally:  # the bar ends before any message about why it stopped
+        progress.close()
     seconds = time.perf_counter() - started
     ran = len(todo) - progress.skipped
     if progress.skipped:

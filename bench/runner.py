@@ -37,6 +37,7 @@ from bench.diagnostics import decoder_ratios
 from bench.errors import ConfigError
 from bench.registry import METHODS
 from bench.sampling import BatchSampler, as_float
+from bench.signals import training_steps
 
 EVAL_BATCH = 256
 
@@ -210,7 +211,7 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
     started = time.perf_counter()
     bar = tqdm(total=cfg.max_steps, desc=f"{cfg.method} {cfg.category} {cfg.labels:g}%",
                unit="step", disable=not progress, mininterval=1.0)
-    for step in range(1, cfg.max_steps + 1):
+    for step in training_steps(cfg.max_steps):
         batch = sampler.next((step - 1) / cfg.max_steps)
         tick = time.perf_counter()
         losses = method.train_step(batch)

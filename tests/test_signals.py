@@ -1,0 +1,77 @@
+"""SIGTERM and Ctrl-C stop runs and sweeps cleanly: the running runs end KILLED, queued
+cells never start, one line on stderr, exit 143 (SIGTERM) or 130 (SIGINT)."""
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from contextlib import closing
+
+import pytest
+
+from tests.helpers import REPO
+
+LONG = ["--profile", "smoke", "--max-steps", "100000", "--patience", "100000"]
+
+
+def statuses(store_uri: str) -> dict[str, str]:
+    """Run name -> status, read straight from the sqlite store."""
+    path = store_uri.removeprefix("sqlite:///")
+    with closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True)) as db:
+        return dict(db.execute("SELECT name, status FROM runs"))
+
+
+@pytest.fixture()
+def started():
+    """Starts bench commands; kills any still running when the test ends."""
+    processes = []
+
+    def start(argv, env):
+        processes.append(subprocess.Popen(
+            [sys.executable, "-m", "bench.cli", *argv], cwd=REPO, env=env,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True))
+        return processes[-1]
+
+    yield start
+    for process in processes:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+
+
+def wait_for(condition, process, timeout_s=300.0):
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.5)
+
+
+def test_sigterm_to_bench_run_ends_its_run_killed(new_store, store_env, started):
+    process = started(["run", "--method", "regression", "--quiet", *LONG], store_env)
+    wait_for(lambda: "RUNNING" in statuses(new_store).values(), process)
+    time.sleep(2)  # inside the training loop
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 143, err
+    assert err.strip() == "bench: stopped by SIGTERM"
+    assert list(statuses(new_store).values()) == ["KILLED"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_stopped_sweep_starts_no_queued_cell_and_kills_its_running_ones(
+        new_store, store_env, started, signum, code):
+    process = started(["sweep", "smoke", "--seeds", "2", "--methods", "regression",
+                       "--parallel", "2", *LONG], store_env)
+    running = lambda: sum(s == "RUNNING" for s in statuses(new_store).values()) >= 3  # noqa: E731
+    wait_for(running, process)  # the parent and two cells
+    time.sleep(2)
+    process.send_signal(signum)  # to the sweep's process only, as `kill` does
+    _, err = process.communicate(timeout=180)
+    assert process.returncode == code, err
+    assert "Traceback" not in err and "leaked" not in err, err
+    assert err.strip().splitlines()[-1] in ("bench: interrupted", "bench: stopped by SIGTERM")
+    assert sorted(statuses(new_store).values()) == ["KILLED"] * 3  # nothing else started
