@@ -118,6 +118,9 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
     rendered = cache.load_category(spec, root, cfg.category)
     splits = splitting.make_splits(spec, rendered, cfg.labels, label_seed(cfg), cfg.views,
                                    cfg.truncate_to_views, cfg.val_labels)
+    if cfg.batch_size > splits.train.num_images:  # a batch drawn many times over: no use
+        raise ConfigError(f"--batch-size {cfg.batch_size} exceeds the "
+                          f"{splits.train.num_images} training images of this run")
     return Prepared(cfg, method_cls, options, spec, rendered, splits)
 
 

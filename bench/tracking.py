@@ -95,7 +95,36 @@ def existing_store(uri: str) -> str:
 
 def reading_client(uri: str):
     """An MlflowClient for a command that only reads ``uri`` (see existing_store)."""
-    return _mlflow().MlflowClient(tracking_uri=existing_store(uri))
+    return _mlflow().MlflowClient(tracking_uri=answering(existing_store(uri)))
+
+
+SERVER_TIMEOUT_VARIABLE = "VIEWBENCH_SERVER_TIMEOUT"  # seconds a server has to answer
+SERVER_TIMEOUT_S = 5.0
+
+
+def answering(uri: str) -> str:
+    """``uri``, once a tracking server there has answered its health check; MLflow's own
+    client would retry a server that does not answer for minutes, silently."""
+    if not uri.startswith(("http://", "https://")):
+        return uri
+    import urllib.error
+    import urllib.request
+
+    raw = os.environ.get(SERVER_TIMEOUT_VARIABLE, str(SERVER_TIMEOUT_S))
+    try:
+        timeout = float(raw)
+    except ValueError:
+        timeout = -1.0
+    if not 0 < timeout < float("inf"):
+        raise ConfigError(f"${SERVER_TIMEOUT_VARIABLE} must be a positive number of seconds, "
+                          f"got {raw!r}")
+    try:
+        with urllib.request.urlopen(f"{uri.rstrip('/')}/health", timeout=timeout):
+            return uri
+    except (OSError, urllib.error.URLError) as err:  # refused, timed out, an HTTP error
+        reason = getattr(err, "reason", err)
+        raise ConfigError(f"the tracking server at {uri} does not answer within {timeout:g} s "
+                          f"({reason}); start it, or raise ${SERVER_TIMEOUT_VARIABLE}") from None
 
 
 def is_local_store(uri: str) -> bool:
@@ -116,7 +145,7 @@ def client(uri: str):
             store.search_experiments(max_results=1)  # creates and migrates the schema
             fcntl.flock(lock, fcntl.LOCK_UN)
         return store
-    return mlflow.MlflowClient(tracking_uri=uri)
+    return mlflow.MlflowClient(tracking_uri=answering(uri))
 
 
 def experiment_id(store, name: str, uri: str) -> str:

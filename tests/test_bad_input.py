@@ -135,6 +135,9 @@ BAD_INPUTS = [
     (RUN + ["--print-config", "--lr", "-1"], "--lr must be"),
     (RUN + ["--seed", "1.5"], "invalid int value: '1.5'"),
     (["render", "--backend", "bogus"], "invalid choice: 'bogus'"),
+    (["report", "x", "--tracking-uri", "http://127.0.0.1:9"], "does not answer within"),
+    (RUN + ["--tracking-uri", "http://127.0.0.1:9"], "does not answer within"),
+    (RUN + ["--batch-size", "100000"], "exceeds the 56 training images"),
 ]
 
 

@@ -74,3 +74,27 @@ def test_a_run_that_loses_the_race_to_create_its_dataset_still_logs_it(new_store
 
     with pytest.raises(MlflowException, match="disk I/O"):  # any other failure propagates
         tracking.log_inputs(AlwaysBroken(), loser, [dataset])
+
+
+def test_a_tracking_server_that_never_answers_is_an_error_within_the_timeout(monkeypatch,
+                                                                             capsys):
+    import socket
+    import time
+
+    from bench.cli import main
+
+    with socket.socket() as silent:  # accepts connections (the backlog), never replies
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(1)
+        uri = f"http://127.0.0.1:{silent.getsockname()[1]}"
+        monkeypatch.setenv(tracking.SERVER_TIMEOUT_VARIABLE, "1")
+        started = time.monotonic()
+        assert main(["report", "x", "--tracking-uri", uri]) == 2
+        assert time.monotonic() - started < 30  # MLflow's own retries take minutes
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == [f"bench: error: the tracking server at {uri} does "
+                                        f"not answer within 1 s (timed out); start it, or "
+                                        f"raise ${tracking.SERVER_TIMEOUT_VARIABLE}"]
+    monkeypatch.setenv(tracking.SERVER_TIMEOUT_VARIABLE, "soon")
+    assert main(["report", "x", "--tracking-uri", uri]) == 2
+    assert "must be a positive number of seconds" in capsys.readouterr().err
