@@ -133,9 +133,9 @@ class MethodRegistry(Registry):
 
         try:
             module = importlib.import_module(module_name)
-        except ImportError as err:
+        except (ImportError, SyntaxError) as err:  # a plugin that is missing or not Python
             raise RegistryError(f"{PLUGINS_VARIABLE} names {module_name!r}, which cannot "
-                                f"be imported: {err}") from None
+                                f"be imported: {type(err).__name__}: {err}") from None
         found = [value for value in vars(module).values()
                  if isinstance(value, type) and issubclass(value, Method)
                  and value.__module__ == module.__name__ and value.name != Method.name]

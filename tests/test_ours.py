@@ -169,9 +169,9 @@ class Payload:
         return (open, (self.marker, "w"))
 
 
-@pytest.mark.parametrize("kind", ["pickle", "npz with an object array"])
-def test_bench_synth_refuses_a_state_artifact_that_needs_pickle(ours_run, tmp_path, kind,
-                                                                capsys):
+@pytest.mark.parametrize("kind", ["pickle", "npz with an object array", "truncated npz"])
+def test_bench_synth_refuses_a_state_artifact_that_needs_pickle_or_is_cut(ours_run, tmp_path,
+                                                                         kind, capsys):
     import pickle
 
     from bench import tracking
@@ -188,6 +188,9 @@ def test_bench_synth_refuses_a_state_artifact_that_needs_pickle(ours_run, tmp_pa
     planted.parent.mkdir()
     if kind == "pickle":
         planted.write_bytes(pickle.dumps(Payload(marker)))
+    elif kind == "truncated npz":
+        np.savez(planted, weights=np.zeros(1000))
+        planted.write_bytes(planted.read_bytes()[:500])
     else:
         np.savez(planted, weights=np.array([Payload(marker)], dtype=object))
     store.log_artifact(planted_run, str(planted))

@@ -110,7 +110,7 @@ def test_spawned_sweep_workers_see_the_plugin(tmp_path, new_store):
     assert "2 cells, ran 2, 0 failed" in out.stdout
 
 
-def test_a_plugin_module_without_a_method_is_a_clear_error(tmp_path):
+def test_a_plugin_module_without_a_method_or_with_a_syntax_error_is_a_clear_error(tmp_path):
     (tmp_path / "empty_plugin.py").write_text("x = 1\n")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(REPO)]),
            "VIEWBENCH_PLUGINS": "empty_plugin"}
@@ -118,6 +118,10 @@ def test_a_plugin_module_without_a_method_is_a_clear_error(tmp_path):
     assert out.returncode == 2 and "defines no bench.api.Method" in out.stderr
     out = bench("ls", env={**env, "VIEWBENCH_PLUGINS": "no_such_module"})
     assert out.returncode == 2 and "cannot be imported" in out.stderr
+    (tmp_path / "broken_plugin.py").write_text("def method(:\n")
+    out = bench("ls", env={**env, "VIEWBENCH_PLUGINS": "broken_plugin"})
+    assert out.returncode == 2 and "cannot be imported: SyntaxError" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
 
 
 def test_the_core_imports_no_method():
