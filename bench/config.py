@@ -59,7 +59,7 @@ class RunConfig:
                      "also for the labelled subset unless --label-seed is set")
     label_seed: int = _opt(-1, "seed for which training models are labelled (and which "
                            "validation models, with --val-labels budget); -1: --seed")
-    val_labels: str = _opt("full", f"labelled validation set: {VAL_LABELS_HELP}")
+    val_labels: str = _opt("budget", f"labelled validation set: {VAL_LABELS_HELP}")
     select: str = _opt("best", "best: keep the state with the best validation Acc@30 and stop "
                        "on plateaus (the stopping rule below); last: train max_steps steps "
                        "with no cut, no stopping and no selection, and test the last state")

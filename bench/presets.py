@@ -40,16 +40,18 @@ PRESETS: dict[str, dict] = {
     "fixmatch": dict(method=["regression", "fixmatch"], labels=[10, 1], category=["car"],
                      augment=["light"], seeds={10: 3, 1: 3}),
     # The protocol itself: full validation labels, a labelled validation set the size
-    # of the labelled training set, and no validation at all (fixed length, last state).
+    # of the labelled training set (the default), and no validation at all (fixed length,
+    # last state).
     "protocol": dict(method=["regression", "mean_teacher", "ours", "fixmatch"],
                      labels=[1], category=["car"], augment=["light"], seeds={1: 10},
-                     settings=[{}, {"val_labels": "budget"}, {"select": "last"}]),
+                     settings=[{"val_labels": "full"}, {"val_labels": "budget"},
+                               {"val_labels": "full", "select": "last"}]),
     # Every method tuned alike: the same number of trials (its defaults and three
-    # changes of its main knobs), chosen on a labelled validation set the size of the
-    # labelled training set, on label seeds that no test sweep uses (those start at 0).
+    # changes of its main knobs), chosen on the default budgeted validation set, on label
+    # seeds that no test sweep uses (those start at 0).
     "tuning": dict(method=["regression", "mean_teacher", "ours", "fixmatch"], labels=[1],
                    category=["car"], augment=["light"], label_seed=[100, 101],
-                   defaults=dict(val_labels="budget"), seeds={1: 1}, trials={
+                   seeds={1: 1}, trials={
                        "regression": [{}, {"lr": 3e-4}, {"lr": 3e-3}, {"lr": 1e-2}],
                        "mean_teacher": [{}, *({"method_options": options} for options in (
                            (("consistency", 1.0),), (("consistency", 30.0),),
@@ -57,6 +59,16 @@ PRESETS: dict[str, dict] = {
                        "ours": [{}, {"lam": "0.3*auto"}, {"lam": "3*auto"}, {"lr": 3e-3}],
                        "fixmatch": [{}, *({"method_options": options} for options in (
                            (("tau", 20.0),), (("weight", 0.3),), (("weight", 3.0),)))]}),
+    # Table 2 under the realistic protocol (the default budgeted validation set and the
+    # tuned defaults), every semi-supervised method beside
+    # regression with the same shared perturbation (Mean Teacher and FixMatch perturb
+    # their own views too; that is part of the method).
+    "table2_realistic": dict(
+        method=["regression", "mean_teacher", "ours", "fixmatch"], labels=[1, 10],
+        category=["car", "chair"], seeds={1: 10, 10: 5},
+        trials={"regression": [{"augment": "none"}, {"augment": "light"}],
+                "ours": [{"augment": "none"}, {"augment": "light"}],
+                "mean_teacher": [{"augment": "light"}], "fixmatch": [{"augment": "light"}]}),
     # Views per model at one training-set size (that of 2 views), with the baseline.
     "table3": dict(method=["regression", "ours"], labels=[10], views=[2, 5, 10],
                    truncate_to_views=[2], category=EVERY),

@@ -357,7 +357,7 @@ ARM_AXES = ("lam", "lr", "augment", "precision", "val_labels", "select", "option
 # Each arm axis's value that a method runs at unless told otherwise: the arm the others of
 # its method are compared with when a group has too many arms for every pair.
 PLAIN_VALUES = {"lam": "auto", "lr": RunConfig.lr, "augment": "none", "precision": "fp32",
-                "val_labels": "full", "select": "best"}
+                "val_labels": RunConfig.val_labels, "select": RunConfig.select}
 MAX_ALL_PAIRS = 6  # above this many arms in a group: the first and the plain arm only
 
 

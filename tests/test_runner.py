@@ -188,7 +188,8 @@ def test_the_label_seed_picks_the_labelled_and_validation_models_apart_from_the_
         return runner.prepare(smoke_cfg(method="regression", labels=10, **settings),
                               True).splits
 
-    full, budget = splits(seed=3), splits(seed=3, val_labels="budget")
+    full, budget = splits(seed=3, val_labels="full"), splits(seed=3)
+    assert budget.val.num_images == splits(seed=3, val_labels="budget").val.num_images
     # smoke car: 1 labelled model x 4 views -> one validation model of 4 views
     assert len(budget.labelled) == 1 and budget.val.num_images == 4 < full.val.num_images
     assert set(budget.val.model_names) <= set(full.val.model_names)

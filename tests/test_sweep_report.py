@@ -84,12 +84,12 @@ def test_presets_expand_to_the_papers_grids():
     assert {c.method for c in jax_cells} == {"ours_jax"} and len(jax_cells) == 15
     ids = {cell_id(c) for c in cells}
     assert len(ids) == len(cells)  # distinct configs, distinct cells
-    # the protocol preset sets val_labels and select together; its plain arm is the cell
-    # of every other preset (a store's finished cells still count)
+    # the protocol preset sets val_labels and select together; its budget arm is the
+    # cell of every other preset (a store's finished cells still count)
     protocol = presets.expand("protocol", 1, {}, {"method": ["fixmatch"]})
     assert [(c.val_labels, c.select) for c in protocol] == [
         ("full", "best"), ("budget", "best"), ("full", "last")]
-    assert cell_id(protocol[0]) in {cell_id(c) for c in presets.expand(
+    assert cell_id(protocol[1]) in {cell_id(c) for c in presets.expand(
         "fixmatch", 1, {}, {"method": ["fixmatch"], "labels": ["1"]})}
     # --label-seeds crosses which models are labelled with the initialisation; the cell
     # whose label seed is its seed is the plain one
