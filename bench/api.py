@@ -122,6 +122,9 @@ class Method:
     needs: tuple[str, ...] = ()  # the optional parts of a Batch it uses (NEEDS)
     supports_unsupervised = False  # whether --labels 0 makes sense
     report_order = 50  # where reports put it: baselines lowest, as the paper orders them
+    # Adam's learning rate where neither --lr nor a config file sets one; None: RunConfig's
+    # default. A method tuned to another one cites the report that chose it.
+    learning_rate: float | None = None
     Options: type = NoOptions
 
     def __init__(self, run, options, data: DataInfo):

@@ -166,6 +166,12 @@ def resolve(overrides: dict | None = None, config_file: str | None = None) -> Ru
             options[flag] = str(values.pop(flag))
     options.update(dict(values.get("method_options", ())))
     values["method_options"] = tuple(sorted(options.items()))
+    if "lr" not in values:  # the method's own tuned learning rate, if it has one
+        from bench.registry import METHODS
+
+        tuned = METHODS.load(values.get("method", RunConfig.method)).learning_rate
+        if tuned is not None:
+            values["lr"] = tuned
     for key, kind in (("labels", float), ("lr", float), ("lr_drop_factor", float),
                       ("min_delta", float), ("views", int)):
         if key in values:  # 10 and 10.0 must give the same config (and sweep cell id)

@@ -46,19 +46,23 @@ PRESETS: dict[str, dict] = {
                      labels=[1], category=["car"], augment=["light"], seeds={1: 10},
                      settings=[{"val_labels": "full"}, {"val_labels": "budget"},
                                {"val_labels": "full", "select": "last"}]),
-    # Every method tuned alike: the same number of trials (its defaults and three
-    # changes of its main knobs), chosen on the default budgeted validation set, on label
-    # seeds that no test sweep uses (those start at 0).
+    # Every method tuned alike: the same number of trials (its defaults before the
+    # tuning and three changes of its main knobs), chosen on the default budgeted
+    # validation set, on label seeds that no test sweep uses (those start at 0). The
+    # trials name the values they tried, so the chosen defaults do not change the cells.
     "tuning": dict(method=["regression", "mean_teacher", "ours", "fixmatch"], labels=[1],
                    category=["car"], augment=["light"], label_seed=[100, 101],
                    seeds={1: 1}, trials={
-                       "regression": [{}, {"lr": 3e-4}, {"lr": 3e-3}, {"lr": 1e-2}],
-                       "mean_teacher": [{}, *({"method_options": options} for options in (
-                           (("consistency", 1.0),), (("consistency", 30.0),),
-                           (("ema", 0.999),)))],
-                       "ours": [{}, {"lam": "0.3*auto"}, {"lam": "3*auto"}, {"lr": 3e-3}],
-                       "fixmatch": [{}, *({"method_options": options} for options in (
-                           (("tau", 20.0),), (("weight", 0.3),), (("weight", 3.0),)))]}),
+                       "regression": [{"lr": lr} for lr in (1e-3, 3e-4, 3e-3, 1e-2)],
+                       "mean_teacher": [{"method_options": (("consistency", 10.0),) + more}
+                                        for more in ((), (("consistency", 1.0),),
+                                                     (("consistency", 30.0),),
+                                                     (("ema", 0.999),))],
+                       "ours": [{"lr": 1e-3}, {"lam": "0.3*auto", "lr": 1e-3},
+                                {"lam": "3*auto", "lr": 1e-3}, {"lr": 3e-3}],
+                       "fixmatch": [{"method_options": (("weight", 1.0),) + more}
+                                    for more in ((), (("tau", 20.0),), (("weight", 0.3),),
+                                                 (("weight", 3.0),))]}),
     # Table 2 under the realistic protocol (the default budgeted validation set and the
     # tuned defaults), every semi-supervised method beside
     # regression with the same shared perturbation (Mean Teacher and FixMatch perturb

@@ -26,7 +26,9 @@ class FixMatchOptions:
         "help": "degrees within which the two weak views' predictions must agree for an "
                 "image to get a pseudo-label (chosen from 10, 20 and 40 on the validation "
                 "split: reports/fixmatch_tuning.md)"})
-    weight: float = field(default=1.0, metadata={"help": "weight of the unlabelled loss"})
+    weight: float = field(default=0.3, metadata={
+        "help": "weight of the unlabelled loss (chosen from 0.3, 1 and 3 on a budgeted "
+                "validation set, car 1%: reports/tuning.md)"})
     ratio: int = field(default=1, metadata={
         "help": "unlabelled images per labelled image in a step (FixMatch's mu)"})
     strong: str = field(default="strong", metadata={

@@ -28,8 +28,9 @@ from methods.torch_base import TorchMethod
 
 @dataclass(frozen=True)
 class MeanTeacherOptions:
-    consistency: float = field(default=10.0, metadata={
-        "help": "weight of the consistency MSE once ramped up"})
+    consistency: float = field(default=1.0, metadata={
+        "help": "weight of the consistency MSE once ramped up (chosen from 1, 10 and 30 on "
+                "a budgeted validation set, car 1%: reports/tuning.md)"})
     rampup_steps: int = field(default=500, metadata={
         "help": "steps over which the consistency weight ramps up, exp(-5(1-t)^2), and the "
                 "EMA uses ema_rampup"})

@@ -62,6 +62,11 @@ def test_precedence_defaults_profile_file_flags(tmp_path):
     assert dict(from_file.method_options) == {"ema": 0.9}
     flags = resolve({"width": 8, "lr": None}, str(file))
     assert (flags.width, flags.lr) == (8, 0.01)
+    # a method tuned to its own learning rate gets it, unless --lr or a file sets one
+    assert (resolve({"method": "ours"}).lr, resolve({"method": "regression"}).lr) == \
+        (3e-3, 1e-3)
+    assert (resolve({"method": "ours"}, str(file)).lr, resolve({"method": "ours", "lr": 0.02})
+            .lr) == (0.01, 0.02)
     file.write_text('method = "regression"\n')  # a name names the method, a table its options
     assert (resolve({}, str(file)).method, resolve({}, str(file)).method_options) == \
         ("regression", ())

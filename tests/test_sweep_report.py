@@ -110,8 +110,10 @@ def test_presets_expand_to_the_papers_grids():
         (100, 0, "budget"), (101, 0, "budget")}
     assert sorted(c.lr for c in per_method["regression"][:4]) == [3e-4, 1e-3, 3e-3, 1e-2]
     assert len({cell_id(c) for c in tuning}) == len(tuning) == 32
+    # the trials name what they tried: weight 1 was the default then, 0.3 (chosen) is now
     assert {c.method_options for c in per_method["fixmatch"][:4]} == {
-        (), (("tau", 20.0),), (("weight", 0.3),), (("weight", 3.0),)}
+        (("weight", 1.0),), (("tau", 20.0), ("weight", 1.0)), (), (("weight", 3.0),)}
+    assert sorted(c.lr for c in per_method["ours"][:4]) == [1e-3, 1e-3, 1e-3, 3e-3]
     again = presets.expand("table1", 3, {"tracking_uri": "http://elsewhere"}, {})
     assert {cell_id(c) for c in again} == ids  # where results go is not identity
     with pytest.raises(ConfigError, match="unknown sweep preset"):
