@@ -131,8 +131,10 @@ PROFILE_HELP = {
 METHOD_OPTION_FLAGS = ("lam",)
 
 
-def resolve(overrides: dict | None = None, config_file: str | None = None) -> RunConfig:
-    """Apply defaults < profile < config file < overrides (flags)."""
+def resolve(overrides: dict | None = None, config_file: str | None = None,
+            method_cls: type | None = None) -> RunConfig:
+    """Apply defaults < profile < config file < overrides (flags). ``method_cls``: the
+    method's class where it is not registered (the contract kit's tests)."""
     overrides = {k: v for k, v in (overrides or {}).items() if v is not None}
     from_file: dict = {}
     if config_file:
@@ -167,9 +169,7 @@ def resolve(overrides: dict | None = None, config_file: str | None = None) -> Ru
     options.update(dict(values.get("method_options", ())))
     values["method_options"] = tuple(sorted(options.items()))
     if "lr" not in values:  # the method's own tuned learning rate, if it has one
-        from bench.registry import METHODS
-
-        tuned = METHODS.load(values.get("method", RunConfig.method)).learning_rate
+        tuned = _method_learning_rate(values.get("method", RunConfig.method), method_cls)
         if tuned is not None:
             values["lr"] = tuned
     for key, kind in (("labels", float), ("lr", float), ("lr_drop_factor", float),
@@ -177,6 +177,20 @@ def resolve(overrides: dict | None = None, config_file: str | None = None) -> Ru
         if key in values:  # 10 and 10.0 must give the same config (and sweep cell id)
             values[key] = kind(values[key])
     return RunConfig(**values)
+
+
+def _method_learning_rate(name: str, method_cls: type | None) -> float | None:
+    """The learning rate the method was tuned to; None for none, or for a name that is not
+    registered (prepare says so, with the known names)."""
+    if method_cls is None:
+        from bench.errors import RegistryError
+        from bench.registry import METHODS
+
+        try:
+            method_cls = METHODS.load(name)
+        except RegistryError:
+            return None
+    return getattr(method_cls, "learning_rate", None)
 
 
 def _check_file_type(config_file: str, key: str, value, kind: str) -> None:

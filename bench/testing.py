@@ -31,7 +31,8 @@ def build(method_cls: type, splits, seed: int = 0, **settings):
     from bench.config import resolve
     from bench.runner import build_method, sampler_for
 
-    cfg = resolve({"method": method_cls.name, "profile": "smoke", "seed": seed, **settings})
+    cfg = resolve({"method": method_cls.name, "profile": "smoke", "seed": seed, **settings},
+                  method_cls=method_cls)
     method = build_method(cfg, splits, method_cls)
     return method, sampler_for(method, splits, cfg)
 
