@@ -401,10 +401,13 @@ def _arms(group: pd.DataFrame, axes: list[str]) -> list[tuple[str, pd.DataFrame]
 def planned(a: pd.DataFrame, b: pd.DataFrame, axes: list[str]) -> bool:
     """Whether arms ``a`` and ``b`` differ in exactly one thing (the method, or one arm
     setting such as the augmentation), the contrasts a report is run to make. A setting a
-    method does not have ("" in its rows, e.g. λ of regression) matches any value."""
+    method does not have ("" in its rows, e.g. λ of regression) matches any value, and two
+    methods' learning rates do not count: each trains at its own (Method.learning_rate)."""
     first_a, first_b = a.iloc[0], b.iloc[0]
     differ = int(first_a.method != first_b.method)
     for axis in axes:
+        if axis == "lr" and differ:
+            continue
         value_a, value_b = first_a[axis], first_b[axis]
         if axis == "options":
             value_a, value_b = value_label(value_a), value_label(value_b)

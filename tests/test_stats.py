@@ -209,6 +209,9 @@ def test_holm_runs_over_the_planned_contrasts_and_the_rest_are_exploratory():
     assert by_pair[("mean_teacher [augment=none]", "ours [augment=none]")] == "A ahead"
     assert "| ours [augment=light] − regression [augment=light] | car | 1 | 5 |" in \
         verdict_table(_six_arms(gains))
+    # a method at its own tuned learning rate is still one thing away from another method
+    tuned = _six_arms(gains).assign(lr=lambda f: np.where(f.method == "ours", 3e-3, 1e-3))
+    assert sum(r["planned"] for r in paired_rows(tuned)) == 9
 
 
 def test_bold_needs_the_holm_adjusted_p():
