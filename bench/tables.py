@@ -367,8 +367,12 @@ def _arm_sort_key(values: tuple, axes: list[str]) -> tuple:
 
 
 def arm_axes(frame: pd.DataFrame) -> list[str]:
-    """The arm settings (λ, augment, ...) that take more than one value in ``frame``."""
-    return [a for a in ARM_AXES if varies(frame, a)]
+    """The arm settings (λ, augment, ...) that take more than one value in ``frame``. The
+    learning rate counts only where one method has several: methods differ in it by
+    design, each training at its own (Method.learning_rate)."""
+    return [a for a in ARM_AXES if (
+        any(varies(runs, a) for _, runs in frame.groupby("method")) if a == "lr"
+        else varies(frame, a))]
 
 
 def arm_labels(frame: pd.DataFrame) -> pd.Series:
