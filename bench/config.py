@@ -193,18 +193,29 @@ def _method_learning_rate(name: str, method_cls: type | None) -> float | None:
     return getattr(method_cls, "learning_rate", None)
 
 
+KIND_WORDS = {"str": "a string", "int": "an integer", "float": "a number"}
+
+
+def is_kind(kind: str, value, finite: bool = False) -> bool:
+    """Whether a value read from TOML is of ``kind`` ("str", "int" or "float"; a float
+    may be written as an integer, never as a bool; ``finite``: not inf or nan)."""
+    if kind == "str":
+        return isinstance(value, str)
+    if isinstance(value, bool):
+        return False
+    if kind == "int":
+        return isinstance(value, int)
+    return isinstance(value, int | float) and (math.isfinite(value) or not finite)
+
+
 def _check_file_type(config_file: str, key: str, value, kind: str) -> None:
     """A config file's ``key = value`` has the type of the RunConfig field it sets
     (TOML has types; a flag's text was already converted by the parser)."""
     if key in METHOD_OPTION_FLAGS:  # --lam takes a number or an expression such as 3*auto
-        ok, wanted = isinstance(value, int | float | str) and not isinstance(value, bool), \
+        ok, wanted = is_kind("float", value) or is_kind("str", value), \
             "a number or an expression"
-    elif kind == "int":
-        ok, wanted = isinstance(value, int) and not isinstance(value, bool), "an integer"
-    elif kind == "float":
-        ok, wanted = isinstance(value, int | float) and not isinstance(value, bool), "a number"
-    elif kind == "str":
-        ok, wanted = isinstance(value, str), "a string"
+    elif kind in KIND_WORDS:
+        ok, wanted = is_kind(kind, value), KIND_WORDS[kind]
     else:  # method_options: set through the [method] table
         ok, wanted = False, "a [method] table, not a top-level key"
     if not ok:

@@ -58,11 +58,7 @@ def model_sources(spec: DatasetSpec, category: str) -> list[tuple[str, tuple]]:
     if category not in found:
         raise ConfigError(f"category {category!r} not in {spec.path}; found: "
                           f"{', '.join(sorted(found))}")
-    models = found[category][: spec.models_per_category]
-    if min(split_sizes(spec.split, len(models))) < 1:
-        raise ConfigError(f"category {category!r} of {spec.path} has {len(models)} meshes: too "
-                          f"few for split {list(spec.split)} to give every split a model")
-    return models
+    return found[category][: spec.models_per_category]
 
 
 def draw_views(spec: DatasetSpec, category: str, count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -146,8 +142,8 @@ def _render(spec: DatasetSpec, target: Path, category: str, workers: int, backen
               f"that cannot be rendered (first: {first})", file=sys.stderr)
     keep = [i for i in range(len(models)) if i not in bad]
     if min(split_sizes(spec.split, len(keep))) < 1:
-        raise ConfigError(f"{category}: {len(keep)} meshes left out of {len(models)}: too few "
-                          f"for split {list(spec.split)} to give every split a model")
+        raise ConfigError(f"{category}: {len(keep)} renderable meshes of {len(models)} are too "
+                          f"few for split {list(spec.split)} to give every split a model")
     backend = render.pick_backend(backend)
     settings = render.RenderSettings(spec.image_size, spec.background, backend)
     tasks = [(models[i][1], azimuth[i], elevation[i]) for i in keep]

@@ -5,11 +5,11 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from bench.config import KIND_WORDS, is_kind
 from bench.data.procedural import FAMILIES
 from bench.errors import ConfigError, check_name
 from bench.paths import SPEC_DIR
@@ -101,33 +101,23 @@ SPEC_TYPES = {"name": "str", "categories": ("str", 0), "models_per_category": "i
               "version": "int", "description": "str"}
 
 
-def _is(kind: str, value) -> bool:
-    if kind == "str":
-        return isinstance(value, str)
-    if isinstance(value, bool):
-        return False
-    if kind == "int":
-        return isinstance(value, int)
-    return isinstance(value, int | float) and math.isfinite(value)
-
-
 def _typed(spec_name: str, key: str, value):
     """``value`` of spec key ``key`` as the DatasetSpec field wants it, or a ConfigError."""
     kind = SPEC_TYPES[key]
     if isinstance(kind, str):
-        if not _is(kind, value):
+        if not is_kind(kind, value, finite=True):
             raise ConfigError(f"dataset {spec_name}: {key} takes {_KIND_WORDS[kind]}, got "
                               f"{value!r}")
         return value
     kind, count = kind
-    if not isinstance(value, list) or not all(_is(kind, v) for v in value) \
+    if not isinstance(value, list) or not all(is_kind(kind, v, finite=True) for v in value) \
             or (len(value) != count if count else not value):
         items = f"{count} {_PLURALS[kind]}" if count else f"one or more {_PLURALS[kind]}"
         raise ConfigError(f"dataset {spec_name}: {key} takes a list of {items}, got {value!r}")
     return tuple(value)
 
 
-_KIND_WORDS = {"str": "a string", "int": "an integer", "float": "a finite number"}
+_KIND_WORDS = {**KIND_WORDS, "float": "a finite number"}
 _PLURALS = {"str": "strings", "int": "integers", "float": "finite numbers"}
 
 
