@@ -74,7 +74,7 @@ def cmd_render(args) -> int:
     from bench.data.render_command import render_dataset
 
     render_dataset(args.dataset, args.category, args.workers, args.backend, args.force,
-                   args.cache_dir, args.skip_bad_meshes)
+                   args.cache_dir, args.skip_bad_meshes, args.install)
     return 0
 
 
@@ -186,6 +186,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--skip-bad-meshes", action="store_true", help="leave out meshes that "
                    "cannot be rendered (unreadable, empty, non-finite) instead of stopping")
     p.add_argument("--cache-dir", default="", help="cache folder (default: .cache/)")
+    p.add_argument("--install", action="store_true", help="apt-get install the Debian "
+                   "packages a package dataset reads, if missing (as root)")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("run", help="train and evaluate one method (tracked in MLflow)")

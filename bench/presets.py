@@ -73,6 +73,19 @@ PRESETS: dict[str, dict] = {
         trials={"regression": [{"augment": "none"}, {"augment": "light"}],
                 "ours": [{"augment": "none"}, {"augment": "light"}],
                 "mean_teacher": [{"augment": "light"}], "fixmatch": [{"augment": "light"}]}),
+    # Real aeroplanes (FlightGear's, datasets/real-aeroplane.toml) at two label ratios;
+    # `--dataset procedural-aeroplane --name real_aeroplane_procedural` runs the same
+    # cells on their procedural twin (same model count, views and background).
+    "real_aeroplane": dict(
+        method=["regression", "mean_teacher", "ours", "fixmatch"], labels=[10, 25],
+        category=["aeroplane"], seeds={10: 5, 25: 5}, defaults=dict(dataset="real-aeroplane"),
+        trials={"regression": [{"augment": "none"}, {"augment": "light"}],
+                "ours": [{"augment": "light"}], "mean_teacher": [{"augment": "light"}],
+                "fixmatch": [{"augment": "light"}]}),
+    # Full supervision on the same sets: how much harder real shapes are.
+    "real_aeroplane_full": dict(method=["regression"], labels=[100], category=["aeroplane"],
+                                augment=["light"], seeds={100: 5},
+                                defaults=dict(dataset="real-aeroplane")),
     # Views per model at one training-set size (that of 2 views), with the baseline.
     "table3": dict(method=["regression", "ours"], labels=[10], views=[2, 5, 10],
                    truncate_to_views=[2], category=EVERY),

@@ -4,7 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES="libegl1 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 libosmesa6"
+# libassimp5: the Open Asset Import Library, which pyassimp reads game meshes with
+APT_PACKAGES="libegl1 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 libosmesa6 libassimp5"
 missing=""
 for package in $APT_PACKAGES; do
   dpkg -s "$package" >/dev/null 2>&1 || missing="$missing $package"

@@ -6,7 +6,7 @@ import pytest
 import trimesh
 
 from bench.data import cache, sources, splits
-from bench.data.spec import load_spec
+from bench.data.spec import COLLECTION_AXES, load_spec
 from bench.errors import ConfigError
 from tests.helpers import bench
 
@@ -192,7 +192,7 @@ def test_importer_renders_real_collections_and_skips_broken_models_if_asked(tmp_
 def test_normalisation_puts_models_in_the_unit_sphere():
     mesh = trimesh.creation.box(extents=(10, 4, 2))
     mesh.apply_translation((5, 5, 5))
-    (out,) = sources.normalize_collection([mesh], "y")
+    (out,) = sources.normalize_collection([mesh], *COLLECTION_AXES["y"])
     radius = np.linalg.norm(out.vertices, axis=1).max()
     assert radius == pytest.approx(1.0)
     np.testing.assert_allclose(out.bounds.mean(axis=0), 0, atol=1e-9)
@@ -257,7 +257,7 @@ RENDER_ONCE = """
 import hashlib, sys
 from pathlib import Path
 from bench.data import cache
-from bench.data.spec import load_spec
+from bench.data.spec import COLLECTION_AXES, load_spec
 
 rendered = cache._render
 def counting_render(*args, **kwargs):

@@ -16,7 +16,7 @@ jobs:
       - name: Set up
         run: |
           sudo apt-get update -qq
-          sudo apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 libosmesa6
+          sudo apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 libosmesa6 libassimp5
           make setup
       - name: Test
         run: make test-all

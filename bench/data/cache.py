@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import geometry
-from bench.data import render, sources
+from bench.data import packages, render, sources
 from bench.data.spec import DatasetSpec, split_sizes
 from bench.errors import ConfigError
 
@@ -54,11 +54,34 @@ def model_sources(spec: DatasetSpec, category: str) -> list[tuple[str, tuple]]:
     if spec.source == "procedural":
         return [(f"{category}-{i:05d}", ("procedural", category, i))
                 for i in range(spec.models_per_category)]
+    if spec.source == "package":
+        return _distinct_package_models(spec, category)[: spec.models_per_category]
     found = sources.discover(spec.path, spec.up)
     if category not in found:
         raise ConfigError(f"category {category!r} not in {spec.path}; found: "
                           f"{', '.join(sorted(found))}")
     return found[category][: spec.models_per_category]
+
+
+def _distinct_package_models(spec: DatasetSpec, category: str) -> list[tuple[str, tuple]]:
+    """A category's package models, one per geometry: a model whose shape repeats an
+    earlier one's (packages.distinct) is left out, and so named on stderr."""
+    packages.check_reader()
+    found = [(name, ("package", path, p.up, p.front)) for p in spec.packages
+             if p.category == category for name, path in packages.model_files(p)]
+    samples = []
+    for name, source in found:
+        try:
+            samples.append((name, packages.surface_points(sources.load_meshes(source))))
+        except sources.UnreadableMesh:
+            samples.append((name, None))  # kept, for the unrenderable check to name
+    readable = [(n, points) for n, points in samples if points is not None]
+    _, duplicates = packages.distinct(readable)
+    if duplicates:
+        print(f"bench: {category}: {len(duplicates)} of {len(found)} package models repeat "
+              f"an earlier one's geometry and are left out (e.g. {min(duplicates)} = "
+              f"{duplicates[min(duplicates)]})", file=sys.stderr)
+    return [(name, source) for name, source in found if name not in duplicates]
 
 
 def draw_views(spec: DatasetSpec, category: str, count: int) -> tuple[np.ndarray, np.ndarray]:

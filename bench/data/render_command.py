@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from bench.data import cache, splits
+from bench.data import cache, packages, splits
 from bench.data.spec import load_spec
 from bench.errors import ConfigError
 from bench.paths import default_cache_dir
@@ -13,13 +13,22 @@ from bench.paths import default_cache_dir
 
 def render_dataset(dataset: str, category: str | None, workers: int, backend: str = "auto",
                    force: bool = False, cache_folder: str = "",
-                   skip_bad: bool = False) -> list[Path]:
+                   skip_bad: bool = False, install: bool = False) -> list[Path]:
     spec = load_spec(dataset)
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     if category and category not in spec.categories:
         raise ConfigError(f"dataset {spec.name} has no category {category!r}; it has "
                           f"{', '.join(spec.categories)}")
+    if install and spec.source != "package":
+        raise ConfigError(f"--install is for package datasets; {spec.name} is "
+                          f"{spec.source}")
+    if install:
+        packages.install(list(spec.packages))
+    for package in spec.packages:  # a missing package stops before anything is written
+        packages.model_files(package)
+    if spec.packages:
+        packages.check_reader()
     root = Path(cache_folder) if cache_folder else default_cache_dir()
     folders = []
     for name in [category] if category else spec.categories:

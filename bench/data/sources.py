@@ -6,6 +6,7 @@ load it themselves:
 * ``("procedural", family, model_id)``
 * ``("file", path, up)`` -- any format trimesh reads
 * ``("zip", zip_path, member, up)`` -- the same inside a zip archive
+* ``("package", path, up, front)`` -- a file a Debian package installed (packages.py)
 
 Real collections come in two layouts: ShapeNetCore
 (``<synset>/<model_id>/models/model_normalized.obj``, v1 and v2) and plain
@@ -21,8 +22,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from bench.data import packages
 from bench.data.procedural import FAMILIES
-from bench.data.spec import UP_AXES
+from bench.data.spec import COLLECTION_AXES
 
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".off", ".stl")
 SHAPENET_FILE = "model_normalized.obj"
@@ -40,7 +42,10 @@ def load_meshes(source: tuple) -> list[trimesh.Trimesh]:
         _, family, model_id = source
         return [FAMILIES.load(family)(int(model_id))]
     try:
-        if kind == "file":
+        if kind == "package":
+            _, path, up, front = source
+            meshes = packages.read_meshes(path)
+        elif kind == "file":
             _, path, up = source
             loaded = trimesh.load(path, force="scene", process=False)
         elif kind == "zip":
@@ -51,14 +56,17 @@ def load_meshes(source: tuple) -> list[trimesh.Trimesh]:
                                   force="scene", process=False)
         else:
             raise ValueError(f"unknown mesh source kind {kind!r}")
-        meshes = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh) and len(g.faces)]
+        if kind != "package":
+            meshes = [g for g in loaded.dump()
+                      if isinstance(g, trimesh.Trimesh) and len(g.faces)]
+            up, front = COLLECTION_AXES[up]
     except Exception as err:  # trimesh raises many types on bad files
         raise UnreadableMesh(f"{source[1]}: {type(err).__name__}: {err}") from None
     if not meshes:
         raise UnreadableMesh(f"{source[1]}: no triangles")
     if not all(np.isfinite(m.vertices).all() for m in meshes):
         raise UnreadableMesh(f"{source[1]}: vertex coordinates that are NaN or infinite")
-    return normalize_collection([_renderable(m) for m in meshes], up)
+    return normalize_collection([_renderable(m) for m in meshes], up, front)
 
 
 def unrenderable(model_sources) -> dict[int, str]:
@@ -98,15 +106,14 @@ def _material_colour(material) -> np.ndarray:
     return np.array([180, 180, 180, 255], np.uint8)
 
 
-def normalize_collection(meshes, up: str) -> list[trimesh.Trimesh]:
-    """Turn the up axis into +z, centre on the joint bounding box, scale to the unit sphere."""
-    if up not in UP_AXES:
-        raise ValueError(f"up axis must be 'y' or 'z', got {up!r}")
+def normalize_collection(meshes, up: str, front: str) -> list[trimesh.Trimesh]:
+    """Turn the signed ``up`` axis into +z and ``front`` into +y (the procedural frame),
+    centre on the joint bounding box, scale to the unit sphere."""
+    to_canonical = np.eye(4)
+    to_canonical[:3, :3] = packages.canonical_rotation(up, front)
     meshes = [m.copy() for m in meshes]
-    if up == "y":  # y-up (ShapeNet, glTF) to z-up: rotate +90° about x
-        to_z = trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0])
-        for mesh in meshes:
-            mesh.apply_transform(to_z)
+    for mesh in meshes:
+        mesh.apply_transform(to_canonical)
     vertices = np.concatenate([m.vertices for m in meshes])
     centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
     radius = float(np.linalg.norm(vertices - centre, axis=1).max()) or 1.0

@@ -10,13 +10,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bench.config import KIND_WORDS, is_kind
+from bench.data.packages import PackageSource, check_axes
 from bench.data.procedural import FAMILIES
 from bench.errors import ConfigError, check_name
 from bench.paths import SPEC_DIR
 
 MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = 8, 1024  # pixels; the offscreen framebuffer's sane range
 MAX_VIEWS = 1000
-UP_AXES = ("y", "z")  # the collection axes sources.normalize_collection turns into +z
+# A collection's up axis, as the (up, front) it means: ShapeNet's y-up models face -z.
+COLLECTION_AXES = {"y": ("+y", "-z"), "z": ("+z", "+y")}
 
 # Bump when rendering or mesh generation changes, so old caches are never reused.
 RENDER_VERSION = 1
@@ -34,9 +36,10 @@ class DatasetSpec:
     background: tuple[float, float, float] = (1.0, 1.0, 1.0)
     seed: int = 0
     split: tuple[float, float, float] = (0.7, 0.1, 0.2)
-    source: str = "procedural"  # or "collection"
+    source: str = "procedural"  # or "collection" or "package"
     path: str = ""  # for collections: a ShapeNet or plain folder, or a zip
     up: str = "z"
+    packages: tuple[PackageSource, ...] = ()  # for source = "package": [[packages]] tables
     version: int = 1
     description: str = ""
     splits_file: str = ""  # set by load_spec for a spec outside datasets/; not a TOML key
@@ -45,6 +48,8 @@ class DatasetSpec:
         payload = dataclasses.asdict(self)
         payload.pop("description")
         payload.pop("splits_file")
+        if not payload["packages"]:  # specs from before package sources keep their digest
+            payload.pop("packages")
         payload["render_version"] = RENDER_VERSION
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
@@ -85,6 +90,9 @@ def load_spec(name_or_path: str, **overrides) -> DatasetSpec:
         raw[key] = _typed(raw["name"], key, value)
     if raw.get("path") and not Path(raw["path"]).is_absolute():
         raw["path"] = str((path.parent / raw["path"]).resolve())
+    raw["packages"] = tuple(
+        dataclasses.replace(p, root=str((path.parent / p.root).resolve()))
+        for p in raw.get("packages", ()))
     if path.resolve().parent != SPEC_DIR.resolve():
         # a user's spec keeps its split manifest beside it, never in the shipped datasets/
         raw["splits_file"] = str(path.resolve().with_suffix(".splits.json"))
@@ -98,12 +106,23 @@ SPEC_TYPES = {"name": "str", "categories": ("str", 0), "models_per_category": "i
               "views": "int", "image_size": "int", "azimuth": ("float", 2),
               "elevation": ("float", 2), "background": ("float", 3), "seed": "int",
               "split": ("float", 3), "source": "str", "path": "str", "up": "str",
-              "version": "int", "description": "str"}
+              "version": "int", "description": "str", "packages": ("table", 0)}
+# The keys of one [[packages]] table (bench.data.packages.PackageSource).
+PACKAGE_TYPES = {"package": "str", "root": "str", "include": ("str", 0), "category": "str",
+                 "exclude": ("str", 0), "up": "str", "front": "str"}
+PACKAGE_REQUIRED = ("package", "root", "include", "category")
 
 
-def _typed(spec_name: str, key: str, value):
-    """``value`` of spec key ``key`` as the DatasetSpec field wants it, or a ConfigError."""
-    kind = SPEC_TYPES[key]
+def _typed(spec_name: str, key: str, value, kind=None):
+    """``value`` of spec key ``key`` (of TOML type ``kind``, by default the key's) as the
+    DatasetSpec field wants it, or a ConfigError."""
+    kind = kind or SPEC_TYPES[key]
+    if kind == ("table", 0):
+        if not isinstance(value, list) or not value or not all(isinstance(v, dict)
+                                                               for v in value):
+            raise ConfigError(f"dataset {spec_name}: {key} takes one or more [[{key}]] "
+                              f"tables, got {value!r}")
+        return tuple(_package(spec_name, table) for table in value)
     if isinstance(kind, str):
         if not is_kind(kind, value, finite=True):
             raise ConfigError(f"dataset {spec_name}: {key} takes {_KIND_WORDS[kind]}, got "
@@ -115,6 +134,17 @@ def _typed(spec_name: str, key: str, value):
         items = f"{count} {_PLURALS[kind]}" if count else f"one or more {_PLURALS[kind]}"
         raise ConfigError(f"dataset {spec_name}: {key} takes a list of {items}, got {value!r}")
     return tuple(value)
+
+
+def _package(spec_name: str, table: dict) -> PackageSource:
+    unknown = sorted(set(table) - set(PACKAGE_TYPES))
+    missing = [key for key in PACKAGE_REQUIRED if key not in table]
+    if unknown or missing:
+        problem = f"unknown keys {', '.join(unknown)}" if unknown else \
+            f"needs {', '.join(missing)}"
+        raise ConfigError(f"dataset {spec_name}: a [[packages]] table {problem}")
+    return PackageSource(**{key: _typed(spec_name, f"packages.{key}", value,
+                                        PACKAGE_TYPES[key]) for key, value in table.items()})
 
 
 _KIND_WORDS = {**KIND_WORDS, "float": "a finite number"}
@@ -164,7 +194,21 @@ def validate_spec(spec: DatasetSpec) -> None:
         if not (where.is_dir() or (where.is_file() and where.suffix == ".zip")):
             fail(f"path must be a folder or a .zip of meshes, got {spec.path}"
                  + ("" if where.exists() else " (it does not exist)"))
-        if spec.up not in UP_AXES:
-            fail(f"up must be one of {', '.join(UP_AXES)}, got {spec.up!r}")
+        if spec.up not in COLLECTION_AXES:
+            fail(f"up must be one of {', '.join(COLLECTION_AXES)}, got {spec.up!r}")
+    elif spec.source == "package":
+        if not spec.packages:
+            fail("a package source needs one or more [[packages]] tables")
+        for package in spec.packages:
+            if package.category not in spec.categories:
+                fail(f"package {package.package} gives category {package.category!r}, which "
+                     f"is not in categories")
+            try:
+                check_axes(package.up, package.front)
+            except ConfigError as err:
+                fail(f"package {package.package}: {err}")
+        bare = set(spec.categories) - {p.category for p in spec.packages}
+        if bare:
+            fail(f"no [[packages]] table gives category {', '.join(sorted(bare))}")
     else:
-        fail(f"source must be 'procedural' or 'collection', got {spec.source!r}")
+        fail(f"source must be 'procedural', 'collection' or 'package', got {spec.source!r}")
