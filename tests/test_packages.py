@@ -7,8 +7,10 @@ import struct
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from bench.data import cache, packages, sources
+from bench.data.contact import THUMB
 from bench.data.spec import load_spec
 from bench.errors import ConfigError
 from tests.helpers import bench
@@ -158,6 +160,11 @@ def test_bench_render_renders_a_package_dataset(tmp_path, package_root):
     assert "aeroplane: 3 models x 2 views at 16px" in done.stdout
     (folder,) = (tmp_path / "cache").glob("fake-*/aeroplane")
     assert np.load(folder / "images.npy").shape == (3, 2, 16, 16, 3)
+    views = np.load(folder / "views.npz")
+    assert views["azimuth"].shape == (3, 2)  # the side view is not one of the dataset's
+    sheet = Image.open(folder / cache.SIDE_VIEW_SHEET)
+    assert sheet.size == (10 * THUMB, THUMB + 14)
+    assert np.asarray(sheet)[:THUMB, :3 * THUMB].std() > 5  # the three models, drawn
     manifest = json.loads((tmp_path / "fake.splits.json").read_text())
     assert sum(len(v) for v in manifest["categories"]["aeroplane"].values()) == 3
 

@@ -45,6 +45,10 @@ class RenderedCategory:
     folder: Path
 
 
+SIDE_VIEW = (90.0, 15.0)  # azimuth, elevation: the camera on the model's right (+x), a bit up
+SIDE_VIEW_SHEET = "side_views.png"
+
+
 def category_dir(spec: DatasetSpec, cache_root: Path, category: str) -> Path:
     return Path(cache_root) / f"{spec.name}-{spec.digest()[:12]}" / category
 
@@ -169,7 +173,11 @@ def _render(spec: DatasetSpec, target: Path, category: str, workers: int, backen
                           f"few for split {list(spec.split)} to give every split a model")
     backend = render.pick_backend(backend)
     settings = render.RenderSettings(spec.image_size, spec.background, backend)
-    tasks = [(models[i][1], azimuth[i], elevation[i]) for i in keep]
+    # Imported meshes get one more view each, from their right side: one sheet of those
+    # shows at a glance whether every model faces the same way (procedural ones do).
+    side = spec.source != "procedural"
+    tasks = [(models[i][1], np.r_[azimuth[i], SIDE_VIEW[0]] if side else azimuth[i],
+              np.r_[elevation[i], SIDE_VIEW[1]] if side else elevation[i]) for i in keep]
     started = time.perf_counter()
     with tqdm(total=len(tasks), desc=f"render {category}", unit="model", disable=quiet,
               mininterval=1.0) as bar:
@@ -179,16 +187,18 @@ def _render(spec: DatasetSpec, target: Path, category: str, workers: int, backen
         raise CacheError(f"{category}: {len(errors)} meshes failed to render (first: "
                          f"{errors[min(errors)]})")
     stacked = np.stack(images)
+    side_views = stacked[:, -1] if side else None
+    stacked = stacked[:, :-1] if side else stacked
     names = [models[i][0] for i in keep]
     positions = geometry.camera_position(azimuth[keep], elevation[keep]).astype(np.float32)
     _write(target, spec, category, stacked, names, azimuth[keep], elevation[keep], positions,
-           backend, seconds, len(bad))
+           backend, seconds, len(bad), side_views)
     return target
 
 
 def _write(target, spec, category, images, names, azimuth, elevation, positions, backend,
-           seconds, skipped):
-    from bench.data.contact import contact_sheet
+           seconds, skipped, side_views=None):
+    from bench.data.contact import contact_sheet, side_view_sheet
 
     tmp = target.parent / f".{target.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
@@ -197,6 +207,8 @@ def _write(target, spec, category, images, names, azimuth, elevation, positions,
     np.savez(tmp / "views.npz", model_names=np.array(names), azimuth=azimuth,
              elevation=elevation, positions=positions)
     contact_sheet(images, azimuth, elevation, names).save(tmp / "contact_sheet.png")
+    if side_views is not None:
+        side_view_sheet(side_views, names).save(tmp / SIDE_VIEW_SHEET)
     manifest = {
         "spec": asdict(spec), "spec_hash": spec.digest(), "category": category,
         "models": len(names), "views": int(images.shape[1]), "skipped_models": skipped,

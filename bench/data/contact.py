@@ -25,3 +25,18 @@ def contact_sheet(images, azimuth, elevation, names, rows: int = 8, cols: int = 
             draw.text((left + 2, top + THUMB), f"a{azimuth[r, c]:.0f} e{elevation[r, c]:.0f}",
                       fill="black")
     return sheet
+
+
+def side_view_sheet(images, names, cols: int = 10) -> Image.Image:
+    """Every model from one viewpoint, captioned with the end of its name: a model that
+    faces another way than the others stands out."""
+    rows = -(-len(images) // cols)
+    caption_h = 14
+    sheet = Image.new("RGB", (cols * THUMB, rows * (THUMB + caption_h)), "white")
+    draw = ImageDraw.Draw(sheet)
+    for index, (image, name) in enumerate(zip(images, names, strict=True)):
+        left, top = (index % cols) * THUMB, (index // cols) * (THUMB + caption_h)
+        sheet.paste(Image.fromarray(np.asarray(image)).resize((THUMB, THUMB), Image.NEAREST),
+                    (left, top))
+        draw.text((left + 2, top + THUMB), str(name).rsplit("/", 1)[-1][:15], fill="black")
+    return sheet
