@@ -41,6 +41,8 @@ def describe_cell(cfg: RunConfig) -> str:
     options = ",".join(f"{k}={v}" for k, v in cfg.method_options) or "-"
     protocol = [f"{k}={getattr(cfg, k)}" for k in ("label_seed", "val_labels", "select")
                 if getattr(cfg, k) != ADDED_WITH_DEFAULT[k]]
+    if cfg.dataset != RunConfig.dataset:
+        protocol.append(f"dataset={cfg.dataset}")
     return " ".join(map(str, (cell_id(cfg), cfg.method, cfg.category, cfg.labels, cfg.views,
                               options, cfg.augment, cfg.seed, cfg.profile, *protocol)))
 

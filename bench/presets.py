@@ -73,19 +73,20 @@ PRESETS: dict[str, dict] = {
         trials={"regression": [{"augment": "none"}, {"augment": "light"}],
                 "ours": [{"augment": "none"}, {"augment": "light"}],
                 "mean_teacher": [{"augment": "light"}], "fixmatch": [{"augment": "light"}]}),
-    # Real aeroplanes (FlightGear's, datasets/real-aeroplane.toml) at two label ratios;
-    # `--dataset procedural-aeroplane --name real_aeroplane_procedural` runs the same
-    # cells on their procedural twin (same model count, views and background).
+    # Real aeroplanes (FlightGear's, datasets/real-aeroplane.toml) beside their procedural
+    # twin (the same model count, views and background) at two label ratios: does the
+    # ordering of the methods transfer? A report names each category with its dataset.
     "real_aeroplane": dict(
         method=["regression", "mean_teacher", "ours", "fixmatch"], labels=[10, 25],
-        category=["aeroplane"], seeds={10: 5, 25: 5}, defaults=dict(dataset="real-aeroplane"),
+        dataset=["real-aeroplane", "procedural-aeroplane"], category=["aeroplane"],
+        seeds={10: 5, 25: 5},
         trials={"regression": [{"augment": "none"}, {"augment": "light"}],
                 "ours": [{"augment": "light"}], "mean_teacher": [{"augment": "light"}],
                 "fixmatch": [{"augment": "light"}]}),
-    # Full supervision on the same sets: how much harder real shapes are.
+    # Full supervision on the same two sets: how much harder real shapes are.
     "real_aeroplane_full": dict(method=["regression"], labels=[100], category=["aeroplane"],
-                                augment=["light"], seeds={100: 5},
-                                defaults=dict(dataset="real-aeroplane")),
+                                dataset=["real-aeroplane", "procedural-aeroplane"],
+                                augment=["light"], seeds={100: 5}),
     # Views per model at one training-set size (that of 2 views), with the baseline.
     "table3": dict(method=["regression", "ours"], labels=[10], views=[2, 5, 10],
                    truncate_to_views=[2], category=EVERY),

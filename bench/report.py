@@ -166,6 +166,15 @@ def current_defaults(method: str) -> dict[str, str]:
         return {}
 
 
+def by_dataset(frame: pd.DataFrame) -> pd.DataFrame:
+    """Runs of several datasets in one report: each category is named with its dataset
+    (``aeroplane@real-aeroplane``), so that every table, contrast and figure keeps them
+    apart as it keeps categories apart."""
+    if frame["dataset"].nunique() < 2:
+        return frame
+    return frame.assign(category=frame["category"] + "@" + frame["dataset"])
+
+
 def dataset_categories(frame: pd.DataFrame) -> list[str]:
     """Categories in the order of the runs' dataset specs (where those can be read)."""
     from bench.data.spec import load_spec
@@ -181,7 +190,7 @@ def dataset_categories(frame: pd.DataFrame) -> list[str]:
 
 # The run settings `bench report --where` can select on.
 WHERE_COLUMNS = ("method", "category", "labels", "views", "augment", "precision",
-                 "val_labels", "select", "seed", "label_seed")
+                 "val_labels", "select", "seed", "label_seed", "dataset")
 
 
 def parse_where(pairs: list[str]) -> dict[str, set[str]]:
@@ -221,14 +230,14 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
     frame = runs_frame(store, experiment_id, sweep)
     if frame.empty:
         raise ConfigError(f"no finished runs of sweep {sweep!r} in the tracking store")
-    frame = select_runs(frame, where or {})
+    frame = by_dataset(select_runs(frame, where or {}))
     if frame.empty:
         raise ConfigError(f"no finished run of sweep {sweep!r} matches --where")
     compared = []
     if against is not None:
         other_store, other_experiment, other = against
-        other_frame = select_runs(runs_frame(other_store, other_experiment, other),
-                                  where or {})
+        other_frame = by_dataset(select_runs(runs_frame(other_store, other_experiment, other),
+                                             where or {}))
         compared = against_rows(frame, other_frame)
         if not compared:
             raise ConfigError(f"sweeps {sweep!r} and {other!r} share no finished cell")

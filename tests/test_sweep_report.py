@@ -668,3 +668,20 @@ def test_a_report_can_cover_part_of_a_sweep():
     for bad in (["lr=1"], ["labels"], ["labels="]):
         with pytest.raises(ConfigError, match="--where takes SETTING=VALUE"):
             parse_where(bad)
+
+
+def test_a_report_over_two_datasets_keeps_their_categories_apart():
+    from bench.report import by_dataset, parse_where, select_runs
+    from bench.tables import markdown_table
+
+    one = _frame().assign(dataset="default")
+    assert by_dataset(one).equals(one)  # one dataset: the categories keep their names
+    two = pd.concat([one, one.assign(dataset="real", cell=one.cell + "r",
+                                     run_id=one.run_id + "r", test_acc30=one.test_acc30 - 30)])
+    relabelled = by_dataset(two)
+    assert set(relabelled.category) == {"car@default", "chair@default", "car@real",
+                                        "chair@real"}
+    header = markdown_table(relabelled).splitlines()[0]
+    assert "car@real Acc@30" in header and "car@default Acc@30" in header
+    kept = select_runs(two, parse_where(["dataset=real"]))
+    assert set(kept.dataset) == {"real"} and len(kept) == len(one)
