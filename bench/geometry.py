@@ -145,6 +145,14 @@ def mirror_summary(true_azimuth, true_elevation, predicted_azimuth,
             for name, signs in MIRRORS.items()}
 
 
+def azimuth_error(true_azimuth, predicted_azimuth) -> np.ndarray:
+    """Absolute azimuth error in degrees, the short way round the circle (350° against
+    10° is 20°, not 340°)."""
+    error = np.abs(np.asarray(predicted_azimuth, np.float64)
+                   - np.asarray(true_azimuth, np.float64)) % 360.0
+    return np.minimum(error, 360.0 - error)
+
+
 def angle_summary(true_azimuth, true_elevation, predicted_azimuth,
                   predicted_elevation) -> dict[str, float]:
     """Which angle is wrong: the median absolute azimuth error (the short way round the
@@ -152,9 +160,7 @@ def angle_summary(true_azimuth, true_elevation, predicted_azimuth,
     and the share (%) of azimuth errors of 60-120°, a side view taken for a front or back
     one or the other way round. Azimuth means little near the poles, where it is
     undefined; the harness's datasets keep elevation well away from them."""
-    azimuth = np.abs(np.asarray(predicted_azimuth, np.float64)
-                     - np.asarray(true_azimuth, np.float64)) % 360.0
-    azimuth = np.minimum(azimuth, 360.0 - azimuth)
+    azimuth = azimuth_error(true_azimuth, predicted_azimuth)
     elevation = np.abs(np.asarray(predicted_elevation, np.float64)
                        - np.asarray(true_elevation, np.float64))
     return {"azimuth_mederr": float(np.median(azimuth)),

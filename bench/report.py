@@ -23,6 +23,7 @@ from bench.tables import (
     angles_table,
     compute_table,
     diagnostics_table,
+    facing_table,
     flips_table,
     markdown_table,
     mirrors_table,
@@ -106,6 +107,7 @@ def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
     runs from before these columns existed); NaN where it cannot be read."""
     frame = frame.copy()
     frame["test_acc30_by_model"] = None
+    frame["test_azimuth_by_model"] = None
     for index, run_id in frame.run_id.items():
         with tempfile.TemporaryDirectory() as folder:
             try:
@@ -119,11 +121,17 @@ def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
                 by_model = ((table.error_deg <= geometry.ACC_THRESHOLD_DEG).groupby(
                     table.model_id).mean() * 100.0).to_dict() \
                     if {"model_id", "error_deg"} <= set(table) else None
+                # each test model's mean azimuth error: a model turned round shows ~180°
+                azimuth = pd.Series(geometry.azimuth_error(table.gt_azimuth,
+                                                           table.pred_azimuth))
+                by_model_azimuth = azimuth.groupby(table.model_id).mean().to_dict() \
+                    if "model_id" in table else None
             except Exception:  # noqa: BLE001 - an old or partial run: leave it NaN
                 continue
         for column in ANGLE_COLUMNS:
             frame.loc[index, column] = found[column.removeprefix("test_")]
         frame.at[index, "test_acc30_by_model"] = by_model
+        frame.at[index, "test_azimuth_by_model"] = by_model_azimuth
     return frame
 
 
@@ -340,6 +348,13 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
                   "whose front faces the 0° camera, the first takes a view from the front "
                   "for one from the back on the same side, the second a left view for a "
                   "right one. The flips above are both mirrors at once.\n", mirrors]
+    facing = facing_table(frame, categories)
+    if facing:
+        parts += ["## Test models under full supervision\n",
+                  "Each test model's mean absolute azimuth error (the short way round) over "
+                  "its views and the runs at 100% labels, worst first: a model whose "
+                  "error is near 180° is likely turned round against the others in the "
+                  "dataset (flagged above 150°).\n", facing]
     against_text = against_table(compared, sweep, against[2]) if compared else None
     if against_text:
         parts += [f"## Against `{against[2]}`\n",

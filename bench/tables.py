@@ -291,6 +291,26 @@ def diagnostics_table(frame: pd.DataFrame, categories=None) -> str | None:
                                               "pose_ratio": "Pose ratio ↓"}, digits=2)
 
 
+def facing_table(frame: pd.DataFrame, categories=None, turned: float = 150.0) -> str | None:
+    """Under full supervision, each test model's mean azimuth error per method and
+    category, worst first; a model above ``turned`` degrees is flagged as turned round."""
+    if "test_azimuth_by_model" not in frame:
+        return None
+    rows = frame[(frame.labels == 100) & frame.test_azimuth_by_model.notna()]
+    if rows.empty:
+        return None
+    lines = ["| Method | Category | Test model | Mean azimuth error (°) | Runs |",
+             "|---|---|---|---:|---:|"]
+    for category in category_order(rows, categories):
+        for method, group in rows[rows.category == category].groupby("method", sort=False):
+            per_model = pd.DataFrame(list(group.test_azimuth_by_model)).mean()
+            for model, error in per_model.sort_values(ascending=False).items():
+                flag = " **turned round?**" if error > turned else ""
+                lines.append(f"| {method} | {category} | {model}{flag} | {error:.1f} | "
+                             f"{len(group)} |")
+    return "\n".join(lines)
+
+
 def flips_table(frame: pd.DataFrame, categories=None) -> str | None:
     """Front/back symmetry per method, category and label percent: the share of test
     errors above 150°, Acc@30 with those flips forgiven, and the Acc@30 points that the

@@ -685,3 +685,22 @@ def test_a_report_over_two_datasets_keeps_their_categories_apart():
     assert "car@real Acc@30" in header and "car@default Acc@30" in header
     kept = select_runs(two, parse_where(["dataset=real"]))
     assert set(kept.dataset) == {"real"} and len(kept) == len(one)
+
+
+def test_full_supervision_lists_each_test_model_and_flags_one_turned_round():
+    from bench.geometry import azimuth_error
+    from bench.tables import facing_table
+
+    np.testing.assert_allclose(azimuth_error([350.0, 10.0, 0.0], [10.0, 350.0, 180.0]),
+                               [20.0, 20.0, 180.0])
+    frame = _frame()
+    assert facing_table(frame) is None  # no per-model errors read
+    frame["test_azimuth_by_model"] = None
+    for index in frame.index:
+        frame.at[index, "test_azimuth_by_model"] = {"a": 5.0 + frame.seed[index], "b": 170.0}
+    assert facing_table(frame) is None  # no run at 100% labels
+    full = frame[frame.labels == 10].assign(labels=100.0)
+    lines = facing_table(full).splitlines()
+    assert lines[2] == "| regression | car | b **turned round?** | 170.0 | 3 |"
+    assert lines[3] == "| regression | car | a | 6.0 | 3 |"  # the mean over seeds 0, 1, 2
+    assert len(lines) == 2 + 2 * 2 * 2  # two models of two methods in two categories
