@@ -6,6 +6,7 @@ import dataclasses
 
 
 def dataset_info(name: str) -> dict:
+    from bench.data.packages import missing_packages
     from bench.data.spec import load_spec
 
     try:
@@ -13,8 +14,9 @@ def dataset_info(name: str) -> dict:
     except Exception as err:
         return {"name": name, "error": str(err)}
     return {"name": name, "description": spec.description, "categories": list(spec.categories),
-            "models_per_category": spec.models_per_category, "views": spec.views,
-            "image_size": spec.image_size, "hash": spec.digest()}
+            "source": spec.source, "models_per_category": spec.models_per_category,
+            "views": spec.views, "image_size": spec.image_size, "hash": spec.digest(),
+            "missing_packages": missing_packages(spec.packages)}
 
 
 def listing() -> dict:
@@ -38,11 +40,18 @@ def listing_text(data: dict) -> str:
              "dataset families:",
              *[f"  {e['name']:<14} {e['description']}" for e in data["families"]],
              "datasets (datasets/*.toml):"]
+    width = max([14, *(len(d["name"]) for d in data["datasets"])])
     for d in data["datasets"]:
-        text = (f"(unreadable: {d['error']})" if "error" in d else
-                f"{d['description']} [{', '.join(d['categories'])}; "
-                f"{d['models_per_category']} models x {d['views']} views]")
-        lines.append(f"  {d['name']:<14} {text}")
+        if "error" in d:
+            text = f"(unreadable: {d['error']})"
+        else:
+            models = ("its package's distinct models" if d["source"] == "package" else
+                      f"{d['models_per_category']} models")
+            missing = (f"; needs apt-get install -y {' '.join(d['missing_packages'])}"
+                       if d["missing_packages"] else "")
+            text = (f"{d['description']} [{', '.join(d['categories'])}; {models} x "
+                    f"{d['views']} views{missing}]")
+        lines.append(f"  {d['name']:<{width}} {text}")
     lines += ["profiles:", *[f"  {name:<14} {text}" for name, text in data["profiles"].items()]]
     return "\n".join(lines)
 

@@ -203,3 +203,16 @@ def test_install_refuses_without_root(monkeypatch, tmp_path):
     missing = packages.PackageSource("no-such-aircraft", str(tmp_path), ("*.ac",))
     with pytest.raises(ConfigError, match="sudo apt-get install -y no-such-aircraft"):
         packages.install([missing])
+
+
+def test_bench_ls_says_which_package_a_dataset_still_needs(tmp_path, package_root):
+    from bench.listing import dataset_info, listing_text
+
+    def line(spec_file):
+        data = {"methods": [], "families": [], "profiles": {},
+                "datasets": [dataset_info(str(spec_file))]}
+        return listing_text(data).splitlines()[-2]
+
+    assert "needs" not in line(_spec(tmp_path, package_root))
+    missing = line(_spec(tmp_path, tmp_path / "nowhere", package="no-such-aircraft"))
+    assert missing.endswith("needs apt-get install -y no-such-aircraft]")

@@ -89,9 +89,14 @@ def model_files(source: PackageSource) -> list[tuple[str, str]]:
     return kept
 
 
+def missing_packages(sources) -> list[str]:
+    """The Debian packages of ``sources`` whose model files are not there."""
+    return sorted({s.package for s in sources if not _has_files(s)})
+
+
 def install(sources: list[PackageSource]) -> None:
     """apt-get install the packages of ``sources`` that lack their files (root only)."""
-    missing = sorted({s.package for s in sources if not _has_files(s)})
+    missing = missing_packages(sources)
     if not missing:
         return
     if os.geteuid() != 0 or shutil.which("apt-get") is None:
