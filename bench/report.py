@@ -6,6 +6,7 @@ figures bench/figures.py.
 
 from __future__ import annotations
 
+import json
 import math
 import tempfile
 from pathlib import Path
@@ -25,6 +26,7 @@ from bench.tables import (
     diagnostics_table,
     facing_table,
     flips_table,
+    labelled_table,
     markdown_table,
     mirrors_table,
     paired_rows,
@@ -48,7 +50,7 @@ COLUMNS = ["run_id", "cell", "reused_from", "method", "category", "labels", "vie
            "val_acc30", "val_mederr", "wall_s",
            "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
            "test_acc30_folded", *ANGLE_COLUMNS, "steps", "lr_cuts", "stopped_by",
-           "stopping_rule", "start_time"]
+           "stopping_rule", "start_time", "labelled_models", "val_images"]
 
 
 def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
@@ -96,10 +98,21 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
             **dict.fromkeys(ANGLE_COLUMNS, math.nan),  # from predictions.csv, below
             "steps": metrics.get("steps", math.nan), "lr_cuts": metrics.get("lr_cuts", 0.0),
             "stopped_by": tags.get("stopped_by", "?"), "stopping_rule": stopping_rule(params),
-            "start_time": run.info.start_time})
+            "start_time": run.info.start_time, **split_sizes(run)})
     frame = pd.DataFrame(rows, columns=COLUMNS)
     frame = frame.sort_values("start_time").drop_duplicates("cell", keep="last")
     return frame.assign(options=varying_options(frame))
+
+
+def split_sizes(run) -> dict:
+    """The labelled training models and validation images of a run, from the dataset
+    input it logged (NaN for a run without one)."""
+    try:
+        sizes = json.loads(run.inputs.dataset_inputs[0].dataset.profile)
+        return {"labelled_models": float(sizes["labelled_models"]),
+                "val_images": float(sizes["val"])}
+    except (AttributeError, IndexError, KeyError, TypeError, ValueError):
+        return {"labelled_models": math.nan, "val_images": math.nan}
 
 
 def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
@@ -284,6 +297,12 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
         *tuning_section(preset, frame, categories),
         "## Results (test split)\n", markdown_table(frame, categories),
     ]
+    labelled = labelled_table(frame, categories)
+    if labelled:
+        parts += ["## What the label percents mean\n",
+                  "A label percent is of the training models (every view of a labelled "
+                  "model is labelled). The labelled training models and the labelled "
+                  "validation images each setting gave, over its runs:\n", labelled]
     contrasts = paired_rows(frame, categories)
     verdicts = verdict_table(frame, categories, contrasts)
     if verdicts:

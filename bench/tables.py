@@ -291,6 +291,27 @@ def diagnostics_table(frame: pd.DataFrame, categories=None) -> str | None:
                                               "pose_ratio": "Pose ratio ↓"}, digits=2)
 
 
+def labelled_table(frame: pd.DataFrame, categories=None) -> str | None:
+    """What a label percent means in models: per category, label percent and validation
+    setting, the labelled training models and the labelled validation images."""
+    if "labelled_models" not in frame or frame.labelled_models.isna().all():
+        return None
+
+    def span(values):
+        low, high = int(values.min()), int(values.max())
+        return f"{low}" if low == high else f"{low}-{high}"
+
+    lines = ["| Category | Labels (%) | Validation | Labelled training models | "
+             "Labelled validation images |", "|---|---:|---|---:|---:|"]
+    rows = frame[frame.labelled_models.notna()]
+    for category in category_order(rows, categories):
+        sub = rows[rows.category == category]
+        for (labels, val_labels), group in sub.groupby(["labels", "val_labels"]):
+            lines.append(f"| {category} | {labels:g} | {val_labels} | "
+                         f"{span(group.labelled_models)} | {span(group.val_images)} |")
+    return "\n".join(lines) + "\n"
+
+
 def facing_table(frame: pd.DataFrame, categories=None, turned: float = 150.0) -> str | None:
     """Under full supervision, each test model's mean azimuth error per method and
     category, worst first; a model above ``turned`` degrees is flagged as turned round."""
@@ -308,7 +329,7 @@ def facing_table(frame: pd.DataFrame, categories=None, turned: float = 150.0) ->
                 flag = " **turned round?**" if error > turned else ""
                 lines.append(f"| {method} | {category} | {model}{flag} | {error:.1f} | "
                              f"{len(group)} |")
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n"
 
 
 def flips_table(frame: pd.DataFrame, categories=None) -> str | None:

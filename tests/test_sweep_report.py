@@ -700,7 +700,19 @@ def test_full_supervision_lists_each_test_model_and_flags_one_turned_round():
         frame.at[index, "test_azimuth_by_model"] = {"a": 5.0 + frame.seed[index], "b": 170.0}
     assert facing_table(frame) is None  # no run at 100% labels
     full = frame[frame.labels == 10].assign(labels=100.0)
-    lines = facing_table(full).splitlines()
+    lines = facing_table(full).strip().splitlines()
     assert lines[2] == "| regression | car | b **turned round?** | 170.0 | 3 |"
     assert lines[3] == "| regression | car | a | 6.0 | 3 |"  # the mean over seeds 0, 1, 2
     assert len(lines) == 2 + 2 * 2 * 2  # two models of two methods in two categories
+
+
+def test_label_percents_are_given_as_model_counts():
+    from bench.tables import labelled_table
+
+    frame = _frame().assign(val_labels="budget")
+    assert labelled_table(frame) is None  # runs without a dataset input
+    frame["labelled_models"] = frame.labels.map({10.0: 50.0, 1.0: 5.0})
+    frame["val_images"] = frame.labelled_models * 10
+    lines = labelled_table(frame).strip().splitlines()
+    assert lines[2:4] == ["| car | 1 | budget | 5 | 50 |", "| car | 10 | budget | 50 | 500 |"]
+    assert len(lines) == 2 + 2 * 2
