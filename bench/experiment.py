@@ -60,7 +60,7 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
             on_eval=lambda step, val, learning_rate: tracker.log_metrics(
                 {"val_acc30": val.acc30, "val_mederr": val.mederr, "lr": learning_rate}, step,
                 flush=True))
-        metrics = tracking.summary_metrics(result)
+        metrics = {**tracking.summary_metrics(result), **tracking.split_metrics(prepared.splits)}
         metrics["total_wall_s"] = time.perf_counter() - started
         tracker.log_metrics(metrics, result.steps)
         tracker.set_tags({"stopped_by": result.stopped_by, "aligned": result.aligned,

@@ -6,7 +6,6 @@ figures bench/figures.py.
 
 from __future__ import annotations
 
-import json
 import math
 import tempfile
 from pathlib import Path
@@ -98,21 +97,13 @@ def runs_frame(store, experiment_id: str, sweep: str) -> pd.DataFrame:
             **dict.fromkeys(ANGLE_COLUMNS, math.nan),  # from predictions.csv, below
             "steps": metrics.get("steps", math.nan), "lr_cuts": metrics.get("lr_cuts", 0.0),
             "stopped_by": tags.get("stopped_by", "?"), "stopping_rule": stopping_rule(params),
-            "start_time": run.info.start_time, **split_sizes(run)})
+            "start_time": run.info.start_time,
+            # logged since the split metrics were (tracking.split_metrics); NaN before
+            "labelled_models": metrics.get("labelled_models", math.nan),
+            "val_images": metrics.get("val_images", math.nan)})
     frame = pd.DataFrame(rows, columns=COLUMNS)
     frame = frame.sort_values("start_time").drop_duplicates("cell", keep="last")
     return frame.assign(options=varying_options(frame))
-
-
-def split_sizes(run) -> dict:
-    """The labelled training models and validation images of a run, from the dataset
-    input it logged (NaN for a run without one)."""
-    try:
-        sizes = json.loads(run.inputs.dataset_inputs[0].dataset.profile)
-        return {"labelled_models": float(sizes["labelled_models"]),
-                "val_images": float(sizes["val"])}
-    except (AttributeError, IndexError, KeyError, TypeError, ValueError):
-        return {"labelled_models": math.nan, "val_images": math.nan}
 
 
 def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:

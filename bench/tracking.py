@@ -194,13 +194,13 @@ def source_tags(entry_point: str) -> dict[str, str]:
 
 
 def dataset_input(spec, category: str, splits):
-    """The rendered dataset as an MLflow run input: name, spec hash, split sizes."""
+    """The rendered dataset as an MLflow run input: name, spec hash, test images. MLflow
+    keeps one record per name and digest, shared by every run, so it holds nothing that
+    differs between runs (split_metrics does)."""
     entities = _mlflow().entities
-    sizes = {name: int(getattr(splits, name).num_images) for name in ("train", "val", "test")}
-    sizes["labelled_models"] = int(len(splits.labelled))
     dataset = entities.Dataset(name=f"{spec.name}/{category}", digest=spec.digest()[:36],
                                source_type="local", source=json.dumps({"spec": spec.name}),
-                               profile=json.dumps(sizes))
+                               profile=json.dumps({"test": int(splits.test.num_images)}))
     return entities.DatasetInput(dataset, [entities.InputTag("mlflow.data.context", "training")])
 
 
@@ -305,6 +305,13 @@ def load_state(path) -> dict:
             return {name: arrays[name] for name in arrays.files}
     except (zipfile.BadZipFile, EOFError, OSError) as err:  # truncated or not an .npz
         raise ValueError(f"unreadable ({type(err).__name__}: {err})") from None
+
+
+def split_metrics(splits) -> dict[str, float]:
+    """What this run's label percent and validation setting meant: labelled training
+    models, training images and labelled validation images."""
+    return {"labelled_models": len(splits.labelled), "train_images": splits.train.num_images,
+            "val_images": splits.val.num_images}
 
 
 def summary_metrics(result) -> dict[str, float]:

@@ -29,6 +29,9 @@ def test_runs_carry_what_the_mlflow_ui_shows(store_env, monkeypatch):
         assert json.loads(dataset.dataset.profile)["test"] > 0
         metrics = run.data.metrics
         assert {"best_val_acc30", "best_val_mederr", "identity_ratio"} <= set(metrics)
+        # smoke: 50% of 14 training models; a budget of 28 images gets both validation
+        # models, 4 views each
+        assert (metrics["labelled_models"], metrics["val_images"]) == (7, 8)
         # one validation point per evaluation: the restored best is not logged again
         steps = [m.step for m in store.get_metric_history(run.info.run_id, "val_acc30")]
         assert len(steps) == len(set(steps))
