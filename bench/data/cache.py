@@ -73,13 +73,12 @@ def _distinct_package_models(spec: DatasetSpec, category: str) -> list[tuple[str
     packages.check_reader()
     found = [(name, ("package", path, p.up, p.front)) for p in spec.packages
              if p.category == category for name, path in packages.model_files(p)]
-    samples = []
+    readable = []
     for name, source in found:
         try:
-            samples.append((name, packages.surface_points(sources.load_meshes(source))))
+            readable.append((name, packages.surface_points(sources.load_meshes(source))))
         except sources.UnreadableMesh:
-            samples.append((name, None))  # kept, for the unrenderable check to name
-    readable = [(n, points) for n, points in samples if points is not None]
+            pass  # kept in the list, for the unrenderable check to name
     _, duplicates = packages.distinct(readable)
     if duplicates:
         print(f"bench: {category}: {len(duplicates)} of {len(found)} package models repeat "

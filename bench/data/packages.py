@@ -82,10 +82,9 @@ def model_files(source: PackageSource) -> list[tuple[str, str]]:
                           f"{source.install_command()}")
     kept = []
     for path in paths:
-        relative = path.relative_to(root).as_posix()
-        if not any(fnmatch.fnmatch(relative, pattern) for pattern in source.exclude):
-            kept.append((f"{source.package}/{path.relative_to(root).with_suffix('')}",
-                         str(path)))
+        relative = path.relative_to(root)
+        if not any(fnmatch.fnmatch(relative.as_posix(), pattern) for pattern in source.exclude):
+            kept.append((f"{source.package}/{relative.with_suffix('')}", str(path)))
     return kept
 
 
