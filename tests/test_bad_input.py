@@ -13,6 +13,10 @@ from bench.cli import main
 RUN = ["run", "--profile", "smoke", "--quiet"]
 # A tetrahedron as OBJ text; VERTEX is the first vertex.
 TETRAHEDRON = "v {vertex}\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n"
+# The same in AC3D, stretched along x by SCALE (so no two are one geometry).
+TETRAHEDRON_AC = "AC3Db\nOBJECT poly\nnumvert 4\n0 0 0\n{scale} 0 0\n0 1 0\n0 0 1\nnumsurf 4\n" + \
+    "".join(f"SURF 0x10\nrefs 3\n{a} 0 0\n{b} 0 0\n{c} 0 0\n"
+            for a, b, c in [(0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)]) + "kids 0\n"
 # name -> (TOML text, what the error says)
 CONFIG_FILES = {
     "labels_text": ('labels = "ten"\n', "labels takes a number, got 'ten'"),
@@ -25,6 +29,10 @@ CONFIG_FILES = {
 SPEC = 'name = "user"\ncategories = ["car"]\nmodels_per_category = 10\n'
 COLLECTION = 'name = "mine"\nsource = "collection"\ncategories = ["widget"]\n' \
              'models_per_category = 10\nviews = 2\nimage_size = 16\n'
+PACKAGE = 'name = "planes"\nsource = "package"\ncategories = ["aeroplane"]\n' \
+          'models_per_category = 10\nviews = 2\nimage_size = 16\n'
+PLANES = '\n[[packages]]\npackage = "fake-planes"\nroot = "{root}"\ninclude = ["*.ac"]\n' \
+         'category = "aeroplane"\n'
 SPEC_FILES = {
     "few_models": (SPEC.replace("10", "3"), "leaves a split empty"),
     "thin_split": (SPEC + "split = [0.96, 0.02, 0.02]\n", "leaves a split empty"),
@@ -39,6 +47,13 @@ SPEC_FILES = {
     "up_x": (COLLECTION + 'path = "meshes"\nup = "x"\n', "up must be one of y, z"),
     "path_file": (COLLECTION + 'path = "bad.csv"\n', "path must be a folder or a .zip"),
     "nan_mesh": (COLLECTION + 'path = "meshes"\n', "1 of 6 meshes cannot be rendered"),
+    "package_no_tables": (PACKAGE, "a package source needs one or more [[packages]] tables"),
+    "package_front_up": (PACKAGE + PLANES.format(root="planes") + 'up = "+y"\nfront = "-y"\n',
+                         "must be different axes"),
+    "package_missing": (PACKAGE + PLANES.format(root="nowhere"),
+                        "install it with: apt-get install -y fake-planes"),
+    "package_bad_mesh": (PACKAGE + PLANES.format(root="planes"),
+                         "planes/m5.ac: ValueError: assimp cannot read it"),
 }
 SWEEP = ["sweep", "smoke", "--seeds", "1"]
 BAD_INPUTS = [
@@ -172,6 +187,11 @@ def store_template(tmp_path_factory):
     for i in range(6):  # the last one has a NaN vertex
         (widgets / f"m{i}.obj").write_text(TETRAHEDRON.format(
             vertex="nan 0 0" if i == 5 else f"0 0 {i * 0.1}"))
+    planes = root / "planes"  # six AC3D files; the last one is not AC3D
+    planes.mkdir()
+    for i in range(5):
+        (planes / f"m{i}.ac").write_text(TETRAHEDRON_AC.format(scale=1 + i))
+    (planes / "m5.ac").write_text("not a model\n")
     (root / "other.db").touch()
     with closing(sqlite3.connect(root / "other.db")) as db:  # a sqlite file, not MLflow's
         db.execute("CREATE TABLE notes (text)")

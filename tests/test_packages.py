@@ -137,7 +137,7 @@ def test_ac3d_and_3ds_files_load_in_the_procedural_frame(package_root):
 def test_models_are_listed_without_excluded_files_and_deduplicated_by_geometry(
         tmp_path, package_root, capsys):
     spec = load_spec(str(_spec(tmp_path, package_root)))
-    names = [name for name, _ in cache.model_sources(spec, "aeroplane")]
+    names = [name for name, _ in cache.model_sources(spec, "aeroplane")[0]]
     assert names == ["fake-aircraft-data/glider/Models/glider",
                      "fake-aircraft-data/jet/Models/jet",
                      "fake-aircraft-data/biplane/Models/biplane"]

@@ -53,38 +53,47 @@ def category_dir(spec: DatasetSpec, cache_root: Path, category: str) -> Path:
     return Path(cache_root) / f"{spec.name}-{spec.digest()[:12]}" / category
 
 
-def model_sources(spec: DatasetSpec, category: str) -> list[tuple[str, tuple]]:
-    """(model name, source) for every model of a category, in a fixed order."""
+def model_sources(spec: DatasetSpec, category: str
+                  ) -> tuple[list[tuple[str, tuple]], dict[int, str]]:
+    """(model name, source) for every model of a category, in a fixed order, and index ->
+    why for each whose mesh cannot be loaded (found before anything is rendered;
+    procedural models always load)."""
     if spec.source == "procedural":
         return [(f"{category}-{i:05d}", ("procedural", category, i))
-                for i in range(spec.models_per_category)]
+                for i in range(spec.models_per_category)], {}
     if spec.source == "package":
-        return _distinct_package_models(spec, category)[: spec.models_per_category]
+        return _distinct_package_models(spec, category)
     found = sources.discover(spec.path, spec.up)
     if category not in found:
         raise ConfigError(f"category {category!r} not in {spec.path}; found: "
                           f"{', '.join(sorted(found))}")
-    return found[category][: spec.models_per_category]
+    models = found[category][: spec.models_per_category]
+    return models, sources.unrenderable(source for _, source in models)
 
 
-def _distinct_package_models(spec: DatasetSpec, category: str) -> list[tuple[str, tuple]]:
-    """A category's package models, one per geometry: a model whose shape repeats an
-    earlier one's (packages.distinct) is left out, and so named on stderr."""
+def _distinct_package_models(spec: DatasetSpec, category: str
+                             ) -> tuple[list[tuple[str, tuple]], dict[int, str]]:
+    """A category's package models, one per geometry, and why any cannot be loaded. A
+    model whose shape repeats an earlier one's (packages.distinct) is left out, and so
+    named on stderr. Each mesh is loaded once, for both checks."""
     packages.check_reader()
     found = [(name, ("package", path, p.up, p.front)) for p in spec.packages
              if p.category == category for name, path in packages.model_files(p)]
-    readable = []
+    readable, unreadable = [], {}
     for name, source in found:
         try:
             readable.append((name, packages.surface_points(sources.load_meshes(source))))
-        except sources.UnreadableMesh:
-            pass  # kept in the list, for the unrenderable check to name
+        except sources.UnreadableMesh as err:
+            unreadable[name] = str(err)  # kept in the list: the render names or skips it
     _, duplicates = packages.distinct(readable)
     if duplicates:
         print(f"bench: {category}: {len(duplicates)} of {len(found)} package models repeat "
               f"an earlier one's geometry and are left out (e.g. {min(duplicates)} = "
               f"{duplicates[min(duplicates)]})", file=sys.stderr)
-    return [(name, source) for name, source in found if name not in duplicates]
+    models = [(name, source) for name, source in found
+              if name not in duplicates][: spec.models_per_category]
+    return models, {i: unreadable[name] for i, (name, _) in enumerate(models)
+                    if name in unreadable}
 
 
 def draw_views(spec: DatasetSpec, category: str, count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -154,10 +163,9 @@ def _render(spec: DatasetSpec, target: Path, category: str, workers: int, backen
             quiet: bool, skip_bad: bool) -> Path:
     from tqdm.auto import tqdm
 
-    models = model_sources(spec, category)
+    models, bad = model_sources(spec, category)
     # views are drawn for every model, so leaving one out changes no other model's views
     azimuth, elevation = draw_views(spec, category, len(models))
-    bad = {} if spec.source == "procedural" else sources.unrenderable(m for _, m in models)
     if bad:  # found before anything is rendered or written
         first = bad[min(bad)]
         if not skip_bad:

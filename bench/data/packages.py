@@ -127,23 +127,28 @@ def _has_files(source: PackageSource) -> bool:
 def read_meshes(path: str) -> list[trimesh.Trimesh]:
     """The triangle meshes of a file the Open Asset Import Library reads, each coloured
     by its material's diffuse colour (textures are applied by the games' own XML, per
-    livery, so they are not read). Raises ValueError when the file has no triangles."""
+    livery, so they are not read). Raises ValueError when assimp cannot read the file or
+    it has no triangles."""
     import pyassimp
     from pyassimp import postprocess as steps
+    from pyassimp.errors import AssimpError
 
     # polygons to triangles, every node's transform baked into its mesh (one frame for
     # the model), and meshes split by primitive kind so that lines come alone
     processing = (steps.aiProcess_Triangulate | steps.aiProcess_PreTransformVertices
                   | steps.aiProcess_SortByPType)
     meshes = []
-    with pyassimp.load(path, processing=processing) as scene:
-        for mesh in scene.meshes:
-            faces = np.asarray(mesh.faces)
-            if faces.ndim != 2 or faces.shape[1] != 3 or not len(faces):
-                continue  # points and lines
-            colour = _diffuse(scene.materials[mesh.materialindex])
-            meshes.append(trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), faces,
-                                          face_colors=colour, process=False))
+    try:
+        with pyassimp.load(path, processing=processing) as scene:
+            for mesh in scene.meshes:
+                faces = np.asarray(mesh.faces)
+                if faces.ndim != 2 or faces.shape[1] != 3 or not len(faces):
+                    continue  # points and lines
+                colour = _diffuse(scene.materials[mesh.materialindex])
+                meshes.append(trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), faces,
+                                              face_colors=colour, process=False))
+    except AssimpError as err:  # a BaseException, so it would pass `except Exception`
+        raise ValueError(f"assimp cannot read it ({err})") from None
     if not meshes:
         raise ValueError("no triangles")
     return meshes
