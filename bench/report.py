@@ -277,6 +277,7 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
         f"- profile: {', '.join(sorted(frame.profile.unique()))}; dataset spec hash: "
         f"{', '.join(h[:12] for h in sorted(frame.dataset_hash.unique()))}",
         *[f"- stopping: {rule}" for rule in sorted(frame.stopping_rule.unique())],
+        protocol_line(frame),
         f"- code commit(s): {', '.join(sorted(frame.git_commit.unique()))}; "
         f"{len(frame)} finished runs" + reused_note(frame),
         "- cells: test-split `mean ± std [95% t interval] (n)` over seeds; Acc@30 in %, "
@@ -417,6 +418,23 @@ def short_summary(frame: pd.DataFrame, categories, verdicts: str | None, name: s
         parts += ["The same cells against the other sweep:\n", against]
     parts.append(f"Full report: `{path}` (from `{invocation}`).\n")
     return "\n".join(parts)
+
+
+VALIDATION_WORDS = {"full": "the whole validation split",
+                    "budget": "as many labelled validation images as labelled training "
+                              "images (`--val-labels budget`)"}
+SELECTION_WORDS = {"best": "the checkpoint with the best validation Acc@30 is tested",
+                   "last": "no early stopping; the last state is tested (`--select last`)"}
+
+
+def protocol_line(frame: pd.DataFrame) -> str:
+    """The validation set and the checkpoint selection of the runs, each value named."""
+    def words(values, known, number):
+        return "; ".join(known.get(v) or number.format(v) for v in sorted(values))
+
+    return ("- validation: " + words(frame["val_labels"].unique(), VALIDATION_WORDS,
+                                     "{0} labelled validation images (`--val-labels {0}`)")
+            + "; selection: " + words(frame["select"].unique(), SELECTION_WORDS, "{}"))
 
 
 def reused_note(frame: pd.DataFrame) -> str:

@@ -243,6 +243,18 @@ def test_stopping_rule_in_words_for_new_and_old_runs():
     assert stopping_rule(old).endswith("gain over 0 points; stop at the first plateau")
 
 
+def test_the_header_names_each_validation_set_and_selection_the_runs_used():
+    from bench.report import protocol_line
+
+    frame = pd.DataFrame(dict(val_labels=["budget", "full", "30", "full"],
+                              select=["best", "best", "last", "best"]))
+    assert protocol_line(frame) == (
+        "- validation: 30 labelled validation images (`--val-labels 30`); as many labelled "
+        "validation images as labelled training images (`--val-labels budget`); the whole "
+        "validation split; selection: the checkpoint with the best validation Acc@30 is "
+        "tested; no early stopping; the last state is tested (`--select last`)")
+
+
 def test_compute_table_counts_stopping_reasons(golden):
     from bench.tables import compute_table
 
@@ -274,6 +286,8 @@ def test_smoke_sweep_report_and_mlflow_server(tmp_path, store_env, capsys, monke
     assert "| mean_teacher | 50 |" in text and "| ours | 10 |" in text
     assert "(2)" in text and "**" in text
     assert "bench sweep smoke" in text and "Compute" in text
+    assert "- validation: as many labelled validation images as labelled training images" \
+        in text and "selection: the checkpoint with the best validation Acc@30" in text
     assert "Identity ratio" in text and "| ours | car | 50 |" in text
     assert "## Azimuth or elevation?" in text and "| regression | car | 50 |" in text
     assert "## Mirror folds" in text and "a → 180° − a forgiven |" in text
