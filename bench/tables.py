@@ -309,7 +309,10 @@ def labelled_table(frame: pd.DataFrame, categories=None) -> str | None:
         for (labels, val_labels), group in sub.groupby(["labels", "val_labels"]):
             lines.append(f"| {category} | {labels:g} | {val_labels} | "
                          f"{span(group.labelled_models)} | {span(group.val_images)} |")
-    return "\n".join(lines) + "\n"
+    unsized = len(frame) - len(rows)
+    note = (f"\n{unsized} of the {len(frame)} runs were logged before runs recorded these "
+            "sizes, so they are not counted here.\n") if unsized else ""
+    return "\n".join(lines) + "\n" + note
 
 
 def facing_table(frame: pd.DataFrame, categories=None, turned: float = 150.0) -> str | None:

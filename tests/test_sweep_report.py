@@ -730,3 +730,7 @@ def test_label_percents_are_given_as_model_counts():
     lines = labelled_table(frame).strip().splitlines()
     assert lines[2:4] == ["| car | 1 | budget | 5 | 50 |", "| car | 10 | budget | 50 | 500 |"]
     assert len(lines) == 2 + 2 * 2
+    frame.loc[frame.labels == 1, "labelled_models"] = np.nan  # logged before the sizes
+    assert labelled_table(frame).strip().endswith("12 of the 24 runs were logged before runs "
+                                                  "recorded these sizes, so they are not "
+                                                  "counted here.")
