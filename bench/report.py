@@ -35,6 +35,7 @@ from bench.tables import (
     spread_table,
     stopping_rule,
     summary_rows,
+    transfer_table,
     value_label,
     verdict_table,
 )
@@ -310,6 +311,15 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
                   "the number of models, added to the squared standard error over seeds; "
                   "`bench/stats.py`), and a verdict also needs that interval to exclude "
                   "0.\n", verdicts]
+    transfer = transfer_table(contrasts)
+    if transfer:
+        parts += ["## Does the ordering transfer between datasets?\n",
+                  "Each planned contrast (Verdicts) of a category on one dataset beside the "
+                  "same contrast on another: its difference, interval and verdict on each, "
+                  "and how far the two differences are apart (Welch's t on the two means, "
+                  "since the datasets' runs see different models and are not paired). "
+                  "\"yes\": the same resolved verdict on both; \"only on\": resolved on one, "
+                  "not on the other; \"reversed\": resolved both ways.\n", transfer]
     paired = paired_table(frame, categories, contrasts)
     if paired:
         parts += ["## Paired differences\n",

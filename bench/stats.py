@@ -38,9 +38,10 @@ def paired(a, b) -> dict:
     diff = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
     n = int(diff.size)
     result = {"n": n, "mean": float(diff.mean()) if n else None, "ci": None, "p_t": None,
-              "p_wilcoxon": None}
+              "p_wilcoxon": None, "sem": None}
     if n >= T_MIN_N:
         result["ci"] = list(t_interval(diff))
+        result["sem"] = float(stats.sem(diff))
         if np.ptp(diff) == 0:  # every seed moved by the same amount: no spread to test
             result["p_t"] = 1.0 if diff[0] == 0 else 0.0
         else:
@@ -69,6 +70,24 @@ def with_test_models(differences: list, level: float = LEVEL) -> list[float] | N
     half = stats.t.ppf(0.5 + level / 2, seeds - 1) * error
     mean = float(table.mean())
     return [float(mean - half), float(mean + half)]
+
+
+def welch(first: dict, second: dict, level: float = LEVEL) -> dict | None:
+    """``second - first`` for two means from independent samples, each given as paired()
+    gives it (mean, sem, n): the difference, its Welch t interval and two-sided p (the
+    Welch-Satterthwaite degrees of freedom). None when either has under T_MIN_N values."""
+    if first["sem"] is None or second["sem"] is None:
+        return None
+    difference = second["mean"] - first["mean"]
+    var1, var2 = first["sem"] ** 2, second["sem"] ** 2
+    error = math.sqrt(var1 + var2)
+    if error == 0:
+        return {"mean": difference, "ci": [difference, difference],
+                "p": 1.0 if difference == 0 else 0.0}
+    dof = (var1 + var2) ** 2 / (var1 ** 2 / (first["n"] - 1) + var2 ** 2 / (second["n"] - 1))
+    half = stats.t.ppf(0.5 + level / 2, dof) * error
+    return {"mean": difference, "ci": [difference - half, difference + half],
+            "p": float(2 * stats.t.sf(abs(difference) / error, dof))}
 
 
 def holm(p_values: list[float | None]) -> list[float | None]:

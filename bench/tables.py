@@ -624,6 +624,53 @@ def verdict_table(frame: pd.DataFrame, categories=None, rows=None) -> str | None
     return "\n".join(lines) + "\n"
 
 
+def transfer_table(rows: list[dict]) -> str | None:
+    """For a category under two or more datasets (``car@real``, ``car@procedural``): each
+    planned contrast beside itself on every other dataset, and whether its verdict
+    carries over. The datasets' seeds see different models, so the difference between
+    two datasets' differences is unpaired (Welch). ``rows``: paired_rows."""
+    planned_rows = [r for r in rows if r["planned"] and "@" in r["category"]]
+    by_key: dict[tuple, dict[str, dict]] = {}
+    for row in planned_rows:
+        category, dataset = row["category"].split("@", 1)
+        by_key.setdefault((category, row["b"], row["a"], row["labels"], row["views"]),
+                          {})[dataset] = row["test_acc30"]
+    pairs = [(key, results) for key, results in by_key.items() if len(results) > 1]
+    if not pairs:
+        return None
+    lines = ["| B − A | Category | Labels | Dataset 1: ΔAcc@30 [95% CI], verdict | "
+             "Dataset 2: ΔAcc@30 [95% CI], verdict | 2 − 1 [95% Welch CI] | p (Welch) | "
+             "Transfers? |", "|---|---|---|---|---|---:|---:|---|"]
+    for (category, b, a, labels, _), results in pairs:
+        names = sorted(results)
+        for first, second in [(names[0], other) for other in names[1:]]:
+            one, two = results[first], results[second]
+            gap = stats.welch(one, two)
+            cells = [f"{b} − {a}", category, value_label(labels),
+                     _contrast_cell(first, one), _contrast_cell(second, two),
+                     f"{gap['mean']:+.1f} {difference_interval(gap['ci'])}" if gap else "–",
+                     stats.fmt_p(gap["p"], min(one["n"], two["n"])) if gap else "–",
+                     _transfers(first, one["verdict"], second, two["verdict"])]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _contrast_cell(dataset: str, result: dict) -> str:
+    ci = f" {difference_interval(result['ci'])}" if result["ci"] else ""
+    mean = f"{result['mean']:+.1f}{ci}" if result["n"] else "–"
+    return f"{dataset}: {mean}, {result['verdict']}"
+
+
+def _transfers(first: str, verdict_1: str, second: str, verdict_2: str) -> str:
+    """Whether a contrast's verdict on one dataset is the verdict on the other."""
+    resolved = {v for v in (verdict_1, verdict_2) if v.endswith("ahead")}
+    if verdict_1 == verdict_2:
+        return f"yes ({verdict_1})" if resolved else "neither resolved"
+    if len(resolved) == 2:
+        return "reversed"
+    return f"only on {first if verdict_1 in resolved else second}"
+
+
 def spread_rows(frame: pd.DataFrame, categories=None, column: str = "test_acc30") -> list:
     """For each arm run on two or more label seeds, each with two or more seeds: how much
     of the spread of ``column`` comes from which models are labelled and how much from the

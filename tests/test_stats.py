@@ -8,7 +8,13 @@ import pytest
 from scipy import stats as scipy_stats
 
 from bench import geometry, stats
-from bench.tables import markdown_table, paired_rows, paired_table, verdict_table
+from bench.tables import (
+    markdown_table,
+    paired_rows,
+    paired_table,
+    transfer_table,
+    verdict_table,
+)
 from tests.test_sweep_report import GOLDEN, golden  # noqa: F401  (fixture)
 
 
@@ -232,6 +238,40 @@ def test_bold_needs_the_holm_adjusted_p():
     assert clear["p_t_holm"] < 0.05 and bold
     noisy, bold = best_is_bold(3.0)
     assert noisy["p_t"] < 0.05 < noisy["p_t_holm"] and not bold
+
+
+def test_welch_matches_scipy_on_the_per_seed_differences():
+    rng = np.random.default_rng(4)
+    first, second = rng.normal(2, 1, 5), rng.normal(5, 3, 8)
+    gap = stats.welch(stats.paired(np.zeros(5), first), stats.paired(np.zeros(8), second))
+    expected = scipy_stats.ttest_ind(second, first, equal_var=False)
+    assert gap["mean"] == pytest.approx(second.mean() - first.mean())
+    assert gap["p"] == pytest.approx(expected.pvalue)
+    low, high = expected.confidence_interval()
+    assert gap["ci"] == pytest.approx([low, high])
+    assert stats.welch(stats.paired([0, 0], [1, 2]), stats.paired(np.zeros(5), first)) is None
+
+
+def test_a_contrast_on_two_datasets_says_whether_its_verdict_carries_over():
+    same = {("regression", "none"): 0, ("regression", "light"): 10,
+            ("mean_teacher", "none"): 12, ("mean_teacher", "light"): 14,
+            ("ours", "none"): 5, ("ours", "light"): 20}
+    other = {**same, ("ours", "none"): 18, ("mean_teacher", "light"): 20.2}
+    frame = pd.concat([_six_arms(same).assign(category="car@procedural"),
+                       _six_arms(other).assign(category="car@real")])
+    lines = transfer_table(paired_rows(frame)).strip().splitlines()
+    assert len(lines) == 2 + 9  # every planned contrast, once
+    row = {line.split(" | ")[0].lstrip("| "): line for line in lines[2:]}
+    # ours over regression with augmentation holds on both, by the same amount
+    assert row["ours [augment=light] − regression [augment=light]"].endswith(
+        "| yes (B ahead) |")
+    assert "B ahead | +0.0 [" in row["ours [augment=light] − regression [augment=light]"]
+    # unaugmented, Mean Teacher beats ours on one dataset and loses on the other
+    assert row["ours [augment=none] − mean_teacher [augment=none]"].endswith("| reversed |")
+    # with augmentation ours beats Mean Teacher on procedural only (+6, against +0)
+    assert row["ours [augment=light] − mean_teacher [augment=light]"].endswith(
+        "| only on procedural |")
+    assert transfer_table(paired_rows(_six_arms(same))) is None  # one dataset
 
 
 @pytest.mark.parametrize("label_effect, init_noise, share", [(10.0, 0.5, (0.9, 1.0)),
