@@ -564,10 +564,9 @@ def paired_table(frame: pd.DataFrame, categories=None, rows=None) -> str | None:
             if result["n"] == 0:
                 cells += ["–"] * 5
                 continue
-            ci = f" {difference_interval(result['ci'])}" if result["ci"] else ""
             holm = (stats.fmt_p(result["p_t_holm"], result["n"]) if result["planned"]
                     else "–")
-            cells += [f"{result['mean']:+.1f}{ci}", stats.fmt_p(result["p_t"], result["n"]),
+            cells += [_difference_cell(result), stats.fmt_p(result["p_t"], result["n"]),
                       holm, result["verdict"],
                       stats.fmt_p(result["p_wilcoxon"], result["n"], stats.WILCOXON_MIN_N)]
         lines.append("| " + " | ".join(cells) + " |")
@@ -613,8 +612,7 @@ def verdict_table(frame: pd.DataFrame, categories=None, rows=None) -> str | None
              "|---|---|---|---:|---:|" + ("---:|" if with_test else "") + "---:|---|"]
     for row in rows:
         result = row["test_acc30"]
-        ci = f" {difference_interval(result['ci'])}" if result["ci"] else ""
-        mean = f"{result['mean']:+.1f}{ci}" if result["n"] else "–"
+        mean = _difference_cell(result)
         wider = result.get("ci_test")
         test = ([difference_interval(wider) if wider else "–"] if with_test else [])
         lines.append(" | ".join([f"| {row['b']} − {row['a']}", row["category"],
@@ -655,10 +653,14 @@ def transfer_table(rows: list[dict]) -> str | None:
     return "\n".join(lines) + "\n"
 
 
-def _contrast_cell(dataset: str, result: dict) -> str:
+def _difference_cell(result: dict) -> str:
+    """A paired difference as ``+1.2 [-0.3, +2.7]`` (no interval under T_MIN_N pairs)."""
     ci = f" {difference_interval(result['ci'])}" if result["ci"] else ""
-    mean = f"{result['mean']:+.1f}{ci}" if result["n"] else "–"
-    return f"{dataset}: {mean}, {result['verdict']}"
+    return f"{result['mean']:+.1f}{ci}" if result["n"] else "–"
+
+
+def _contrast_cell(dataset: str, result: dict) -> str:
+    return f"{dataset}: {_difference_cell(result)}, {result['verdict']}"
 
 
 def _transfers(first: str, verdict_1: str, second: str, verdict_2: str) -> str:
@@ -748,8 +750,7 @@ def against_table(rows: list[dict], name: str, other: str) -> str | None:
                  str(row["test_acc30"]["n"])]
         for column, _, _ in METRICS:
             result = row[column]
-            ci = f" {difference_interval(result['ci'])}" if result["ci"] else ""
-            cells += [f"{result['mean']:+.1f}{ci}", stats.fmt_p(result["p_t"], result["n"]),
+            cells += [_difference_cell(result), stats.fmt_p(result["p_t"], result["n"]),
                       stats.fmt_p(result["p_t_holm"], result["n"])]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
