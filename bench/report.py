@@ -409,13 +409,15 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
             "tables": {"results": summary_rows(frame), "paired": contrasts,
                        "against": compared},
             "summary": short_summary(frame, categories, verdicts, name, invocation, path,
-                                     against_text)}
+                                     against_text, transfer)}
 
 
 def short_summary(frame: pd.DataFrame, categories, verdicts: str | None, name: str,
-                  invocation: str, path: Path, against: str | None = None) -> str:
+                  invocation: str, path: Path, against: str | None = None,
+                  transfer: str | None = None) -> str:
     """The report in brief, GitHub-flavoured Markdown for a CI job's summary page or a
-    pull-request comment: results, verdicts, one line of compute, where the rest is."""
+    pull-request comment: results, verdicts (and whether they transfer between
+    datasets), one line of compute, where the rest is."""
     minutes = frame.wall_s.sum() / 60
     spent = f"{minutes / 60:.1f} h" if minutes >= 60 else f"{minutes:.1f} min"
     parts = [f"### viewbench: `{name}`\n",
@@ -424,6 +426,8 @@ def short_summary(frame: pd.DataFrame, categories, verdicts: str | None, name: s
              f"interval] (n) over seeds.\n", markdown_table(frame, categories)]
     if verdicts:
         parts += ["Planned contrasts (Holm-adjusted):\n", verdicts]
+    if transfer:
+        parts += ["The same contrasts on each dataset:\n", transfer]
     if against:
         parts += ["The same cells against the other sweep:\n", against]
     parts.append(f"Full report: `{path}` (from `{invocation}`).\n")

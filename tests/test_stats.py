@@ -272,6 +272,10 @@ def test_a_contrast_on_two_datasets_says_whether_its_verdict_carries_over():
     assert row["ours [augment=light] − mean_teacher [augment=light]"].endswith(
         "| only on procedural |")
     assert transfer_table(paired_rows(_six_arms(same))) is None  # one dataset
+    from bench.report import short_summary
+    brief = short_summary(frame.assign(profile="smoke", wall_s=1.0), None, None, "t",
+                          "bench report t", Path("t.md"), transfer="\n".join(lines))
+    assert "The same contrasts on each dataset:\n\n" + lines[0] in brief
 
 
 @pytest.mark.parametrize("label_effect, init_noise, share", [(10.0, 0.5, (0.9, 1.0)),
