@@ -29,11 +29,12 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
         height = 6 + 0.25 * legend_rows
         fig, axes = plt.subplots(2, frame.category.nunique(), figsize=(
             max(4 * frame.category.nunique(), 6), height), squeeze=False, dpi=110)
+        arms = list(pd.unique(frame.arm))  # one colour per arm in every panel
         for j, (category, rows) in enumerate(frame.groupby("category")):
             for i, metric in enumerate(("test_acc30", "test_mederr")):
                 dodge = 0.2 if rows.arm.nunique() > 1 else False  # seaborn needs 2+ hues
-                sns.pointplot(rows, x="labels", y=metric, hue="arm", errorbar="sd",
-                              dodge=dodge, ax=axes[i, j], native_scale=False)
+                sns.pointplot(rows, x="labels", y=metric, hue="arm", hue_order=arms,
+                              errorbar="sd", dodge=dodge, ax=axes[i, j], native_scale=False)
                 axes[i, j].set(title=category if i == 0 else "", xlabel="labels (%)",
                                ylabel="Acc@30 (%)" if i == 0 else "MedErr (°)")
         handles, names = axes[0, 0].get_legend_handles_labels()
