@@ -640,8 +640,8 @@ def transfer_table(rows: list[dict]) -> str | None:
              "Dataset 2: ΔAcc@30 [95% CI], verdict | 2 − 1 [95% Welch CI] | p (Welch) | "
              "Transfers? |", "|---|---|---|---|---|---:|---:|---|"]
     for (category, b, a, labels, _), results in pairs:
-        names = sorted(results)
-        for first, second in [(names[0], other) for other in names[1:]]:
+        first, *others = sorted(results)
+        for second in others:
             one, two = results[first], results[second]
             gap = stats.welch(one, two)
             cells = [f"{b} − {a}", category, value_label(labels),
