@@ -2,7 +2,9 @@
 
 A preset maps axes to values; every combination is one cell, crossed with its seeds.
 Special keys: ``seeds`` (seed count per label percent), ``defaults`` (settings a run flag
-replaces) and the ``settings`` axis (dicts of run settings set together).
+replaces) and the ``settings`` axis (dicts of run settings set together). A preset may also
+be a list of such grids: its cells are those of every grid (e.g. a full-supervision
+reference beside the semi-supervised arms, in one sweep and one report).
 """
 
 from __future__ import annotations
@@ -18,8 +20,15 @@ from bench.registry import METHODS
 EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
 EVERY = [EVERY_CATEGORY]
 
-# Each preset's axes; every combination is one cell (before --seeds).
-PRESETS: dict[str, dict] = {
+# Full supervision on real aeroplanes and their procedural twin: how much harder real
+# shapes are, and whether any real model faces the other way.
+REAL_AEROPLANE_FULL = dict(method=["regression"], labels=[100], category=["aeroplane"],
+                           dataset=["real-aeroplane", "procedural-aeroplane"],
+                           augment=["light"], seeds={100: 5})
+
+# Each preset's axes (or a list of such grids); every combination is one cell (before
+# --seeds).
+PRESETS: dict[str, dict | list[dict]] = {
     "table1": dict(method=["regression", "ours"], labels=[100, 25, 10, 5, 1],
                    category=EVERY),
     # The supervised baseline runs too, so every method has a paired reference, and
@@ -76,17 +85,16 @@ PRESETS: dict[str, dict] = {
     # Real aeroplanes (FlightGear's, datasets/real-aeroplane.toml) beside their procedural
     # twin (the same model count, views and background) at two label ratios: does the
     # ordering of the methods transfer? A report names each category with its dataset.
-    "real_aeroplane": dict(
-        method=["regression", "mean_teacher", "ours", "fixmatch"], labels=[10, 25],
-        dataset=["real-aeroplane", "procedural-aeroplane"], category=["aeroplane"],
-        seeds={10: 5, 25: 5},
-        trials={"regression": [{"augment": "none"}, {"augment": "light"}],
-                "ours": [{"augment": "light"}], "mean_teacher": [{"augment": "light"}],
-                "fixmatch": [{"augment": "light"}]}),
-    # Full supervision on the same two sets: how much harder real shapes are.
-    "real_aeroplane_full": dict(method=["regression"], labels=[100], category=["aeroplane"],
-                                dataset=["real-aeroplane", "procedural-aeroplane"],
-                                augment=["light"], seeds={100: 5}),
+    "real_aeroplane": [
+        dict(method=["regression", "mean_teacher", "ours", "fixmatch"], labels=[10, 25],
+             dataset=["real-aeroplane", "procedural-aeroplane"], category=["aeroplane"],
+             seeds={10: 5, 25: 5},
+             trials={"regression": [{"augment": "none"}, {"augment": "light"}],
+                     "ours": [{"augment": "light"}], "mean_teacher": [{"augment": "light"}],
+                     "fixmatch": [{"augment": "light"}]}),
+        REAL_AEROPLANE_FULL],
+    # The full-supervision grid alone.
+    "real_aeroplane_full": REAL_AEROPLANE_FULL,
     # Views per model at one training-set size (that of 2 views), with the baseline.
     "table3": dict(method=["regression", "ours"], labels=[10], views=[2, 5, 10],
                    truncate_to_views=[2], category=EVERY),
@@ -103,11 +111,12 @@ PRESETS: dict[str, dict] = {
 }
 
 
-def preset_grid(preset: str) -> dict:
-    """The axes of one preset (a copy: expanding it must not change the table)."""
+def preset_grids(preset: str) -> list[dict]:
+    """The grids of one preset (copies: expanding them must not change the table)."""
     if preset not in PRESETS:
         raise ConfigError(f"unknown sweep preset {preset!r}; known: {', '.join(PRESETS)}")
-    return dict(PRESETS[preset])
+    grids = PRESETS[preset]
+    return [dict(grid) for grid in (grids if isinstance(grids, list) else [grids])]
 
 
 DEFAULT_SEEDS = 3
@@ -115,17 +124,40 @@ SETTINGS_AXIS = "settings"  # an axis whose values are dicts of run settings, se
 TRIALS = "trials"  # method -> its own list of settings dicts, one cell each (for tuning)
 
 
+class NoCells(ConfigError):
+    """A flag narrows a grid of the preset to nothing."""
+
+
 def expand(preset: str, seeds: int | None, base: dict, keep: dict,
            label_seeds: int | None = None) -> list[RunConfig]:
     """All cells of a preset, narrowed by ``keep`` (axis -> allowed values). ``seeds``
     None: the preset's seed count per label percent, else DEFAULT_SEEDS. ``label_seeds``
     K crosses K label seeds (which models are labelled) with the seeds (initialisation
-    and draw order); None: one seed sets both."""
+    and draw order); None: one seed sets both. Of a preset of several grids, a grid that
+    ``keep`` narrows to nothing is left out; an error only if all are."""
     if seeds is not None and seeds < 1:
         raise ConfigError(f"--seeds must be >= 1, got {seeds}")
     if label_seeds is not None and label_seeds < 1:
         raise ConfigError(f"--label-seeds must be >= 1, got {label_seeds}")
-    grid = preset_grid(preset)
+    cells, empty = [], []
+    grids = preset_grids(preset)
+    for grid in grids:
+        try:
+            cells += _grid_cells(grid, seeds, base, keep, label_seeds, len(grids) == 1)
+        except NoCells as error:
+            empty.append(f"{error} in preset {preset}")
+    if not cells and empty:
+        raise NoCells(empty[0])
+    # Seed-major: a sweep stopped part-way leaves every arm with the same seeds, which is
+    # what the paired comparisons of its report need.
+    return sorted(cells, key=lambda cell: (cell.seed, cell.label_seed))
+
+
+def _grid_cells(grid: dict, seeds: int | None, base: dict, keep: dict,
+                label_seeds: int | None, swap_methods: bool) -> list[RunConfig]:
+    """One grid's cells. ``swap_methods``: --method replaces the grid's methods (ours_jax
+    for ours) rather than narrowing them; in a preset of several grids it narrows, so a
+    grid keeps its own methods."""
     seeds_by_labels = grid.pop("seeds", {})
     trials = grid.pop(TRIALS, {})
     # a preset's defaults are settings, not axes: a run flag replaces them
@@ -138,12 +170,12 @@ def expand(preset: str, seeds: int | None, base: dict, keep: dict,
                     if axis in ("profile", "dataset") and len(values) == 1}
         grid["category"] = list(load_spec(resolve({**base, **narrowed}).dataset).categories)
     for axis, allowed in keep.items():
-        if axis not in grid or axis == "method":  # --methods may also swap in ours_jax
+        if axis not in grid or (axis == "method" and swap_methods):
             grid[axis] = allowed
             continue
         grid[axis] = [v for v in grid[axis] if any(_same(v, a) for a in allowed)]
         if not grid[axis]:
-            raise ConfigError(f"--{axis} leaves no cells in preset {preset}")
+            raise NoCells(f"--{axis} leaves no cells")
     axes = list(grid)
     cells = []
     for values in product(*(grid[a] for a in axes)):
@@ -156,9 +188,7 @@ def expand(preset: str, seeds: int | None, base: dict, keep: dict,
         cells += [resolve({**overrides, **trial, "seed": seed, **label})
                   for trial in trials.get(overrides.get("method"), [{}])
                   for seed in range(count) for label in crossed]
-    # Seed-major: a sweep stopped part-way leaves every arm with the same seeds, which is
-    # what the paired comparisons of its report need.
-    return sorted(cells, key=lambda cell: (cell.seed, cell.label_seed))
+    return cells
 
 
 def _same(a, b) -> bool:

@@ -22,6 +22,7 @@ from bench.tables import (
     against_table,
     angles_table,
     compute_table,
+    dataset_gap_table,
     diagnostics_table,
     facing_table,
     flips_table,
@@ -320,6 +321,15 @@ def build_report(store, experiment_id: str, sweep: str, out: Path, where=None,
                   "since the datasets' runs see different models and are not paired). "
                   "\"yes\": the same resolved verdict on both; \"only on\": resolved on one, "
                   "not on the other; \"reversed\": resolved both ways.\n", transfer]
+    gaps = dataset_gap_table(frame, categories)
+    if gaps:
+        parts += ["## The same arm on each dataset\n",
+                  "Each arm's test numbers on one dataset and on another, and the gap "
+                  "between them: Welch's t over the seeds of each (the datasets' runs see "
+                  "different models, so they are not paired; the interval covers the "
+                  "spread over seeds, not the sampling of each test split). Descriptive: "
+                  "unadjusted, no verdict. At 100% labels it says how much harder one "
+                  "dataset is than the other.\n", gaps]
     paired = paired_table(frame, categories, contrasts)
     if paired:
         parts += ["## Paired differences\n",

@@ -72,6 +72,15 @@ def with_test_models(differences: list, level: float = LEVEL) -> list[float] | N
     return [float(mean - half), float(mean + half)]
 
 
+def sample(values) -> dict:
+    """One sample's mean, standard error and size, in the form welch() takes (sem None
+    under T_MIN_N values)."""
+    values = np.asarray(values, dtype=np.float64)
+    n = int(values.size)
+    return {"n": n, "mean": float(values.mean()) if n else None,
+            "sem": float(stats.sem(values)) if n >= T_MIN_N else None}
+
+
 def welch(first: dict, second: dict, level: float = LEVEL) -> dict | None:
     """``second - first`` for two means from independent samples, each given as paired()
     gives it (mean, sem, n): the difference, its Welch t interval and two-sided p (the

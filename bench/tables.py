@@ -646,11 +646,50 @@ def transfer_table(rows: list[dict]) -> str | None:
             gap = stats.welch(one, two)
             cells = [f"{b} − {a}", category, value_label(labels),
                      _contrast_cell(first, one), _contrast_cell(second, two),
-                     f"{gap['mean']:+.1f} {difference_interval(gap['ci'])}" if gap else "–",
-                     stats.fmt_p(gap["p"], min(one["n"], two["n"])) if gap else "–",
+                     *_welch_cells(gap, min(one["n"], two["n"])),
                      _transfers(first, one["verdict"], second, two["verdict"])]
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def dataset_gap_table(frame: pd.DataFrame, categories=None) -> str | None:
+    """Each arm of a category run on two or more datasets (``aeroplane@real``,
+    ``aeroplane@procedural``): its mean on the first dataset and on each other one, and
+    the gap, with Welch's interval and p (the datasets' runs see different models: not
+    paired). Descriptive: no Holm family, no verdict."""
+    rows = frame[frame.category.str.contains("@", regex=False)]
+    if rows.category.nunique() < 2:
+        return None
+    rows = rows.assign(arm=arm_labels(rows).to_numpy(),
+                       base=rows.category.str.split("@").str[0],
+                       on=rows.category.str.split("@", n=1).str[1])
+    lines = ["| Arm | Category | Labels | Datasets (1, 2) | "
+             + " | ".join(f"{name} 1 | {name} 2 | 2 − 1 [95% Welch CI] | p"
+                          for _, name, _ in METRICS) + " |",
+             "|---|---|---|---|" + "---:|---:|---:|---:|" * len(METRICS)]
+    for base in dict.fromkeys(c.split("@")[0] for c in category_order(rows, categories)):
+        in_base = rows[rows.base == base]
+        for _, key in _settings(in_base, GROUP_AXES).iterrows():
+            group = _where(in_base, key, GROUP_AXES)
+            for arm in dict.fromkeys(name for name, _ in _arms(group, arm_axes(rows))):
+                runs = group[group.arm == arm]
+                first, *others = sorted(runs.on.unique())
+                for second in others:
+                    cells = [arm, base, value_label(key["labels"]), f"{first}, {second}"]
+                    for column, _, _ in METRICS:
+                        one, two = (runs[runs.on == d][column] for d in (first, second))
+                        gap = stats.welch(stats.sample(one), stats.sample(two))
+                        cells += [_fmt(one), _fmt(two),
+                                  *_welch_cells(gap, min(len(one), len(two)))]
+                    lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _welch_cells(gap: dict | None, n: int) -> list[str]:
+    """A Welch gap (stats.welch) as its ``+1.2 [-0.3, +2.7]`` and p cells."""
+    if gap is None:
+        return ["–", "–"]
+    return [f"{gap['mean']:+.1f} {difference_interval(gap['ci'])}", stats.fmt_p(gap["p"], n)]
 
 
 def _difference_cell(result: dict) -> str:

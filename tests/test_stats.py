@@ -243,13 +243,39 @@ def test_bold_needs_the_holm_adjusted_p():
 def test_welch_matches_scipy_on_the_per_seed_differences():
     rng = np.random.default_rng(4)
     first, second = rng.normal(2, 1, 5), rng.normal(5, 3, 8)
-    gap = stats.welch(stats.paired(np.zeros(5), first), stats.paired(np.zeros(8), second))
+    gap = stats.welch(stats.sample(first), stats.sample(second))
     expected = scipy_stats.ttest_ind(second, first, equal_var=False)
     assert gap["mean"] == pytest.approx(second.mean() - first.mean())
     assert gap["p"] == pytest.approx(expected.pvalue)
     low, high = expected.confidence_interval()
     assert gap["ci"] == pytest.approx([low, high])
-    assert stats.welch(stats.paired([0, 0], [1, 2]), stats.paired(np.zeros(5), first)) is None
+    assert stats.welch(stats.sample([1, 2]), stats.sample(first)) is None
+    # a paired difference is a sample of differences, in the same form
+    differences = stats.paired(np.zeros(5), first)
+    assert {k: differences[k] for k in ("n", "mean", "sem")} == pytest.approx(
+        stats.sample(first))
+
+
+def test_each_arm_on_two_datasets_gets_the_gap_between_them():
+    from bench.tables import dataset_gap_table
+
+    same = {("regression", "none"): 0, ("regression", "light"): 10,
+            ("mean_teacher", "none"): 12, ("mean_teacher", "light"): 14,
+            ("ours", "none"): 5, ("ours", "light"): 20}
+    procedural = _six_arms(same).assign(category="car@procedural")
+    real = _six_arms({**same, ("mean_teacher", "light"): 8}).assign(category="car@real")
+    lines = dataset_gap_table(pd.concat([procedural, real])).strip().splitlines()
+    assert len(lines) == 2 + 6  # each arm once
+    row = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in lines[2:]}
+    teacher = row["mean_teacher [augment=light]"]
+    assert teacher[1:4] == ["car", "1", "procedural, real"]
+    # the same seeds and noise on both: the gap is the −6 put in, Welch's over the seeds
+    arm = procedural[(procedural.method == "mean_teacher") & (procedural.augment == "light")]
+    expected = scipy_stats.ttest_ind(arm.test_acc30 - 6, arm.test_acc30, equal_var=False)
+    low, high = expected.confidence_interval()
+    assert teacher[6] == f"-6.0 [{low:+.1f}, {high:+.1f}]"
+    assert row["ours [augment=light]"][6].startswith("+0.0 [")
+    assert dataset_gap_table(procedural) is None  # one dataset
 
 
 def test_a_contrast_on_two_datasets_says_whether_its_verdict_carries_over():

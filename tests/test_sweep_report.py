@@ -114,6 +114,20 @@ def test_presets_expand_to_the_papers_grids():
     assert {c.method_options for c in per_method["fixmatch"][:4]} == {
         (("weight", 1.0),), (("tau", 20.0), ("weight", 1.0)), (), (("weight", 3.0),)}
     assert sorted(c.lr for c in per_method["ours"][:4]) == [1e-3, 1e-3, 1e-3, 3e-3]
+    # a preset of two grids: the semi-supervised arms and a full-supervision reference;
+    # a flag narrows each grid, leaves out one it empties, and --method narrows there
+    real = presets.expand("real_aeroplane", None, {}, {})
+    assert len(real) == (5 * 2 * 2 + 2) * 5 and len({cell_id(c) for c in real}) == 110
+    assert {(c.method, c.augment) for c in real if c.labels == 100} == {("regression",
+                                                                         "light")}
+    assert {cell_id(c) for c in presets.expand("real_aeroplane_full", None, {}, {})} <= {
+        cell_id(c) for c in real}
+    assert {c.labels for c in presets.expand("real_aeroplane", None, {},
+                                             {"labels": ["25"]})} == {25.0}
+    assert {(c.method, c.labels) for c in presets.expand(
+        "real_aeroplane", None, {}, {"method": ["ours"]})} == {("ours", 10.0), ("ours", 25.0)}
+    with pytest.raises(ConfigError, match="--labels leaves no cells in preset real_aeroplane"):
+        presets.expand("real_aeroplane", None, {}, {"labels": ["5"]})
     again = presets.expand("table1", 3, {"tracking_uri": "http://elsewhere"}, {})
     assert {cell_id(c) for c in again} == ids  # where results go is not identity
     with pytest.raises(ConfigError, match="unknown sweep preset"):
