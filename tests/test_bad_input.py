@@ -100,6 +100,7 @@ BAD_INPUTS = [
     (["sweep", "table9"], "unknown sweep preset"),
     (["sweep", "smoke", "--seeds", "0"], "--seeds"),
     (["sweep", "smoke", "--labels-list", "3"], "leaves no cells"),
+    (["sweep", "real_aeroplane", "--labels-list", "5"], "--labels leaves no cells in preset"),
     (["render", "--dataset", "nope"], "nope"),
     (["render", "--dataset", "smoke", "--category", "boat"], "no category 'boat'"),
     (["render", "--dataset", "smoke", "--workers", "0"], "--workers"),
