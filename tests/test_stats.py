@@ -264,8 +264,12 @@ def test_each_arm_on_two_datasets_gets_the_gap_between_them():
             ("ours", "none"): 5, ("ours", "light"): 20}
     procedural = _six_arms(same).assign(category="car@procedural")
     real = _six_arms({**same, ("mean_teacher", "light"): 8}).assign(category="car@real")
-    lines = dataset_gap_table(pd.concat([procedural, real])).strip().splitlines()
-    assert len(lines) == 2 + 6  # each arm once
+    # and a full-supervision reference of one arm, whose settings vary in the report only
+    full = [frame[(frame.method == "regression") & (frame.augment == "light")].assign(
+        labels=100.0) for frame in (procedural, real)]
+    lines = dataset_gap_table(pd.concat([procedural, real, *full])).strip().splitlines()
+    assert len(lines) == 2 + 1 + 6  # each arm once
+    assert lines[2].startswith("| regression | car | 100 | procedural, real | ")
     row = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in lines[2:]}
     teacher = row["mean_teacher [augment=light]"]
     assert teacher[1:4] == ["car", "1", "procedural, real"]
