@@ -660,8 +660,9 @@ def dataset_gap_table(frame: pd.DataFrame, categories=None) -> str | None:
     rows = frame[frame.category.str.contains("@", regex=False)]
     if rows.category.nunique() < 2:
         return None
-    rows = rows.assign(base=rows.category.str.split("@").str[0],
-                       on=rows.category.str.split("@", n=1).str[1])
+    parts = rows.category.str.split("@", n=1, expand=True)
+    rows = rows.assign(base=parts[0], on=parts[1])
+    axes = arm_axes(rows)
     lines = ["| Arm | Category | Labels | Datasets (1, 2) | "
              + " | ".join(f"{name} 1 | {name} 2 | 2 − 1 [95% Welch CI] | p"
                           for _, name, _ in METRICS) + " |",
@@ -670,7 +671,7 @@ def dataset_gap_table(frame: pd.DataFrame, categories=None) -> str | None:
         in_base = rows[rows.base == base]
         for _, key in _settings(in_base, GROUP_AXES).iterrows():
             group = _where(in_base, key, GROUP_AXES)
-            for arm, runs in _arms(group, arm_axes(rows)):  # each arm on every dataset
+            for arm, runs in _arms(group, axes):  # each arm on every dataset
                 first, *others = sorted(runs.on.unique())
                 for second in others:
                     cells = [arm, base, value_label(key["labels"]), f"{first}, {second}"]
