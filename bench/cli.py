@@ -134,7 +134,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from bench.report import report_command
+    from bench.report.build import report_command
 
     summary = report_command(args)
     if args.summary and not args.json:  # Markdown on stdout, the files written on stderr
@@ -235,8 +235,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_flags(p, skip=("method", "seed", "label_seed"))
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("report", help="Markdown tables and figures from the tracking store")
+    p = sub.add_parser("report", help="Markdown tables and figures from the tracking store "
+                       "(writing the sweep's run records), or from run records alone")
     p.add_argument("sweep", help="sweep name (as given to bench sweep)")
+    p.add_argument("--from", dest="from_records", default=None, metavar="FOLDER",
+                   help="make the report from run records (e.g. reports/data/SWEEP) "
+                   "without the tracking store")
     p.add_argument("--out", default="reports", help="output folder (default: reports/)")
     p.add_argument("--where", action="append", default=[], metavar="SETTING=VALUE",
                    help="report only the runs with this setting (repeatable; a setting "

@@ -111,6 +111,19 @@ PRESETS: dict[str, dict | list[dict]] = {
 }
 
 
+# The questions each preset is run to answer (bench/report/verdicts.py's Question, as
+# keyword arguments); a preset without any gets one: every planned contrast of its runs.
+QUESTIONS: dict[str, list[dict]] = {}
+
+
+def declared_questions(preset: str) -> list:
+    """The preset's declared questions (verdicts.Question); [] where it declares none."""
+    from bench.report.verdicts import Question
+
+    preset_grids(preset)  # an unknown preset: the same error as for its grids
+    return [Question.from_dict(q, f"preset {preset}") for q in QUESTIONS.get(preset, [])]
+
+
 def preset_grids(preset: str) -> list[dict]:
     """The grids of one preset (copies: expanding them must not change the table)."""
     if preset not in PRESETS:

@@ -7,14 +7,15 @@ import pandas as pd
 import pytest
 from scipy import stats as scipy_stats
 
-from bench import geometry, stats
-from bench.tables import (
+from bench import geometry
+from bench.report import stats
+from bench.report.tables import (
     markdown_table,
-    paired_rows,
     paired_table,
     transfer_table,
     verdict_table,
 )
+from bench.report.verdicts import verdict_rows
 from tests.test_sweep_report import GOLDEN, golden  # noqa: F401  (fixture)
 
 
@@ -64,7 +65,7 @@ def test_pairing_uses_the_seed_not_the_row_order():
     b = pd.DataFrame({"method": "ours", "seed": [2, 0, 1], "test_acc30": [91., 11., 51.]})
     frame = pd.concat([a, b]).assign(category="car", labels=10.0, views=10, lam="auto",
                                      test_mederr=lambda f: 100 - f.test_acc30)
-    row = paired_rows(frame)[0]
+    row = verdict_rows(frame)[0]
     assert row["a"] == "regression" and row["b"] == "ours"
     assert row["test_acc30"]["mean"] == 1.0 and row["test_acc30"]["p_t"] == 0.0
 
@@ -78,17 +79,25 @@ def _two_methods(gains):
     return pd.DataFrame(rows)
 
 
-def test_only_a_significant_best_is_bold():
-    consistent = markdown_table(_two_methods([5.0, 6.0, 5.5]))
+def _bold_table(frame):
+    return markdown_table(frame, contrasts=verdict_rows(frame))
+
+
+def test_only_a_decided_best_is_bold():
+    consistent = _bold_table(_two_methods([5.0, 6.0, 5.5, 5.2, 5.8]))
     assert "| ours | 10 | **55.5" in consistent
-    noisy = markdown_table(_two_methods([15.0, -9.0, 6.0]))  # higher mean, p well above 0.05
+    assert consistent.count("**") == 2  # Acc@30 only, never MedErr
+    noisy = _bold_table(_two_methods([15.0, -9.0, 6.0, -4.0, 12.0]))  # p well above 0.05
     assert "**" not in noisy
+    # three seeds in perfect agreement still decide nothing: under five pairs, no verdict
+    assert "**" not in _bold_table(_two_methods([5.0, 6.0, 5.5]))
+    assert markdown_table(_two_methods([5.0, 6.0, 5.5, 5.2, 5.8])).count("**") == 0
 
 
 def test_paired_table_matches_the_golden_file(golden):  # noqa: F811
     from tests.test_sweep_report import _frame
 
-    golden(GOLDEN / "paired.md", paired_table(_frame()))
+    golden(GOLDEN / "paired.md", paired_table(verdict_rows(_frame())))
 
 
 def test_a_half_turn_in_azimuth_is_all_flip_and_forgiven_when_folded():
@@ -133,8 +142,8 @@ def test_a_mirror_fold_is_forgiven_by_its_own_plane_only(mirrored, forgiven):
 
 
 def test_the_report_reads_angle_errors_from_each_runs_predictions(tmp_path):
-    from bench.report import with_angle_errors
-    from bench.tables import angles_table, mirrors_table
+    from bench.report.records import with_angle_errors
+    from bench.report.tables import angles_table, mirrors_table
     from tests.test_sweep_report import _frame
 
     frame = _frame()
@@ -166,7 +175,7 @@ def test_the_report_reads_angle_errors_from_each_runs_predictions(tmp_path):
 
 
 def test_flip_table_keeps_augmented_and_plain_runs_apart():
-    from bench.tables import flips_table
+    from bench.report.tables import flips_table
 
     frame = _two_methods([5.0, 6.0, 5.5]).assign(augment="none", options="",
                                                  test_flip_share=10.0)
@@ -198,7 +207,7 @@ def test_holm_runs_over_the_planned_contrasts_and_the_rest_are_exploratory():
     gains = {("regression", "none"): 0, ("regression", "light"): 10,
              ("mean_teacher", "none"): 12, ("mean_teacher", "light"): 14,
              ("ours", "none"): 5, ("ours", "light"): 20}
-    rows = paired_rows(_six_arms(gains))
+    rows = verdict_rows(_six_arms(gains))
     assert len(rows) == 15
     planned = [(r["a"], r["b"]) for r in rows if r["planned"]]
     # within an augmentation arm, every method against every other; and each method's
@@ -214,10 +223,10 @@ def test_holm_runs_over_the_planned_contrasts_and_the_rest_are_exploratory():
     assert by_pair[("regression [augment=light]", "ours [augment=light]")] == "B ahead"
     assert by_pair[("mean_teacher [augment=none]", "ours [augment=none]")] == "A ahead"
     assert "| ours [augment=light] − regression [augment=light] | car | 1 | 5 |" in \
-        verdict_table(_six_arms(gains))
+        verdict_table(verdict_rows(_six_arms(gains)))
     # a method at its own tuned learning rate is still one thing away from another method
     tuned = _six_arms(gains).assign(lr=lambda f: np.where(f.method == "ours", 3e-3, 1e-3))
-    assert sum(r["planned"] for r in paired_rows(tuned)) == 9
+    assert sum(r["planned"] for r in verdict_rows(tuned)) == 9
 
 
 def test_bold_needs_the_holm_adjusted_p():
@@ -230,9 +239,9 @@ def test_bold_needs_the_holm_adjusted_p():
                            ("ours", "none"): 0, ("ours", "light"): 0})
         ours = (frame.method == "ours") & (frame.augment == "light")
         frame.loc[ours, "test_acc30"] += 3 + rng.normal(0, noise, ours.sum())
-        rows = {(r["a"], r["b"]): r["test_acc30"] for r in paired_rows(frame)}
+        rows = {(r["a"], r["b"]): r["test_acc30"] for r in verdict_rows(frame)}
         contrast = rows[("regression [augment=light]", "ours [augment=light]")]
-        return contrast, "**" in markdown_table(frame).split("ours | light")[1].split("|")[1]
+        return contrast, "**" in _bold_table(frame).split("ours | light")[1].split("|")[1]
 
     clear, bold = best_is_bold(0.5)
     assert clear["p_t_holm"] < 0.05 and bold
@@ -257,7 +266,7 @@ def test_welch_matches_scipy_on_the_per_seed_differences():
 
 
 def test_each_arm_on_two_datasets_gets_the_gap_between_them():
-    from bench.tables import dataset_gap_table
+    from bench.report.tables import dataset_gap_table
 
     same = {("regression", "none"): 0, ("regression", "light"): 10,
             ("mean_teacher", "none"): 12, ("mean_teacher", "light"): 14,
@@ -289,7 +298,7 @@ def test_a_contrast_on_two_datasets_says_whether_its_verdict_carries_over():
     other = {**same, ("ours", "none"): 18, ("mean_teacher", "light"): 20.2}
     frame = pd.concat([_six_arms(same).assign(category="car@procedural"),
                        _six_arms(other).assign(category="car@real")])
-    lines = transfer_table(paired_rows(frame)).strip().splitlines()
+    lines = transfer_table(verdict_rows(frame)).strip().splitlines()
     assert len(lines) == 2 + 9  # every planned contrast, once
     row = {line.split(" | ")[0].lstrip("| "): line for line in lines[2:]}
     # ours over regression with augmentation holds on both, by the same amount
@@ -298,21 +307,18 @@ def test_a_contrast_on_two_datasets_says_whether_its_verdict_carries_over():
     assert "B ahead | +0.0 [" in row["ours [augment=light] − regression [augment=light]"]
     # unaugmented, Mean Teacher beats ours on one dataset and loses on the other
     assert row["ours [augment=none] − mean_teacher [augment=none]"].endswith("| reversed |")
-    # with augmentation ours beats Mean Teacher on procedural only (+6, against +0)
+    # with augmentation ours beats Mean Teacher on procedural (+6) and is equivalent to it
+    # on real (+0, well inside ±3 at this noise): decided both times, differently
     assert row["ours [augment=light] − mean_teacher [augment=light]"].endswith(
-        "| only on procedural |")
-    assert transfer_table(paired_rows(_six_arms(same))) is None  # one dataset
-    from bench.report import short_summary
-    brief = short_summary(frame.assign(profile="smoke", wall_s=1.0), None, None, "t",
-                          "bench report t", Path("t.md"), transfer="\n".join(lines))
-    assert "The same contrasts on each dataset:\n\n" + lines[0] in brief
+        "equivalent within ±3 | -6.2 [-7.1, -5.3] | < 0.001 | differs |")
+    assert transfer_table(verdict_rows(_six_arms(same))) is None  # one dataset
 
 
 @pytest.mark.parametrize("label_effect, init_noise, share", [(10.0, 0.5, (0.9, 1.0)),
                                                             (0.0, 5.0, (0.0, 0.3))])
 def test_the_spread_splits_into_the_labelled_set_and_the_initialisation(
         label_effect, init_noise, share):
-    from bench.tables import per_seed_table, spread_rows
+    from bench.report.tables import per_seed_table, spread_rows
 
     rng = np.random.default_rng(0)
     rows = []
@@ -330,14 +336,14 @@ def test_the_spread_splits_into_the_labelled_set_and_the_initialisation(
         ("regression", 10, 6), ("ours", 10, 6)]
     assert all(share[0] <= r["labelled_set_share"] <= share[1] for r in spread)
     # pairs share both seeds: 60 of them, and the per-seed table names each
-    assert paired_rows(frame)[0]["test_acc30"]["n"] == 60
+    assert verdict_rows(frame)[0]["test_acc30"]["n"] == 60
     assert "| labels 1, seed 0 |" in per_seed_table(frame).splitlines()[0] + "|"
 
 
 def test_with_many_arms_every_two_methods_under_the_same_settings_are_still_compared():
     gains = {(method, augment): 0.0 for method in ("regression", "mean_teacher", "ours")
              for augment in ("none", "light", "other")}
-    pairs = {(r["a"], r["b"]): r["planned"] for r in paired_rows(_six_arms(gains))}
+    pairs = {(r["a"], r["b"]): r["planned"] for r in verdict_rows(_six_arms(gains))}
     for augment in ("none", "light", "other"):  # 9 arms: more than every pair is listed for
         assert pairs[(f"mean_teacher [augment={augment}]", f"ours [augment={augment}]")]
     assert ("mean_teacher [augment=light]", "ours [augment=other]") not in pairs
@@ -356,16 +362,17 @@ def test_the_test_models_widen_an_interval_only_by_their_own_spread():
 
 
 def test_a_verdict_needs_the_gap_beyond_the_test_splits_noise_too():
-    from bench.tables import verdict
+    from bench.report.verdicts import Question, verdict
 
-    ahead = {"planned": True, "p_t_holm": 0.01, "mean": 4.0}
-    assert verdict(ahead, higher_is_better=True) == "B ahead"
-    assert verdict({**ahead, "ci_test": [0.5, 7.5]}, True) == "B ahead"
-    assert verdict({**ahead, "ci_test": [-1.0, 9.0]}, True) == "not resolved"
+    ahead = {"planned": True, "p_t_holm": 0.01, "mean": 4.0, "n": 8, "sd": 2.0}
+    assert verdict(ahead, Question(), family=3) == "B ahead"
+    assert verdict({**ahead, "ci_test": [0.5, 7.5]}, Question(), 3) == "B ahead"
+    assert verdict({**ahead, "ci_test": [-1.0, 9.0]}, Question(), 3).startswith("undecided")
+    assert verdict({**ahead, "n": 4}, Question(), 3).startswith("undecided: n < 5")
 
 
 def test_the_report_pairs_each_test_model_across_arms(tmp_path):
-    from bench.report import with_angle_errors
+    from bench.report.records import with_angle_errors
     from tests.test_sweep_report import _frame
 
     frame = _frame()
@@ -384,14 +391,15 @@ def test_the_report_pairs_each_test_model_across_arms(tmp_path):
     frame = with_angle_errors(Store(), frame)
     regression = frame[frame.method == "regression"].test_acc30_by_model.iloc[0]
     assert regression == {m: (0.0 if i < 3 else 100.0) for i, m in enumerate(models)}
-    rows = [r for r in paired_rows(frame) if r["category"] == "car" and r["labels"] == 10]
+    rows = [r for r in verdict_rows(frame) if r["category"] == "car" and r["labels"] == 10]
     (row,) = [r for r in rows if {r["a"], r["b"]} == {"regression", "ours"}]
     assert row["test_acc30"]["ci_test"] is not None
-    assert "95% CI with the test models" in verdict_table(frame)
+    assert "95% CI with the test models" in verdict_table(verdict_rows(frame))
 
 
 def test_a_learning_rate_that_varies_is_an_arm_with_the_default_first():
-    from bench.tables import arm_labels, markdown_table
+    from bench.report.arms import arm_labels
+    from bench.report.tables import markdown_table
     from tests.test_sweep_report import _frame
 
     frame = _frame()

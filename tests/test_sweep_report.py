@@ -201,13 +201,13 @@ def _frame():
 
 
 def test_table_text_matches_the_golden_file(golden):
-    from bench.tables import markdown_table
+    from bench.report.tables import markdown_table
 
     golden(GOLDEN / "table1.md", markdown_table(_frame()))
 
 
 def test_a_one_seed_cell_shows_its_value_without_a_spread():
-    from bench.tables import markdown_table
+    from bench.report.tables import markdown_table
 
     frame = _frame()
     one_seed = frame[(frame.method == "ours") & (frame.labels == 10)].index[1:]
@@ -217,17 +217,17 @@ def test_a_one_seed_cell_shows_its_value_without_a_spread():
 
 
 def test_figures_work_when_a_category_has_one_method(tmp_path):
-    from bench.figures import write_figures
+    from bench.report.figures import write_figures
 
     frame = _frame()
     frame = frame[(frame.category == "car") | (frame.method == "regression")]
-    written = write_figures(frame, store=None, out=tmp_path, name="partial")
+    written, _ = write_figures(frame, pd.DataFrame(columns=["cell", "step", "val_acc30"]), tmp_path, "partial")
     assert list(written) == ["partial_vs_labels.png"]  # no store: no artifacts to copy
     assert (tmp_path / "partial_vs_labels.png").stat().st_size > 1000
 
 
 def test_methods_follow_the_registry_order_and_categories_the_spec_order():
-    from bench.tables import markdown_table
+    from bench.report.tables import markdown_table
 
     frame = _frame()
     frame.loc[frame.method == "ours", "method"] = "mean_teacher"
@@ -238,7 +238,7 @@ def test_methods_follow_the_registry_order_and_categories_the_spec_order():
 
 
 def test_the_preset_of_a_sweep_made_before_the_preset_tag_is_read_from_its_command():
-    from bench.report import legacy_preset
+    from bench.report.records import legacy_preset
 
     assert legacy_preset("bench sweep --seeds 3 table1 --category car", "x") == "table1"
     assert legacy_preset("bench sweep table3 ; bench sweep table3 --seeds 5", "x") == "table3"
@@ -246,7 +246,7 @@ def test_the_preset_of_a_sweep_made_before_the_preset_tag_is_read_from_its_comma
 
 
 def test_stopping_rule_in_words_for_new_and_old_runs():
-    from bench.tables import stopping_rule
+    from bench.report.records import stopping_rule
 
     new = dict(max_steps="5000", patience="4", eval_every="100", min_delta="1.0",
                lr_drops="1", lr_drop_factor="0.1")
@@ -258,7 +258,7 @@ def test_stopping_rule_in_words_for_new_and_old_runs():
 
 
 def test_the_header_names_each_validation_set_and_selection_the_runs_used():
-    from bench.report import protocol_line
+    from bench.report.build import protocol_line
 
     frame = pd.DataFrame(dict(val_labels=["budget", "full", "30", "full"],
                               select=["best", "best", "last", "best"]))
@@ -270,7 +270,7 @@ def test_the_header_names_each_validation_set_and_selection_the_runs_used():
 
 
 def test_compute_table_counts_stopping_reasons(golden):
-    from bench.tables import compute_table
+    from bench.report.tables import compute_table
 
     frame = _frame()
     frame.loc[0, "stopped_by"] = "step_cap"
@@ -331,13 +331,31 @@ def assert_markdown_tables(text: str, results: int, verdicts: int) -> None:
     assert rows == [results, verdicts], rows
 
 
-def test_the_summary_is_two_markdown_tables_and_a_pointer(tmp_path):
-    from bench.report import short_summary
-    from bench.tables import verdict_table
+def _records(frame=None, questions=()):
+    """Made-up run records of a sweep ``ci`` (every column a real run has)."""
+    from bench.report import records
 
-    frame = _frame().assign(profile="smoke")
-    text = short_summary(frame, None, verdict_table(frame), "ci", "bench report ci",
-                         tmp_path / "ci.md")
+    frame = _frame() if frame is None else frame
+    full = pd.DataFrame({column: frame[column] if column in frame else np.nan
+                         for column in records.COLUMNS})
+    text = {"reused_from": "", "augment": "none", "precision": "fp32", "val_labels": "budget",
+            "select": "best", "options": "", "dataset": "default", "lam": "auto"}
+    for column, value in text.items():
+        full[column] = frame[column] if column in frame else value
+    full["label_seed"] = full.seed
+    full["lr"] = frame["lr"] if "lr" in frame else 1e-3
+    full["test_acc30_by_model"] = None
+    full["test_azimuth_by_model"] = None
+    curves = pd.DataFrame([{"cell": cell, "step": 100 * k, "val_acc30": 10.0 * k}
+                           for cell in full.cell for k in range(1, 4)])
+    return records.Records("ci", full, curves, ["bench sweep smoke --name ci"], "smoke", {},
+                           list(questions))
+
+
+def test_the_summary_is_two_markdown_tables_and_a_pointer(tmp_path):
+    from bench.report.build import build_report
+
+    text = build_report(_records(), tmp_path)["summary"]
     assert_markdown_tables(text, results=2 * 2, verdicts=2 * 2)
     assert text.startswith("### viewbench: `ci`") and f"`{tmp_path / 'ci.md'}`" in text
 
@@ -380,16 +398,17 @@ def test_sweep_on_a_real_local_ray_cluster(store_env):
     assert all(r.data.params["threads"] == "1" for r in runs)  # one CPU per Ray task
 
 
-def test_options_that_vary_name_the_arms_and_an_older_run_reads_the_default():
-    from bench.report import varying_options
+def test_options_that_vary_name_the_arms_and_an_older_run_shows_default():
+    from bench.report.records import varying_options
 
-    # the first run predates colour_offset, so it ran as the default (true) does now
+    # the first run predates colour_offset: it ran at the default of its day, which a
+    # report names as such rather than import the method to look the default up
     frame = pd.DataFrame({"method": ["ours", "ours", "ours", "regression", "gone", "gone"],
                           "options": [{"points": "64"},
                                       {"points": "64", "colour_offset": "False"},
                                       {"points": "64", "colour_offset": "True"}, {},
                                       {}, {"width": "2"}]})
-    assert varying_options(frame) == ["colour_offset=True", "colour_offset=False",
+    assert varying_options(frame) == ["colour_offset=default", "colour_offset=False",
                                       "colour_offset=True", "", "width=default", "width=2"]
 
 
@@ -406,14 +425,14 @@ class RunNamingStore:
 
 
 def test_each_arm_gets_its_own_azimuth_and_novel_view_figures(tmp_path):
-    from bench.figures import write_figures
+    from bench.report.figures import write_figures
 
     frame = _frame()
     frame = pd.concat([frame.assign(augment="none"),
                        frame.assign(augment="light", run_id=frame.run_id + "aug")])
     frame["identity_ratio"] = np.where(frame.method == "ours", 0.6, np.nan)
 
-    written = write_figures(frame, RunNamingStore(), tmp_path, "arms")
+    written, _ = write_figures(frame, pd.DataFrame(columns=["cell", "step", "val_acc30"]), tmp_path, "arms", RunNamingStore())
     azimuth = sorted(f for f in written if "_azimuth_" in f)
     novel = sorted(f for f in written if "_novel_views_" in f)
     # 2 methods x 2 augment arms x 2 categories x 2 label percents; novel views: ours only
@@ -440,10 +459,11 @@ class CurveStore:
 
 
 def test_validation_curves_end_where_half_of_an_arms_runs_have_stopped():
-    from bench.figures import validation_curves
+    from bench.report.figures import validation_curves
+    from bench.report.records import curves_from_store
 
     frame = _frame().assign(arm=lambda f: f.method)  # seeds 0, 1, 2 stop at 200, 300, 400
-    curves = validation_curves(CurveStore(), frame)
+    curves = validation_curves(frame, curves_from_store(CurveStore(), frame))
     per_cell = curves.groupby(["arm", "category", "labels"])
     assert len(per_cell) == 8 and (per_cell.step.max() == 300).all()
     # steps 100-200 keep all three runs, step 300 the two that got there
@@ -507,11 +527,13 @@ def test_a_cell_another_sweep_finished_is_reused_not_trained_again(tmp_path, cap
     # a sweep resumed later counts the linked run as its own finished cell
     assert sweep("second", [shared, own]) == (0, dict.fromkeys(
         [cell_id(shared), cell_id(own)], "FINISHED"))
-    from bench.report import build_report
+    from bench.report import records
+    from bench.report.build import build_report
 
     store = tracking.client(uri)
     experiment = store.get_experiment_by_name("viewbench").experiment_id
-    text = Path(build_report(store, experiment, "second", tmp_path / "reports")["written"][0])
+    text = Path(build_report(records.from_store(store, experiment, "second"),
+                             tmp_path / "reports")["written"][0])
     assert "1 of them reused from the same cells (identity and code version) of other " \
            "sweeps: `first` (1)" in text.read_text()
     assert sweep("third", [shared], reuse=False) == (1, {cell_id(shared): "FINISHED"})
@@ -546,7 +568,8 @@ def test_a_report_against_another_sweep_pairs_the_same_cells(tmp_path, capfd, ne
     assert "## Against `before`" in (out / "after.md").read_text()
     assert main(["report", "after", "--against", "nothing", "--tracking-uri", uri,
                  "--out", str(out / "b")]) == 2
-    assert "share no finished cell" in capfd.readouterr().err and not (out / "b").exists()
+    assert "no finished runs of sweep 'nothing'" in capfd.readouterr().err
+    assert not (out / "b").exists()
     assert main([*args, "--against-tracking-uri", f"sqlite:///{tmp_path / 'no.db'}"]) == 2
     assert not (tmp_path / "no.db").exists()
 
@@ -616,7 +639,8 @@ def test_a_sweep_sees_the_other_bench_commands_that_share_its_cores():
 
 
 def test_a_lambda_sweep_lists_lambda_by_size_and_pairs_each_with_regression():
-    from bench.tables import markdown_table, paired_rows
+    from bench.report.tables import markdown_table
+    from bench.report.verdicts import paired_rows
 
     frame = _frame()
     frame = frame[(frame.category == "car") & (frame.labels == 10.0)]
@@ -634,16 +658,12 @@ def test_a_lambda_sweep_lists_lambda_by_size_and_pairs_each_with_regression():
         "0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto")] + [
         ("ours [lam=auto]", f"ours [lam={lam}]") for lam in (
             "0", "0.1*auto", "0.3*auto", "3*auto", "10*auto")]
-    from bench.report import _default_lam
-
-    # a run that logged no λ reads its method's default; one without a λ reads none
-    assert [_default_lam(m, {}) for m in ("ours", "regression", "gone")] == ["auto", "", "auto"]
 
 
 def test_a_lambda_sweep_draws_lambda_on_the_x_axis_and_few_per_run_figures(tmp_path):
     from PIL import Image
 
-    from bench.figures import write_figures
+    from bench.report.figures import write_figures
 
     frame = _frame()
     frame = frame[frame.category == "car"]
@@ -655,7 +675,7 @@ def test_a_lambda_sweep_draws_lambda_on_the_x_axis_and_few_per_run_figures(tmp_p
                                      for k, lam in enumerate(lambdas)]])
     frame["identity_ratio"] = np.where(frame.method == "ours", 0.6, np.nan)
 
-    written = write_figures(frame, RunNamingStore(), tmp_path, "lam")
+    written, _ = write_figures(frame, pd.DataFrame(columns=["cell", "step", "val_acc30"]), tmp_path, "lam", RunNamingStore())
     assert "lam_vs_lam.png" in written and "lam_vs_labels.png" not in written
     # two label percents side by side, two metrics stacked
     width, height = Image.open(tmp_path / "lam_vs_lam.png").size
@@ -669,7 +689,7 @@ def test_a_lambda_sweep_draws_lambda_on_the_x_axis_and_few_per_run_figures(tmp_p
 
 
 def test_the_per_seed_table_shows_every_run_so_a_reader_can_recompute_the_means():
-    from bench.tables import per_seed_table
+    from bench.report.tables import per_seed_table
 
     frame = _frame()
     lines = per_seed_table(frame).splitlines()
@@ -684,7 +704,7 @@ def test_the_per_seed_table_shows_every_run_so_a_reader_can_recompute_the_means(
 
 def test_a_report_can_cover_part_of_a_sweep():
     from bench.errors import ConfigError
-    from bench.report import parse_where, select_runs
+    from bench.report.records import parse_where, select_runs
 
     frame = _frame()
     where = parse_where(["labels=10", "category=car", "category=chair", "method=ours"])
@@ -699,8 +719,8 @@ def test_a_report_can_cover_part_of_a_sweep():
 
 
 def test_a_report_over_two_datasets_keeps_their_categories_apart():
-    from bench.report import by_dataset, parse_where, select_runs
-    from bench.tables import markdown_table
+    from bench.report.records import by_dataset, parse_where, select_runs
+    from bench.report.tables import markdown_table
 
     one = _frame().assign(dataset="default")
     assert by_dataset(one).equals(one)  # one dataset: the categories keep their names
@@ -717,7 +737,7 @@ def test_a_report_over_two_datasets_keeps_their_categories_apart():
 
 def test_full_supervision_lists_each_test_model_and_flags_one_turned_round():
     from bench.geometry import azimuth_error
-    from bench.tables import facing_table
+    from bench.report.tables import facing_table
 
     np.testing.assert_allclose(azimuth_error([350.0, 10.0, 0.0], [10.0, 350.0, 180.0]),
                                [20.0, 20.0, 180.0])
@@ -735,7 +755,7 @@ def test_full_supervision_lists_each_test_model_and_flags_one_turned_round():
 
 
 def test_label_percents_are_given_as_model_counts():
-    from bench.tables import labelled_table
+    from bench.report.tables import labelled_table
 
     frame = _frame().assign(val_labels="budget")
     assert labelled_table(frame) is None  # runs without a dataset input

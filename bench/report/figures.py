@@ -10,11 +10,15 @@ from pathlib import Path
 import pandas as pd
 
 
-def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str, str]:
-    """Write every figure of a report into ``out``; returns file name -> caption ("" for
-    none), in the order the report shows them."""
+def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: str,
+                  store=None, recorded: dict | None = None) -> tuple[dict, dict]:
+    """Write every figure of a report into ``out``: those drawn from the records
+    (``frame``, ``curves``), then the per-run ones copied from the store's artefacts, or
+    without a store the ``recorded`` ones that are in ``out`` already. Returns file name
+    -> caption ("" for none) of all, in the order the report shows them, and of the
+    per-run ones alone (for the records)."""
     from bench import plots
-    from bench.tables import arm_labels, varies
+    from bench.report.arms import arm_labels, varies
 
     plt = plots._pyplot()
     import seaborn as sns
@@ -46,7 +50,7 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
         fig.savefig(out / f"{name}_vs_labels.png")
         plt.close(fig)
         written[f"{name}_vs_labels.png"] = ""
-    curves = validation_curves(store, frame) if store is not None else pd.DataFrame()
+    curves = validation_curves(frame, curves)
     if not curves.empty:  # were runs still improving when they stopped?
         grid = sns.relplot(curves, x="step", y="val_acc30", hue="arm", kind="line",
                            col="labels", row="category", errorbar="sd", height=3,
@@ -61,6 +65,11 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
             "Validation Acc@30 during training, mean ± std over seeds. Each arm's curve "
             "ends at its median run's last evaluation, so every point averages at least "
             "half of its runs.")
+    if store is None:
+        per_run = {f: caption for f, caption in (recorded or {}).items()
+                   if (out / f).is_file()}
+        return {**written, **per_run}, per_run
+    per_run = {}
     frame = frame[few_arms(frame)]
     # predicted-vs-true azimuth of the lowest seed at 1% and 10%, per arm and category
     for (method, arm, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
@@ -70,9 +79,9 @@ def write_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str,
         run = rows.sort_values("views").iloc[-1]
         target = f"{name}_azimuth_{method}{_variant(method, arm)}_{category}_{labels:g}.png"
         if _copy_artifact(store, run.run_id, "azimuth_scatter.png", out / target):
-            written[target] = f"{arm}, {category}, {labels:g}% labels, seed {run.seed}."
-    written.update(novel_view_figures(frame, store, out, name))
-    return written
+            per_run[target] = f"{arm}, {category}, {labels:g}% labels, seed {run.seed}."
+    per_run.update(novel_view_figures(frame, store, out, name))
+    return {**written, **per_run}, per_run
 
 
 def few_arms(frame: pd.DataFrame) -> pd.Series:
@@ -80,7 +89,7 @@ def few_arms(frame: pd.DataFrame) -> pd.Series:
     setting takes more than three values; of those only the two ends and the plain value
     are kept (λ = 0, auto and 10×auto of the λ preset), one figure per arm being too many
     to look at."""
-    from bench.tables import ARM_AXES, PLAIN_VALUES, sorted_values
+    from bench.report.arms import ARM_AXES, PLAIN_VALUES, sorted_values
 
     keep = pd.Series(True, index=frame.index)
     for axis in (a for a in ARM_AXES if a in frame):
@@ -96,8 +105,9 @@ def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
     seed's runs joined by a thin line (a seed fixes the labelled set, so the lines are the
     paired comparison), the mean and its 95% t interval in black, and each method without
     a λ (regression) as a dashed line with its interval shaded."""
-    from bench import plots, stats
-    from bench.tables import METRICS, sorted_values
+    from bench import plots
+    from bench.report import stats
+    from bench.report.arms import METRICS, sorted_values
 
     plt = plots._pyplot()
     values = sorted_values(frame, "lam")
@@ -172,22 +182,14 @@ def _variant(method: str, arm: str) -> str:
     return f"_{variant}" if variant else ""
 
 
-def validation_curves(store, frame: pd.DataFrame) -> pd.DataFrame:
-    """Validation Acc@30 at every evaluation of every run in ``frame`` (long format), up to
-    the step where half of each arm's runs have stopped."""
-    rows = []
-    for run in frame.itertuples():
-        seen = set()
-        # the last step is logged twice: during training, then after the best state is
-        # restored; the curve keeps the first
-        for metric in sorted(store.get_metric_history(run.run_id, "val_acc30"),
-                             key=lambda m: m.timestamp):
-            if metric.step not in seen:
-                seen.add(metric.step)
-                rows.append({"method": run.method, "arm": run.arm, "category": run.category,
-                             "labels": f"{run.labels:g}%", "run_id": run.run_id,
-                             "step": metric.step, "val_acc30": metric.value})
-    curves = pd.DataFrame(rows)
+def validation_curves(frame: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame:
+    """Validation Acc@30 at every evaluation of every run in ``frame`` (long format, from
+    the records' curves), up to the step where half of each arm's runs have stopped."""
+    if curves.empty:
+        return pd.DataFrame()
+    runs = frame[["cell", "method", "arm", "category", "labels"]].assign(
+        labels=[f"{x:g}%" for x in frame["labels"]])
+    curves = curves.merge(runs, on="cell")
     if curves.empty:
         return curves
     # Runs stop at different steps, so the mean at a late step is over the few runs that
@@ -195,9 +197,9 @@ def validation_curves(store, frame: pd.DataFrame) -> pd.DataFrame:
     # car 1%). End each arm's curve at the median run's last step: every point shown
     # averages at least half of the arm's runs.
     cell = ["arm", "category", "labels"]
-    last = curves.groupby(cell + ["run_id"]).step.max().groupby(cell).median().rename("end")
+    last = curves.groupby(cell + ["cell"]).step.max().groupby(cell).median().rename("end")
     curves = curves.join(last, on=cell)
-    return curves[curves.step <= curves.end].drop(columns=["run_id", "end"])
+    return curves[curves.step <= curves.end].drop(columns=["cell", "end"])
 
 
 def _copy_artifact(store, run_id: str, artifact: str, target: Path) -> bool:

@@ -1,10 +1,10 @@
 """Markdown tables of a runs frame: pure functions, golden-file tested.
 
 Tables follow the paper's layout: one row per (method, setting), two columns (Acc@30 ↑,
-MedErr ↓) per category, each cell ``mean ± std [95% CI] (n)`` over seeds. A cell is bold
-only when its method is best in that column and setting *and* a paired t-test over the
-shared seeds puts it ahead of every other method there at p < 0.05. A runs frame has one
-row per finished run (bench.report.COLUMNS).
+MedErr ↓) per category, each cell ``mean ± std [95% CI] (n)`` over seeds. An Acc@30 cell
+is bold only when the verdict engine (bench/report/verdicts.py) puts its method ahead of
+every other method in that setting. A runs frame has one row per finished run
+(bench.report.records.COLUMNS). Formatting only: every test and verdict comes in.
 """
 
 from __future__ import annotations
@@ -14,98 +14,29 @@ import math
 import numpy as np
 import pandas as pd
 
-from bench import stats
-from bench.augment import AUGMENTATIONS
-from bench.config import RunConfig
-
-# What a table row varies besides the method (those that vary in the frame are shown).
-SETTING_AXES = ("labels", "views", "lam", "lr", "augment", "precision", "val_labels",
-                "select", "options")
-GROUP_AXES = ("labels", "views")  # rows compared with each other share these
-METRICS = (("test_acc30", "Acc@30", True), ("test_mederr", "MedErr", False))
-
-
-def split_metrics(split: str) -> tuple:
-    """METRICS for the test split or ("val") for the restored best state on validation."""
-    return tuple((column.replace("test_", f"{split}_"), name, higher)
-                 for column, name, higher in METRICS)
-
-
-def stopping_rule(params: dict) -> str:
-    """How a run was told to end, in words (runs from before min_delta and lr_drops existed
-    stopped at the first plateau and counted any gain)."""
-    if params.get("select") == "last":
-        return (f"fixed length: {params['max_steps']} steps, no learning-rate cut, no "
-                "stopping, the last state tested (--select last)")
-    cuts = int(params.get("lr_drops", 0))
-    rule = (f"cap {params['max_steps']} steps; plateau = {params['patience']} evaluations "
-            f"(every {params['eval_every']} steps) without a val Acc@30 gain over "
-            f"{float(params.get('min_delta', 0)):g} points; ")
-    return rule + (f"{cuts} learning-rate cut(s) x{float(params['lr_drop_factor']):g}, then "
-                   "stop" if cuts else "stop at the first plateau")
-
-
-def method_order(methods) -> list[str]:
-    """Baselines first, as the paper: each method's report_order in the registry."""
-    from bench.registry import METHODS
-
-    return METHODS.ordered(set(methods))
-
-
-def category_order(frame: pd.DataFrame, categories=None) -> list[str]:
-    """The categories present, in the dataset spec's order when it is given."""
-    present = set(frame["category"].unique())
-    listed = [c for c in categories or () if c in present]
-    return listed + sorted(present - set(listed))
-
-
-def value_label(value) -> str:
-    """A setting as reports print it: 10.0 as "10", anything else as its text."""
-    return f"{value:g}" if isinstance(value, float) else str(value)
-
+from bench.report import stats
+from bench.report.arms import (
+    GROUP_AXES,
+    METRICS,
+    _arms,
+    _by_replicate,
+    _by_seed,
+    _settings,
+    _where,
+    arm_axes,
+    category_order,
+    method_order,
+    replicate_name,
+    setting_axes,
+    split_metrics,
+    value_label,
+    with_arm_names,
+)
+from bench.report.verdicts import PRIMARY, best_arm, is_decided
 
 def difference_interval(interval) -> str:
     """A paired difference's interval as reports print it: "[-1.2, +3.4]"."""
     return f"[{interval[0]:+.1f}, {interval[1]:+.1f}]"
-
-
-def varies(frame: pd.DataFrame, axis: str) -> bool:
-    """Whether ``axis`` takes more than one value among the runs that have it ("" is a
-    method without that setting, as regression has no λ)."""
-    return axis in frame and frame.loc[frame[axis] != "", axis].nunique() > 1
-
-
-def setting_axes(frame: pd.DataFrame) -> list[str]:
-    return [a for a in SETTING_AXES if varies(frame, a)] or ["labels"]
-
-
-def _value_key(axis: str, value) -> tuple:
-    """Where a setting's value sorts: label percents and views largest first (100% on
-    top, as the paper); otherwise a method's plain arm first (no setting, no perturbation,
-    fp32), then λ as plain numbers and then as multiples of auto, each by size."""
-    if axis in ("labels", "views"):
-        return (0, -float(value), "")
-    if value == "":
-        return (0, 0.0, "")
-    if axis == "augment" and value in AUGMENTATIONS:
-        return (1, float(AUGMENTATIONS.index(value)), "")
-    if axis == "lr":  # the default first, then by size
-        return (0 if value == PLAIN_VALUES[axis] else 1, float(value), "")
-    if axis in PLAIN_VALUES and axis != "lam":  # the plain value first, then by name
-        return (0 if value == PLAIN_VALUES[axis] else 1, 0.0, str(value))
-    if axis == "lam":
-        factor = str(value).removesuffix("auto").removesuffix("*")
-        try:
-            return (2, float(factor or 1), "") if str(value).endswith("auto") \
-                else (1, float(value), "")
-        except ValueError:
-            pass
-    return (3, 0.0, str(value))
-
-
-def sorted_values(frame: pd.DataFrame, axis: str) -> list:
-    """The values ``axis`` takes among the runs that have it, in report order."""
-    return sorted({v for v in frame[axis] if v != ""}, key=lambda v: _value_key(axis, v))
 
 
 def _fmt(values: pd.Series, digits: int = 1, interval: bool = False) -> str:
@@ -119,73 +50,11 @@ def _fmt(values: pd.Series, digits: int = 1, interval: bool = False) -> str:
     return f"{values.mean():.{digits}f} ± {std:.{digits}f}{ci} ({len(values)})"
 
 
-def _settings(frame: pd.DataFrame, axes) -> pd.DataFrame:
-    """The distinct values of ``axes`` in ``frame``, in report order (100% labels on top,
-    each arm's plain setting first)."""
-    distinct = frame[list(axes)].drop_duplicates()
-    order = sorted(range(len(distinct)), key=lambda i: tuple(
-        _value_key(a, distinct.iloc[i][a]) for a in axes))
-    return distinct.iloc[order]
-
-
-def _where(frame: pd.DataFrame, setting: pd.Series, axes) -> pd.DataFrame:
-    """The rows of ``frame`` whose ``axes`` all equal those of ``setting``."""
-    return frame[np.logical_and.reduce([frame[a] == setting[a] for a in axes])]
-
-
-def replicates(rows: pd.DataFrame) -> list[str]:
-    """What pairs two runs: the seed, and the label seed where a frame has one (a sweep
-    may cross them: then a pair shares both the labelled set and the initialisation)."""
-    return [c for c in ("label_seed", "seed") if c in rows]
-
-
-def replicate_name(key) -> str:
-    """"seed 3", or "labels 2, seed 3" where the label seed is not the seed."""
-    if not isinstance(key, tuple):
-        return f"seed {key}"
-    label, seed = key
-    return f"seed {seed}" if label == seed else f"labels {label}, seed {seed}"
-
-
-def _by_replicate(rows: pd.DataFrame):
-    keys = replicates(rows)
-    return rows.groupby(keys if len(keys) > 1 else keys[0])
-
-
-def _by_seed(rows: pd.DataFrame, column: str) -> pd.Series:
-    return _by_replicate(rows)[column].mean()
-
-
-def significantly_best(rows: pd.DataFrame, frame: pd.DataFrame, column: str,
-                       higher_is_better: bool, contrasts: dict):
-    """The method with the best mean among ``rows`` (one setting of one category) if its
-    planned contrast with every other method there puts it ahead at the Holm-adjusted
-    p < 0.05 (``contrasts``: paired_rows by category, labels, views and arms); else None."""
-    by_method = dict(list(rows.groupby("method")))
-    if len(by_method) < 2:
-        return None
-    sign = 1 if higher_is_better else -1
-    best = max(by_method, key=lambda m: sign * by_method[m][column].mean())
-    first = rows.iloc[0]
-    key = (first.category, float(first.labels), int(first.views))
-    group = frame[(frame.category == key[0]) & (frame.labels == key[1])
-                  & (frame.views == key[2])]
-    names = arm_labels(group)
-    arm = {method: names[sub.index[0]] for method, sub in by_method.items()}
-    tested = "test_" + column.split("_", 1)[1]  # contrasts of a split's columns are stored
-    for method in by_method:                    # under the test names (markdown_table)
-        if method == best:
-            continue
-        ahead = contrasts.get((*key, arm[method], arm[best]), {}).get(tested, {})
-        behind = contrasts.get((*key, arm[best], arm[method]), {}).get(tested, {})
-        if ahead.get("verdict") != "B ahead" and behind.get("verdict") != "A ahead":
-            return None
-    return best
-
-
-def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test") -> str:
+def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test",
+                   contrasts: list[dict] | None = None) -> str:
     """The paper-layout table for the runs in ``frame`` (pure: golden-file tested), of the
-    test split or, for a tuning sweep, of the validation split."""
+    test split or, for a tuning sweep, of the validation split. ``contrasts``: the verdict
+    rows (verdicts.shown) that decide the bold; none given, nothing is bold."""
     metrics = split_metrics(split)
     axes = setting_axes(frame)
     categories = category_order(frame, categories)
@@ -194,14 +63,13 @@ def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test") ->
     header += [f"{c} {m}" for c in categories for m in ("Acc@30 ↑", "MedErr ↓")]
     lines = ["| " + " | ".join(header) + " |",
              "|" + "|".join(["---"] * (1 + len(axes)) + ["---:"] * 2 * len(categories)) + "|"]
-    contrasts = {(row["category"], float(row["labels"]), int(row["views"]), row["a"],
-                  row["b"]): row for row in paired_rows(frame.assign(
-                      test_acc30=frame[metrics[0][0]], test_mederr=frame[metrics[1][0]]))}
-    for _, setting in _settings(frame, axes).iterrows():
-        group = _where(frame, setting, axes)
-        best = {(c, column): significantly_best(group[group.category == c], frame, column,
-                                                higher, contrasts)
-                if (group.category == c).any() else None
+    keyed = {(row["category"], float(row["labels"]), int(row["views"]), row["a"], row["b"]):
+             row for row in contrasts or []}
+    named = with_arm_names(frame)
+    for _, setting in _settings(named, axes).iterrows():
+        group = _where(named, setting, axes)
+        best = {(c, column): best_arm(group[group.category == c], column, higher, keyed)
+                if split == "test" and (group.category == c).any() else None
                 for c in categories for column, _, higher in metrics}
         for method in methods:
             rows = group[group.method == method]
@@ -236,6 +104,22 @@ def summary_rows(frame: pd.DataFrame) -> list[dict]:
         rows.append(record)
     order = {m: i for i, m in enumerate(method_order(frame["method"].unique()))}
     return sorted(rows, key=lambda r: (order[r["method"]], r["category"]))
+
+
+def budget_table(frame: pd.DataFrame) -> str:
+    """What each method's tuning cost: its trials (distinct arms), the label seeds and
+    seeds each ran on, its runs, and the labelled validation images a run chose on."""
+    lines = ["| Method | Trials | Label seeds | Seeds | Runs | Labelled validation images "
+             "per run |", "|---|---:|---|---|---:|---:|"]
+    named = with_arm_names(frame)
+    for method in method_order(frame["method"].unique()):
+        rows = named[named.method == method]
+        images = rows.val_images.dropna()
+        lines.append(f"| {method} | {rows.arm.nunique()} | "
+                     f"{', '.join(str(s) for s in sorted(rows.label_seed.unique()))} | "
+                     f"{', '.join(str(s) for s in sorted(rows.seed.unique()))} | {len(rows)} | "
+                     f"{f'{images.median():.0f}' if len(images) else '?'} |")
+    return "\n".join(lines) + "\n"
 
 
 def compute_table(frame: pd.DataFrame) -> str:
@@ -396,182 +280,32 @@ def published_table(preset: str) -> str | None:
     return "\n".join(lines) + "\n"
 
 
-# What makes two rows of one group different arms.
-ARM_AXES = ("lam", "lr", "augment", "precision", "val_labels", "select", "options")
-# Each arm axis's value that a method runs at unless told otherwise: the arm the others of
-# its method are compared with when a group has too many arms for every pair.
-PLAIN_VALUES = {"lam": "auto", "lr": RunConfig.lr, "augment": "none", "precision": "fp32",
-                "val_labels": RunConfig.val_labels, "select": RunConfig.select}
-MAX_ALL_PAIRS = 6  # above this many arms in a group: the first and the plain arm only
-
-
-def _arm_sort_key(values: tuple, axes: list[str]) -> tuple:
-    # Unperturbed first, so that a group's first arm is its plain baseline.
-    return tuple(_value_key(a, v) for a, v in zip(axes, values, strict=True))
-
-
-def arm_axes(frame: pd.DataFrame) -> list[str]:
-    """The arm settings (λ, augment, ...) that take more than one value in ``frame``. The
-    learning rate counts only where one method has several: methods differ in it by
-    design, each training at its own (Method.learning_rate)."""
-    return [a for a in ARM_AXES if (
-        any(varies(runs, a) for _, runs in frame.groupby("method")) if a == "lr"
-        else varies(frame, a))]
-
-
-def arm_labels(frame: pd.DataFrame) -> pd.Series:
-    """Each run's arm: its method plus the arm settings that vary in ``frame``, as in
-    "ours [augment=light]" (the method alone when nothing varies)."""
-    axes = arm_axes(frame)
-
-    def label(row) -> str:
-        settings = ", ".join(value_label(row[a]) if a == "options" else f"{a}={value_label(row[a])}"
-                             for a in axes if row[a] != "")
-        return f"{row['method']} [{settings}]" if settings else row["method"]
-
-    if frame.empty:
-        return pd.Series([], dtype=str)
-    return frame.apply(label, axis=1)
-
-
-def _arms(group: pd.DataFrame, axes: list[str]) -> list[tuple[str, pd.DataFrame]]:
-    labelled = group.assign(arm=arm_labels(group))
-    arms = []
-    for method in method_order(group["method"].unique()):
-        rows = labelled[labelled.method == method]
-        parts = [(values if isinstance(values, tuple) else (values,), sub)
-                 for values, sub in rows.groupby(axes, sort=False)] if axes else [((), rows)]
-        for _, sub in sorted(parts, key=lambda p: _arm_sort_key(p[0], axes)):
-            arms.append((sub.arm.iloc[0], sub))
-    return arms
-
-
-def planned(a: pd.DataFrame, b: pd.DataFrame, axes: list[str]) -> bool:
-    """Whether arms ``a`` and ``b`` differ in exactly one thing (the method, or one arm
-    setting such as the augmentation), the contrasts a report is run to make. A setting a
-    method does not have ("" in its rows, e.g. λ of regression) matches any value, and two
-    methods' learning rates do not count: each trains at its own (Method.learning_rate)."""
-    first_a, first_b = a.iloc[0], b.iloc[0]
-    differ = int(first_a.method != first_b.method)
-    for axis in axes:
-        if axis == "lr" and differ:
-            continue
-        value_a, value_b = first_a[axis], first_b[axis]
-        if axis == "options":
-            value_a, value_b = value_label(value_a), value_label(value_b)
-        differ += "" not in (value_a, value_b) and value_a != value_b
-    return differ == 1
-
-
-def verdict(record: dict, higher_is_better: bool) -> str:
-    """A planned contrast's reading: which arm is ahead, or neither. Ahead needs the
-    Holm-adjusted p < ALPHA and, where the test models' interval is known, that interval
-    to exclude 0 (a gap inside the test split's own sampling noise is not resolved)."""
-    p, wider = record.get("p_t_holm"), record.get("ci_test")
-    if not record.get("planned"):
-        return "exploratory"
-    if p is None or p >= stats.ALPHA or (wider and wider[0] <= 0 <= wider[1]):
-        return "not resolved"
-    return "B ahead" if (record["mean"] > 0) == higher_is_better else "A ahead"
-
-
-def _is_plain(arm: pd.DataFrame, axes: list[str]) -> bool:
-    return all(arm[a].iloc[0] in ("", PLAIN_VALUES.get(a)) for a in axes)
-
-
-def model_differences(a: pd.DataFrame, b: pd.DataFrame) -> list[list[float]]:
-    """Per shared seed, arm b's Acc@30 minus arm a's on each test model (the column
-    test_acc30_by_model: model id -> Acc@30); empty where a run lacks it."""
-    if "test_acc30_by_model" not in a or "test_acc30_by_model" not in b:
-        return []
-    by_a, by_b = (_by_replicate(rows)["test_acc30_by_model"].first() for rows in (a, b))
-    table = []
-    for seed in by_a.index.intersection(by_b.index):
-        model_a, model_b = by_a[seed], by_b[seed]
-        if not isinstance(model_a, dict) or not isinstance(model_b, dict) \
-                or set(model_a) != set(model_b):
-            return []
-        table.append([model_b[m] - model_a[m] for m in sorted(model_a)])
-    return table if len({len(row) for row in table}) == 1 else []
-
-
-def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
-    """Seed-by-seed differences ``b - a`` between the arms of each (category, labels,
-    views) group: every later arm against every earlier one in report order; when a group
-    has more than MAX_ALL_PAIRS arms, every arm against the first (the baseline), each
-    against its own method's plain arm (λ against λ = auto), and every two methods under
-    the same settings. The planned contrasts of a
-    group (``planned``: the pairs that differ in one thing) are one family, whose p-values
-    Holm adjusts; the other pairs are exploratory, unadjusted and never a verdict."""
-    axes = arm_axes(frame)
-    rows = []
-    for category in category_order(frame, categories):
-        in_category = frame[frame.category == category]
-        for _, key in _settings(in_category, GROUP_AXES).iterrows():
-            group = _where(in_category, key, GROUP_AXES)
-            arms = _arms(group, axes)
-            pairs = [(arms[i], arms[j]) for j in range(len(arms)) for i in range(j)]
-            if len(arms) > MAX_ALL_PAIRS:
-                pairs = [(arms[0], arm) for arm in arms[1:]]
-                pairs += [(plain, arm) for plain in arms[1:] if _is_plain(plain[1], axes)
-                          for arm in arms[1:] if arm is not plain
-                          and arm[1].method.iloc[0] == plain[1].method.iloc[0]]
-                # and every pair of methods under the same settings, the contrasts a
-                # report is made for
-                chosen = {(a[0], b[0]) for a, b in pairs}
-                pairs += [(arms[i], arms[j]) for j in range(len(arms)) for i in range(1, j)
-                          if arms[i][1].method.iloc[0] != arms[j][1].method.iloc[0]
-                          and planned(arms[i][1], arms[j][1], axes)
-                          and (arms[i][0], arms[j][0]) not in chosen]
-            family = []
-            for (name_a, a), (name_b, b) in pairs:
-                record = {"category": category,
-                          **{k: group[k].iloc[0].item() for k in GROUP_AXES},
-                          "a": name_a, "b": name_b, "planned": planned(a, b, axes)}
-                for column, _, _ in METRICS:
-                    values_a, values_b = _by_seed(a, column), _by_seed(b, column)
-                    seeds = values_a.index.intersection(values_b.index)
-                    record[column] = {**stats.paired(values_a[seeds], values_b[seeds]),
-                                      "planned": record["planned"]}
-                record["test_acc30"]["ci_test"] = stats.with_test_models(
-                    model_differences(a, b))
-                family.append(record)
-            for column, _, higher in METRICS:  # a group's planned contrasts: one family
-                adjusted = stats.holm([record[column]["p_t"] if record["planned"] else None
-                                       for record in family])
-                for record, p in zip(family, adjusted, strict=True):
-                    record[column]["p_t_holm"] = p
-                    record[column]["verdict"] = verdict(record[column], higher)
-            rows += family
-    return rows
-
-
-def paired_table(frame: pd.DataFrame, categories=None, rows=None) -> str | None:
-    """Every pair of paired_rows (``rows``, when computed already)."""
-    rows = paired_rows(frame, categories) if rows is None else rows
+def paired_table(rows: list[dict]) -> str | None:
+    """Every pair of the verdict rows, planned and exploratory: Acc@30 with its Holm and
+    TOST p-values and verdict (planned pairs), MedErr with its unadjusted tests only."""
     if not rows:
         return None
     with_views = len({row["views"] for row in rows}) > 1
     lines = ["| B − A | Category | Labels | " + ("Views | " if with_views else "") +
-             "Pairs | ΔAcc@30 [95% CI] | p (t) | p (t, Holm) | Verdict | p (Wilcoxon) | "
-             "ΔMedErr [95% CI] | p (t) | p (t, Holm) | Verdict | p (Wilcoxon) |",
-             "|---|---|---|" + ("---|" if with_views else "") + "---:|" * 11]
+             "Pairs | ΔAcc@30 [95% CI] | p (t) | p (t, Holm) | p (TOST, Holm) | Verdict | "
+             "p (Wilcoxon) | ΔMedErr [95% CI] | p (t) | p (Wilcoxon) |",
+             "|---|---|---|" + ("---|" if with_views else "") + "---:|" * 10]
     for row in rows:
+        result, error = row[PRIMARY], row["test_mederr"]
         cells = [f"{row['b']} − {row['a']}", row["category"], value_label(row["labels"]),
-                 *([str(row["views"])] if with_views else []), str(row["test_acc30"]["n"])]
-        for column, _, _ in METRICS:
-            result = row[column]
-            if result["n"] == 0:
-                cells += ["–"] * 5
-                continue
-            holm = (stats.fmt_p(result["p_t_holm"], result["n"]) if result["planned"]
-                    else "–")
-            cells += [_difference_cell(result), stats.fmt_p(result["p_t"], result["n"]),
-                      holm, result["verdict"],
-                      stats.fmt_p(result["p_wilcoxon"], result["n"], stats.WILCOXON_MIN_N)]
+                 *([str(row["views"])] if with_views else []), str(result["n"])]
+        if result["n"] == 0:
+            lines.append("| " + " | ".join(cells + ["–"] * 9) + " |")
+            continue
+        adjusted = [stats.fmt_p(result[key], result["n"], alpha=stats.ALPHA)
+                    if result["planned"] else "–" for key in ("p_t_holm", "p_tost_holm")]
+        cells += [_difference_cell(result), stats.fmt_p(result["p_t"], result["n"]),
+                  *adjusted, result["verdict"],
+                  stats.fmt_p(result["p_wilcoxon"], result["n"], stats.WILCOXON_MIN_N),
+                  _difference_cell(error), stats.fmt_p(error["p_t"], error["n"]),
+                  stats.fmt_p(error["p_wilcoxon"], error["n"], stats.WILCOXON_MIN_N)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
-
 
 
 def per_seed_table(frame: pd.DataFrame, categories=None) -> str | None:
@@ -598,41 +332,46 @@ def per_seed_table(frame: pd.DataFrame, categories=None) -> str | None:
     return "\n".join(lines) + "\n"
 
 
-def verdict_table(frame: pd.DataFrame, categories=None, rows=None) -> str | None:
-    """The planned contrasts alone, with their Holm-adjusted verdict on Acc@30: the table
-    a summary of the report quotes (``rows``: paired_rows, when computed already)."""
-    rows = [row for row in (paired_rows(frame, categories) if rows is None else rows)
-            if row["planned"]]
+def verdict_table(rows: list[dict]) -> str | None:
+    """The planned contrasts alone, each with its question's verdict on Acc@30: the table
+    a summary of the report quotes (``rows``: the verdict rows)."""
+    rows = [row for row in rows if row["planned"]]
     if not rows:
         return None
-    with_test = any(row["test_acc30"].get("ci_test") for row in rows)
-    lines = ["| B − A | Category | Labels | Pairs | ΔAcc@30 [95% CI] | "
-             + ("95% CI with the test models | " if with_test else "")
-             + "p (t, Holm) | Verdict |",
-             "|---|---|---|---:|---:|" + ("---:|" if with_test else "") + "---:|---|"]
+    with_test = any(row[PRIMARY].get("ci_test") for row in rows)
+    several = len({row["question"] for row in rows}) > 1
+    lines = ["| " + ("Question | " if several else "") + "B − A | Category | Labels | "
+             "Pairs | ΔAcc@30 [95% CI] | " + ("95% CI with the test models | " if with_test
+                                              else "")
+             + "p (t, Holm) | p (TOST, Holm) | Verdict |",
+             "|" + ("---|" if several else "") + "---|---|---|---:|---:|"
+             + ("---:|" if with_test else "") + "---:|---:|---|"]
     for row in rows:
-        result = row["test_acc30"]
-        mean = _difference_cell(result)
+        result = row[PRIMARY]
         wider = result.get("ci_test")
         test = ([difference_interval(wider) if wider else "–"] if with_test else [])
-        lines.append(" | ".join([f"| {row['b']} − {row['a']}", row["category"],
-                                 value_label(row["labels"]), str(result["n"]), mean, *test,
-                                 stats.fmt_p(result["p_t_holm"], result["n"]),
-                                 f"{result['verdict']} |"]))
+        cells = [*([row["question"]] if several else []), f"{row['b']} − {row['a']}",
+                 row["category"], value_label(row["labels"]), str(result["n"]),
+                 _difference_cell(result), *test,
+                 stats.fmt_p(result["p_t_holm"], result["n"], alpha=stats.ALPHA),
+                 stats.fmt_p(result["p_tost_holm"], result["n"], alpha=stats.ALPHA),
+                 result["verdict"]]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
 def transfer_table(rows: list[dict]) -> str | None:
     """For a category under two or more datasets (``car@real``, ``car@procedural``): each
     planned contrast beside itself on every other dataset, and whether its verdict
-    carries over. The datasets' seeds see different models, so the difference between
-    two datasets' differences is unpaired (Welch). ``rows``: paired_rows."""
+    carries over. The datasets' runs see different models, so the difference between two
+    datasets' differences is unpaired: Welch's t on the two estimates, each with the
+    standard error that also covers its test models. ``rows``: the verdict rows."""
     planned_rows = [r for r in rows if r["planned"] and "@" in r["category"]]
     by_key: dict[tuple, dict[str, dict]] = {}
     for row in planned_rows:
         category, dataset = row["category"].split("@", 1)
         by_key.setdefault((category, row["b"], row["a"], row["labels"], row["views"]),
-                          {})[dataset] = row["test_acc30"]
+                          {})[dataset] = row[PRIMARY]
     pairs = [(key, results) for key, results in by_key.items() if len(results) > 1]
     if not pairs:
         return None
@@ -643,7 +382,9 @@ def transfer_table(rows: list[dict]) -> str | None:
         first, *others = sorted(results)
         for second in others:
             one, two = results[first], results[second]
-            gap = stats.welch(one, two)
+            gap = stats.welch(one["estimate"], two["estimate"]) \
+                if one["estimate"]["sem"] is not None and two["estimate"]["sem"] is not None \
+                else None
             cells = [f"{b} − {a}", category, value_label(labels),
                      _contrast_cell(first, one), _contrast_cell(second, two),
                      *_welch_cells(gap, min(one["n"], two["n"])),
@@ -656,7 +397,8 @@ def dataset_gap_table(frame: pd.DataFrame, categories=None) -> str | None:
     """Each arm of a category run on two or more datasets (``aeroplane@real``,
     ``aeroplane@procedural``): its mean on the first dataset and on each other one, and
     the gap, with Welch's interval and p (the datasets' runs see different models: not
-    paired). Descriptive: no Holm family, no verdict."""
+    paired). Acc@30's standard errors cover each dataset's test models where the runs'
+    per-model values are known; MedErr's cover the seeds only. Unadjusted: no family."""
     rows = frame[frame.category.str.contains("@", regex=False)]
     if rows.category.nunique() < 2:
         return None
@@ -676,12 +418,25 @@ def dataset_gap_table(frame: pd.DataFrame, categories=None) -> str | None:
                 for second in others:
                     cells = [arm, base, value_label(key["labels"]), f"{first}, {second}"]
                     for column, _, _ in METRICS:
-                        one, two = (runs[runs.on == d][column] for d in (first, second))
-                        gap = stats.welch(stats.sample(one), stats.sample(two))
-                        cells += [_fmt(one), _fmt(two),
+                        one, two = (runs[runs.on == d] for d in (first, second))
+                        gap = stats.welch(*(_arm_estimate(r, column) for r in (one, two)))
+                        cells += [_fmt(one[column]), _fmt(two[column]),
                                   *_welch_cells(gap, min(len(one), len(two)))]
                     lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _arm_estimate(runs: pd.DataFrame, column: str) -> dict:
+    """An arm's mean on one dataset as stats.welch takes it: over seeds and test models
+    for Acc@30 where every run has its per-model values, over seeds otherwise."""
+    if column == PRIMARY and "test_acc30_by_model" in runs:
+        by_model = list(runs.test_acc30_by_model)
+        if all(isinstance(m, dict) for m in by_model) and len({tuple(sorted(m)) for m
+                                                                in by_model}) == 1:
+            estimate = stats.sample_with_models([[m[k] for k in sorted(m)] for m in by_model])
+            if estimate is not None:
+                return estimate
+    return stats.sample(runs[column])
 
 
 def _welch_cells(gap: dict | None, n: int) -> list[str]:
@@ -703,19 +458,21 @@ def _contrast_cell(dataset: str, result: dict) -> str:
 
 def _transfers(first: str, verdict_1: str, second: str, verdict_2: str) -> str:
     """Whether a contrast's verdict on one dataset is the verdict on the other."""
-    resolved = {v for v in (verdict_1, verdict_2) if v.endswith("ahead")}
-    if verdict_1 == verdict_2:
-        return f"yes ({verdict_1})" if resolved else "neither resolved"
+    resolved = {v for v in (verdict_1, verdict_2) if is_decided(v)}
+    if verdict_1 == verdict_2 and resolved:
+        return f"yes ({verdict_1})"
+    if not resolved:
+        return "neither decided"
     if len(resolved) == 2:
-        return "reversed"
+        return "reversed" if {verdict_1, verdict_2} == {"A ahead", "B ahead"} else "differs"
     return f"only on {first if verdict_1 in resolved else second}"
 
 
 def spread_rows(frame: pd.DataFrame, categories=None, column: str = "test_acc30") -> list:
     """For each arm run on two or more label seeds, each with two or more seeds: how much
     of the spread of ``column`` comes from which models are labelled and how much from the
-    initialisation and draw order (the two variance components of a one-way random-effects
-    model, label seed as the factor; the labelled-set one clipped at 0)."""
+    initialisation and draw order (stats.variance_components, label seed as the factor).
+    The label seed picks the labelled validation models too, so its share holds both."""
     if "label_seed" not in frame:
         return []
     out = []
@@ -726,9 +483,8 @@ def spread_rows(frame: pd.DataFrame, categories=None, column: str = "test_acc30"
                 per_label = rows.groupby("label_seed")[column]
                 if per_label.ngroups < 2 or per_label.count().min() < 2:
                     continue
-                within = float(per_label.var(ddof=1).mean())
-                between = max(0.0, float(per_label.mean().var(ddof=1))
-                              - within / float(per_label.count().mean()))
+                between, within = stats.variance_components(
+                    [group.to_numpy() for _, group in per_label])
                 out.append({"arm": name, "category": category,
                             "labels": key["labels"].item(), "label_seeds": per_label.ngroups,
                             "seeds": int(rows.seed.nunique()),
@@ -743,7 +499,8 @@ def spread_table(frame: pd.DataFrame, categories=None) -> str | None:
     rows = spread_rows(frame, categories)
     if not rows:
         return None
-    lines = ["| Arm | Category | Labels | Label seeds × seeds | SD from the labelled set | "
+    lines = ["| Arm | Category | Labels | Label seeds × seeds | SD from the labelled models "
+             "(training and validation) | "
              "SD from the initialisation | Labelled set's share of the variance |",
              "|---|---|---|---:|---:|---:|---:|"]
     lines += [f"| {r['arm']} | {r['category']} | {value_label(r['labels'])} | "

@@ -1,0 +1,171 @@
+"""The arms of a runs frame: which settings make a row, which runs are one arm, and in
+what order reports show them (pure functions of bench.report.records' frame)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from bench.augment import AUGMENTATIONS
+from bench.config import RunConfig
+
+# What a table row varies besides the method (those that vary in the frame are shown).
+SETTING_AXES = ("labels", "views", "lam", "lr", "augment", "precision", "val_labels",
+                "select", "options")
+
+GROUP_AXES = ("labels", "views")  # rows compared with each other share these
+
+METRICS = (("test_acc30", "Acc@30", True), ("test_mederr", "MedErr", False))
+
+def split_metrics(split: str) -> tuple:
+    """METRICS for the test split or ("val") for the restored best state on validation."""
+    return tuple((column.replace("test_", f"{split}_"), name, higher)
+                 for column, name, higher in METRICS)
+
+def method_order(methods) -> list[str]:
+    """Baselines first, as the paper: each method's report_order in the registry."""
+    from bench.registry import METHODS
+
+    return METHODS.ordered(set(methods))
+
+def category_order(frame: pd.DataFrame, categories=None) -> list[str]:
+    """The categories present, in the dataset spec's order when it is given."""
+    present = set(frame["category"].unique())
+    listed = [c for c in categories or () if c in present]
+    return listed + sorted(present - set(listed))
+
+def value_label(value) -> str:
+    """A setting as reports print it: 10.0 as "10", anything else as its text."""
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+def varies(frame: pd.DataFrame, axis: str) -> bool:
+    """Whether ``axis`` takes more than one value among the runs that have it ("" is a
+    method without that setting, as regression has no λ)."""
+    return axis in frame and frame.loc[frame[axis] != "", axis].nunique() > 1
+
+def setting_axes(frame: pd.DataFrame) -> list[str]:
+    """The settings that split a table's rows. The learning rate splits only where one
+    method has several (a tuning sweep): methods differ in it by design, each training at
+    its own (Method.learning_rate), and are compared at their own."""
+    return [a for a in SETTING_AXES if (_lr_varies_within_a_method(frame) if a == "lr"
+                                        else varies(frame, a))] or ["labels"]
+
+
+def _lr_varies_within_a_method(frame: pd.DataFrame) -> bool:
+    return any(varies(runs, "lr") for _, runs in frame.groupby("method"))
+
+
+def _value_key(axis: str, value) -> tuple:
+    """Where a setting's value sorts: label percents and views largest first (100% on
+    top, as the paper); otherwise a method's plain arm first (no setting, no perturbation,
+    fp32), then λ as plain numbers and then as multiples of auto, each by size."""
+    if axis in ("labels", "views"):
+        return (0, -float(value), "")
+    if value == "":
+        return (0, 0.0, "")
+    if axis == "augment" and value in AUGMENTATIONS:
+        return (1, float(AUGMENTATIONS.index(value)), "")
+    if axis == "lr":  # the default first, then by size
+        return (0 if value == PLAIN_VALUES[axis] else 1, float(value), "")
+    if axis in PLAIN_VALUES and axis != "lam":  # the plain value first, then by name
+        return (0 if value == PLAIN_VALUES[axis] else 1, 0.0, str(value))
+    if axis == "lam":
+        factor = str(value).removesuffix("auto").removesuffix("*")
+        try:
+            return (2, float(factor or 1), "") if str(value).endswith("auto") \
+                else (1, float(value), "")
+        except ValueError:
+            pass
+    return (3, 0.0, str(value))
+
+def sorted_values(frame: pd.DataFrame, axis: str) -> list:
+    """The values ``axis`` takes among the runs that have it, in report order."""
+    return sorted({v for v in frame[axis] if v != ""}, key=lambda v: _value_key(axis, v))
+
+def _settings(frame: pd.DataFrame, axes) -> pd.DataFrame:
+    """The distinct values of ``axes`` in ``frame``, in report order (100% labels on top,
+    each arm's plain setting first)."""
+    distinct = frame[list(axes)].drop_duplicates()
+    order = sorted(range(len(distinct)), key=lambda i: tuple(
+        _value_key(a, distinct.iloc[i][a]) for a in axes))
+    return distinct.iloc[order]
+
+def _where(frame: pd.DataFrame, setting: pd.Series, axes) -> pd.DataFrame:
+    """The rows of ``frame`` whose ``axes`` all equal those of ``setting``."""
+    return frame[np.logical_and.reduce([frame[a] == setting[a] for a in axes])]
+
+def replicates(rows: pd.DataFrame) -> list[str]:
+    """What pairs two runs: the seed, and the label seed where a frame has one (a sweep
+    may cross them: then a pair shares both the labelled set and the initialisation)."""
+    return [c for c in ("label_seed", "seed") if c in rows]
+
+def replicate_name(key) -> str:
+    """"seed 3", or "labels 2, seed 3" where the label seed is not the seed."""
+    if not isinstance(key, tuple):
+        return f"seed {key}"
+    label, seed = key
+    return f"seed {seed}" if label == seed else f"labels {label}, seed {seed}"
+
+def _by_replicate(rows: pd.DataFrame):
+    keys = replicates(rows)
+    return rows.groupby(keys if len(keys) > 1 else keys[0])
+
+def _by_seed(rows: pd.DataFrame, column: str) -> pd.Series:
+    return _by_replicate(rows)[column].mean()
+
+# What makes two rows of one group different arms.
+ARM_AXES = ("lam", "lr", "augment", "precision", "val_labels", "select", "options")
+
+# Each arm axis's value that a method runs at unless told otherwise: the arm the others of
+# its method are compared with when a group has too many arms for every pair.
+PLAIN_VALUES = {"lam": "auto", "lr": RunConfig.lr, "augment": "none", "precision": "fp32",
+                "val_labels": RunConfig.val_labels, "select": RunConfig.select}
+
+def _arm_sort_key(values: tuple, axes: list[str]) -> tuple:
+    # Unperturbed first, so that a group's first arm is its plain baseline.
+    return tuple(_value_key(a, v) for a, v in zip(axes, values, strict=True))
+
+def arm_axes(frame: pd.DataFrame) -> list[str]:
+    """The arm settings (λ, augment, ...) that take more than one value in ``frame``. The
+    learning rate counts only where one method has several: methods differ in it by
+    design, each training at its own (Method.learning_rate)."""
+    return [a for a in ARM_AXES if (_lr_varies_within_a_method(frame) if a == "lr"
+                                    else varies(frame, a))]
+
+def arm_labels(frame: pd.DataFrame) -> pd.Series:
+    """Each run's arm: its method plus the arm settings that vary in ``frame``, as in
+    "ours [augment=light]" (the method alone when nothing varies)."""
+    axes = arm_axes(frame)
+
+    def label(row) -> str:
+        settings = ", ".join(value_label(row[a]) if a == "options" else f"{a}={value_label(row[a])}"
+                             for a in axes if row[a] != "")
+        return f"{row['method']} [{settings}]" if settings else row["method"]
+
+    if frame.empty:
+        return pd.Series([], dtype=str)
+    return frame.apply(label, axis=1)
+
+def _arms(group: pd.DataFrame, axes: list[str]) -> list[tuple[str, pd.DataFrame]]:
+    labelled = group.assign(arm=arm_labels(group))
+    arms = []
+    for method in method_order(group["method"].unique()):
+        rows = labelled[labelled.method == method]
+        parts = [(values if isinstance(values, tuple) else (values,), sub)
+                 for values, sub in rows.groupby(axes, sort=False)] if axes else [((), rows)]
+        for _, sub in sorted(parts, key=lambda p: _arm_sort_key(p[0], axes)):
+            arms.append((sub.arm.iloc[0], sub))
+    return arms
+
+
+def with_arm_names(frame: pd.DataFrame) -> pd.DataFrame:
+    """``frame`` with an ``arm`` column named as the contrasts name it: within each
+    (category, labels, views) group, by the arm settings that vary there."""
+    frame = frame.reset_index(drop=True)
+    names = pd.Series("", index=frame.index, dtype=object)
+    for category in frame.category.unique():
+        in_category = frame[frame.category == category]
+        for _, key in _settings(in_category, GROUP_AXES).iterrows():
+            group = _where(in_category, key, GROUP_AXES)
+            names[group.index] = arm_labels(group)
+    return frame.assign(arm=names)

@@ -1,0 +1,307 @@
+"""A sweep's run records: read once from the MLflow store, written under reports/data/,
+and read back by every report, so that a report regenerates without the store.
+
+One folder per sweep (``reports/data/SWEEP/``):
+
+- ``runs.csv``: one row per finished cell (settings, seeds, code version, metrics, steps,
+  seconds); the latest run of a cell wins;
+- ``by_model.csv``: each run's Acc@30 and mean azimuth error on each test model;
+- ``curves.csv``: each run's validation Acc@30 at every evaluation;
+- ``meta.json``: the commands that ran the sweep, its preset, and the per-run figures
+  (store artefacts) each report of it showed.
+
+Every back-fill for runs logged by older code is in ``migrate``, the one place that knows
+the older formats.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+
+from bench import geometry, tracking
+from bench.config import RunConfig
+from bench.errors import ConfigError
+from bench.report.arms import value_label
+
+SCHEMA = 1  # meta.json's "schema": bump when a file's columns change meaning
+
+# Filled from each run's predictions.csv, not from its metrics.
+ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_share",
+                 "test_acc30_mirror_y", "test_acc30_mirror_x")
+TEXT_COLUMNS = ("run_id", "cell", "reused_from", "method", "category", "lam", "augment",
+                "precision", "val_labels", "select", "options", "profile", "dataset",
+                "dataset_hash", "git_commit", "stopped_by", "stopping_rule")
+INTEGER_COLUMNS = ("views", "label_seed", "seed", "start_time")
+COLUMNS = ["run_id", "cell", "reused_from", "method", "category", "labels", "views", "lam",
+           "lr", "augment", "precision", "val_labels", "select", "options", "label_seed", "seed",
+           "profile", "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr",
+           "val_acc30", "val_mederr", "wall_s",
+           "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
+           "test_acc30_folded", *ANGLE_COLUMNS, "steps", "lr_cuts", "stopped_by",
+           "stopping_rule", "start_time", "labelled_models", "val_images"]
+BY_MODEL = {"test_acc30_by_model": "acc30", "test_azimuth_by_model": "azimuth_error"}
+
+
+@dataclasses.dataclass
+class Records:
+    """What every report of one sweep is made from."""
+
+    sweep: str
+    runs: pd.DataFrame  # COLUMNS, plus the per-model dicts of BY_MODEL
+    curves: pd.DataFrame  # cell, step, val_acc30
+    commands: list[str]
+    preset: str
+    figures: dict  # report name -> {file: caption} of the per-run figures it showed
+    questions: list = dataclasses.field(default_factory=list)  # the declared, as dicts
+
+
+def migrate(run) -> dict:
+    """One finished MLflow run as a row of runs.csv, older formats back-filled."""
+    tags, params, metrics = run.data.tags, run.data.params, run.data.metrics
+    return {
+        # a reused cell's artefacts and curves are those of the run that trained it
+        "run_id": tags.get(tracking.REUSED_TAG, run.info.run_id),
+        "cell": tags.get(tracking.CELL_TAG, run.info.run_id),
+        "reused_from": tags.get(tracking.REUSED_SWEEP_TAG, ""),
+        "method": params["method"], "category": params["category"],
+        "labels": float(params["labels"]), "views": int(params["views"]),
+        # the paper's λ: a method option now, a run setting before; "" without one
+        "lam": params.get("method_options.lam", params.get("lam", "")),
+        "lr": float(params.get("lr", RunConfig.lr)),
+        "augment": params.get("augment", "none"),
+        "precision": params.get("precision", "fp32"),
+        "val_labels": params.get("val_labels", "full"),
+        "select": params.get("select", "best"),
+        "options": {k.split(".", 1)[1]: v for k, v in params.items()
+                    if k.startswith("method_options.") and k != "method_options.lam"},
+        "seed": int(params["seed"]), "profile": params["profile"],
+        # which models were labelled: --label-seed where it was set, else the seed
+        "label_seed": (int(params["label_seed"]) if int(params.get("label_seed", -1)) >= 0
+                       else int(params["seed"])),
+        "dataset": tags.get("dataset", "?"), "dataset_hash": tags.get("dataset_hash", "?"),
+        "git_commit": tags.get("git_commit", "?"),
+        "test_acc30": metrics["test_acc30"], "test_mederr": metrics["test_mederr"],
+        "val_acc30": metrics.get("best_val_acc30", math.nan),
+        "val_mederr": metrics.get("best_val_mederr", math.nan),
+        **{key: metrics.get(key, math.nan) for key in (
+            "wall_s", "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
+            "test_acc30_folded", "steps", "labelled_models", "val_images")},
+        **dict.fromkeys(ANGLE_COLUMNS, math.nan),  # from predictions.csv
+        "lr_cuts": metrics.get("lr_cuts", 0.0),
+        "stopped_by": tags.get("stopped_by", "?"), "stopping_rule": stopping_rule(params),
+        "start_time": run.info.start_time}
+
+
+def stopping_rule(params: dict) -> str:
+    """How a run was told to end, in words (runs from before min_delta and lr_drops existed
+    stopped at the first plateau and counted any gain)."""
+    if params.get("select") == "last":
+        return (f"fixed length: {params['max_steps']} steps, no learning-rate cut, no "
+                "stopping, the last state tested (--select last)")
+    cuts = int(params.get("lr_drops", 0))
+    rule = (f"cap {params['max_steps']} steps; plateau = {params['patience']} evaluations "
+            f"(every {params['eval_every']} steps) without a val Acc@30 gain over "
+            f"{float(params.get('min_delta', 0)):g} points; ")
+    return rule + (f"{cuts} learning-rate cut(s) x{float(params['lr_drop_factor']):g}, then "
+                   "stop" if cuts else "stop at the first plateau")
+
+
+def varying_options(frame: pd.DataFrame) -> list[str]:
+    """Each run's method options that differ between the runs of its method, as
+    "name=value ..." ("" when nothing varies): what a tuning sweep's rows differ by. Runs
+    log every option their method resolved; a run from before an option existed shows it
+    as "default"."""
+    varying = {}
+    for method, rows in frame.groupby("method"):
+        keys = {k for options in rows.options for k in options}
+        varying[method] = sorted(k for k in keys
+                                 if len({o.get(k) for o in rows.options}) > 1)
+    return [" ".join(f"{k}={options.get(k, 'default')}" for k in varying[method])
+            for method, options in zip(frame.method, frame.options, strict=True)]
+
+
+def from_store(store, experiment_id: str, sweep: str) -> Records:
+    """The records of one sweep, read from the tracking store (its runs, each run's
+    predictions and validation curve, the sweep's parent run)."""
+    runs = tracking.search_all(store, [experiment_id], f"tags.`{tracking.SWEEP_TAG}` = "
+                               f"'{sweep}' and attributes.status = 'FINISHED'")
+    rows = [migrate(run) for run in runs if run.data.tags.get(tracking.KIND_TAG) != "sweep"
+            and "test_acc30" in run.data.metrics]
+    if not rows:
+        raise ConfigError(f"no finished runs of sweep {sweep!r} in the tracking store")
+    frame = pd.DataFrame(rows, columns=COLUMNS)
+    frame = frame.sort_values("start_time").drop_duplicates("cell", keep="last")
+    frame = with_angle_errors(store, frame.assign(options=varying_options(frame)))
+    parent = tracking.sweep_parent(store, experiment_id, sweep)
+    tags = parent.data.tags if parent else {}
+    command = tags.get(tracking.COMMAND_TAG, "?")
+    return Records(sweep, frame.reset_index(drop=True), curves_from_store(store, frame),
+                   [c.strip() for c in command.split(tracking.COMMANDS_SEPARATOR)],
+                   tags.get(tracking.PRESET_TAG) or legacy_preset(command, sweep), {})
+
+
+def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
+    """Fill ANGLE_COLUMNS and the per-model values from each run's predictions.csv;
+    NaN and None where it cannot be read."""
+    frame = frame.copy()
+    for column in BY_MODEL:
+        frame[column] = None
+    for index, run_id in frame.run_id.items():
+        with tempfile.TemporaryDirectory() as folder:
+            try:
+                table = pd.read_csv(store.download_artifacts(run_id, "predictions.csv",
+                                                             folder))
+            except Exception:  # noqa: BLE001 - an old or partial run: leave it NaN
+                continue
+        angles = (table.gt_azimuth, table.gt_elevation, table.pred_azimuth,
+                  table.pred_elevation)
+        found = {**geometry.angle_summary(*angles), **geometry.mirror_summary(*angles)}
+        for column in ANGLE_COLUMNS:
+            frame.loc[index, column] = found[column.removeprefix("test_")]
+        if "model_id" not in table:
+            continue
+        models = table.model_id.astype(str)
+        # Acc@30 of each test model: the test split's own sampling error
+        if "error_deg" in table:
+            frame.at[index, "test_acc30_by_model"] = (
+                (table.error_deg <= geometry.ACC_THRESHOLD_DEG).groupby(models).mean()
+                * 100.0).to_dict()
+        # each test model's mean azimuth error: a model turned round shows ~180°
+        azimuth = pd.Series(geometry.azimuth_error(table.gt_azimuth, table.pred_azimuth))
+        frame.at[index, "test_azimuth_by_model"] = azimuth.groupby(models).mean().to_dict()
+    return frame
+
+
+def curves_from_store(store, frame: pd.DataFrame) -> pd.DataFrame:
+    """Validation Acc@30 at every evaluation of every run (the last step is logged twice,
+    during training and after the best state is restored: the first is kept)."""
+    rows = []
+    for run in frame.itertuples():
+        seen = set()
+        for metric in sorted(store.get_metric_history(run.run_id, "val_acc30"),
+                             key=lambda m: m.timestamp):
+            if metric.step not in seen:
+                seen.add(metric.step)
+                rows.append({"cell": run.cell, "step": int(metric.step),
+                             "val_acc30": float(metric.value)})
+    return pd.DataFrame(rows, columns=["cell", "step", "val_acc30"])
+
+
+def legacy_preset(command: str, sweep: str) -> str:
+    """Sweeps made before the preset tag existed: the first positional word of the
+    command after `bench sweep` (flags and their values skipped)."""
+    words = command.split(tracking.COMMANDS_SEPARATOR)[0].split()[2:]
+    positional = [w for i, w in enumerate(words) if not w.startswith("-")
+                  and (i == 0 or not words[i - 1].startswith("--"))]
+    return positional[0] if positional else sweep
+
+
+def write(records: Records, folder: Path) -> None:
+    """The records as CSV and JSON files, sorted so that a rerun diffs cleanly."""
+    folder.mkdir(parents=True, exist_ok=True)
+    runs = records.runs.sort_values(["cell"])
+    runs[COLUMNS].to_csv(folder / "runs.csv", index=False, na_rep="")
+    long = [{"cell": cell, "model": model, **{BY_MODEL[c]: by_model.get(model, math.nan)
+                                               if isinstance(by_model, dict) else math.nan
+                                               for c, by_model in zip(BY_MODEL, values,
+                                                                      strict=True)}}
+            for cell, *values in runs[["cell", *BY_MODEL]].itertuples(index=False)
+            for model in sorted(next((v for v in values if isinstance(v, dict)), {}))]
+    pd.DataFrame(long, columns=["cell", "model", *BY_MODEL.values()]).to_csv(
+        folder / "by_model.csv", index=False, na_rep="")
+    records.curves.sort_values(["cell", "step"]).to_csv(folder / "curves.csv", index=False)
+    meta = {"schema": SCHEMA, "sweep": records.sweep, "preset": records.preset,
+            "commands": records.commands, "figures": records.figures,
+            "questions": records.questions}
+    # in the order written: a report lists its figures in the order it made them
+    (folder / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
+
+
+def read(folder: Path) -> Records:
+    """Records written by ``write``; a clear error where the folder holds none."""
+    folder = Path(folder)
+    try:
+        meta = json.loads((folder / "meta.json").read_text())
+        floats = [c for c in COLUMNS if c not in TEXT_COLUMNS + INTEGER_COLUMNS]
+        runs = pd.read_csv(folder / "runs.csv", keep_default_na=False,
+                           na_values={c: [""] for c in floats},
+                           dtype={**dict.fromkeys(TEXT_COLUMNS, str),
+                                  **dict.fromkeys(INTEGER_COLUMNS, "int64"),
+                                  **dict.fromkeys(floats, "float64")})
+        long = pd.read_csv(folder / "by_model.csv", dtype={"cell": str, "model": str})
+        curves = pd.read_csv(folder / "curves.csv", dtype={"cell": str})
+    except (OSError, ValueError, KeyError) as error:
+        raise ConfigError(f"{folder}: not a sweep's run records ({error.__class__.__name__}: "
+                          f"{str(error).splitlines()[0] if str(error) else ''})") from None
+    if meta.get("schema") != SCHEMA or list(runs.columns) != COLUMNS:
+        raise ConfigError(f"{folder}: run records of another schema "
+                          f"({meta.get('schema')!r}; this code reads {SCHEMA})")
+    for column, name in BY_MODEL.items():
+        values = {cell: dict(zip(rows.model, rows[name], strict=True))
+                  for cell, rows in long.dropna(subset=[name]).groupby("cell")}
+        runs[column] = [values.get(cell) for cell in runs.cell]
+    questions = [{**q, "where": tuple((key, tuple(values)) for key, values in q["where"])}
+                 for q in meta.get("questions", [])]
+    return Records(meta["sweep"], runs, curves, meta["commands"], meta["preset"],
+                   meta.get("figures", {}), questions)
+
+
+# The run settings `bench report --where` can select on.
+WHERE_COLUMNS = ("method", "category", "labels", "views", "augment", "precision",
+                 "val_labels", "select", "seed", "label_seed", "dataset")
+
+
+def parse_where(pairs: list[str]) -> dict[str, set[str]]:
+    """``["select=best", "labels=10", "labels=1"]`` -> {"select": {"best"}, "labels":
+    {"10", "1"}}: a setting named twice keeps the runs with either value."""
+    where: dict[str, set[str]] = {}
+    for pair in pairs or []:
+        key, _, value = pair.partition("=")
+        if key not in WHERE_COLUMNS or not value:
+            raise ConfigError(f"--where takes SETTING=VALUE with SETTING one of "
+                              f"{', '.join(WHERE_COLUMNS)}; got {pair!r}")
+        where.setdefault(key, set()).add(value_label(_number(value)))
+    return where
+
+
+def _number(value: str):
+    """A number where the text is one, so "10" and "10.0" select the same runs."""
+    try:
+        return float(value)
+    except ValueError:
+        return value
+
+
+def select_runs(frame: pd.DataFrame, where: dict[str, set[str]]) -> pd.DataFrame:
+    """The runs whose settings take one of the allowed values of every key of ``where``."""
+    for key, allowed in where.items():
+        frame = frame[frame[key].map(value_label).isin(allowed)]
+    return frame
+
+
+def by_dataset(frame: pd.DataFrame) -> pd.DataFrame:
+    """Runs of several datasets in one report: each category is named with its dataset
+    (``aeroplane@real-aeroplane``), so that every table, contrast and figure keeps them
+    apart as it keeps categories apart."""
+    if frame["dataset"].nunique() < 2:
+        return frame
+    return frame.assign(category=frame["category"] + "@" + frame["dataset"])
+
+
+def dataset_categories(frame: pd.DataFrame) -> list[str]:
+    """Categories in the order of the runs' dataset specs (where those can be read)."""
+    from bench.data.spec import load_spec
+
+    categories = []
+    for name in frame["dataset"].unique():
+        try:
+            categories += [c for c in load_spec(name).categories if c not in categories]
+        except (ConfigError, OSError):
+            continue
+    return categories

@@ -1,0 +1,297 @@
+"""The verdict engine: a sweep's declared questions, their planned contrasts and one rule.
+
+A question names the runs it covers (settings, as ``--where`` does) and its level α, the
+smallest difference that matters δ and the equivalence margin. Its family is every planned
+contrast among those runs (the pairs of arms that differ in one thing), fixed by the sweep,
+whatever part of it a report shows. Each contrast of Acc@30 (the primary metric) gets one
+of three words:
+
+- "B ahead" / "A ahead": Holm-adjusted paired t-test p < α over the family, and the 95%
+  interval that also covers the test models' sampling excludes 0;
+- "equivalent within ±m": Holm-adjusted two one-sided tests (TOST) p < α, and the 90%
+  interval with the test models inside ±m;
+- "undecided": neither, always with the pairs that would detect a δ difference at 80%
+  power at level α/K, given the observed spread of the paired differences.
+
+No contrast of fewer than VERDICT_MIN_N pairs gets a verdict. MedErr is secondary and
+descriptive: its differences and unadjusted p are shown, never a verdict word.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pandas as pd
+
+from bench.errors import ConfigError
+from bench.report import stats
+from bench.report.arms import (
+    GROUP_AXES,
+    METRICS,
+    PLAIN_VALUES,
+    _arms,
+    _by_replicate,
+    _by_seed,
+    _settings,
+    _where,
+    arm_axes,
+    category_order,
+    value_label,
+    with_arm_names,
+)
+
+PRIMARY = "test_acc30"  # the metric that verdicts are about
+POWER = 0.8  # the power that "pairs needed" plans for
+MAX_ALL_PAIRS = 6  # above this many arms in a group: the first and the plain arm only
+
+
+@dataclasses.dataclass(frozen=True)
+class Question:
+    """One question a sweep is run to answer: its runs, its family and its thresholds."""
+
+    name: str = dataclasses.field(default="planned", metadata={
+        "help": "a short name, shown beside every verdict of the question"})
+    text: str = dataclasses.field(default="every planned contrast of the sweep", metadata={
+        "help": "the question in words, as the report and the index state it"})
+    where: tuple = dataclasses.field(default=(), metadata={
+        "help": "the runs it covers: (setting, (value, ...)) pairs, as --where takes them; "
+                "() is every run of the sweep"})
+    alpha: float = dataclasses.field(default=stats.ALPHA, metadata={
+        "help": "the family-wise level of its tests (Holm over the family)"})
+    delta: float = dataclasses.field(default=3.0, metadata={
+        "help": "the smallest Acc@30 difference that matters, in points: what the pairs "
+                "needed are planned for"})
+    margin: float = dataclasses.field(default=3.0, metadata={
+        "help": "the equivalence margin in Acc@30 points: 'equivalent' means inside ±margin"})
+
+    @classmethod
+    def from_dict(cls, entry: dict, source: str) -> Question:
+        """A question as a sweep file declares it (a [[question]] table)."""
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(entry) - fields
+        if unknown:
+            raise ConfigError(f"{source}: a question has no setting(s) "
+                              f"{', '.join(sorted(unknown))}; known: {', '.join(sorted(fields))}")
+        where = entry.get("where", {})
+        if not isinstance(where, dict):
+            raise ConfigError(f"{source}: a question's where is a table of setting = [values]")
+        values = {**entry, "where": tuple(
+            (key, tuple(value_label(v) for v in (value if isinstance(value, list) else [value])))
+            for key, value in where.items())}
+        for key in ("alpha", "delta", "margin"):
+            if key in values and (isinstance(values[key], bool)
+                                  or not isinstance(values[key], int | float)):
+                raise ConfigError(f"{source}: a question's {key} is a number, got "
+                                  f"{values[key]!r}")
+        question = cls(**values)
+        if not 0 < question.alpha < 1 or question.delta <= 0 or question.margin <= 0:
+            raise ConfigError(f"{source}: question {question.name!r} needs 0 < alpha < 1, "
+                              "delta > 0 and margin > 0")
+        return question
+
+    def runs(self, frame: pd.DataFrame) -> pd.DataFrame:
+        """The runs of ``frame`` this question covers."""
+        for key, allowed in self.where:
+            if key not in frame:
+                raise ConfigError(f"question {self.name!r}: no run setting {key!r}")
+            frame = frame[frame[key].map(value_label).isin(allowed)]
+        return frame
+
+
+def planned(a: pd.DataFrame, b: pd.DataFrame, axes: list[str]) -> bool:
+    """Whether arms ``a`` and ``b`` differ in exactly one thing (the method, or one arm
+    setting such as the augmentation), the contrasts a report is run to make. A setting a
+    method does not have ("" in its rows, e.g. λ of regression) matches any value, and two
+    methods' learning rates do not count: each trains at its own (Method.learning_rate)."""
+    first_a, first_b = a.iloc[0], b.iloc[0]
+    differ = int(first_a.method != first_b.method)
+    for axis in axes:
+        if axis == "lr" and differ:
+            continue
+        value_a, value_b = first_a[axis], first_b[axis]
+        if axis == "options":
+            value_a, value_b = value_label(value_a), value_label(value_b)
+        differ += "" not in (value_a, value_b) and value_a != value_b
+    return differ == 1
+
+
+def _is_plain(arm: pd.DataFrame, axes: list[str]) -> bool:
+    return all(arm[a].iloc[0] in ("", PLAIN_VALUES.get(a)) for a in axes)
+
+
+def model_differences(a: pd.DataFrame, b: pd.DataFrame) -> list[list[float]]:
+    """Per shared seed, arm b's Acc@30 minus arm a's on each test model (the column
+    test_acc30_by_model: model id -> Acc@30); empty where a run lacks it."""
+    if "test_acc30_by_model" not in a or "test_acc30_by_model" not in b:
+        return []
+    by_a, by_b = (_by_replicate(rows)["test_acc30_by_model"].first() for rows in (a, b))
+    table = []
+    for seed in by_a.index.intersection(by_b.index):
+        model_a, model_b = by_a[seed], by_b[seed]
+        if not isinstance(model_a, dict) or not isinstance(model_b, dict) \
+                or set(model_a) != set(model_b):
+            return []
+        table.append([model_b[m] - model_a[m] for m in sorted(model_a)])
+    return table if len({len(row) for row in table}) == 1 else []
+
+
+def _pairs(arms: list) -> list[tuple]:
+    """Which pairs of a group's arms are compared: every later arm against every earlier
+    one in report order; when a group has more than MAX_ALL_PAIRS arms, every arm against
+    the first (the baseline), each against its own method's plain arm (λ against
+    λ = auto), and every two methods under the same settings."""
+    pairs = [(arms[i], arms[j]) for j in range(len(arms)) for i in range(j)]
+    if len(arms) <= MAX_ALL_PAIRS:
+        return pairs
+    axes = [a for a in arm_axes(pd.concat([rows for _, rows in arms]))]
+    chosen = [(arms[0], arm) for arm in arms[1:]]
+    chosen += [(plain, arm) for plain in arms[1:] if _is_plain(plain[1], axes)
+               for arm in arms[1:] if arm is not plain
+               and arm[1].method.iloc[0] == plain[1].method.iloc[0]]
+    names = {(a[0], b[0]) for a, b in chosen}
+    chosen += [(arms[i], arms[j]) for j in range(len(arms)) for i in range(1, j)
+               if arms[i][1].method.iloc[0] != arms[j][1].method.iloc[0]
+               and planned(arms[i][1], arms[j][1], axes) and (arms[i][0], arms[j][0]) not in names]
+    return chosen
+
+
+def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
+    """Seed-by-seed differences ``b - a`` between the arms of each (category, labels,
+    views) group (the pairs of ``_pairs``), each with its tests but no verdict yet
+    (``decide`` gives those). ``planned``: the pair differs in one thing; the others are
+    exploratory, unadjusted and never a verdict. Each row names the cells of its two arms,
+    so a report that shows part of the runs can find the contrasts it shows."""
+    axes = arm_axes(frame)
+    rows = []
+    for category in category_order(frame, categories):
+        in_category = frame[frame.category == category]
+        for _, key in _settings(in_category, GROUP_AXES).iterrows():
+            group = _where(in_category, key, GROUP_AXES)
+            for (name_a, a), (name_b, b) in _pairs(_arms(group, axes)):
+                record = {"category": category,
+                          **{k: group[k].iloc[0].item() for k in GROUP_AXES},
+                          "a": name_a, "b": name_b, "planned": planned(a, b, axes),
+                          "cells_a": frozenset(a.cell), "cells_b": frozenset(b.cell)}
+                for column, _, _ in METRICS:
+                    values_a, values_b = _by_seed(a, column), _by_seed(b, column)
+                    seeds = values_a.index.intersection(values_b.index)
+                    record[column] = {**stats.paired(values_a[seeds], values_b[seeds]),
+                                      "planned": record["planned"], "verdict": "",
+                                      "p_t_holm": None}
+                primary = record[PRIMARY]
+                differences = model_differences(a, b)
+                primary["ci_test"] = stats.with_test_models(differences)
+                primary["_differences"] = differences
+                primary["_pairs"] = (values_a[seeds].to_numpy(), values_b[seeds].to_numpy())
+                rows.append(record)
+    return rows
+
+
+def verdict(result: dict, question: Question, family: int, higher_is_better: bool = True
+            ) -> str:
+    """One contrast's word under the rule of this module's docstring."""
+    if not result.get("planned"):
+        return "exploratory"
+    n = result["n"]
+    needed = stats.seeds_needed(result.get("sd"), question.delta,
+                                question.alpha / max(family, 1), POWER)
+    plan = (f" (needs ≈{needed} pairs for δ = {question.delta:g})" if needed is not None
+            else "")
+    if n < stats.VERDICT_MIN_N:
+        return f"undecided: n < {stats.VERDICT_MIN_N}" + plan
+    p, wide = result.get("p_t_holm"), result.get("ci_test")
+    if p is not None and p < question.alpha and not (wide and wide[0] <= 0 <= wide[1]):
+        return "B ahead" if (result["mean"] > 0) == higher_is_better else "A ahead"
+    p_eq, narrow = result.get("p_tost_holm"), result.get("ci_test_eq")
+    if p_eq is not None and p_eq < question.alpha and not (
+            narrow and (narrow[0] <= -question.margin or narrow[1] >= question.margin)):
+        return f"equivalent within ±{question.margin:g}"
+    return "undecided" + plan
+
+
+def _with_cells(frame: pd.DataFrame) -> pd.DataFrame:
+    """Runs name their cell; a frame made up by hand may not (then its row labels do)."""
+    if "cell" in frame:
+        return frame.reset_index(drop=True)
+    return frame.reset_index(drop=True).assign(cell=[f"row {i}" for i in range(len(frame))])
+
+
+def decide(frame: pd.DataFrame, questions: list[Question], categories=None) -> list[dict]:
+    """Every question's contrasts with their verdicts: its planned contrasts are one Holm
+    family (two, counting the TOST p-values); the exploratory pairs come along unadjusted."""
+    frame = _with_cells(frame)
+    rows = []
+    for question in questions:
+        runs = question.runs(frame)
+        if runs.empty:
+            continue
+        contrasts = paired_rows(runs, categories)
+        family = [row for row in contrasts if row["planned"]]
+        for row in contrasts:
+            row["question"], row["family"] = question.name, len(family)
+            result = row[PRIMARY]
+            pairs = result.pop("_pairs")
+            differences = result.pop("_differences")
+            result["p_tost"] = stats.tost_paired(*pairs, question.margin) \
+                if row["planned"] else None
+            result["ci_test_eq"] = stats.with_test_models(differences,
+                                                          1 - 2 * question.alpha)
+            # the difference as an estimate that covers the test models too, for
+            # comparing it with the same contrast on another dataset
+            result["estimate"] = stats.sample_with_models(differences) or {
+                "n": result["n"], "mean": result["mean"], "sem": result["sem"]}
+        for key in ("p_t", "p_tost"):
+            adjusted = stats.holm([row[PRIMARY][key] for row in family], question.alpha)
+            for row, p in zip(family, adjusted, strict=True):
+                row[PRIMARY][f"{key}_holm"] = p
+        for row in contrasts:
+            row[PRIMARY]["verdict"] = verdict(row[PRIMARY], question, len(family))
+        rows += contrasts
+    return rows
+
+
+def shown(rows: list[dict], frame: pd.DataFrame) -> list[dict]:
+    """The contrasts whose two arms both have runs in ``frame`` (the runs a report shows),
+    each renamed as that report names its arms; their verdicts are the question's."""
+    frame = _with_cells(frame)
+    names = dict(zip(frame.cell, with_arm_names(frame).arm, strict=True))
+    out = []
+    for row in rows:
+        a = sorted({names[c] for c in row["cells_a"] if c in names})
+        b = sorted({names[c] for c in row["cells_b"] if c in names})
+        if a and b:
+            out.append({**row, "a": a[0], "b": b[0]})
+    return out
+
+
+def best_arm(rows: pd.DataFrame, column: str, higher_is_better: bool, contrasts: dict):
+    """The method with the best mean among ``rows`` (one setting of one category) if the
+    engine puts it ahead of every other method there; else None. ``contrasts``: the
+    verdict rows keyed by (category, labels, views, arm a, arm b)."""
+    by_method = dict(list(rows.groupby("method")))
+    if len(by_method) < 2 or column != PRIMARY:
+        return None
+    sign = 1 if higher_is_better else -1
+    best = max(by_method, key=lambda m: sign * by_method[m][column].mean())
+    first = rows.iloc[0]
+    key = (first.category, float(first.labels), int(first.views))
+    arm = {method: sub.arm.iloc[0] for method, sub in by_method.items()}
+    for method in by_method:
+        if method == best:
+            continue
+        ahead = contrasts.get((*key, arm[method], arm[best]), {}).get(column, {})
+        behind = contrasts.get((*key, arm[best], arm[method]), {}).get(column, {})
+        if ahead.get("verdict") != "B ahead" and behind.get("verdict") != "A ahead":
+            return None
+    return best
+
+
+def is_decided(word: str) -> bool:
+    return word.endswith("ahead") or word.startswith("equivalent")
+
+
+
+def verdict_rows(frame: pd.DataFrame, categories=None, questions=None) -> list[dict]:
+    """The verdicts of ``questions`` (default: one, every planned contrast) on ``frame``,
+    named as ``frame`` names its arms: what a report of all of ``frame`` shows."""
+    return shown(decide(frame, questions or [Question()], categories), frame)
