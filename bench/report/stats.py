@@ -171,7 +171,10 @@ def seeds_needed(sd: float | None, delta: float, alpha: float, power: float = 0.
     if sd == 0:
         return 2
     def enough(n: int) -> bool:
-        return TTestPower().power(delta / sd, n, alpha, alternative="two-sided") >= power
+        # statsmodels' noncentral t gives NaN where the noncentrality is huge, which is
+        # where the power is 1 to machine precision
+        value = TTestPower().power(delta / sd, n, alpha, alternative="two-sided")
+        return bool(math.isnan(value) or value >= power)
 
     if not enough(most):
         return most

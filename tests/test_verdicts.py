@@ -1,0 +1,129 @@
+"""The verdict engine on made-up records: each verdict word, the pairs needed, the family
+a question fixes whatever a report shows, and reports that regenerate from records."""
+
+import numpy as np
+import pandas as pd
+import pytest
+from statsmodels.stats.power import TTestPower
+from statsmodels.stats.weightstats import ttost_paired
+
+from bench.report import records, stats
+from bench.report.build import build_report
+from bench.report.verdicts import Question, decide, verdict_rows
+from tests.test_sweep_report import _records
+
+
+def _pair(gains, base=60.0, labels=1.0):
+    """regression and ours over seeds, ours ahead by ``gains`` seed by seed."""
+    rows = []
+    for seed, gain in enumerate(gains):
+        for method, acc in (("regression", base), ("ours", base + gain)):
+            rows.append(dict(method=method, seed=seed, label_seed=seed, category="car",
+                             labels=labels, views=10, lam="", test_acc30=acc,
+                             test_mederr=100 - acc, cell=f"{method}{labels}{seed}"))
+    return pd.DataFrame(rows)
+
+
+def _word(frame, **question):
+    (row,) = [r for r in verdict_rows(frame, questions=[Question(**question)]) if r["planned"]]
+    return row["test_acc30"]
+
+
+def test_each_verdict_word_comes_from_its_own_test():
+    ahead = _word(_pair([5.0, 6.0, 5.5, 5.2, 5.8, 6.1]))
+    assert ahead["verdict"] == "B ahead"
+    behind = _word(_pair([-5.0, -6.0, -5.5, -5.2, -5.8, -6.1]))
+    assert behind["verdict"] == "A ahead"
+    # a difference near zero with little spread: equivalent within the margin, by TOST
+    gains = [0.3, -0.2, 0.1, 0.0, -0.3, 0.2, 0.1, -0.1]
+    equal = _word(_pair(gains))
+    assert equal["verdict"] == "equivalent within ±3"
+    expected = ttost_paired(60.0 + np.array(gains), np.full(8, 60.0), -3.0, 3.0)[0]
+    assert equal["p_tost"] == pytest.approx(expected)
+    # the same data with a tight margin is not equivalent: undecided, with a plan
+    tight = _word(_pair(gains), margin=0.05)
+    assert tight["verdict"].startswith("undecided (needs ≈")
+    # a wide spread: undecided, and the pairs needed are statsmodels' for δ at α/K
+    noisy = [12.0, -9.0, 4.0, -3.0, 8.0, -6.0]
+    result = _word(_pair(noisy))
+    sd = np.std(noisy, ddof=1)
+    needed = int(result["verdict"].split("≈")[1].split()[0])
+    power = TTestPower()
+    assert power.power(3.0 / sd, needed, 0.05, alternative="two-sided") >= 0.8
+    assert power.power(3.0 / sd, needed - 1, 0.05, alternative="two-sided") < 0.8
+    # under five pairs, no verdict however clear
+    assert _word(_pair([5.0, 6.0, 5.5, 5.2]))["verdict"].startswith("undecided: n < 5")
+
+
+def test_the_pairs_needed_grow_with_the_family():
+    one = stats.seeds_needed(10.0, 3.0, 0.05)
+    assert one == stats.seeds_needed(10.0, 3.0, 0.05 / 1)
+    assert stats.seeds_needed(10.0, 3.0, 0.05 / 36) > one
+    assert stats.seeds_needed(None, 3.0, 0.05) is None
+    assert stats.seeds_needed(1000.0, 3.0, 0.05, most=50) == 50  # "more than that"
+
+
+def test_a_report_that_shows_part_of_a_question_keeps_its_whole_family(tmp_path):
+    # two label percents, one question: a family of 2. A report of 1% alone must keep
+    # the Holm p (and verdict) of the family of 2, not redo it as a family of 1.
+    frame = pd.concat([_pair([3.0, 4.5, 2.0, 5.0, 3.5]),
+                       _pair([0.5, -1.0, 1.5, 0.0, 2.0], labels=10.0)], ignore_index=True)
+    whole = {r["labels"]: r["test_acc30"] for r in verdict_rows(frame) if r["planned"]}
+    assert whole[1.0]["p_t_holm"] == pytest.approx(stats.holm(
+        [whole[1.0]["p_t"], whole[10.0]["p_t"]])[0])
+    made = _records(frame.assign(run_id=frame.cell, profile="smoke", dataset_hash="ab",
+                                 git_commit="x", wall_s=1.0, steps=10.0, lr_cuts=0.0,
+                                 stopped_by="step_cap", stopping_rule="r", start_time=0))
+    build_report(made, tmp_path, where={"labels": {"1"}}, name="part")
+    text = (tmp_path / "part.md").read_text()
+    assert f"| {stats.fmt_p(whole[1.0]['p_t_holm'], 5, alpha=0.05)} |" in text
+    assert "| planned | every planned contrast of the sweep | all | 0.05 | 3 | 3 | 2 | 1 |" \
+        in text
+    # a question of its own over 1% only has a family of 1, and says so
+    own = decide(frame, [Question(name="one", where=(("labels", ("1",)),))])
+    assert [r["family"] for r in own] == [1] and own[0]["test_acc30"]["p_t_holm"] == \
+        pytest.approx(own[0]["test_acc30"]["p_t"])
+
+
+def test_a_report_regenerates_byte_for_byte_from_its_records(tmp_path):
+    made = _records()
+    made.runs["test_acc30_by_model"] = [{"m1": a, "m2": a - 10.0, "m3": 100.0 - a}
+                                        for a in made.runs.test_acc30]
+    first = tmp_path / "first"
+    records.write(made, first / "data" / "ci")
+    build_report(records.read(first / "data" / "ci"), first)
+    again = records.read(first / "data" / "ci")
+    assert again.runs.test_acc30_by_model.iloc[0] == made.runs.test_acc30_by_model.iloc[0]
+    second = tmp_path / "second"
+    build_report(again, second)
+    assert (second / "ci.md").read_text() == (first / "ci.md").read_text()
+    assert "95% CI with the test models" in (first / "ci.md").read_text()
+
+
+def test_records_that_are_not_records_are_refused(tmp_path):
+    from bench.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="not a sweep's run records"):
+        records.read(tmp_path)
+
+
+def test_variance_components_match_the_unbalanced_anova_estimator_by_hand():
+    # groups of 2, 3 and 4 values: N = 9, k = 3, n0 = (9 - 29/9) / 2 = 26/9
+    groups = [[1.0, 3.0], [4.0, 6.0, 8.0], [10.0, 11.0, 12.0, 13.0]]
+    between, within = stats.variance_components(groups)
+    # within: (2 + 8 + 5) / (9 - 3); between: (MSB - MSW) / n0 with the grand mean 68/9
+    grand = 68 / 9
+    msb = (2 * (2 - grand) ** 2 + 3 * (6 - grand) ** 2 + 4 * (11.5 - grand) ** 2) / 2
+    assert within == pytest.approx(15 / 6)
+    assert between == pytest.approx((msb - 15 / 6) / (26 / 9))
+    # balanced, it is the familiar var(means) - within / n
+    balanced = [[1.0, 2.0], [5.0, 7.0]]
+    b, w = stats.variance_components(balanced)
+    assert w == pytest.approx(np.mean([np.var(g, ddof=1) for g in balanced]))
+    assert b == pytest.approx(np.var([1.5, 6.0], ddof=1) - w / 2)
+
+
+def test_a_p_value_within_rounding_of_alpha_says_which_side():
+    assert stats.fmt_p(0.0491, 10, alpha=0.05) == "0.049 (< 0.05, within rounding)"
+    assert stats.fmt_p(0.0506, 10, alpha=0.05) == "0.051 (≥ 0.05, within rounding)"
+    assert stats.fmt_p(0.2, 10, alpha=0.05) == "0.200"
