@@ -210,7 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("sweep", help="run a preset grid of experiments, resumable")
-    p.add_argument("preset", help=" | ".join(PRESETS))
+    p.add_argument("preset", help="a shipped sweep file's name (" + " | ".join(PRESETS)
+                   + ") or a sweep file of your own, PATH.toml (docs/tracking_and_sweeps.md)")
     p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default: the "
                    "preset's count per label percent, else 3)")
     p.add_argument("--label-seeds", type=int, default=None, help="cross this many label seeds "

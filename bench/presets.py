@@ -1,135 +1,142 @@
-"""Sweep presets as data, and their expansion into cells (one resolved RunConfig each).
+"""Sweep files (sweeps/*.toml, or a user's PATH.toml), and their expansion into cells (one
+resolved RunConfig each).
 
-A preset maps axes to values; every combination is one cell, crossed with its seeds.
-Special keys: ``seeds`` (seed count per label percent), ``defaults`` (settings a run flag
-replaces) and the ``settings`` axis (dicts of run settings set together). A preset may also
-be a list of such grids: its cells are those of every grid (e.g. a full-supervision
-reference beside the semi-supervised arms, in one sweep and one report).
+A sweep file holds one or more ``[[grid]]`` tables and the ``[[question]]`` tables its
+report answers (bench/report/verdicts.py). A grid maps axes to values; every combination
+is one cell, crossed with its seeds. Special keys: ``seeds`` (seed count per label
+percent), ``defaults`` (settings a run flag replaces), the ``settings`` axis (tables of
+run settings set together) and ``trials`` (per method, its own list of settings, one cell
+each). The cells of a file are those of every grid (e.g. a full-supervision reference
+beside the semi-supervised arms, in one sweep and one report).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import tomllib
 from itertools import product
+from pathlib import Path
 
 from bench.cells import cell_id
 from bench.config import RunConfig, method_options, resolve
 from bench.errors import ConfigError
+from bench.paths import REPO_ROOT
 from bench.registry import METHODS
 
 EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
-EVERY = [EVERY_CATEGORY]
-
-# Full supervision on real aeroplanes and their procedural twin: how much harder real
-# shapes are, and whether any real model faces the other way.
-REAL_AEROPLANE_FULL = dict(method=["regression"], labels=[100], category=["aeroplane"],
-                           dataset=["real-aeroplane", "procedural-aeroplane"],
-                           augment=["light"], seeds={100: 5})
-
-# Each preset's axes (or a list of such grids); every combination is one cell (before
-# --seeds).
-PRESETS: dict[str, dict | list[dict]] = {
-    "table1": dict(method=["regression", "ours"], labels=[100, 25, 10, 5, 1],
-                   category=EVERY),
-    # The supervised baseline runs too, so every method has a paired reference, and
-    # each method both with and without the shared perturbations (bench/augment.py).
-    "table2": dict(method=["regression", "mean_teacher", "ours"], labels=[10, 1],
-                   augment=["none", "light"], category=EVERY,
-                   seeds={10: 5, 1: 10}),  # the 1% cells hang on the labelled set
-    # Mean Teacher's consistency weight and EMA, chosen on the validation split.
-    "mt_tuning": dict(method=["mean_teacher"], labels=[10], category=["car"],
-                      method_options=[(("consistency", c), ("ema", e))
-                                      for c in (1.0, 10.0, 30.0) for e in (0.99, 0.999)],
-                      seeds={10: 2}),
-    # FixMatch's agreement threshold tau, chosen on the validation split.
-    "fixmatch_tuning": dict(method=["fixmatch"], labels=[10, 1], category=["car"],
-                            augment=["light"], seeds={10: 1, 1: 1},
-                            method_options=[(("tau", t),) for t in (10.0, 20.0, 40.0)]),
-    # FixMatch against the supervised baseline with the same shared perturbation.
-    "fixmatch": dict(method=["regression", "fixmatch"], labels=[10, 1], category=["car"],
-                     augment=["light"], seeds={10: 3, 1: 3}),
-    # The protocol itself: full validation labels, a labelled validation set the size
-    # of the labelled training set (the default), and no validation at all (fixed length,
-    # last state).
-    "protocol": dict(method=["regression", "mean_teacher", "ours", "fixmatch"],
-                     labels=[1], category=["car"], augment=["light"], seeds={1: 10},
-                     settings=[{"val_labels": "full"}, {"val_labels": "budget"},
-                               {"val_labels": "full", "select": "last"}]),
-    # Every method tuned alike: the same number of trials (its defaults before the
-    # tuning and three changes of its main knobs), chosen on the default budgeted
-    # validation set, on label seeds that no test sweep uses (those start at 0). The
-    # trials name the values they tried, so the chosen defaults do not change the cells.
-    "tuning": dict(method=["regression", "mean_teacher", "ours", "fixmatch"], labels=[1],
-                   category=["car"], augment=["light"], label_seed=[100, 101],
-                   seeds={1: 1}, trials={
-                       "regression": [{"lr": lr} for lr in (1e-3, 3e-4, 3e-3, 1e-2)],
-                       "mean_teacher": [{"method_options": (("consistency", 10.0),) + more}
-                                        for more in ((), (("consistency", 1.0),),
-                                                     (("consistency", 30.0),),
-                                                     (("ema", 0.999),))],
-                       "ours": [{"lr": 1e-3}, {"lam": "0.3*auto", "lr": 1e-3},
-                                {"lam": "3*auto", "lr": 1e-3}, {"lr": 3e-3}],
-                       "fixmatch": [{"method_options": (("weight", 1.0),) + more}
-                                    for more in ((), (("tau", 20.0),), (("weight", 0.3),),
-                                                 (("weight", 3.0),))]}),
-    # Table 2 under the realistic protocol (the default budgeted validation set and the
-    # tuned defaults), every semi-supervised method beside
-    # regression with the same shared perturbation (Mean Teacher and FixMatch perturb
-    # their own views too; that is part of the method).
-    "table2_realistic": dict(
-        method=["regression", "mean_teacher", "ours", "fixmatch"], labels=[1, 10],
-        category=["car", "chair"], seeds={1: 10, 10: 5},
-        trials={"regression": [{"augment": "none"}, {"augment": "light"}],
-                "ours": [{"augment": "none"}, {"augment": "light"}],
-                "mean_teacher": [{"augment": "light"}], "fixmatch": [{"augment": "light"}]}),
-    # Real aeroplanes (FlightGear's, datasets/real-aeroplane.toml) beside their procedural
-    # twin (the same model count, views and background) at two label ratios: does the
-    # ordering of the methods transfer? A report names each category with its dataset.
-    "real_aeroplane": [
-        dict(method=["regression", "mean_teacher", "ours", "fixmatch"], labels=[10, 25],
-             dataset=["real-aeroplane", "procedural-aeroplane"], category=["aeroplane"],
-             seeds={10: 5, 25: 5},
-             trials={"regression": [{"augment": "none"}, {"augment": "light"}],
-                     "ours": [{"augment": "light"}], "mean_teacher": [{"augment": "light"}],
-                     "fixmatch": [{"augment": "light"}]}),
-        REAL_AEROPLANE_FULL],
-    # The full-supervision grid alone.
-    "real_aeroplane_full": REAL_AEROPLANE_FULL,
-    # Views per model at one training-set size (that of 2 views), with the baseline.
-    "table3": dict(method=["regression", "ours"], labels=[10], views=[2, 5, 10],
-                   truncate_to_views=[2], category=EVERY),
-    # λ = 0 trains f_v on the labels alone: regression beside it says whether it
-    # matches the supervised baseline, seed by seed.
-    "lambda": dict(method=["regression", "ours"], labels=[10, 1], category=EVERY,
-                   lam=["0", "0.1*auto", "0.3*auto", "auto", "3*auto", "10*auto"]),
-    # The octahedron by default; `--dataset default --category car` gives the paper's
-    # cars without labels, into the same sweep.
-    "unsupervised": dict(method=["ours"], labels=[0], category=EVERY,
-                         defaults=dict(dataset="octahedron")),
-    "smoke": dict(method=["regression", "mean_teacher", "ours", "ours_jax"],
-                  labels=[50, 10], category=["car"], profile=["smoke"]),
-}
+SWEEP_KEYS = ("about", "grid", "question")  # the top-level tables of a sweep file
+# a grid's axes: any run setting, and its special keys
+GRID_KEYS = (*(f.name for f in dataclasses.fields(RunConfig)), "lam", "settings", "seeds",
+             "defaults", "trials")
 
 
-# The questions each preset is run to answer (bench/report/verdicts.py's Question, as
-# keyword arguments); a preset without any gets one: every planned contrast of its runs.
-QUESTIONS: dict[str, list[dict]] = {}
+def sweep_dir() -> Path:
+    """sweeps/ of a source checkout, else the sweep files installed as package data."""
+    checkout = REPO_ROOT / "sweeps"
+    if (checkout / "smoke.toml").is_file():
+        return checkout
+    installed = importlib.util.find_spec("viewbench_sweeps")
+    folders = [Path(p) for p in (installed.submodule_search_locations or [])] if installed else []
+    return next((f for f in folders if (f / "smoke.toml").is_file()), checkout)
+
+
+SWEEP_DIR = sweep_dir()
+# The shipped sweep files by name; `bench sweep PATH.toml` runs a user's own.
+PRESETS = sorted(path.stem for path in SWEEP_DIR.glob("*.toml"))
+
+
+def sweep_file(preset: str) -> Path:
+    """The file of a shipped preset's name, or a user's sweep file given by its path."""
+    if preset.endswith(".toml"):
+        path = Path(preset)
+        if not path.is_file():
+            raise ConfigError(f"no sweep file {preset}")
+        return path
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown sweep preset {preset!r}; known: {', '.join(PRESETS)} "
+                          "(or a sweep file, PATH.toml)")
+    return SWEEP_DIR / f"{preset}.toml"
+
+
+def sweep_name(preset: str) -> str:
+    """The name a sweep of ``preset`` goes by in the store: a file's stem."""
+    return Path(preset).stem if preset.endswith(".toml") else preset
+
+
+def load_sweep(preset: str) -> dict:
+    """A sweep file, read and checked: its grids (as expand takes them), questions and
+    about."""
+    path = sweep_file(preset)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        raise ConfigError(f"{path}: not a readable sweep file ({error})") from None
+    unknown = set(data) - set(SWEEP_KEYS)
+    if unknown:
+        raise ConfigError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}; a sweep file "
+                          f"has {', '.join(SWEEP_KEYS)}")
+    grids = data.get("grid")
+    if not isinstance(grids, list) or not grids or not all(isinstance(g, dict) for g in grids):
+        raise ConfigError(f"{path}: a sweep file needs at least one [[grid]] table")
+    return {"grids": [_grid(g, path) for g in grids], "about": str(data.get("about", "")),
+            "questions": data.get("question", [])}
+
+
+def _grid(table: dict, path: Path) -> dict:
+    """One [[grid]] table as expand takes it: method options as (name, value) pairs, the
+    seed counts keyed by label percent."""
+    unknown = set(table) - set(GRID_KEYS)
+    if unknown:
+        raise ConfigError(f"{path}: a grid has no axis {', '.join(sorted(unknown))}; its axes "
+                          "are run settings (bench run --help) and seeds, defaults, settings, "
+                          "trials")
+    for axis in ("method", "labels", "category"):
+        if not isinstance(table.get(axis), list) or not table[axis]:
+            raise ConfigError(f"{path}: every grid lists its {axis} (a non-empty array)")
+    for axis, values in table.items():
+        if axis not in ("seeds", "defaults", "trials") and not isinstance(values, list):
+            raise ConfigError(f"{path}: grid axis {axis} is an array, got {values!r}")
+    grid = dict(table)
+    if "seeds" in grid:
+        try:
+            grid["seeds"] = {float(k): int(v) for k, v in grid["seeds"].items()}
+        except (AttributeError, TypeError, ValueError):
+            raise ConfigError(f"{path}: seeds maps a label percent to a count, e.g. "
+                              '{"1" = 10}') from None
+    if "method_options" in grid:
+        grid["method_options"] = [_options(o, path) for o in grid["method_options"]]
+    if "trials" in grid:
+        grid["trials"] = {method: [_trial(t, path) for t in trials]
+                          for method, trials in grid["trials"].items()}
+    return grid
+
+
+def _options(table, path: Path) -> tuple:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path}: method options are a table of name = value, got {table!r}")
+    return tuple(table.items())
+
+
+def _trial(trial, path: Path) -> dict:
+    if not isinstance(trial, dict):
+        raise ConfigError(f"{path}: a trial is a table of settings, got {trial!r}")
+    if "method_options" in trial:
+        return {**trial, "method_options": _options(trial["method_options"], path)}
+    return trial
 
 
 def declared_questions(preset: str) -> list:
-    """The preset's declared questions (verdicts.Question); [] where it declares none."""
+    """The sweep file's declared questions (verdicts.Question); [] where it declares none."""
     from bench.report.verdicts import Question
 
-    preset_grids(preset)  # an unknown preset: the same error as for its grids
-    return [Question.from_dict(q, f"preset {preset}") for q in QUESTIONS.get(preset, [])]
+    return [Question.from_dict(q, str(sweep_file(preset)))
+            for q in load_sweep(preset)["questions"]]
 
 
 def preset_grids(preset: str) -> list[dict]:
-    """The grids of one preset (copies: expanding them must not change the table)."""
-    if preset not in PRESETS:
-        raise ConfigError(f"unknown sweep preset {preset!r}; known: {', '.join(PRESETS)}")
-    grids = PRESETS[preset]
-    return [dict(grid) for grid in (grids if isinstance(grids, list) else [grids])]
+    """The grids of one sweep file (fresh copies: expanding them changes them)."""
+    return load_sweep(preset)["grids"]
 
 
 DEFAULT_SEEDS = 3

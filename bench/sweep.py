@@ -20,7 +20,7 @@ from bench.claims import SweepStore
 from bench.config import RunConfig, method_option, method_options, validate
 from bench.errors import ConfigError, check_name, missing_extra
 from bench.executors import execute, local_workers
-from bench.presets import expand, own_options_only
+from bench.presets import declared_questions, expand, own_options_only, sweep_name
 from bench.registry import METHODS
 
 EXECUTORS = ("local", "ray")
@@ -68,6 +68,7 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
                               f"got {','.join(values)!r}")
     if request.executor not in EXECUTORS:
         raise ConfigError(f"--executor must be local or ray, got {request.executor!r}")
+    declared_questions(request.preset)  # a sweep file's questions are checked up front too
     base = {k: v for k, v in overrides.items() if k not in ("method", "seed", "label_seed")}
     keep = {}
     if request.methods:
@@ -83,7 +84,7 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     for cfg in cells:  # every cell must parse, method options included, before any runs
         validate(cfg)
         method_options(METHODS.load(cfg.method).Options, cfg)
-    name = request.name or request.preset
+    name = request.name or sweep_name(request.preset)
     listed = [{"cell": cell_id(c), "method": c.method, "category": c.category,
                "labels": c.labels, "views": c.views, "lam": method_option(c, "lam"),
                "seed": c.seed, "profile": c.profile} for c in cells]

@@ -21,6 +21,7 @@ from bench.errors import ConfigError
 from tests.helpers import REPO, bench, mlflow_server
 
 GOLDEN = Path(__file__).parent / "golden"
+NO_CURVES = pd.DataFrame(columns=["cell", "step", "val_acc30"])  # runs with no curve logged
 
 
 @pytest.fixture()
@@ -221,7 +222,7 @@ def test_figures_work_when_a_category_has_one_method(tmp_path):
 
     frame = _frame()
     frame = frame[(frame.category == "car") | (frame.method == "regression")]
-    written, _ = write_figures(frame, pd.DataFrame(columns=["cell", "step", "val_acc30"]), tmp_path, "partial")
+    written, _ = write_figures(frame, NO_CURVES, tmp_path, "partial")
     assert list(written) == ["partial_vs_labels.png"]  # no store: no artifacts to copy
     assert (tmp_path / "partial_vs_labels.png").stat().st_size > 1000
 
@@ -432,7 +433,7 @@ def test_each_arm_gets_its_own_azimuth_and_novel_view_figures(tmp_path):
                        frame.assign(augment="light", run_id=frame.run_id + "aug")])
     frame["identity_ratio"] = np.where(frame.method == "ours", 0.6, np.nan)
 
-    written, _ = write_figures(frame, pd.DataFrame(columns=["cell", "step", "val_acc30"]), tmp_path, "arms", RunNamingStore())
+    written, _ = write_figures(frame, NO_CURVES, tmp_path, "arms", RunNamingStore())
     azimuth = sorted(f for f in written if "_azimuth_" in f)
     novel = sorted(f for f in written if "_novel_views_" in f)
     # 2 methods x 2 augment arms x 2 categories x 2 label percents; novel views: ours only
@@ -675,7 +676,7 @@ def test_a_lambda_sweep_draws_lambda_on_the_x_axis_and_few_per_run_figures(tmp_p
                                      for k, lam in enumerate(lambdas)]])
     frame["identity_ratio"] = np.where(frame.method == "ours", 0.6, np.nan)
 
-    written, _ = write_figures(frame, pd.DataFrame(columns=["cell", "step", "val_acc30"]), tmp_path, "lam", RunNamingStore())
+    written, _ = write_figures(frame, NO_CURVES, tmp_path, "lam", RunNamingStore())
     assert "lam_vs_lam.png" in written and "lam_vs_labels.png" not in written
     # two label percents side by side, two metrics stacked
     width, height = Image.open(tmp_path / "lam_vs_lam.png").size

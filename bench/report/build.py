@@ -15,6 +15,7 @@ import pandas as pd
 
 from bench import tracking
 from bench.errors import ConfigError, check_name
+from bench.presets import sweep_name
 from bench.report import records as records_
 from bench.report import tables
 from bench.report.arms import with_arm_names
@@ -126,7 +127,7 @@ TUNING_PRESETS = ("mt_tuning", "fixmatch_tuning", "tuning")
 def tuning(view: View) -> list[str]:
     """A tuning sweep chooses on validation: that table comes first and decides; the test
     table below it is for reference only."""
-    if view.records.preset not in TUNING_PRESETS:
+    if sweep_name(view.records.preset) not in TUNING_PRESETS:
         return []
     return ["## Validation split (this decides the tuning)\n",
             "The restored best state's validation numbers. Choose the setting from this "
@@ -280,7 +281,7 @@ def published(view: View) -> list[str]:
     return _section("Published ShapeNet numbers (for reference only)",
                     "From Mariotti & Bilen (2020). Different data (ShapeNet renders) and "
                     "scale: not comparable in absolute terms with these procedural datasets.\n",
-                    tables.published_table(view.records.preset))
+                    tables.published_table(sweep_name(view.records.preset)))
 
 
 def figures(view: View) -> list[str]:
@@ -401,7 +402,7 @@ def sweep_questions(preset: str) -> list[dict]:
     contrast)."""
     from bench.presets import declared_questions
 
-    try:
+    try:  # a sweep file that has moved since: its records keep no questions
         return [dataclasses.asdict(q) for q in declared_questions(preset)]
     except ConfigError:
         return []

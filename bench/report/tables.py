@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pandas as pd
 
 from bench.report import stats
@@ -33,6 +32,7 @@ from bench.report.arms import (
     with_arm_names,
 )
 from bench.report.verdicts import PRIMARY, best_arm, is_decided
+
 
 def difference_interval(interval) -> str:
     """A paired difference's interval as reports print it: "[-1.2, +3.4]"."""
