@@ -48,7 +48,8 @@ def describe_cell(cfg: RunConfig) -> str:
 
 
 # Modules that list, report or schedule runs: editing them cannot change a run's numbers,
-# so the code version that a reused cell must match leaves them out.
+# so the code version that a reused cell must match leaves them out (and bench/report/,
+# all of which reports).
 NOT_NUMERIC = {"cli", "listing", "report", "tables", "figures", "stats", "paper_numbers",
                "score", "presets", "cells", "claims", "executors", "sweep", "ray_executor",
                "testing"}
@@ -75,7 +76,8 @@ def code_version(cfg: RunConfig) -> str:
 def _source_digest(folder: Path) -> str:
     digest = hashlib.sha256()
     for path in sorted(folder.rglob("*.py")):
-        if path.stem not in NOT_NUMERIC or path.parent.name != "bench":
+        reporting = path.parent.name == "report" and path.parent.parent.name == "bench"
+        if not reporting and (path.stem not in NOT_NUMERIC or path.parent.name != "bench"):
             digest.update(path.relative_to(folder).as_posix().encode())
             digest.update(path.read_bytes())
     return digest.hexdigest()

@@ -8,6 +8,7 @@ import json
 import os
 import sys
 import traceback
+from pathlib import Path
 
 from bench import __version__
 from bench.config import RunConfig
@@ -145,6 +146,13 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_index(args) -> int:
+    from bench.report.index import write_index
+
+    print(write_index(Path(args.out)))
+    return 0
+
+
 def cmd_ui(args) -> int:
     from bench.tracking import tracking_uri
     from bench.ui import serve
@@ -261,6 +269,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="stdout: one JSON document (files "
                    "written, the tables as data)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("index", help="write the reports' index, OUT/README.md, from their "
+                       "run records (OUT/data/) and OUT/legacy.toml")
+    p.add_argument("--out", default="reports", help="the reports folder (default: reports/)")
+    p.set_defaults(func=cmd_index)
 
     p = sub.add_parser("ui", help="MLflow's web UI on the tracking store (127.0.0.1; Ctrl-C "
                        "stops it)")

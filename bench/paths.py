@@ -14,14 +14,20 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[1]  # a source checkout, or site-packages
 
 
+def shipped_folder(folder: str, package: str, marker: str) -> Path:
+    """``folder`` of a source checkout, else the same files installed as the package data
+    ``package``; ``marker``: a file that folder always has."""
+    checkout = REPO_ROOT / folder
+    if (checkout / marker).is_file():
+        return checkout
+    installed = importlib.util.find_spec(package)
+    folders = [Path(p) for p in (installed.submodule_search_locations or [])] if installed else []
+    return next((f for f in folders if (f / marker).is_file()), checkout)
+
+
 def spec_dir() -> Path:
     """datasets/ of a source checkout, else the specs installed as package data."""
-    checkout = REPO_ROOT / "datasets"
-    if (checkout / "default.toml").is_file():
-        return checkout
-    installed = importlib.util.find_spec("viewbench_datasets")
-    folders = [Path(p) for p in (installed.submodule_search_locations or [])] if installed else []
-    return next((f for f in folders if (f / "default.toml").is_file()), checkout)
+    return shipped_folder("datasets", "viewbench_datasets", "default.toml")
 
 
 SPEC_DIR = spec_dir()

@@ -13,7 +13,6 @@ beside the semi-supervised arms, in one sweep and one report).
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import tomllib
 from itertools import product
 from pathlib import Path
@@ -21,7 +20,7 @@ from pathlib import Path
 from bench.cells import cell_id
 from bench.config import RunConfig, method_options, resolve
 from bench.errors import ConfigError
-from bench.paths import REPO_ROOT
+from bench.paths import shipped_folder
 from bench.registry import METHODS
 
 EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
@@ -33,12 +32,7 @@ GRID_KEYS = (*(f.name for f in dataclasses.fields(RunConfig)), "lam", "settings"
 
 def sweep_dir() -> Path:
     """sweeps/ of a source checkout, else the sweep files installed as package data."""
-    checkout = REPO_ROOT / "sweeps"
-    if (checkout / "smoke.toml").is_file():
-        return checkout
-    installed = importlib.util.find_spec("viewbench_sweeps")
-    folders = [Path(p) for p in (installed.submodule_search_locations or [])] if installed else []
-    return next((f for f in folders if (f / "smoke.toml").is_file()), checkout)
+    return shipped_folder("sweeps", "viewbench_sweeps", "smoke.toml")
 
 
 SWEEP_DIR = sweep_dir()

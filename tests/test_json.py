@@ -65,4 +65,4 @@ def test_run_score_sweep_and_report_as_json(tmp_path, store_env, capfd, monkeypa
     assert row["method"] == "regression" and row["n"] == 2 and row["seeds"] == [0, 1]
     low, high = row["test_acc30_ci95"]
     assert low <= row["test_acc30_mean"] <= high
-    assert report["tables"]["paired"] == []  # one method: nothing to pair
+    assert report["tables"]["verdicts"] == []  # one method: nothing to pair

@@ -127,3 +127,41 @@ def test_a_p_value_within_rounding_of_alpha_says_which_side():
     assert stats.fmt_p(0.0491, 10, alpha=0.05) == "0.049 (< 0.05, within rounding)"
     assert stats.fmt_p(0.0506, 10, alpha=0.05) == "0.051 (≥ 0.05, within rounding)"
     assert stats.fmt_p(0.2, 10, alpha=0.05) == "0.200"
+
+
+def test_the_index_is_generated_from_records_and_the_legacy_list(tmp_path):
+    from bench.report.index import write_index
+
+    made = _records(_pair([5.0, 6.0, 5.5, 5.2, 5.8, 6.1]).assign(
+        run_id=lambda f: f.cell, profile="smoke", dataset_hash="ab", git_commit="x",
+        wall_s=1.0, steps=10.0, lr_cuts=0.0, stopped_by="step_cap", stopping_rule="r",
+        start_time=0))
+    build_report(made, tmp_path)
+    records.write(made, tmp_path / "data" / "ci")
+    (tmp_path / "legacy.toml").write_text(
+        '[[report]]\nfile = "old.md"\nquestion = "q?"\ncommands = "`bench sweep old`"\n'
+        'most_pairs = 3\nold_headline = "ours ahead"\n')
+    text = write_index(tmp_path).read_text()
+    assert "| [ci.md](ci.md) | Every torch and JAX method at smoke scale, for CI. |" in text
+    assert "**planned** (family of 1): 1 of the 1 shown decided; ours − regression, car 1%: " \
+           "+5.6, B ahead |" in text
+    assert "| old.md | ours ahead | no verdict: at most 3 pairs, under the 5 a verdict " \
+           "needs; every contrast is undecided |" in text
+
+
+def test_a_report_is_made_without_importing_any_method(tmp_path):
+    import subprocess
+    import sys
+
+    from tests.helpers import REPO
+
+    made = _records()
+    records.write(made, tmp_path / "data" / "ci")
+    code = ("import sys; from pathlib import Path; from bench.report import records, build; "
+            f"build.build_report(records.read(Path({str(tmp_path / 'data' / 'ci')!r})), "
+            f"Path({str(tmp_path)!r})); "
+            "print(sorted(m for m in sys.modules if m.startswith('methods')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=REPO, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[]"

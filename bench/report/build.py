@@ -22,7 +22,7 @@ from bench.report.arms import with_arm_names
 from bench.report.figures import write_figures
 from bench.report.verdicts import Question, decide, shown
 
-DATA_FOLDER = "data"  # records go to OUT/data/SWEEP/
+DATA_FOLDER = records_.DATA
 
 
 @dataclasses.dataclass
@@ -73,6 +73,7 @@ def build_report(records: records_.Records, out: Path, where=None, name: str | N
     view.figures, per_run = write_figures(view.frame, records.curves, out, name, store,
                                           records.figures.get(name))
     records.figures[name] = per_run
+    records.reports[name] = {key: sorted(values) for key, values in (where or {}).items()}
     path = out / f"{name}.md"
     path.write_text("\n".join(part for section in SECTIONS for part in section(view)))
     return {"written": [str(path), *(str(out / f) for f in view.figures)],
@@ -381,7 +382,8 @@ def report_command(args) -> dict:
     fresh = records_.from_store(store, experiment, args.sweep)
     fresh.questions = sweep_questions(fresh.preset)
     old = records_.read(folder) if (folder / "meta.json").is_file() else None
-    fresh.figures = old.figures if old is not None else {}
+    if old is not None:  # what the sweep's other reports showed
+        fresh.figures, fresh.reports = old.figures, old.reports
     records_.write(fresh, folder)
     records = records_.read(folder)  # the report is made from what a reader gets back
     result = build_report(records, out, where, name, store, other)

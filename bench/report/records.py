@@ -30,6 +30,7 @@ from bench.errors import ConfigError
 from bench.report.arms import value_label
 
 SCHEMA = 1  # meta.json's "schema": bump when a file's columns change meaning
+DATA = "data"  # records go to OUT/data/SWEEP/
 
 # Filled from each run's predictions.csv, not from its metrics.
 ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_share",
@@ -59,6 +60,7 @@ class Records:
     preset: str
     figures: dict  # report name -> {file: caption} of the per-run figures it showed
     questions: list = dataclasses.field(default_factory=list)  # the declared, as dicts
+    reports: dict = dataclasses.field(default_factory=dict)  # report name -> its --where
 
 
 def migrate(run) -> dict:
@@ -218,7 +220,7 @@ def write(records: Records, folder: Path) -> None:
     records.curves.sort_values(["cell", "step"]).to_csv(folder / "curves.csv", index=False)
     meta = {"schema": SCHEMA, "sweep": records.sweep, "preset": records.preset,
             "commands": records.commands, "figures": records.figures,
-            "questions": records.questions}
+            "questions": records.questions, "reports": records.reports}
     # in the order written: a report lists its figures in the order it made them
     (folder / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
 
@@ -249,7 +251,7 @@ def read(folder: Path) -> Records:
     questions = [{**q, "where": tuple((key, tuple(values)) for key, values in q["where"])}
                  for q in meta.get("questions", [])]
     return Records(meta["sweep"], runs, curves, meta["commands"], meta["preset"],
-                   meta.get("figures", {}), questions)
+                   meta.get("figures", {}), questions, meta.get("reports", {}))
 
 
 # The run settings `bench report --where` can select on.

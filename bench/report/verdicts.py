@@ -171,7 +171,7 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
                 record = {"category": category,
                           **{k: group[k].iloc[0].item() for k in GROUP_AXES},
                           "a": name_a, "b": name_b, "planned": planned(a, b, axes),
-                          "cells_a": frozenset(a.cell), "cells_b": frozenset(b.cell)}
+                          "cells_a": sorted(a.cell), "cells_b": sorted(b.cell)}
                 for column, _, _ in METRICS:
                     values_a, values_b = _by_seed(a, column), _by_seed(b, column)
                     seeds = values_a.index.intersection(values_b.index)
