@@ -154,6 +154,12 @@ BAD_INPUTS = [
     (["report", "x", "--tracking-uri", "http://127.0.0.1:9"], "does not answer within"),
     (RUN + ["--tracking-uri", "http://127.0.0.1:9"], "does not answer within"),
     (RUN + ["--batch-size", "100000"], "exceeds the 56 training images"),
+    (["report", "x", "--from", "{tmp}/cache"], "not a sweep's run records"),
+    (["report", "x", "--from", "{tmp}/cache", "--against", "y"], "--against reads the "
+                                                                 "tracking store"),
+    (["sweep", "{tmp}/missing.toml"], "no sweep file"),
+    (["sweep", "{tmp}/bad.csv.toml"], "not a readable sweep file"),
+    (["index", "--out", "{tmp}/nowhere"], "no reports folder"),
 ]
 
 
@@ -176,6 +182,7 @@ def store_template(tmp_path_factory):
     tracking.experiment_id(tracking.client(uri), "viewbench", uri)
     cache.render_category(load_spec("smoke"), root / "cache", "car", quiet=True)
     (root / "bad.csv").write_text("gt_azimuth,pred_azimuth\n1,2\n")
+    (root / "bad.csv.toml").write_text("gt_azimuth,pred_azimuth\n1,2\n")
     (root / "escape.toml").write_text('name = "../escape"\ncategories = ["car"]\n'
                                       'models_per_category = 6\n')
     (root / "elevation.csv").write_text("gt_azimuth,gt_elevation,pred_azimuth,pred_elevation\n"
@@ -224,7 +231,7 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(argv, message, writt
     assert snapshot(written_store) == before  # store and cache untouched, nothing added
 
 
-def test_there_are_at_least_thirty_bad_inputs_over_seven_commands():
+def test_there_are_at_least_thirty_bad_inputs_over_eight_commands():
     assert len(BAD_INPUTS) >= 30
     assert {argv[0] for argv, _ in BAD_INPUTS} == {"run", "sweep", "render", "report", "score",
-                                                   "synth", "ui"}
+                                                   "synth", "ui", "index"}

@@ -165,3 +165,16 @@ def test_a_report_is_made_without_importing_any_method(tmp_path):
                          cwd=REPO, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "[]"
+
+
+def test_the_committed_index_is_the_generated_one(tmp_path):
+    import shutil
+
+    from bench.report.index import write_index
+    from tests.helpers import REPO
+
+    reports = REPO / "reports"
+    if (reports / "data").is_dir():
+        shutil.copytree(reports / "data", tmp_path / "data")
+    shutil.copy(reports / "legacy.toml", tmp_path / "legacy.toml")
+    assert write_index(tmp_path).read_text() == (reports / "README.md").read_text()

@@ -26,6 +26,8 @@ INTRO = (
 
 def write_index(out: Path) -> Path:
     """Write OUT/README.md from OUT/data/*/ and OUT/legacy.toml; returns its path."""
+    if not out.is_dir():
+        raise ConfigError(f"no reports folder {out}")
     lines = [INTRO, "## Reports with run records\n",
              "| Report | Question it answers | Regenerate | Verdicts (primary metric: Acc@30) |",
              "|---|---|---|---|"]
@@ -35,7 +37,12 @@ def write_index(out: Path) -> Path:
     lines += ["", "## Reports without run records\n",
               "Their stores are gone, so they cannot be regenerated and no verdict is "
               "generated for them; the commands rerun their sweeps, and `bench report` then "
-              "writes their records.\n",
+              "writes their records. Reports written before the statistics of issue 15 "
+              "have `mean ± std (n)` cells and bold the best mean, significant or not; "
+              "reports made before issue 31 used the whole validation split and one seed "
+              "for both the labelled models and the initialisation, and their bold and "
+              "Holm p came from the unadjusted test or a family of every pair. Each says "
+              "so under its title.\n",
               "| Report | Question it answers | Recreate with |", "|---|---|---|"]
     lines += [f"| [{r['file']}]({r['file']}) | {r['question']} | {r['commands']} |"
               for r in legacy]
