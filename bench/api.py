@@ -206,6 +206,15 @@ class Method:
         compile mode, precision, the CPU kernels the framework chose (logged as tags)."""
         return {}
 
+    has_uncertainty = False  # True: predict_with_uncertainty() says how sure it is
+
+    def predict_with_uncertainty(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``predict``'s camera positions (N, 3) and, from the same forward pass, an
+        uncertainty (N,) for each image, lower meaning surer (an entropy, say): the runner
+        scores how well it ranks the method's own errors. Only methods with
+        ``has_uncertainty`` implement it."""
+        raise NotImplementedError
+
     has_decoder = False  # True: decode() renders an image's embedding from a camera
 
     def decode(self, images: np.ndarray, positions: np.ndarray) -> np.ndarray:

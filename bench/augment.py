@@ -9,7 +9,7 @@ reconstruction target; a method draws its own views with ``Method.perturb``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,6 +38,15 @@ def named(how: str | Perturbation) -> Perturbation:
     if how not in NAMED:
         raise ValueError(f"unknown perturbation {how!r}; known: {', '.join(NAMED)}")
     return NAMED[how]
+
+
+def perturbation_option(default: str, help: str):
+    """A method option (a field of its Options) that names one of NAMED. Its choices are
+    field metadata, which bench.config checks when it builds the options, so a bad name is
+    refused with the other bad input, before a run starts, and ``bench ls --options``
+    lists them."""
+    return field(default=default, metadata={"help": f"{help}: {' | '.join(NAMED)}",
+                                            "choices": tuple(NAMED)})
 
 
 def cut_out(images: np.ndarray, side: float, rng: np.random.Generator) -> np.ndarray:

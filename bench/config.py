@@ -263,6 +263,10 @@ def method_options(options_cls, cfg: RunConfig):
             known = ", ".join(fields) or "none"
             raise ConfigError(f"unknown option {key!r} for method {cfg.method}; known: {known}")
         values[key] = _coerce(key, fields[key].default, value)
+        choices = fields[key].metadata.get("choices")
+        if choices is not None and values[key] not in choices:
+            raise ConfigError(f"method option {key} must be one of {', '.join(choices)}, "
+                              f"got {values[key]!r}")
     try:
         return options_cls(**values)
     except (TypeError, ValueError) as err:

@@ -116,6 +116,30 @@ def flip_summary(true_position, predicted_position, errors_deg=None) -> dict[str
             "acc30_folded": _acc30_forgiving(errors, truth * HALF_TURN, predicted_position)}
 
 
+SURE_SHARES = (25, 50, 75)  # percent of test images a selective-prediction table keeps
+
+
+def selective_summary(errors_deg, uncertainty) -> dict[str, float]:
+    """How well a method's own uncertainty ranks its errors: Acc@30 and MedErr of the
+    SURE_SHARES percent of images it is surest of, and the AUROC of the uncertainty for
+    telling errors above ACC_THRESHOLD_DEG from the rest (0.5: no better than chance),
+    from the Mann-Whitney U statistic (ties count half)."""
+    from scipy.stats import mannwhitneyu
+
+    errors = np.asarray(errors_deg, np.float64).ravel()
+    uncertainty = np.asarray(uncertainty, np.float64).ravel()
+    surest = errors[np.argsort(uncertainty, kind="stable")]
+    out = {}
+    for share in SURE_SHARES:
+        kept = summarize(surest[: max(1, round(len(errors) * share / 100))])
+        out[f"acc30_surest{share}"], out[f"mederr_surest{share}"] = kept["acc30"], kept["mederr"]
+    wrong = errors > ACC_THRESHOLD_DEG
+    out["uncertainty_auroc"] = (
+        float(mannwhitneyu(uncertainty[wrong], uncertainty[~wrong]).statistic
+              / (wrong.sum() * (~wrong).sum())) if 0 < wrong.sum() < len(errors) else np.nan)
+    return out
+
+
 # Sign changes of a camera position (x, y, z): a half turn about the vertical axis
 # (a → a + 180°), and the mirror images in the two vertical planes through the object's
 # centre: the one holding the 90° and 270° cameras (y negated, a → 180° − a) and the one

@@ -147,6 +147,15 @@ class MethodRegistry(Registry):
             self.add(cls.name, f"{module_name}:{cls.__name__}",
                      text.splitlines()[0] if text else "", cls.report_order)
 
+    def load(self, name: str):
+        """The class registered as ``name``; refused where the class calls itself by
+        another name, since runs, reports and check_method would then disagree on it."""
+        cls = super().load(name)
+        if getattr(cls, "name", name) != name:
+            raise RegistryError(f"method entry point {name!r} ({self.entry(name).target}) "
+                                f"loads a class named {cls.name!r}: give both one name")
+        return cls
+
     def names(self) -> list[str]:
         self._fill()
         return super().names()

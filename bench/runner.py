@@ -67,6 +67,7 @@ class Evaluation:
     predicted: np.ndarray  # (N, 3) unit camera positions, aligned if unsupervised
     flip_share: float = math.nan  # % of errors above 150° (front/back flips); test only
     acc30_folded: float = math.nan  # Acc@30 with azimuth flips of 180° forgiven; test only
+    selective: dict = field(default_factory=dict)  # geometry.selective_summary; test only
 
     def better_than(self, other: Evaluation | None) -> bool:
         return other is None or (self.acc30, -self.mederr) > (other.acc30, -other.mederr)
@@ -163,18 +164,26 @@ def sampler_for(method, splits: splitting.Splits, cfg: RunConfig) -> BatchSample
                         unlabelled_per_step=method.unlabelled_per_step(cfg.batch_size))
 
 
-def predict_all(method, images: np.ndarray) -> np.ndarray:
+def predict_all(method, images: np.ndarray, uncertainty: bool = False):
+    """Camera positions for every image; with ``uncertainty``, (positions, uncertainty)
+    from the method's predict_with_uncertainty."""
     flat = images.reshape(-1, *images.shape[-3:])
-    out = [method.predict(as_float(flat[i:i + EVAL_BATCH])) for i in
-           range(0, len(flat), EVAL_BATCH)]
+    predict = method.predict_with_uncertainty if uncertainty else method.predict
+    out = [predict(as_float(flat[i:i + EVAL_BATCH])) for i in range(0, len(flat), EVAL_BATCH)]
+    if uncertainty:
+        return (np.concatenate([o[0] for o in out]).astype(np.float64),
+                np.concatenate([o[1] for o in out]).astype(np.float64))
     return np.concatenate(out).astype(np.float64)
 
 
 def evaluate(method, viewset: splitting.ViewSet, alignment: np.ndarray | None = None,
              flips: bool = False):
     """Acc@30 and MedErr of ``method`` on ``viewset``; with ``flips``, also the front/back
-    flip numbers (only the final test evaluation needs them, not every validation one)."""
-    predicted = predict_all(method, viewset.images)
+    flip numbers and, for a method with an uncertainty, the selective-prediction ones
+    (only the final test evaluation needs them, not every validation one)."""
+    sure = flips and method.has_uncertainty
+    predicted = predict_all(method, viewset.images, uncertainty=sure)
+    predicted, uncertainty = predicted if sure else (predicted, None)
     predicted /= np.maximum(np.linalg.norm(predicted, axis=-1, keepdims=True), geometry.EPS)
     if alignment is not None:
         predicted = predicted @ alignment.T
@@ -186,6 +195,8 @@ def evaluate(method, viewset: splitting.ViewSet, alignment: np.ndarray | None = 
         found = geometry.flip_summary(truth, predicted, errors)
         evaluation.flip_share, evaluation.acc30_folded = (found["flip_share"],
                                                           found["acc30_folded"])
+    if sure:
+        evaluation.selective = geometry.selective_summary(errors, uncertainty)
     return evaluation
 
 

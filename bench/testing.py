@@ -4,15 +4,24 @@
 runner relies on: a step gives finite float losses, predictions have the right shape,
 every parameter gets a gradient, a learning rate of 0 freezes the weights, a saved state
 restores predictions, ``losses`` can be called again (FLOPs, gradient norms) without
-changing training, and one seed gives one result. It raises AssertionError naming the
-first check that fails, and returns the losses of the first step.
+changing training, one seed gives one result, a few steps on one batch lower its loss, a
+text option with a bad value is refused when the options are built (not at the first
+step), and an entry point names the class by the class's own ``name``. It raises
+AssertionError naming the first check that fails, and returns the losses of the first
+step.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from bench.api import NEEDS, Method
+from bench.errors import ConfigError
+
+BAD_TEXT = "not-a-valid-value"  # what the option check sets every text option to
+FALL_STEPS = 12  # steps on one fixed batch after which its loss must be lower
 
 
 def smoke_splits(labels: float = 50, seed: int = 0):
@@ -81,5 +90,53 @@ def check_method(method_cls: type, splits=None, **settings) -> dict[str, float]:
     method.load_state(saved)
     np.testing.assert_allclose(method.predict(images), before, rtol=1e-5, atol=1e-6,
                                err_msg="load_state(state()) did not restore predictions")
+    check_loss_falls(method_cls, splits, **settings)
+    check_text_options(method_cls, splits, **settings)
+    check_registered_name(method_cls)
     return losses
+
+
+def check_loss_falls(method_cls: type, splits, **settings) -> None:
+    """A few steps on one fixed batch lower that batch's loss (the mean of the last three
+    steps' against the first three, since a method may draw perturbations each step)."""
+    method, sampler = build(method_cls, splits, **settings)
+    batch = dataclasses.replace(sampler.next(1.0), progress=1.0)  # ramp-ups done
+    seen = [method.train_step(batch)["loss"] for _ in range(FALL_STEPS)]
+    assert np.mean(seen[-3:]) < np.mean(seen[:3]), (
+        f"{FALL_STEPS} steps on one batch did not lower its loss: {np.round(seen, 4)}")
+
+
+def check_text_options(method_cls: type, splits, **settings) -> None:
+    """Every text option set to a bad value is refused when the options are built (a
+    ConfigError, which the command line turns into exit 2 before anything is written), or
+    works; failing later, at the first step, would leave a FAILED run behind."""
+    for option in dataclasses.fields(method_cls.Options):
+        if not isinstance(option.default, str):
+            continue
+        chosen = dict(settings.get("method_options", ()))
+        chosen[option.name] = BAD_TEXT
+        try:
+            method, sampler = build(method_cls, splits,
+                                    **{**settings, "method_options": tuple(chosen.items())})
+        except ConfigError:
+            continue
+        try:
+            method.train_step(sampler.next(0.5))
+        except Exception as err:
+            raise AssertionError(
+                f"option {option.name}={BAD_TEXT!r} was accepted when the options were "
+                f"built, then failed at the first step ({type(err).__name__}: {err}); "
+                "refuse it in Options.__post_init__, or use "
+                "bench.augment.perturbation_option for a perturbation's name") from None
+
+
+def check_registered_name(method_cls: type) -> None:
+    """An entry point (or VIEWBENCH_PLUGINS module) that loads this class uses its name."""
+    from bench.registry import METHODS
+
+    target = f"{method_cls.__module__}:{method_cls.__qualname__}"
+    others = [e.name for e in METHODS.entries()
+              if e.target == target and e.name != method_cls.name]
+    assert not others, (f"registered as {others[0]!r}, but the class's name is "
+                        f"{method_cls.name!r}: give both one name")
 

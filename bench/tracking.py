@@ -322,6 +322,7 @@ def summary_metrics(result) -> dict[str, float]:
         "test_acc30": result.test.acc30, "test_mederr": result.test.mederr,
         "test_flip_share": result.test.flip_share,
         "test_acc30_folded": result.test.acc30_folded,
+        **{f"test_{name}": value for name, value in result.test.selective.items()},
         "wall_s": result.wall_s, "train_images_per_s": result.train_images_per_s,
         "flops_per_step": result.flops_per_step, "train_flops": result.train_flops,
         "epochs": result.epochs, "steps": result.steps, "lr_cuts": result.lr_cuts,

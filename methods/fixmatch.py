@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from bench.augment import perturbation_option
 from methods import nets_torch as nets
 from methods.torch_base import TorchMethod
 
@@ -31,14 +32,12 @@ class FixMatchOptions:
                 "validation set, car 1%: reports/tuning.md)"})
     ratio: int = field(default=1, metadata={
         "help": "unlabelled images per labelled image in a step (FixMatch's mu)"})
-    strong: str = field(default="strong", metadata={
-        "help": "perturbation of the view trained on the pseudo-label: strong | weak"})
+    strong: str = perturbation_option(
+        "strong", "perturbation of the view trained on the pseudo-label")
 
     def __post_init__(self):
         if not 0 < self.tau <= 180 or self.weight < 0 or self.ratio < 1:
             raise ValueError("fixmatch needs 0 < tau <= 180, weight >= 0 and ratio >= 1")
-        if self.strong not in ("strong", "weak"):
-            raise ValueError(f"strong must be strong or weak, got {self.strong!r}")
 
 
 class FixMatch(TorchMethod):

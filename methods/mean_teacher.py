@@ -13,8 +13,6 @@ and however early the validation plateau ends a run.
 
 from __future__ import annotations
 
-import copy
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,8 +20,9 @@ import torch
 
 from bench.augment import Perturbation
 from bench.errors import ConfigError
+from bench.teacher import ema_rate, sigmoid_rampup
 from methods import nets_torch as nets
-from methods.torch_base import TorchMethod
+from methods.torch_base import TorchMethod, ema_copy, ema_update
 
 
 @dataclass(frozen=True)
@@ -47,12 +46,6 @@ class MeanTeacherOptions:
             raise ConfigError(f"rampup_steps must be >= 0, got {self.rampup_steps}")
 
 
-def rampup_weight(step: int, rampup_steps: int) -> float:
-    if step >= rampup_steps:
-        return 1.0
-    return math.exp(-5.0 * (1.0 - step / rampup_steps) ** 2)
-
-
 class MeanTeacher(TorchMethod):
     name = "mean_teacher"
     report_order = 10
@@ -63,15 +56,7 @@ class MeanTeacher(TorchMethod):
         self.perturbation = Perturbation(self.options.noise, self.options.jitter,
                                          self.options.scale)
         student = nets.ConvEncoder(data.image_size, self.run.width, 3)
-        teacher = copy.deepcopy(student)
-        for parameter in teacher.parameters():
-            parameter.requires_grad_(False)  # so the optimiser leaves the teacher alone
-        return {"student": student, "teacher": teacher}
-
-    def ema_alpha(self) -> float:
-        ramping = self.step < self.options.rampup_steps
-        alpha = self.options.ema_rampup if ramping else self.options.ema
-        return min(1.0 - 1.0 / (self.step + 1), alpha)
+        return {"student": student, "teacher": ema_copy(student)}
 
     def losses(self, batch):
         student, teacher = self.networks.student, self.networks.teacher
@@ -88,18 +73,16 @@ class MeanTeacher(TorchMethod):
             teacher_out = teacher(teacher_view)
         consistency = ((nets.unit(student_out[len(labelled):]) - nets.unit(teacher_out)) ** 2
                        ).sum(dim=-1).mean()
-        weight = self.options.consistency * rampup_weight(self.step, self.options.rampup_steps)
+        weight = self.options.consistency * sigmoid_rampup(self.step, self.options.rampup_steps)
         return {"loss": supervised + weight * consistency, "supervised": supervised,
                 "consistency": consistency}
 
-    @torch.no_grad()
+    def ema_alpha(self) -> float:
+        ramping = self.step < self.options.rampup_steps
+        return ema_rate(self.step, self.options.ema_rampup if ramping else self.options.ema)
+
     def after_step(self, batch):
-        alpha = self.ema_alpha()
-        teacher, student = self.networks.teacher, self.networks.student
-        for t, s in zip(teacher.parameters(), student.parameters(), strict=True):
-            t.mul_(alpha).add_(s, alpha=1 - alpha)
-        for t, s in zip(teacher.buffers(), student.buffers(), strict=True):
-            t.copy_(s)  # batch-norm statistics follow the student
+        ema_update(self.networks.teacher, self.networks.student, self.ema_alpha())
 
     def predict_positions(self, images):
         return self.networks.teacher(images)

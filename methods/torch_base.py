@@ -2,13 +2,18 @@
 
 A torch method subclasses TorchMethod and writes only what is its own: ``build`` (its
 networks), ``losses`` (a dict of scalar tensors with "loss", the one minimised) and
-``predict_positions``; ``after_step`` is a hook for updates outside the optimiser (the
-Mean Teacher EMA). Every network returned by ``build`` is trained by one Adam over its
-parameters that require a gradient, moved to the device in channels_last layout, saved
-and restored as a whole.
+``predict_positions``; ``after_step`` is a hook for updates outside the optimiser. Every
+network returned by ``build`` is trained by one Adam over its parameters that require a
+gradient, moved to the device in channels_last layout, saved and restored as a whole.
+
+A teacher-student method builds its teacher with ``ema_copy(student)`` (a copy the
+optimiser leaves alone) and moves it in ``after_step`` with ``ema_update``; the schedules
+are in bench/teacher.py.
 """
 
 from __future__ import annotations
+
+import copy
 
 import numpy as np
 import torch
@@ -17,6 +22,26 @@ from bench.api import Batch, DataInfo, Method
 from bench.config import cache_dir
 from methods import nets_torch as nets
 from methods import torch_compile
+
+
+def ema_copy(network: torch.nn.Module) -> torch.nn.Module:
+    """A copy of ``network`` whose parameters take no gradient, so the optimiser (which
+    trains only parameters that require one) and gradient checks leave it alone."""
+    teacher = copy.deepcopy(network)
+    for parameter in teacher.parameters():
+        parameter.requires_grad_(False)
+    return teacher
+
+
+@torch.no_grad()
+def ema_update(teacher: torch.nn.Module, student: torch.nn.Module, alpha: float) -> None:
+    """teacher <- alpha * teacher + (1 - alpha) * student for every parameter; buffers
+    (batch-norm running statistics) are copied from the student, which the teacher's
+    normalisation then follows."""
+    for t, s in zip(teacher.parameters(), student.parameters(), strict=True):
+        t.mul_(alpha).add_(s, alpha=1 - alpha)
+    for t, s in zip(teacher.buffers(), student.buffers(), strict=True):
+        t.copy_(s)
 
 
 class TorchMethod(Method):
@@ -55,6 +80,11 @@ class TorchMethod(Method):
     def after_step(self, batch: Batch) -> None:
         """Called after every optimiser step."""
 
+    def positions_and_uncertainty(self, images: torch.Tensor):
+        """(positions, uncertainty) tensors from one forward pass: what a method with
+        ``has_uncertainty`` writes instead of only ``predict_positions``."""
+        raise NotImplementedError
+
     # --- helpers for methods -------------------------------------------------------------
     def tensor(self, array: np.ndarray) -> torch.Tensor:
         """A numpy batch on the device: NHWC images become NCHW (channels_last) tensors."""
@@ -87,6 +117,13 @@ class TorchMethod(Method):
         self.networks.eval()
         with self.eager(), self.autocast:
             return self.predict_positions(self.tensor(images)).float().cpu().numpy()
+
+    @torch.no_grad()
+    def predict_with_uncertainty(self, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self.networks.eval()
+        with self.eager(), self.autocast:
+            positions, uncertainty = self.positions_and_uncertainty(self.tensor(images))
+        return positions.float().cpu().numpy(), uncertainty.float().cpu().numpy()
 
     def state(self) -> dict[str, np.ndarray]:
         return {name: value.detach().cpu().numpy().copy()

@@ -114,7 +114,7 @@ BAD_INPUTS = [
     (RUN + ["--select", "first"], "--select must be"),
     (RUN + ["--label-seed", "-2"], "--label-seed"),
     (RUN + ["--method", "fixmatch", "--set", "tau=0"], "0 < tau <= 180"),
-    (RUN + ["--method", "fixmatch", "--set", "strong=flip"], "strong must be"),
+    (RUN + ["--method", "fixmatch", "--set", "strong=flip"], "strong must be one of weak, strong"),
     (["sweep", "smoke", "--label-seeds", "0"], "--label-seeds"),
     (["report", "x", "--where", "lr=1"], "--where takes SETTING=VALUE"),
     (["report", "x", "--where", "labels"], "--where takes SETTING=VALUE"),

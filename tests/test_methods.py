@@ -17,14 +17,6 @@ def test_every_method_meets_the_contract(name, smoke_splits):
 
 
 @pytest.mark.parametrize("name", METHODS.names())
-def test_a_few_steps_lower_the_loss_on_a_fixed_batch(name, smoke_splits):
-    method, batch = make_method(name, smoke_splits, lr=3e-3)
-    batch = dataclasses.replace(batch, progress=1.0)  # ramp-ups finished: a fixed objective
-    losses = [method.train_step(batch)["loss"] for _ in range(25)]
-    assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:3]), losses
-
-
-@pytest.mark.parametrize("name", METHODS.names())
 def test_flops_are_counted(name, smoke_splits):
     method, batch = make_method(name, smoke_splits)
     assert method.flops_per_step(batch) > 1e6
@@ -63,13 +55,38 @@ def test_mean_teacher_ramps_up_over_steps_not_over_the_step_cap(smoke_splits):
     assert method.ema_alpha() == pytest.approx(0.999)
 
 
-def test_consistency_weight_ramp():
-    from methods.mean_teacher import rampup_weight
+def test_rampups_and_the_ema_warm_up():
+    from bench.teacher import ema_rate, linear_rampup, sigmoid_rampup
 
-    assert rampup_weight(0, 500) == pytest.approx(np.exp(-5))
-    assert rampup_weight(250, 500) == pytest.approx(np.exp(-5 * 0.25))
-    assert rampup_weight(500, 500) == 1.0
-    assert rampup_weight(0, 0) == 1.0  # no ramp-up
+    assert sigmoid_rampup(0, 500) == pytest.approx(np.exp(-5))
+    assert sigmoid_rampup(250, 500) == pytest.approx(np.exp(-5 * 0.25))
+    assert sigmoid_rampup(500, 500) == 1.0
+    assert sigmoid_rampup(0, 0) == linear_rampup(0, 0) == 1.0  # no ramp-up
+    assert linear_rampup(100, 400) == 0.25
+    assert ema_rate(1, 0.99) == 0.5 and ema_rate(10_000, 0.99) == 0.99
+
+
+def test_ema_copy_is_left_alone_by_the_optimiser_and_follows_the_student_buffers():
+    import torch
+
+    from methods.nets_torch import ConvEncoder
+    from methods.torch_base import ema_copy, ema_update
+
+    torch.manual_seed(0)
+    student = ConvEncoder(32, 2, 3)
+    teacher = ema_copy(student)
+    assert not any(p.requires_grad for p in teacher.parameters())
+    before = [p.clone() for p in teacher.parameters()]
+    student(torch.rand(4, 3, 32, 32)).sum().backward()  # moves the running statistics
+    with torch.no_grad():
+        for p in student.parameters():
+            p.add_(1.0)
+    ema_update(teacher, student, 0.75)
+    for b, s, t in zip(before, student.parameters(), teacher.parameters(), strict=True):
+        torch.testing.assert_close(t, 0.75 * b + 0.25 * s)
+    for s, t in zip(student.buffers(), teacher.buffers(), strict=True):
+        assert torch.equal(s, t)
+    assert not torch.equal(student.features[1].running_mean, torch.zeros(2))
 
 
 def test_perturbations_keep_images_close_keep_the_silhouette_and_differ_per_draw(
@@ -161,8 +178,30 @@ def test_the_contract_kit_renders_its_own_smoke_data_when_given_none(smoke_car):
     assert np.isfinite(check_method(Regression)["loss"])  # smoke_car: already in the cache
 
 
-@pytest.mark.parametrize("flaw,message", [(_DrawsOutsideItsStreams, "called again"),
-                                          (_DeadParameter, "without a gradient")])
+class _LateOption:
+    """Reads a perturbation's name from a plain text option, so a bad one fails at step 1."""
+
+    @dataclasses.dataclass(frozen=True)
+    class Options:
+        view: str = "weak"
+
+    def losses(self, batch):
+        self.perturb(batch.labelled.clean, self.options.view)
+        return super().losses(batch)
+
+
+class _AscendsItsLoss:
+    """Reports its loss but follows the gradient of its negative (a sign error)."""
+
+    def losses(self, batch):
+        losses = super().losses(batch)
+        return {**losses, "loss": 2 * losses["loss"].detach() - losses["loss"]}
+
+
+@pytest.mark.parametrize("flaw,message", [
+    (_DrawsOutsideItsStreams, "called again"), (_DeadParameter, "without a gradient"),
+    (_LateOption, "accepted when the options were built"),
+    (_AscendsItsLoss, "did not lower its loss")])
 def test_the_contract_kit_catches_a_broken_method(flaw, message, smoke_splits):
     from methods.regression import Regression
 

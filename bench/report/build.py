@@ -232,6 +232,8 @@ def diagnostics(view: View) -> list[str]:
                        tables.angles_table(view.frame, view.categories))
             + _section("Mirror folds", MIRRORS_TEXT,
                        tables.mirrors_table(view.frame, view.categories))
+            + _section("Selective prediction", SELECTIVE_TEXT,
+                       tables.selective_table(view.frame, view.categories))
             + _section("Test models under full supervision", FACING_TEXT,
                        tables.facing_table(view.frame, view.categories)))
 
@@ -250,6 +252,12 @@ MIRRORS_TEXT = (
     "families, whose front faces the 0° camera, the first takes a view from the front for "
     "one from the back on the same side, the second a left view for a right one. The flips "
     "above are both mirrors at once.\n")
+SELECTIVE_TEXT = (
+    "Methods that say how sure they are of each test image (FisherMatch: the entropy of its "
+    "distribution): Acc@30 (%) and MedErr (°) of the images each run is surest of, mean ± "
+    "std (n) over seeds, then the AUROC of the uncertainty for telling errors above 30° from "
+    "the rest (1: every such error is less sure than every right answer; 0.5: chance). A "
+    "method whose uncertainty ranks its errors gains Acc@30 as it keeps fewer images.\n")
 FACING_TEXT = ("Each test model's mean absolute azimuth error (the short way round) over its "
                "views and the runs at 100% labels, worst first: a model whose error is near "
                "180° is likely turned round against the others in the dataset (flagged above "

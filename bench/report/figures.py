@@ -50,6 +50,7 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
         fig.savefig(out / f"{name}_vs_labels.png")
         plt.close(fig)
         written[f"{name}_vs_labels.png"] = ""
+    written.update(selective_figure(frame, out, name))
     curves = validation_curves(frame, curves)
     if not curves.empty:  # were runs still improving when they stopped?
         grid = sns.relplot(curves, x="step", y="val_acc30", hue="arm", kind="line",
@@ -82,6 +83,32 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
             per_run[target] = f"{arm}, {category}, {labels:g}% labels, seed {run.seed}."
     per_run.update(novel_view_figures(frame, store, out, name))
     return {**written, **per_run}, per_run
+
+
+def selective_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
+    """Acc@30 of the surest share of test images against that share, for the runs that
+    carry an uncertainty: one line per arm and label percent, one panel per category."""
+    from bench import geometry, plots
+
+    rows = frame[frame.get("test_uncertainty_auroc", pd.Series(index=frame.index,
+                                                                dtype=float)).notna()]
+    if rows.empty:
+        return {}
+    shares = [*geometry.SURE_SHARES, 100]
+    long = pd.concat([rows.assign(kept=share, acc30=rows[
+        f"test_acc30_surest{share}" if share < 100 else "test_acc30"]) for share in shares])
+    long = long.assign(line=long.arm + ", " + long["labels"].map("{:g}%".format))
+    plt = plots._pyplot()
+    import seaborn as sns
+
+    grid = sns.relplot(long, x="kept", y="acc30", hue="line", col="category", kind="line",
+                       marker="o", errorbar="sd", height=3, aspect=1.3)
+    grid.set_axis_labels("surest test images kept (%)", "Acc@30 (%)")
+    grid.savefig(out / f"{name}_selective.png", dpi=110)
+    plt.close(grid.figure)
+    return {f"{name}_selective.png": (
+        "Selective prediction: Acc@30 of the test images a run is surest of, mean ± std "
+        "over seeds; a flat line means the uncertainty does not rank the errors.")}
 
 
 def few_arms(frame: pd.DataFrame) -> pd.Series:

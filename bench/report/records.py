@@ -38,6 +38,9 @@ ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_s
 TEXT_COLUMNS = ("run_id", "cell", "reused_from", "method", "category", "lam", "augment",
                 "precision", "val_labels", "select", "options", "profile", "dataset",
                 "dataset_hash", "git_commit", "stopped_by", "stopping_rule")
+# Only runs of a method with an uncertainty have them (bench.geometry.selective_summary).
+SURE_COLUMNS = (*(f"test_{metric}_surest{share}" for share in geometry.SURE_SHARES
+                  for metric in ("acc30", "mederr")), "test_uncertainty_auroc")
 INTEGER_COLUMNS = ("views", "label_seed", "seed", "start_time")
 COLUMNS = ["run_id", "cell", "reused_from", "method", "category", "labels", "views", "lam",
            "lr", "augment", "precision", "val_labels", "select", "options", "label_seed", "seed",
@@ -45,7 +48,7 @@ COLUMNS = ["run_id", "cell", "reused_from", "method", "category", "labels", "vie
            "val_acc30", "val_mederr", "wall_s",
            "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
            "test_acc30_folded", *ANGLE_COLUMNS, "steps", "lr_cuts", "stopped_by",
-           "stopping_rule", "start_time", "labelled_models", "val_images"]
+           "stopping_rule", "start_time", "labelled_models", "val_images", *SURE_COLUMNS]
 BY_MODEL = {"test_acc30_by_model": "acc30", "test_azimuth_by_model": "azimuth_error"}
 
 
@@ -93,7 +96,7 @@ def migrate(run) -> dict:
         "val_mederr": metrics.get("best_val_mederr", math.nan),
         **{key: metrics.get(key, math.nan) for key in (
             "wall_s", "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
-            "test_acc30_folded", "steps", "labelled_models", "val_images")},
+            "test_acc30_folded", "steps", "labelled_models", "val_images", *SURE_COLUMNS)},
         **dict.fromkeys(ANGLE_COLUMNS, math.nan),  # from predictions.csv
         "lr_cuts": metrics.get("lr_cuts", 0.0),
         "stopped_by": tags.get("stopped_by", "?"), "stopping_rule": stopping_rule(params),

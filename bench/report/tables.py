@@ -13,6 +13,7 @@ import math
 
 import pandas as pd
 
+from bench import geometry
 from bench.report import stats
 from bench.report.arms import (
     GROUP_AXES,
@@ -232,6 +233,24 @@ def flips_table(frame: pd.DataFrame, categories=None) -> str | None:
     return _per_cell_table(rows, categories, {
         "test_flip_share": "Errors > 150° (%)", "test_acc30_folded": "Acc@30, flips forgiven",
         "flip_cost": "Acc@30 points lost to flips"})
+
+
+def selective_table(frame: pd.DataFrame, categories=None) -> str | None:
+    """For methods that rank their own test images by an uncertainty: Acc@30 and MedErr of
+    the surest 25/50/75/100% of images, and the uncertainty's AUROC for errors above
+    30° (bench.geometry.selective_summary)."""
+    if frame.get("test_uncertainty_auroc", pd.Series(dtype=float)).notna().sum() == 0:
+        return None
+    rows = frame[frame.test_uncertainty_auroc.notna()]
+    columns = {f"test_acc30_surest{share}": f"Acc@30, surest {share}%"
+               for share in geometry.SURE_SHARES}
+    columns["test_acc30"] = "Acc@30, all"
+    columns.update({f"test_mederr_surest{share}": f"MedErr, surest {share}%"
+                    for share in geometry.SURE_SHARES})
+    columns["test_mederr"] = "MedErr, all"
+    table = _per_cell_table(rows, categories, columns)
+    auroc = _per_cell_table(rows, categories, {"test_uncertainty_auroc": "AUROC"}, digits=3)
+    return table + "\n" + auroc
 
 
 def angles_table(frame: pd.DataFrame, categories=None) -> str | None:
