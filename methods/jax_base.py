@@ -4,9 +4,16 @@ A JAX method subclasses JaxMethod and writes only what is its own: ``build`` (on
 module holding its networks), ``inputs`` (the numpy arrays a step needs, drawn from the
 batch on the host: any random perturbation happens here), ``losses`` (a pure function of
 the module and those arrays, traced by jit: the loss minimised and a dict of other terms)
-and ``predict_positions``. Every nnx.Param of the module is trained by one Adam, whose
-learning rate is a leaf of the optimiser state, so the runner can cut it without
-recompiling the step.
+and ``predict_positions``; ``after_step`` is a hook for updates outside the optimiser. Every
+nnx.Param of the module is trained by one Adam, whose learning rate is a leaf of the
+optimiser state, so the runner can cut it without recompiling the step.
+
+``losses`` is traced once, so a number that changes from step to step (a ramp-up weight
+from bench/teacher.py, computed from ``self.step``) reaches it as one of the arrays
+``inputs`` returns, never as a Python constant. A teacher-student method keeps its
+teacher inside the module as ``ema_copy(student)``, whose parameters are EmaParam
+variables (so Adam and the gradient checks leave them alone), and moves it in
+``after_step`` with ``ema_update``.
 """
 
 from __future__ import annotations
@@ -27,6 +34,39 @@ ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_
 
 def flat_keys(state) -> list[tuple[str, object]]:
     return [(".".join(map(str, path)), leaf) for path, leaf in nnx.to_flat_state(state)]
+
+
+class EmaParam(nnx.Variable):
+    """A teacher's parameter: saved and restored with the module, never trained."""
+
+
+def ema_copy(module: nnx.Module) -> nnx.Module:
+    """A copy of ``module`` whose nnx.Param variables are EmaParam ones (its batch
+    statistics stay nnx.BatchStat)."""
+    graphdef, params, rest = nnx.split(module, nnx.Param, ...)
+    params = jax.tree.map(lambda p: EmaParam(jnp.array(p[...])), params,
+                          is_leaf=lambda leaf: isinstance(leaf, nnx.Variable))
+    # new buffers for the rest too: one buffer in both modules would be donated twice
+    rest = jax.tree.map(lambda array: jnp.array(array, copy=True), rest)
+    return nnx.merge(graphdef, params, rest, copy=True)
+
+
+@nnx.jit
+def ema_update(teacher: nnx.Module, student: nnx.Module, alpha) -> None:
+    """teacher <- alpha * teacher + (1 - alpha) * student for every parameter; batch
+    statistics are copied from the student, as torch_base.ema_update copies buffers.
+    Jitted: ``alpha`` is traced, so a changing rate does not recompile it."""
+    def pairs(kind, source):
+        mine = nnx.to_flat_state(nnx.state(teacher, kind))
+        theirs = nnx.to_flat_state(nnx.state(student, source))
+        return [(t, s) for (_, t), (_, s) in zip(mine, theirs, strict=True)]
+
+    for t, s in pairs(EmaParam, nnx.Param):
+        t[...] = alpha * t[...] + (1 - alpha) * s[...]
+    for t, s in pairs(nnx.BatchStat, nnx.BatchStat):
+        # a copy: jit would hand back the student's own buffer, which the next training
+        # step (donating the whole module) would then donate twice
+        t[...] = jnp.copy(s[...])
 
 
 class JaxMethod(Method):
@@ -87,11 +127,15 @@ class JaxMethod(Method):
     def predict_positions(self, model: nnx.Module, images: jax.Array) -> jax.Array:
         raise NotImplementedError
 
+    def after_step(self, batch: Batch) -> None:
+        """Called after every optimiser step (``self.step`` already counts it)."""
+
     # --- the contract, once --------------------------------------------------------------
     def train_step(self, batch: Batch) -> dict[str, float]:
         self.model.train()
         out = self._train_step(self.model, self.optimizer, *self.inputs(batch))
         self.step += 1
+        self.after_step(batch)
         return {name: float(value) for name, value in out.items()}
 
     def set_learning_rate(self, learning_rate: float) -> None:

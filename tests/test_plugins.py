@@ -48,9 +48,10 @@ class Broken(Toy):
 '''
 
 
-def plugin_env(tmp_path, store: str, mode: str, source: str = TOY_METHOD) -> dict:
-    """An environment in which `toy_regression` is known, by entry point or by name, and
-    runs log to ``store``."""
+def plugin_env(tmp_path, store: str, mode: str, source: str = TOY_METHOD,
+               entry: str = "toy_regression") -> dict:
+    """An environment in which `toy_regression` is known, by entry point (named ``entry``)
+    or by name, and runs log to ``store``."""
     folder = tmp_path / "plugins"
     folder.mkdir()
     (folder / "toy_plugin.py").write_text(source)
@@ -61,7 +62,7 @@ def plugin_env(tmp_path, store: str, mode: str, source: str = TOY_METHOD) -> dic
         info.mkdir()
         (info / "METADATA").write_text("Metadata-Version: 2.1\nName: toy-plugin\nVersion: 0.1\n")
         (info / "entry_points.txt").write_text(
-            "[viewbench.methods]\ntoy_regression = toy_plugin:Toy\n")
+            f"[viewbench.methods]\n{entry} = toy_plugin:Toy\n")
     else:
         env["VIEWBENCH_PLUGINS"] = "toy_plugin"
     return env
@@ -99,6 +100,31 @@ def test_a_crashing_plugin_says_where_in_one_line_and_keeps_its_traceback(tmp_pa
     kept = store.download_artifacts(runs[0].info.run_id, "traceback.txt", str(tmp_path))
     text = open(kept).read()
     assert "Traceback" in text and "toy_plugin.py" in text and "return {\"loss\": 1 / 0}" in text
+
+
+def test_an_entry_point_named_unlike_its_class_is_refused_with_both_names(tmp_path, new_store):
+    from mlflow.tracking import MlflowClient
+
+    env = plugin_env(tmp_path, new_store, "entry_point", entry="toy2")
+    out = bench("run", "--method", "toy2", "--profile", "smoke", "--quiet", env=env)
+    assert out.returncode == 2, out.stderr
+    line, = out.stderr.strip().splitlines()
+    assert "'toy2'" in line and "'toy_regression'" in line and "one name" in line
+    store = MlflowClient(new_store)
+    assert store.get_experiment_by_name("viewbench") is None  # nothing was written
+
+
+def test_check_method_refuses_a_class_registered_under_another_name(monkeypatch):
+    from bench.registry import METHODS, Entry
+    from bench.testing import check_registered_name
+    from methods.regression import Regression
+
+    check_registered_name(Regression)
+    METHODS.names()  # filled first, so the entry below is not overwritten
+    monkeypatch.setitem(METHODS._entries, "regression2",
+                        Entry("regression2", "methods.regression:Regression", ""))
+    with pytest.raises(AssertionError, match="registered as 'regression2'.*'regression'"):
+        check_registered_name(Regression)
 
 
 @pytest.mark.slow
