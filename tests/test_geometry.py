@@ -141,3 +141,16 @@ def test_jax_twin_matches_numpy_and_has_finite_gradients():
         err = geometry.jax_geodesic_error_deg(jnp.asarray(ref), jnp.asarray(other))
         np.testing.assert_allclose(np.asarray(err), geometry.geodesic_error_deg(ref, other),
                                    atol=1e-5)
+
+
+def test_selective_summary_keeps_the_surest_images_and_scores_the_ranking():
+    errors = np.array([10.0, 50.0, 20.0, 90.0, 5.0, 40.0, 25.0, 120.0])
+    sure_first = np.array([0.2, 0.9, 0.3, 0.8, 0.1, 0.6, 0.4, 0.7])  # every error is less sure
+    out = geometry.selective_summary(errors, sure_first)
+    assert out["acc30_surest25"] == 100.0 and out["mederr_surest25"] == 7.5  # 5° and 10°
+    assert out["acc30_surest50"] == 100.0 and out["acc30_surest75"] == pytest.approx(400 / 6)
+    assert out["uncertainty_auroc"] == 1.0
+    assert geometry.selective_summary(errors, -sure_first)["uncertainty_auroc"] == 0.0
+    assert geometry.selective_summary(errors, np.zeros(8))["uncertainty_auroc"] == 0.5  # ties
+    assert np.isnan(geometry.selective_summary(errors[[0, 2]], sure_first[[0, 2]])[
+        "uncertainty_auroc"])  # no error above 30°: nothing to rank

@@ -230,6 +230,30 @@ def test_fixmatch_ratio_sets_the_unlabelled_batch_and_bad_options_are_refused(sm
         make_method("fixmatch", smoke_splits, method_options=(("tau", 0.0),))
 
 
+# --- FisherMatch specifics --------------------------------------------------------------
+
+@pytest.mark.parametrize("threshold,kept", [(1.0, 1.0), (-1e9, 0.0)])
+def test_fishermatch_keeps_the_teachers_distributions_below_its_entropy_threshold(
+        threshold, kept, smoke_splits):
+    # entropies relative to the uniform distribution are at most 0: 1 keeps every image
+    method, batch = make_method("fishermatch", smoke_splits,
+                                method_options=(("threshold", threshold),))
+    losses = method.losses(batch)
+    assert losses["mask_rate"].item() == kept
+    assert (losses["unlabelled"].item() != 0) == bool(kept)
+
+
+def test_fishermatch_predicts_unit_positions_and_an_entropy_in_one_pass(smoke_splits):
+    method, batch = make_method("fishermatch", smoke_splits)
+    images = smoke_splits.test.images[:, :2].reshape(-1, *smoke_splits.test.images.shape[2:])
+    images = images[:5].astype(np.float32) / 255
+    positions, entropy = method.predict_with_uncertainty(images)
+    assert positions.shape == (5, 3) and entropy.shape == (5,)
+    np.testing.assert_allclose(np.linalg.norm(positions, axis=1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(method.predict(images), positions, atol=1e-6)
+    assert np.isfinite(entropy).all() and (entropy <= 1e-6).all()
+
+
 def test_the_strong_perturbation_cuts_out_a_square_and_stays_in_range(smoke_splits):
     from bench.augment import NAMED, cut_out, perturb
 

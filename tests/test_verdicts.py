@@ -1,6 +1,8 @@
 """The verdict engine on made-up records: each verdict word, the pairs needed, the family
 a question fixes whatever a report shows, and reports that regenerate from records."""
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -178,3 +180,21 @@ def test_the_committed_index_is_the_generated_one(tmp_path):
         shutil.copytree(reports / "data", tmp_path / "data")
     shutil.copy(reports / "legacy.toml", tmp_path / "legacy.toml")
     assert write_index(tmp_path).read_text() == (reports / "README.md").read_text()
+
+
+def test_runs_with_an_uncertainty_get_a_selective_prediction_table_and_figure(tmp_path):
+    made = _records()
+    fisher = made.runs.method == made.runs.method.iloc[-1]
+    for share, acc in ((25, 99.0), (50, 95.0), (75, 90.0)):
+        made.runs.loc[fisher, f"test_acc30_surest{share}"] = acc
+        made.runs.loc[fisher, f"test_mederr_surest{share}"] = 100.0 - acc
+    made.runs.loc[fisher, "test_uncertainty_auroc"] = np.linspace(0.7, 0.8, fisher.sum())
+    records.write(made, tmp_path / "data" / "ci")
+    build_report(records.read(tmp_path / "data" / "ci"), tmp_path)
+    text = (tmp_path / "ci.md").read_text()
+    section = text.split("## Selective prediction")[1].split("\n## ")[0]
+    assert "| Acc@30, surest 25% |" in section and "99.0 ± 0.0" in section
+    aurocs = [float(v) for v in re.findall(r"\| (0\.\d{3}) ± ", section)]
+    assert "| AUROC |" in section and aurocs and all(0.7 <= v <= 0.8 for v in aurocs)
+    assert (tmp_path / "ci_selective.png").stat().st_size > 0
+    assert all(f"| {m} |" not in section for m in made.runs.method[~fisher].unique())

@@ -97,11 +97,11 @@ def selective_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str
     shares = [*geometry.SURE_SHARES, 100]
     long = pd.concat([rows.assign(kept=share, acc30=rows[
         f"test_acc30_surest{share}" if share < 100 else "test_acc30"]) for share in shares])
-    long = long.assign(line=long.arm + ", " + long["labels"].map("{:g}%".format))
+    long["arm, labels"] = long.arm + ", " + long["labels"].map("{:g}%".format)
     plt = plots._pyplot()
     import seaborn as sns
 
-    grid = sns.relplot(long, x="kept", y="acc30", hue="line", col="category", kind="line",
+    grid = sns.relplot(long, x="kept", y="acc30", hue="arm, labels", col="category", kind="line",
                        marker="o", errorbar="sd", height=3, aspect=1.3)
     grid.set_axis_labels("surest test images kept (%)", "Acc@30 (%)")
     grid.savefig(out / f"{name}_selective.png", dpi=110)
