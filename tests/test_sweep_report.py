@@ -106,7 +106,7 @@ def test_presets_expand_to_the_papers_grids():
     tuning = presets.own_options_only(presets.expand("tuning", None, {}, {}))
     per_method = {m: [c for c in tuning if c.method == m] for m in {c.method for c in tuning}}
     assert {m: len(c) for m, c in per_method.items()} == dict.fromkeys(
-        ["regression", "mean_teacher", "ours", "fixmatch"], 4 * 2)
+        ["regression", "mean_teacher", "ours", "fixmatch", "fishermatch"], 4 * 2)
     assert {(c.label_seed, c.seed, c.val_labels) for c in tuning} == {
         (100, 0, "budget"), (101, 0, "budget")}
     assert sorted(c.lr for c in per_method["regression"][:4]) == [3e-4, 1e-3, 3e-3, 1e-2]

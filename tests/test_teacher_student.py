@@ -12,7 +12,8 @@ from bench.testing import check_method
 
 
 def jax_ema_method():
-    """A Mean-Teacher-like JAX method written only against the contract."""
+    """A Mean-Teacher-like JAX method written only against the contract, on a network of
+    one convolution, one batch norm and one linear layer (quick to compile)."""
     import jax
     import jax.numpy as jnp
     from flax import nnx
@@ -26,13 +27,23 @@ def jax_ema_method():
         ema: float = 0.9
         rampup_steps: int = 4
 
+    class Tiny(nnx.Module):
+        def __init__(self, side, rngs):
+            self.conv = nnx.Conv(3, 4, (3, 3), strides=4, rngs=rngs)
+            self.norm = nets.BatchNorm(4)
+            self.fc = nnx.Linear(4 * (side // 4) ** 2, 3, rngs=rngs)
+
+        def __call__(self, images):
+            features = jax.nn.relu(self.norm(self.conv(images)))
+            return self.fc(features.reshape(len(images), -1))
+
     class JaxEmaConsistency(JaxMethod):
         name = "jax_ema_consistency"
         needs = ("unlabelled",)
         Options = EmaOptions
 
         def build(self, data, rngs, dtype):
-            student = nets.ConvEncoder(data.image_size, self.run.width, 3, rngs, dtype)
+            student = Tiny(data.image_size, rngs)
             return nnx.Dict(student=student, teacher=ema_copy(student))
 
         def inputs(self, batch):
