@@ -146,6 +146,14 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_plan(args) -> int:
+    from bench.report.plan import plan_command
+
+    summary = plan_command(args)
+    emit(args, summary.pop("text"), summary)
+    return 0
+
+
 def cmd_index(args) -> int:
     from bench.report.index import write_index
 
@@ -269,6 +277,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="stdout: one JSON document (files "
                    "written, the tables as data)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("plan", help="the seeds each declared contrast of a sweep needs "
+                       "for a verdict, and their cost, from the store or from run records")
+    p.add_argument("sweep", help="sweep name (as given to bench sweep)")
+    p.add_argument("--from", dest="from_records", default=None, metavar="FOLDER",
+                   help="plan from run records (e.g. reports/data/SWEEP) without the store")
+    p.add_argument("--max-seeds", type=int, default=20, metavar="N", help="the most seeds "
+                   "an arm may get: contrasts that need more are counted apart (default 20)")
+    p.add_argument("--tracking-uri", default="", help="MLflow tracking URI")
+    p.add_argument("--experiment", default="viewbench", help="MLflow experiment name")
+    p.add_argument("--json", action="store_true", help="stdout: one JSON document (each "
+                   "contrast's plan, the extra cells and core-hours)")
+    p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("index", help="write the reports' index, OUT/README.md, from their "
                        "run records (OUT/data/) and OUT/legacy.toml")

@@ -368,17 +368,11 @@ def report_command(args) -> dict:
         if getattr(args, "against", None):
             raise ConfigError("--against reads the tracking store; it cannot be used with "
                               "--from")
-        records = records_.read(Path(source))
-        if records.sweep != args.sweep:
-            raise ConfigError(f"{source} holds the records of sweep {records.sweep!r}, "
-                              f"not {args.sweep!r}")
+        records = read_folder(Path(source), args.sweep)
         result = build_report(records, out, where, name)
         records_.write(records, Path(source))  # the figures it showed, if new
         return result
-    check_name("--experiment", args.experiment)
-    uri = args.tracking_uri or tracking.tracking_uri()
-    store = tracking.reading_client(uri)
-    experiment = _experiment(store, args.experiment, uri)
+    store, experiment, uri = open_store(args)
     other = None
     if getattr(args, "against", None):
         check_name("--against", args.against)
@@ -387,8 +381,7 @@ def report_command(args) -> dict:
         other = records_.from_store(other_store, _experiment(other_store, args.experiment,
                                                              other_uri), args.against)
     folder = out / DATA_FOLDER / args.sweep
-    fresh = records_.from_store(store, experiment, args.sweep)
-    fresh.questions = sweep_questions(fresh.preset)
+    fresh = store_records(store, experiment, args.sweep)
     old = records_.read(folder) if (folder / "meta.json").is_file() else None
     if old is not None:  # what the sweep's other reports showed
         fresh.figures, fresh.reports = old.figures, old.reports
@@ -397,6 +390,31 @@ def report_command(args) -> dict:
     result = build_report(records, out, where, name, store, other)
     records_.write(records, folder)
     return result
+
+
+def read_folder(source: Path, sweep: str) -> records_.Records:
+    """The run records in ``source``, which must be those of ``sweep``."""
+    records = records_.read(source)
+    if records.sweep != sweep:
+        raise ConfigError(f"{source} holds the records of sweep {records.sweep!r}, "
+                          f"not {sweep!r}")
+    return records
+
+
+def open_store(args) -> tuple:
+    """The store of --tracking-uri (or the default) for reading, the id of --experiment in
+    it, and the URI."""
+    check_name("--experiment", args.experiment)
+    uri = args.tracking_uri or tracking.tracking_uri()
+    store = tracking.reading_client(uri)
+    return store, _experiment(store, args.experiment, uri), uri
+
+
+def store_records(store, experiment: str, sweep: str) -> records_.Records:
+    """A sweep's run records read from the store, with the questions its preset declares."""
+    records = records_.from_store(store, experiment, sweep)
+    records.questions = sweep_questions(records.preset)
+    return records
 
 
 def _experiment(store, name: str, uri: str) -> str:

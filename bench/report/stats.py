@@ -164,16 +164,31 @@ def seeds_needed(sd: float | None, delta: float, alpha: float, power: float = 0.
     difference of ``delta`` with probability ``power``, given the paired differences'
     standard deviation ``sd`` (statsmodels' TTestPower). None without a spread to plan
     from; ``most`` stands for "more than that"."""
+    return _fewest_pairs(sd, delta, alpha, power, "two-sided", most)
+
+
+def pairs_for_equivalence(sd: float | None, margin: float, alpha: float,
+                          power: float = 0.8, most: int = 10_000) -> int | None:
+    """How many pairs the paired TOST at level ``alpha`` (each one-sided test at alpha)
+    needs to show equivalence within ±``margin`` with probability ``power`` when the true
+    difference is 0. The two one-sided tests fail together rarely, so their joint power is
+    at least 2 P - 1, P the power of one of them (the usual bound; statsmodels' TTestPower
+    gives P): this asks P >= (1 + power) / 2, slightly more pairs than exactly needed."""
+    return _fewest_pairs(sd, margin, alpha, (1 + power) / 2, "larger", most)
+
+
+def _fewest_pairs(sd, delta, alpha, power, alternative, most) -> int | None:
     from statsmodels.stats.power import TTestPower
 
     if sd is None or not math.isfinite(sd) or delta <= 0:
         return None
     if sd == 0:
         return 2
+
     def enough(n: int) -> bool:
         # statsmodels' noncentral t gives NaN where the noncentrality is huge, which is
         # where the power is 1 to machine precision
-        value = TTestPower().power(delta / sd, n, alpha, alternative="two-sided")
+        value = TTestPower().power(delta / sd, n, alpha, alternative=alternative)
         return bool(math.isnan(value) or value >= power)
 
     if not enough(most):

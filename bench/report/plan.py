@@ -1,0 +1,128 @@
+"""`bench plan SWEEP`: how many seeds would decide each declared contrast, and at what cost.
+
+For every planned contrast of the sweep's questions (the verdict engine's families), from
+the spread its paired differences show so far: the pairs that would find a true difference
+of δ at 80% power, and the pairs that would show equivalence within ±margin at 80% power if
+the true difference were 0, both at the family's Bonferroni level α/K (Holm's first step,
+so these plan for the hardest contrast of the family). The cost is the extra cells times
+each arm's median wall time on one core, as a sweep runs its cells (one thread each); an
+arm shared by several contrasts is counted once, at the most seeds any of them needs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+
+from bench.report import records as records_
+from bench.report import stats
+from bench.report.verdicts import POWER, PRIMARY, Question, decide, is_decided
+
+
+def plan_rows(records: records_.Records, max_seeds: int) -> list[dict]:
+    """One row per planned contrast: the verdict so far, the observed paired SD and the
+    pairs each verdict would need (None: no spread yet, under stats.T_MIN_N pairs)."""
+    frame = records_.by_dataset(records.runs)
+    questions = [Question(**q) for q in records.questions] or [Question()]
+    rows = []
+    for row in decide(frame, questions, records_.dataset_categories(frame)):
+        if not row["planned"]:
+            continue
+        question = next(q for q in questions if q.name == row["question"])
+        result = row[PRIMARY]
+        level = question.alpha / max(row["family"], 1)
+        rows.append({
+            "question": row["question"], "category": row["category"],
+            "labels": row["labels"], "views": row["views"], "a": row["a"], "b": row["b"],
+            "cells_a": row["cells_a"], "cells_b": row["cells_b"], "n": result["n"],
+            "mean": result["mean"], "sd": result["sd"], "verdict": result["verdict"],
+            "delta": question.delta, "margin": question.margin,
+            "ahead_pairs": stats.seeds_needed(result["sd"], question.delta, level, POWER),
+            "equivalent_pairs": stats.pairs_for_equivalence(result["sd"], question.margin,
+                                                            level, POWER)})
+    for row in rows:  # what to aim for: the cheaper verdict, if reachable within max_seeds
+        needs = [n for n in (row["ahead_pairs"], row["equivalent_pairs"]) if n is not None]
+        row["target"] = (row["n"] if is_decided(row["verdict"]) else
+                         None if not needs else min(needs))
+        row["reachable"] = row["target"] is not None and row["target"] <= max_seeds
+    return rows
+
+
+def cost(rows: list[dict], runs: pd.DataFrame) -> dict:
+    """The extra cells and core-hours to bring every arm to the pairs its undecided,
+    reachable contrasts need (each arm once, at its largest target)."""
+    wall = runs.groupby("cell").wall_s.median()
+    arms: dict[tuple, dict] = {}
+    for row in rows:
+        if not row["reachable"] or is_decided(row["verdict"]):
+            continue
+        for cells in (row["cells_a"], row["cells_b"]):
+            arm = arms.setdefault(tuple(cells), {"target": 0, "n": row["n"]})
+            arm["target"] = max(arm["target"], row["target"])
+    extra = {cells: max(0, arm["target"] - arm["n"]) for cells, arm in arms.items()}
+    seconds = sum(count * float(wall[list(cells)].median()) for cells, count in extra.items())
+    return {"cells": sum(extra.values()), "core_hours": seconds / 3600}
+
+
+def plan_table(rows: list[dict], max_seeds: int) -> str:
+    def pairs(value):
+        return "?" if value is None else (f"> {max_seeds}" if value > max_seeds else str(value))
+
+    lines = ["| Question | Category | Labels % | B − A | n | Mean (Acc@30) | Paired SD | "
+             "Verdict now | Pairs for δ | Pairs for ±margin |",
+             "|---|---|---:|---|---:|---:|---:|---|---:|---:|"]
+    for row in rows:
+        sd = "?" if row["sd"] is None else f"{row['sd']:.1f}"
+        mean = "?" if row["mean"] is None else f"{row['mean']:+.1f}"
+        lines.append(f"| {row['question']} | {row['category']} | {row['labels']:g} | "
+                     f"{row['b']} − {row['a']} | {row['n']} | {mean} | {sd} | "
+                     f"{row['verdict'].split(' (')[0]} | {pairs(row['ahead_pairs'])} "
+                     f"(δ = {row['delta']:g}) | {pairs(row['equivalent_pairs'])} "
+                     f"(±{row['margin']:g}) |")
+    return "\n".join(lines) + "\n"
+
+
+def plan_text(records: records_.Records, max_seeds: int) -> tuple[str, dict]:
+    rows = plan_rows(records, max_seeds)
+    total = cost(rows, records.runs)
+    open_rows = [r for r in rows if not is_decided(r["verdict"])]
+    unknown = sum(r["sd"] is None for r in open_rows)
+    beyond = sum(r["target"] is not None and not r["reachable"] for r in open_rows)
+    text = (f"# Plan for sweep `{records.sweep}`\n\n{len(rows)} planned contrasts, "
+            f"{len(rows) - len(open_rows)} decided. The pairs each verdict would need at "
+            f"{POWER:.0%} power, at level α/K (K: the question's family), from the paired "
+            "SD seen so far:\n\n" + plan_table(rows, max_seeds) +
+            f"\nTo decide the {len(open_rows) - unknown - beyond} undecided contrasts that "
+            f"{max_seeds} seeds can decide: {total['cells']} more cells, about "
+            f"{total['core_hours']:.1f} core-hours (each arm's median wall time per cell, "
+            "one thread each)." +
+            (f" {beyond} would need more than {max_seeds} seeds." if beyond else "") +
+            (f" {unknown} have no spread yet (under {stats.T_MIN_N} pairs)." if unknown
+             else "") + "\n")
+    summary = {"contrasts": [{k: v for k, v in r.items() if not k.startswith("cells")}
+                             for r in rows],
+               "extra_cells": total["cells"],
+               "core_hours": None if math.isnan(total["core_hours"]) else total["core_hours"]}
+    return text, summary
+
+
+def plan_command(args) -> dict:
+    """`bench plan`: the plan of one sweep, from the store or from run records (--from);
+    it writes nothing."""
+    from pathlib import Path
+
+    from bench.errors import ConfigError, check_name
+    from bench.report.build import open_store, read_folder, store_records
+
+    check_name("the sweep name", args.sweep)
+    if args.max_seeds < stats.VERDICT_MIN_N:
+        raise ConfigError(f"--max-seeds must be at least {stats.VERDICT_MIN_N}, the fewest "
+                          f"pairs a verdict takes; got {args.max_seeds}")
+    if args.from_records:
+        records = read_folder(Path(args.from_records), args.sweep)
+    else:
+        store, experiment, _ = open_store(args)
+        records = store_records(store, experiment, args.sweep)
+    text, summary = plan_text(records, args.max_seeds)
+    return {"text": text, **summary}
