@@ -1,6 +1,7 @@
 """The verdict engine on made-up records: each verdict word, the pairs needed, the family
 a question fixes whatever a report shows, and reports that regenerate from records."""
 
+import dataclasses
 import re
 
 import numpy as np
@@ -198,3 +199,26 @@ def test_runs_with_an_uncertainty_get_a_selective_prediction_table_and_figure(tm
     assert "| AUROC |" in section and aurocs and all(0.7 <= v <= 0.8 for v in aurocs)
     assert (tmp_path / "ci_selective.png").stat().st_size > 0
     assert all(f"| {m} |" not in section for m in made.runs.method[~fisher].unique())
+
+
+def test_the_contrast_figure_shows_each_method_against_regression_with_its_verdict(tmp_path):
+    from bench.report.figures import contrast_figure
+    from bench.report.verdicts import Question
+
+    frame = _pair([5.0, 6.0, 5.5, 5.2, 5.8, 6.1])
+    rows = verdict_rows(frame)
+    methods = {"regression": "regression", "ours": "ours"}
+    written = contrast_figure(rows, {"planned": 3.0}, methods, tmp_path, "ci")
+    assert list(written) == ["ci_contrasts.png"] and "±δ" in written["ci_contrasts.png"]
+    assert (tmp_path / "ci_contrasts.png").stat().st_size > 0
+    # without a regression arm there is nothing to draw against
+    assert contrast_figure(rows, {"planned": 3.0}, {"regression": "ours2", "ours": "ours"},
+                           tmp_path, "none") == {}
+    assert not (tmp_path / "none_contrasts.png").exists()
+    # in a report, the figure is listed with the others
+    made = _records(frame.assign(run_id=frame.cell, profile="smoke", dataset_hash="ab",
+                                 git_commit="x", wall_s=1.0, steps=10.0, lr_cuts=0.0,
+                                 stopped_by="step_cap", stopping_rule="r", start_time=0),
+                    [dataclasses.asdict(Question())])
+    build_report(made, tmp_path / "report")
+    assert "![ci_contrasts.png](ci_contrasts.png)" in (tmp_path / "report" / "ci.md").read_text()

@@ -70,8 +70,9 @@ def build_report(records: records_.Records, out: Path, where=None, name: str | N
                               "finished cell")
         view.against = (against.sweep, compared)
     out.mkdir(parents=True, exist_ok=True)
-    view.figures, per_run = write_figures(view.frame, records.curves, out, name, store,
-                                          records.figures.get(name))
+    view.figures, per_run = write_figures(
+        view.frame, records.curves, out, name, store, records.figures.get(name),
+        (view.rows, {q.name: q.delta for q in questions}))
     records.figures[name] = per_run
     records.reports[name] = {key: sorted(values) for key, values in (where or {}).items()}
     path = out / f"{name}.md"

@@ -11,9 +11,11 @@ import pandas as pd
 
 
 def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: str,
-                  store=None, recorded: dict | None = None) -> tuple[dict, dict]:
+                  store=None, recorded: dict | None = None, contrasts: tuple = ((), {})
+                  ) -> tuple[dict, dict]:
     """Write every figure of a report into ``out``: those drawn from the records
-    (``frame``, ``curves``), then the per-run ones copied from the store's artefacts, or
+    (``frame``, ``curves``; ``contrasts``: the verdict rows shown and each question's δ),
+    then the per-run ones copied from the store's artefacts, or
     without a store the ``recorded`` ones that are in ``out`` already. Returns file name
     -> caption ("" for none) of all, in the order the report shows them, and of the
     per-run ones alone (for the records)."""
@@ -23,6 +25,8 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     plt = plots._pyplot()
     import seaborn as sns
 
+    # the verdict rows name arms as the report does; the figures' legends more briefly
+    methods = dict(zip(frame.arm, frame.method, strict=True)) if "arm" in frame else {}
     frame = frame.assign(arm=arm_labels(frame))  # method, or method [augment=..., options]
     written: dict[str, str] = {}
     if varies(frame, "lam"):  # its own figure; seven arms against labels would be a tangle
@@ -50,6 +54,7 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
         fig.savefig(out / f"{name}_vs_labels.png")
         plt.close(fig)
         written[f"{name}_vs_labels.png"] = ""
+    written.update(contrast_figure(*contrasts, methods, out, name))
     written.update(selective_figure(frame, out, name))
     curves = validation_curves(frame, curves)
     if not curves.empty:  # were runs still improving when they stopped?
@@ -109,6 +114,60 @@ def selective_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str
     return {f"{name}_selective.png": (
         "Selective prediction: Acc@30 of the test images a run is surest of, mean ± std "
         "over seeds; a flat line means the uncertainty does not rank the errors.")}
+
+
+VERDICT_COLOURS = {"ahead": "tab:green", "behind": "tab:red", "equivalent": "tab:blue",
+                   "undecided": "tab:gray"}
+
+
+def contrast_figure(rows: list[dict], deltas: dict, methods: dict, out: Path,
+                    name: str) -> dict[str, str]:
+    """Each planned contrast against a regression arm: the mean paired difference in
+    Acc@30 with its 95% interval (the one with the test models where the runs have it),
+    the question's ±δ band and the verdict, one panel per category. ``deltas``: question
+    name -> δ; ``methods``: arm name -> method."""
+    from bench import plots
+    from bench.report.verdicts import PRIMARY
+
+    chosen = [r for r in rows if r["planned"] and methods.get(r["a"]) == "regression"
+              and r[PRIMARY]["ci"] is not None]
+    if not chosen:
+        return {}
+    categories = list(dict.fromkeys(r["category"] for r in chosen))
+    most = max(sum(r["category"] == c for r in chosen) for c in categories)
+    plt = plots._pyplot()
+    fig, axes = plt.subplots(1, len(categories), figsize=(5.5 * len(categories),
+                                                           1.2 + 0.45 * most),
+                             squeeze=False, dpi=110)
+    for ax, category in zip(axes[0], categories, strict=True):
+        mine = [r for r in chosen if r["category"] == category]
+        delta = max(deltas[r["question"]] for r in mine)
+        ax.axvspan(-delta, delta, color="0.9", zorder=0)
+        ax.axvline(0, color="0.5", lw=0.8)
+        for y, row in enumerate(mine):
+            result = row[PRIMARY]
+            low, high = result.get("ci_test") or result["ci"]
+            word = result["verdict"].split(":")[0].split(" (")[0]
+            kind = ("ahead" if word == "B ahead" else "behind" if word == "A ahead"
+                    else "equivalent" if word.startswith("equivalent") else "undecided")
+            ax.errorbar(result["mean"], y, xerr=[[result["mean"] - low], [high - result["mean"]]],
+                        fmt="o", color=VERDICT_COLOURS[kind], capsize=3)
+            shown = {"ahead": f"ahead of {row['a']}", "behind": f"behind {row['a']}"}.get(
+                kind, word)
+            ax.annotate(f"{shown} (n={result['n']})", (1.01, y), xycoords=("axes fraction",
+                        "data"), va="center", fontsize=8, color=VERDICT_COLOURS[kind])
+        ax.set_yticks(range(len(mine)), [f"{r['b']} − {r['a']}, {r['labels']:g}%"
+                                        for r in mine], fontsize=8)
+        ax.set_ylim(len(mine) - 0.5, -0.5)
+        ax.set(title=category, xlabel="paired difference in Acc@30 (points)")
+    fig.tight_layout()
+    fig.savefig(out / f"{name}_contrasts.png")
+    plt.close(fig)
+    return {f"{name}_contrasts.png": (
+        "Each method against regression, seed by seed: the mean paired difference in "
+        "Acc@30 with its 95% interval (covering the test models' sampling where the runs "
+        "have per-model numbers), the grey band ±δ of the question, and the verdict "
+        "(green: ahead, red: behind, blue: equivalent, grey: undecided).")}
 
 
 def few_arms(frame: pd.DataFrame) -> pd.Series:
