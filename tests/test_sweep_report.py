@@ -110,7 +110,7 @@ def test_presets_expand_to_the_papers_grids():
     assert {(c.label_seed, c.seed, c.val_labels) for c in tuning} == {
         (100, 0, "budget"), (101, 0, "budget")}
     assert sorted(c.lr for c in per_method["regression"][:4]) == [3e-4, 1e-3, 3e-3, 1e-2]
-    assert len({cell_id(c) for c in tuning}) == len(tuning) == 32
+    assert len({cell_id(c) for c in tuning}) == len(tuning) == 40
     # the trials name what they tried: weight 1 was the default then, 0.3 (chosen) is now
     assert {c.method_options for c in per_method["fixmatch"][:4]} == {
         (("weight", 1.0),), (("tau", 20.0), ("weight", 1.0)), (), (("weight", 3.0),)}
