@@ -11,7 +11,7 @@ import traceback
 from pathlib import Path
 
 from bench import geometry, plots, runner, tracking
-from bench.config import RunConfig
+from bench.config import RunConfig, validate
 from bench.errors import failure
 from bench.synth import novel_view_rows
 
@@ -41,6 +41,8 @@ def summary(result, options, run_id: str, uri: str, experiment_id: str) -> dict:
 def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: bool = True,
                    extra_tags: dict | None = None) -> dict:
     """Run one config; the MLflow run ends FINISHED, or FAILED with the reason, always."""
+    validate(cfg)  # bad input fails before the store is looked at, the store before rendering
+    tracking.check_writable_store(tracking.tracking_uri(cfg), cfg.experiment)
     prepared = runner.prepare(cfg, render_quiet=not progress)  # bad input fails before MLflow
     tags = {"method": cfg.method, "framework": prepared.method_cls.framework,
             "dataset": prepared.spec.name, "dataset_hash": prepared.spec.digest(),

@@ -41,3 +41,18 @@ def default_tracking_uri() -> str:
 
 def default_cache_dir() -> Path:
     return Path(os.environ.get("VIEWBENCH_CACHE", Path.cwd() / ".cache"))
+
+
+def check_writable_folder(folder: Path, what: str) -> None:
+    """Refuse, before anything is written, a folder that cannot be written to: one that is
+    a file or a device, or a path whose nearest existing part is not a writable folder."""
+    from bench.errors import ConfigError
+
+    folder = Path(folder)
+    existing = next((p for p in (folder, *folder.parents) if p.exists()), None)
+    if existing is None:
+        raise ConfigError(f"{what} {folder}: no part of the path exists")
+    if not existing.is_dir():
+        raise ConfigError(f"{what} {folder}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ConfigError(f"{what} {folder}: {existing} is not writable")

@@ -35,6 +35,7 @@ from bench.data import spec as specs
 from bench.data import splits as splitting
 from bench.diagnostics import decoder_ratios
 from bench.errors import ConfigError
+from bench.paths import check_writable_folder
 from bench.registry import METHODS
 from bench.sampling import BatchSampler, as_float
 from bench.signals import training_steps
@@ -115,6 +116,7 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
     if cfg.views == 0:
         cfg = dataclasses.replace(cfg, views=spec.views)
     root = cache_dir(cfg)
+    check_writable_folder(root, "the cache")
     cache.render_category(spec, root, cfg.category, cfg.workers, quiet=render_quiet)
     rendered = cache.load_category(spec, root, cfg.category)
     splits = splitting.make_splits(spec, rendered, cfg.labels, label_seed(cfg), cfg.views,

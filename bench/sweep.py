@@ -20,6 +20,7 @@ from bench.claims import SweepStore
 from bench.config import RunConfig, method_option, method_options, validate
 from bench.errors import ConfigError, check_name, missing_extra
 from bench.executors import execute, local_workers
+from bench.paths import check_writable_folder
 from bench.presets import declared_questions, expand, own_options_only, sweep_name
 from bench.registry import METHODS
 
@@ -94,6 +95,8 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     from bench.config import cache_dir
 
     uri = tracking.tracking_uri(cells[0])
+    tracking.check_writable_store(uri, cells[0].experiment)
+    check_writable_folder(cache_dir(cells[0]), "the cache")
     executor = _executor(request, uri, cells)
     # Resolved once, here: a worker must not fall back to its own node's defaults.
     cells = [dataclasses.replace(c, tracking_uri=uri, cache_dir=str(cache_dir(c)))

@@ -21,7 +21,7 @@ import numpy as np
 
 from bench.config import RunConfig
 from bench.errors import ConfigError
-from bench.paths import REPO_ROOT, default_tracking_uri
+from bench.paths import REPO_ROOT, check_writable_folder, default_tracking_uri
 
 SWEEP_TAG = "viewbench.sweep"  # the sweep a run (or a sweep's parent run) belongs to
 CELL_TAG = "viewbench.cell"  # a cell's identity: hash of its resolved config
@@ -91,6 +91,59 @@ def existing_store(uri: str) -> str:
         raise ConfigError(f"{path} is not an MLflow store (it has no "
                           f"{', '.join(sorted(MLFLOW_TABLES - tables))} table)")
     return uri
+
+
+SERVER_SCHEMES = ("http://", "https://")
+DATABASE_SCHEMES = ("postgresql", "mysql", "mssql")  # MLflow's SQLAlchemy stores
+
+
+def check_writable_store(uri: str, experiment: str) -> None:
+    """Refuse, before anything is rendered or written, a store a run could not log to: a
+    sqlite path that is a folder, not a store, read-only or whose experiment is deleted;
+    another program's sqlite file (MLflow would add its tables to it); a server that does
+    not answer; a database whose driver is not installed; any other kind of URI (a file:
+    store among them). It writes nothing."""
+    if uri.startswith(SERVER_SCHEMES):
+        answering(uri)
+        return
+    scheme = uri.split(":", 1)[0].split("+", 1)[0] if ":" in uri else ""
+    if scheme in DATABASE_SCHEMES:
+        _check_driver(uri)
+        return
+    if not uri.startswith("sqlite:///"):
+        raise ConfigError(f"the tracking store {uri!r} is not one bench logs to: give a sqlite "
+                          "file (sqlite:///PATH), an MLflow server (http://HOST:PORT) or a "
+                          "database URI (postgresql://...)")
+    text = uri.removeprefix("sqlite:///")
+    path = Path(text)
+    if not text or path.is_dir():
+        raise ConfigError(f"the tracking store {uri!r} names no file: give sqlite:///PATH/FILE.db")
+    if not path.exists():
+        check_writable_folder(path.parent, "the tracking store's folder")
+        return
+    if not path.is_file():
+        raise ConfigError(f"the tracking store {path} is not a regular file")
+    if path.stat().st_size:  # an empty file is a new store
+        existing_store(uri)
+        with contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro",
+                                                uri=True)) as db:
+            stage = db.execute("SELECT lifecycle_stage FROM experiments WHERE name = ?",
+                               (experiment,)).fetchone()
+        if stage and stage[0] == "deleted":
+            raise ConfigError(f"experiment {experiment!r} in {path} is deleted; restore it "
+                              "(mlflow experiments restore) or name another with --experiment")
+    if not os.access(path, os.W_OK) or not os.access(path.parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"the tracking store {path} is not writable")
+
+
+def _check_driver(uri: str) -> None:
+    from sqlalchemy.engine import make_url
+
+    try:
+        make_url(uri).get_dialect().import_dbapi()
+    except Exception as err:  # no such dialect, or its driver is not installed
+        raise ConfigError(f"the tracking store {uri.split('@')[-1]!r} cannot be opened: "
+                          f"{type(err).__name__}: {err}".splitlines()[0]) from None
 
 
 def reading_client(uri: str):

@@ -235,3 +235,51 @@ def test_there_are_at_least_thirty_bad_inputs_over_eight_commands():
     assert len(BAD_INPUTS) >= 30
     assert {argv[0] for argv, _ in BAD_INPUTS} == {"run", "sweep", "render", "report", "score",
                                                    "synth", "ui", "index"}
+
+
+# Stores and caches a run cannot use, each from an EMPTY cache: refused before anything is
+# rendered, so the cache folder is never even made. (setting, value, what the error says)
+BAD_PLACES = [
+    ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/other.db", "is not an MLflow store"),
+    ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/garbage.db", "is not an MLflow store"),
+    ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/bad.csv", "is not an MLflow store"),
+    ("MLFLOW_TRACKING_URI", "sqlite:///", "names no file"),
+    ("MLFLOW_TRACKING_URI", "sqlite:////", "names no file"),
+    ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}", "names no file"),
+    ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/bad.csv/mlflow.db", "bad.csv is not a folder"),
+    ("MLFLOW_TRACKING_URI", "sqlite:////dev/null", "is not a regular file"),
+    ("MLFLOW_TRACKING_URI", "file://{tmp}/mlruns", "is not one bench logs to"),
+    ("MLFLOW_TRACKING_URI", "{tmp}/mlruns", "is not one bench logs to"),
+    ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/deleted/mlflow.db", "is deleted; restore it"),
+    ("MLFLOW_TRACKING_URI", "postgresql+nodriver://u@127.0.0.1:1/db", "cannot be opened"),
+    ("VIEWBENCH_CACHE", "{tmp}/bad.csv", "bad.csv is not a folder"),
+    ("VIEWBENCH_CACHE", "/dev/null", "/dev/null is not a folder"),
+    ("VIEWBENCH_CACHE", "{tmp}/bad.csv/inside", "bad.csv is not a folder"),
+]
+
+
+@pytest.mark.parametrize("command", [RUN, SWEEP], ids=["run", "sweep"])
+@pytest.mark.parametrize("setting, value, message", BAD_PLACES,
+                         ids=[f"{s}={v}" for s, v, _ in BAD_PLACES])
+def test_a_store_or_cache_a_run_cannot_use_is_refused_before_anything_is_rendered(
+        command, setting, value, message, store_template, tmp_path, capsys, monkeypatch):
+    folder = tmp_path / "places"
+    folder.mkdir()
+    for name in ("other.db", "garbage.db", "bad.csv"):
+        shutil.copy(store_template / name, folder / name)
+    shutil.copytree(store_template / "store", folder / "deleted")
+    with closing(sqlite3.connect(folder / "deleted" / "mlflow.db")) as db:
+        db.execute("UPDATE experiments SET lifecycle_stage = 'deleted' WHERE name = 'viewbench'")
+        db.commit()
+    monkeypatch.chdir(folder)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{folder / 'store.db'}")
+    monkeypatch.setenv("VIEWBENCH_CACHE", str(folder / "cache"))
+    monkeypatch.setenv(setting, value.replace("{tmp}", str(folder)))
+    before = snapshot(folder)
+    assert main(command) == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert snapshot(folder) == before and not (folder / "cache").exists()
+    assert sorted(p.name for p in folder.iterdir()) == ["bad.csv", "deleted", "garbage.db",
+                                                       "other.db"]
