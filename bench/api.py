@@ -88,6 +88,19 @@ class DataInfo:
     seed: int  # seeds the method's own random numbers (weights, perturbations)
 
 
+def check_ranges(options, ranges: dict) -> None:
+    """For a method's Options.__post_init__: each named option in its range, else a
+    ConfigError naming it (which the user gets as one line and exit 2 before a run
+    starts). ``ranges``: option name -> (predicate, what it must be), as bench.config's
+    RANGES; NaN fails every comparison, so it is refused too."""
+    from bench.errors import ConfigError
+
+    for name, (ok, wanted) in ranges.items():
+        value = getattr(options, name)
+        if not ok(value):
+            raise ConfigError(f"{name} must be {wanted}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class NoOptions:
     """This method has no hyperparameters of its own."""

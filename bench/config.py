@@ -291,14 +291,15 @@ RANGES = {
     "label_seed": (lambda v: -1 <= v < 2**32, ">= 0 and < 2**32, or -1 for the same as --seed"),
     "batch_size": (lambda v: v >= 1, ">= 1"),
     "lr": (lambda v: 0 < v < float("inf"), "a positive number"),
-    "width": (lambda v: v >= 1, ">= 1"),
+    # upper bounds: what a network and a thread pool can be built with
+    "width": (lambda v: 1 <= v <= 1024, "in [1, 1024]"),
     "max_steps": (lambda v: v >= 1, ">= 1"),
     "eval_every": (lambda v: v >= 1, ">= 1"),
     "patience": (lambda v: v >= 1, ">= 1"),
     "min_delta": (lambda v: 0 <= v < float("inf"), ">= 0"),
     "lr_drops": (lambda v: v >= 0, ">= 0"),
     "lr_drop_factor": (lambda v: 0 < v < 1, "in (0, 1)"),
-    "threads": (lambda v: v >= 0, ">= 0 (0: the cores this process may use)"),
+    "threads": (lambda v: 0 <= v <= 1024, "in [0, 1024] (0: the cores this process may use)"),
     "workers": (lambda v: v >= 1, ">= 1"),
 }
 

@@ -13,13 +13,14 @@ The teacher is evaluated, as Mean Teacher's is, and gives each test image's entr
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
+from bench.api import check_ranges
 from bench.augment import perturbation_option
-from bench.errors import ConfigError
 from bench.geometry import torch_look_at_rotation
 from bench.teacher import ema_rate
 from methods import matrix_fisher as fisher
@@ -44,8 +45,10 @@ class FisherMatchOptions:
     strong: str = perturbation_option("strong", "perturbation of the student's view")
 
     def __post_init__(self):
-        if not 0 <= self.ema < 1 or self.weight < 0 or self.ratio < 1:
-            raise ConfigError("fishermatch needs 0 <= ema < 1, weight >= 0 and ratio >= 1")
+        check_ranges(self, {"threshold": (math.isfinite, "a finite number"),
+                            "weight": (lambda v: 0 <= v < math.inf, ">= 0"),
+                            "ema": (lambda v: 0 <= v < 1, "in [0, 1)"),
+                            "ratio": (lambda v: 1 <= v <= 64, "in [1, 64]")})
 
 
 class FisherMatch(TorchMethod):

@@ -13,13 +13,14 @@ and however early the validation plateau ends a run.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
+from bench.api import check_ranges
 from bench.augment import Perturbation
-from bench.errors import ConfigError
 from bench.teacher import ema_rate, sigmoid_rampup
 from methods import nets_torch as nets
 from methods.torch_base import TorchMethod, ema_copy, ema_update
@@ -42,8 +43,14 @@ class MeanTeacherOptions:
     scale: float = field(default=0.05, metadata={"help": "max relative zoom in or out"})
 
     def __post_init__(self):
-        if self.rampup_steps < 0:
-            raise ConfigError(f"rampup_steps must be >= 0, got {self.rampup_steps}")
+        check_ranges(self, {
+            "consistency": (lambda v: 0 <= v < math.inf, ">= 0"),
+            "rampup_steps": (lambda v: v >= 0, ">= 0"),
+            "ema_rampup": (lambda v: 0 <= v < 1, "in [0, 1)"),
+            "ema": (lambda v: 0 <= v < 1, "in [0, 1)"),
+            "noise": (lambda v: 0 <= v <= 1, "in [0, 1] (pixels are in [0, 1])"),
+            "jitter": (lambda v: 0 <= v < 1, "in [0, 1)"),
+            "scale": (lambda v: 0 <= v < 0.5, "in [0, 0.5) (a zoom keeps the object)")})
 
 
 class MeanTeacher(TorchMethod):

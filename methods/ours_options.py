@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from bench.errors import ConfigError
 
 RECON_LOSSES = ("l2", "perceptual", "ssim")
+MAX_POINTS = 4096  # k far beyond the paper's 256: the embedding and decoder grow with it
 
 
 @dataclass(frozen=True)
@@ -32,8 +33,8 @@ class OursOptions:
 
     def __post_init__(self):
         paper_lambda(self.lam, 1, 1)
-        if self.points < 1:
-            raise ConfigError(f"points must be >= 1, got {self.points}")
+        if not 1 <= self.points <= MAX_POINTS:
+            raise ConfigError(f"points must be in [1, {MAX_POINTS}], got {self.points}")
         if self.recon_loss not in RECON_LOSSES:
             raise ConfigError(f"recon_loss must be one of {', '.join(RECON_LOSSES)}, got "
                               f"{self.recon_loss!r}")
