@@ -17,7 +17,14 @@ import pandas as pd
 
 from bench.report import records as records_
 from bench.report import stats
-from bench.report.verdicts import POWER, PRIMARY, Question, decide, is_decided
+from bench.report.verdicts import (
+    POWER,
+    PRIMARY,
+    Question,
+    decide,
+    is_decided,
+    pairs_to_decide,
+)
 
 
 def plan_rows(records: records_.Records, max_seeds: int) -> list[dict]:
@@ -38,9 +45,10 @@ def plan_rows(records: records_.Records, max_seeds: int) -> list[dict]:
             "cells_a": row["cells_a"], "cells_b": row["cells_b"], "n": result["n"],
             "mean": result["mean"], "sd": result["sd"], "verdict": result["verdict"],
             "delta": question.delta, "margin": question.margin,
-            "ahead_pairs": stats.seeds_needed(result["sd"], question.delta, level, POWER),
-            "equivalent_pairs": stats.pairs_for_equivalence(result["sd"], question.margin,
-                                                            level, POWER)})
+            "ahead_pairs": pairs_to_decide(stats.seeds_needed(result["sd"], question.delta,
+                                                              level, POWER)),
+            "equivalent_pairs": pairs_to_decide(stats.pairs_for_equivalence(
+                result["sd"], question.margin, level, POWER))})
     for row in rows:  # what to aim for: the cheaper verdict, if reachable within max_seeds
         needs = [n for n in (row["ahead_pairs"], row["equivalent_pairs"]) if n is not None]
         row["target"] = (row["n"] if is_decided(row["verdict"]) else
@@ -90,7 +98,8 @@ def plan_text(records: records_.Records, max_seeds: int) -> tuple[str, dict]:
     unknown = sum(r["sd"] is None for r in open_rows)
     beyond = sum(r["target"] is not None and not r["reachable"] for r in open_rows)
     text = (f"# Plan for sweep `{records.sweep}`\n\n{len(rows)} planned contrasts, "
-            f"{len(rows) - len(open_rows)} decided. The pairs each verdict would need at "
+            f"{len(rows) - len(open_rows)} decided. The pairs each verdict would need (never under "
+            f"{stats.VERDICT_MIN_N}, the fewest a verdict takes) at "
             f"{POWER:.0%} power, at level α/K (K: the question's family), from the paired "
             "SD seen so far:\n\n" + plan_table(rows, max_seeds) +
             f"\nTo decide the {len(open_rows) - unknown - beyond} undecided contrasts that "

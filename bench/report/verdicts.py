@@ -193,8 +193,8 @@ def verdict(result: dict, question: Question, family: int, higher_is_better: boo
     if not result.get("planned"):
         return "exploratory"
     n = result["n"]
-    needed = stats.seeds_needed(result.get("sd"), question.delta,
-                                question.alpha / max(family, 1), POWER)
+    needed = pairs_to_decide(stats.seeds_needed(result.get("sd"), question.delta,
+                                                question.alpha / max(family, 1), POWER))
     plan = (f" (needs ≈{needed} pairs for δ = {question.delta:g})" if needed is not None
             else "")
     if n < stats.VERDICT_MIN_N:
@@ -207,6 +207,11 @@ def verdict(result: dict, question: Question, family: int, higher_is_better: boo
             narrow and (narrow[0] <= -question.margin or narrow[1] >= question.margin)):
         return f"equivalent within ±{question.margin:g}"
     return "undecided" + plan
+
+
+def pairs_to_decide(needed: int | None) -> int | None:
+    """The pairs a test needs, but never under the VERDICT_MIN_N a verdict takes."""
+    return None if needed is None else max(needed, stats.VERDICT_MIN_N)
 
 
 def _with_cells(frame: pd.DataFrame) -> pd.DataFrame:
