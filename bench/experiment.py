@@ -11,6 +11,7 @@ import traceback
 from pathlib import Path
 
 from bench import geometry, plots, runner, tracking
+from bench.cells import run_name
 from bench.config import RunConfig, validate
 from bench.errors import failure
 from bench.synth import novel_view_rows
@@ -48,8 +49,7 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
             "dataset": prepared.spec.name, "dataset_hash": prepared.spec.digest(),
             "profile": cfg.profile, "category": cfg.category, **(extra_tags or {})}
     tracker = tracking.RunTracker(cfg, tags, parent_run_id,
-                                  run_name=f"{cfg.method}-{cfg.category}-{cfg.labels:g}pct-"
-                                           f"s{cfg.seed}",
+                                  run_name=run_name(cfg),
                                   options=dataclasses.asdict(prepared.options),
                                   inputs=[tracking.dataset_input(prepared.spec, cfg.category,
                                                                  prepared.splits)])

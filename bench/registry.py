@@ -156,6 +156,13 @@ class MethodRegistry(Registry):
                                 f"loads a class named {cls.name!r}: give both one name")
         return cls
 
+    def add(self, name, target: str, description: str, order: int = 50) -> None:
+        # a method's name becomes part of run names, file names and report paths
+        if not isinstance(name, str) or not name.isidentifier() or not name.isascii():
+            raise RegistryError(f"method {target} is named {name!r}: a method's name is "
+                                "letters, digits and underscores, not starting with a digit")
+        super().add(name, target, description, order)
+
     def names(self) -> list[str]:
         self._fill()
         return super().names()

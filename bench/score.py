@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 
 import numpy as np
@@ -37,16 +38,32 @@ def _elevations(rows, name) -> np.ndarray:
     return values
 
 
+# Far more rows than any test split here (a row is a few dozen bytes); the bound keeps a
+# device such as /dev/zero or a runaway file from being read without end.
+MAX_BYTES = 64 << 20
+
+
 def score_file(path: str) -> dict:
     try:
         with open(path, newline="") as handle:
-            reader = csv.DictReader(handle)
-            columns = set(reader.fieldnames or [])
-            rows = list(reader)
+            text = handle.read(MAX_BYTES + 1)
     except OSError as err:
         raise ConfigError(f"cannot read {path}: {err.strerror}") from None
-    except (csv.Error, UnicodeDecodeError) as err:
+    except UnicodeDecodeError as err:
         raise ConfigError(f"{path} is not a readable CSV file: {err}") from None
+    if len(text) > MAX_BYTES:
+        raise ConfigError(f"{path} is larger than {MAX_BYTES >> 20} MiB; split it and score "
+                          "each part")
+    try:
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        header = reader.fieldnames or []
+        rows = list(reader)
+    except csv.Error as err:
+        raise ConfigError(f"{path} is not a readable CSV file: {err}") from None
+    repeated = sorted({name for name in header if header.count(name) > 1})
+    if repeated:  # csv.DictReader would keep the last of them, silently
+        raise ConfigError(f"{path}: column {repeated[0]!r} appears more than once in the header")
+    columns = set(header)
     for required in ("gt_azimuth", "gt_elevation"):
         if required not in columns:
             raise ConfigError(f"{path}: missing column {required!r}")
@@ -56,9 +73,12 @@ def score_file(path: str) -> dict:
     gt_inplane = _column(rows, "gt_inplane") if "gt_inplane" in columns else None
     if all(c in columns for c in VECTOR_COLUMNS):
         pred = np.stack([_column(rows, c) for c in VECTOR_COLUMNS], axis=-1)
-        zero = np.flatnonzero(np.linalg.norm(pred, axis=-1) == 0)
+        zero = np.flatnonzero(np.all(pred == 0, axis=-1))
         if zero.size:
             raise ConfigError(f"row {zero[0] + 2}: predicted camera position is the zero vector")
+        # only the direction counts: scaled by its largest entry first, so that squaring
+        # in the norm cannot overflow (1e308 in each coordinate is a valid direction)
+        pred = pred / np.abs(pred).max(axis=-1, keepdims=True)
     elif all(c in columns for c in ANGLE_COLUMNS):
         pred = geometry.camera_position(_column(rows, "pred_azimuth"),
                                         _elevations(rows, "pred_elevation"))

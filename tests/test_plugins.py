@@ -171,3 +171,16 @@ def test_builtin_descriptions_and_order_come_from_the_source():
     assert METHODS.entry("regression").description.startswith("Supervised regression")
     assert METHODS.ordered(["ours_jax", "ours", "mean_teacher", "regression", "zzz"]) == [
         "regression", "mean_teacher", "ours", "ours_jax", "zzz"]
+
+
+@pytest.mark.parametrize("name", ["evil/../../x", 3, "9lives", "toy-regression", "ça"])
+def test_a_method_name_that_is_not_an_identifier_is_refused(name):
+    from bench.errors import RegistryError
+    from bench.registry import MethodRegistry
+
+    registry = MethodRegistry()
+    registry._loaded = True  # only what this test adds
+    with pytest.raises(RegistryError, match="letters, digits and underscores"):
+        registry.add(name, "toy_plugin:Toy", "")
+    registry.add("toy_regression", "toy_plugin:Toy", "")
+    assert registry.names() == ["toy_regression"]

@@ -60,3 +60,29 @@ def test_bad_files_exit_2_naming_the_problem(tmp_path, header, rows, message):
 def test_missing_file_exits_2(tmp_path):
     out = bench("score", tmp_path / "nope.csv")
     assert out.returncode == 2 and "cannot read" in out.stderr
+
+
+def test_a_header_that_names_a_column_twice_is_refused(tmp_path):
+    from bench.errors import ConfigError
+    from bench.score import score_file
+
+    file = write(tmp_path / "twice.csv", ["gt_azimuth", "gt_elevation", "pred_azimuth",
+                                          "pred_elevation", "gt_azimuth"], [(10, 0, 10, 0, 190)])
+    with pytest.raises(ConfigError, match="'gt_azimuth' appears more than once"):
+        score_file(str(file))
+
+
+def test_huge_vectors_are_directions_and_endless_input_is_bounded(tmp_path, monkeypatch):
+    from bench import score
+    from bench.errors import ConfigError
+
+    position = geometry.camera_position(np.array([30.0]), np.array([10.0]))[0]
+    file = write(tmp_path / "huge.csv", ["gt_azimuth", "gt_elevation", "pred_x", "pred_y",
+                                         "pred_z"], [(30, 10, *(1e308 * position / np.abs(
+                                             position).max()))])
+    with np.errstate(all="raise"):  # no overflow on the way
+        got = score.score_file(str(file))
+    assert got["n"] == 1 and got["mederr"] == pytest.approx(0.0, abs=1e-5)
+    monkeypatch.setattr(score, "MAX_BYTES", 1000)
+    with pytest.raises(ConfigError, match="larger than"):
+        score.score_file("/dev/zero")

@@ -91,3 +91,14 @@ def test_a_users_sweep_file_runs_resumes_and_reports_from_its_records(tmp_path, 
                   env={k: v for k, v in store_env.items() if k != "MLFLOW_TRACKING_URI"})
     assert again.returncode == 0, again.stderr
     assert (out / "twenty.md").read_text() == made
+
+
+def test_the_runs_of_two_arms_never_share_a_name():
+    from bench.cells import run_name
+
+    cells = presets.expand("protocol", 1, {}, {"method": ["ours"]})
+    names = [run_name(c) for c in cells]
+    assert len(set(names)) == len(names) == 3
+    assert "ours-car-1pct-augment=light-val_labels=full-select=last-s0" in names
+    tuned = presets.expand("tuning", None, {}, {"method": ["fixmatch"]})
+    assert len({run_name(c) for c in tuned}) == len(tuned)

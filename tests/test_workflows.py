@@ -25,8 +25,13 @@ def apt_packages() -> set[str]:
     return set(re.search(r'APT_PACKAGES="([^"]+)"', text).group(1).split())
 
 
+VARIABLE = re.compile(r"\$\{?(\w+)\}?")
+
+
 def commands(workflow: dict) -> list[str]:
-    """Every line of every `run:` step, with each ${{ inputs.X }} as X's default."""
+    """Every line of every `run:` step, with each input passed through the step's env
+    (VAR: ${{ inputs.X }}) as X's default. An input pasted into the script itself is
+    refused: a value with a quote or a semicolon would run as shell code."""
     triggers = workflow.get(True) or workflow.get("on") or {}  # YAML reads `on` as True
     dispatch = (triggers.get("workflow_dispatch") or {}) if isinstance(triggers, dict) else {}
     defaults = {name: str(spec["default"]) for name, spec in
@@ -34,9 +39,13 @@ def commands(workflow: dict) -> list[str]:
     lines = []
     for job in workflow["jobs"].values():
         for step in job["steps"]:
+            env = {key: INPUT.sub(lambda m: defaults[m.group(1)], str(value))
+                   for key, value in (step.get("env") or {}).items()}
             for line in step.get("run", "").splitlines():
+                assert "${{" not in line, f"an expression pasted into a script: {line!r}"
                 if line.strip():
-                    lines.append(INPUT.sub(lambda m: defaults[m.group(1)], line.strip()))
+                    lines.append(VARIABLE.sub(lambda m, env=env: env.get(m.group(1), m.group(0)),
+                                              line.strip()))
     return lines
 
 

@@ -23,9 +23,14 @@ jobs:
       - name: Set up
         run: make setup
       - name: Sweep
+        # the inputs reach the shell as variables, never pasted into the script
+        env:
+          PRESET: ${{ inputs.preset }}
+          CATEGORY: ${{ inputs.category }}
+          SEEDS: ${{ inputs.seeds }}
         run: |
-          .venv/bin/bench sweep ${{ inputs.preset }} --category ${{ inputs.category }} --seeds ${{ inputs.seeds }}
-          .venv/bin/bench report ${{ inputs.preset }} --summary >> "$GITHUB_STEP_SUMMARY"
+          .venv/bin/bench sweep "$PRESET" --category "$CATEGORY" --seeds "$SEEDS"
+          .venv/bin/bench report "$PRESET" --summary >> "$GITHUB_STEP_SUMMARY"
       - uses: actions/upload-artifact@v4
         if: always()
         with:
