@@ -178,6 +178,17 @@ def predict_all(method, images: np.ndarray, uncertainty: bool = False):
     return np.concatenate(out).astype(np.float64)
 
 
+def check_predictions(method, predicted: np.ndarray) -> None:
+    """A camera position that is not finite, or the zero vector, has no direction to
+    score: the method diverged or wrote no output. Its run fails, saying so, rather than
+    finish with a NaN or a made-up error."""
+    bad = ~np.isfinite(predicted).all(axis=-1) | np.all(predicted == 0, axis=-1)
+    if bad.any():
+        raise FloatingPointError(
+            f"{method.name} predicted {int(bad.sum())} of {len(bad)} camera positions that "
+            f"are not finite or are zero (the first for image {int(np.flatnonzero(bad)[0])})")
+
+
 def evaluate(method, viewset: splitting.ViewSet, alignment: np.ndarray | None = None,
              flips: bool = False):
     """Acc@30 and MedErr of ``method`` on ``viewset``; with ``flips``, also the front/back
@@ -186,6 +197,7 @@ def evaluate(method, viewset: splitting.ViewSet, alignment: np.ndarray | None = 
     sure = flips and method.has_uncertainty
     predicted = predict_all(method, viewset.images, uncertainty=sure)
     predicted, uncertainty = predicted if sure else (predicted, None)
+    check_predictions(method, predicted)
     predicted /= np.maximum(np.linalg.norm(predicted, axis=-1, keepdims=True), geometry.EPS)
     if alignment is not None:
         predicted = predicted @ alignment.T

@@ -228,3 +228,22 @@ def test_cuda_on_a_machine_without_one_is_refused_before_a_run_is_stored(method,
     store = tracking.client(new_store)
     experiment = store.get_experiment_by_name("viewbench")
     assert experiment is None or not store.search_runs([experiment.experiment_id])
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, 0.0])
+def test_a_prediction_with_no_direction_fails_the_evaluation_saying_so(bad):
+    from bench.data.splits import ViewSet
+
+    class Constant:
+        name, has_uncertainty = "constant", False
+
+        def predict(self, images):
+            out = np.ones((len(images), 3))
+            out[1] = bad
+            return out
+
+    viewset = ViewSet(["m0"], np.zeros((1, 4, 8, 8, 3), dtype=np.uint8), np.zeros((1, 4)),
+                      np.zeros((1, 4)), np.tile([0.0, 0.0, 1.0], (1, 4, 1)))
+    with pytest.raises(FloatingPointError, match="constant predicted 1 of 4 camera positions "
+                                                 "that are not finite or are zero"):
+        runner.evaluate(Constant(), viewset)
