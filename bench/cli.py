@@ -315,7 +315,9 @@ def main(argv: list[str] | None = None) -> int:
     debug = args.debug or os.environ.get(DEBUG_VARIABLE, "") not in ("", "0")
     # MLflow's INFO lines (creating a store's tables) are noise to a user; --debug keeps them
     os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "INFO" if debug else "WARNING")
-    if args.command in ("run", "sweep"):  # a killed run ends KILLED, not RUNNING forever
+    # a killed run ends KILLED, not RUNNING forever; a killed report says so and leaves
+    # every file it had written whole (bench.paths.write_atomically)
+    if args.command in ("run", "sweep", "report", "index"):
         stop_on_signals()
     try:
         return args.func(args)

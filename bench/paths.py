@@ -56,3 +56,16 @@ def check_writable_folder(folder: Path, what: str) -> None:
         raise ConfigError(f"{what} {folder}: {existing} is not a folder")
     if not os.access(existing, os.W_OK | os.X_OK):
         raise ConfigError(f"{what} {folder}: {existing} is not writable")
+
+
+def write_atomically(path: Path, write) -> None:
+    """``write(temporary)`` then the temporary file renamed to ``path`` (same folder, same
+    suffix), so that neither a reader nor a signal in the middle leaves half a file: the
+    old file stays whole until the new one is."""
+    path = Path(path)
+    temporary = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        write(temporary)
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)

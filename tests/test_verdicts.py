@@ -222,3 +222,24 @@ def test_the_contrast_figure_shows_each_method_against_regression_with_its_verdi
                     [dataclasses.asdict(Question())])
     build_report(made, tmp_path / "report")
     assert "![ci_contrasts.png](ci_contrasts.png)" in (tmp_path / "report" / "ci.md").read_text()
+
+
+def test_a_file_written_atomically_is_whole_or_as_it_was(tmp_path):
+    from bench.paths import write_atomically
+
+    target = tmp_path / "ci.md"
+    target.write_text("the old report\n")
+
+    def interrupted(path):
+        path.write_text("half of the new")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_atomically(target, interrupted)
+    assert target.read_text() == "the old report\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ci.md"]  # no temporary left
+    write_atomically(target, lambda path: path.write_text("the new report\n"))
+    assert target.read_text() == "the new report\n"
+    # a whole report leaves no temporary file behind either
+    build_report(_records(), tmp_path / "out")
+    assert not [p for p in (tmp_path / "out").rglob("*") if ".tmp" in p.name]

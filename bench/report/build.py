@@ -15,6 +15,7 @@ import pandas as pd
 
 from bench import tracking
 from bench.errors import ConfigError, check_name
+from bench.paths import write_atomically
 from bench.presets import sweep_name
 from bench.report import records as records_
 from bench.report import tables
@@ -76,7 +77,8 @@ def build_report(records: records_.Records, out: Path, where=None, name: str | N
     records.figures[name] = per_run
     records.reports[name] = {key: sorted(values) for key, values in (where or {}).items()}
     path = out / f"{name}.md"
-    path.write_text("\n".join(part for section in SECTIONS for part in section(view)))
+    text = "\n".join(part for section in SECTIONS for part in section(view))
+    write_atomically(path, lambda temporary: temporary.write_text(text))
     return {"written": [str(path), *(str(out / f) for f in view.figures)],
             "tables": {"results": tables.summary_rows(frame), "verdicts": view.rows},
             "summary": short_summary(view, path)}

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from bench.paths import write_atomically
+
 
 def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: str,
                   store=None, recorded: dict | None = None, contrasts: tuple = ((), {})
@@ -51,7 +53,7 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
                 ax.get_legend().remove()
         fig.legend(handles, names, loc="lower center", ncol=2, frameon=False)
         fig.tight_layout(rect=(0, 0.25 * legend_rows / height + 0.01, 1, 1))
-        fig.savefig(out / f"{name}_vs_labels.png")
+        write_atomically(out / f"{name}_vs_labels.png", lambda path: fig.savefig(path))
         plt.close(fig)
         written[f"{name}_vs_labels.png"] = ""
     written.update(contrast_figure(*contrasts, methods, out, name))
@@ -65,7 +67,7 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
                                                                  reverse=True)],
                            facet_kws=dict(margin_titles=True))
         grid.set_axis_labels("training step", "val Acc@30 (%)")
-        grid.savefig(out / f"{name}_val_curves.png", dpi=110)
+        write_atomically(out / f"{name}_val_curves.png", lambda path: grid.savefig(path, dpi=110))
         plt.close(grid.figure)
         written[f"{name}_val_curves.png"] = (
             "Validation Acc@30 during training, mean ± std over seeds. Each arm's curve "
@@ -109,7 +111,7 @@ def selective_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str
     grid = sns.relplot(long, x="kept", y="acc30", hue="arm, labels", col="category", kind="line",
                        marker="o", errorbar="sd", height=3, aspect=1.3)
     grid.set_axis_labels("surest test images kept (%)", "Acc@30 (%)")
-    grid.savefig(out / f"{name}_selective.png", dpi=110)
+    write_atomically(out / f"{name}_selective.png", lambda path: grid.savefig(path, dpi=110))
     plt.close(grid.figure)
     return {f"{name}_selective.png": (
         "Selective prediction: Acc@30 of the test images a run is surest of, mean ± std "
@@ -161,7 +163,7 @@ def contrast_figure(rows: list[dict], deltas: dict, methods: dict, out: Path,
         ax.set_ylim(len(mine) - 0.5, -0.5)
         ax.set(title=category, xlabel="paired difference in Acc@30 (points)")
     fig.tight_layout()
-    fig.savefig(out / f"{name}_contrasts.png")
+    write_atomically(out / f"{name}_contrasts.png", lambda path: fig.savefig(path))
     plt.close(fig)
     return {f"{name}_contrasts.png": (
         "Each method against regression, seed by seed: the mean paired difference in "
@@ -229,7 +231,7 @@ def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
                 ax.legend(frameon=False, fontsize=8)
     fig.tight_layout()
     target = f"{name}_vs_lam.png"
-    fig.savefig(out / target)
+    write_atomically(out / target, lambda path: fig.savefig(path))
     plt.close(fig)
     methods = ", ".join(sorted(frame.loc[frame.lam != "", "method"].unique()))
     return {target: f"Test split, {methods} at each λ: grey lines join one seed's runs, "
@@ -294,5 +296,5 @@ def _copy_artifact(store, run_id: str, artifact: str, target: Path) -> bool:
             path = store.download_artifacts(run_id, artifact, tmp)
         except Exception:
             return False
-        shutil.copy(path, target)
+        write_atomically(target, lambda temporary: shutil.copy(path, temporary))
     return True

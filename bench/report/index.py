@@ -9,6 +9,7 @@ import tomllib
 from pathlib import Path
 
 from bench.errors import ConfigError
+from bench.paths import write_atomically
 from bench.report import records as records_
 from bench.report import stats
 from bench.report.verdicts import PRIMARY, Question, decide, is_decided, shown
@@ -53,7 +54,7 @@ def write_index(out: Path) -> Path:
     lines += [f"| {r['file']} | {r['old_headline']} | {current_rule(r['most_pairs'])} |"
               for r in legacy]
     path = out / "README.md"
-    path.write_text("\n".join(lines) + "\n")
+    write_atomically(path, lambda temporary: temporary.write_text("\n".join(lines) + "\n"))
     return path
 
 

@@ -27,6 +27,7 @@ import pandas as pd
 from bench import geometry, tracking
 from bench.config import RunConfig
 from bench.errors import ConfigError
+from bench.paths import write_atomically
 from bench.report.arms import value_label
 
 SCHEMA = 1  # meta.json's "schema": bump when a file's columns change meaning
@@ -211,21 +212,25 @@ def write(records: Records, folder: Path) -> None:
     """The records as CSV and JSON files, sorted so that a rerun diffs cleanly."""
     folder.mkdir(parents=True, exist_ok=True)
     runs = records.runs.sort_values(["cell"])
-    runs[COLUMNS].to_csv(folder / "runs.csv", index=False, na_rep="")
+    write_atomically(folder / "runs.csv",
+                     lambda path: runs[COLUMNS].to_csv(path, index=False, na_rep=""))
     long = [{"cell": cell, "model": model, **{BY_MODEL[c]: by_model.get(model, math.nan)
                                                if isinstance(by_model, dict) else math.nan
                                                for c, by_model in zip(BY_MODEL, values,
                                                                       strict=True)}}
             for cell, *values in runs[["cell", *BY_MODEL]].itertuples(index=False)
             for model in sorted(next((v for v in values if isinstance(v, dict)), {}))]
-    pd.DataFrame(long, columns=["cell", "model", *BY_MODEL.values()]).to_csv(
-        folder / "by_model.csv", index=False, na_rep="")
-    records.curves.sort_values(["cell", "step"]).to_csv(folder / "curves.csv", index=False)
+    by_model = pd.DataFrame(long, columns=["cell", "model", *BY_MODEL.values()])
+    write_atomically(folder / "by_model.csv",
+                     lambda path: by_model.to_csv(path, index=False, na_rep=""))
+    curves = records.curves.sort_values(["cell", "step"])
+    write_atomically(folder / "curves.csv", lambda path: curves.to_csv(path, index=False))
     meta = {"schema": SCHEMA, "sweep": records.sweep, "preset": records.preset,
             "commands": records.commands, "figures": records.figures,
             "questions": records.questions, "reports": records.reports}
     # in the order written: a report lists its figures in the order it made them
-    (folder / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
+    write_atomically(folder / "meta.json",
+                     lambda path: path.write_text(json.dumps(meta, indent=1) + "\n"))
 
 
 def read(folder: Path) -> Records:
