@@ -286,3 +286,14 @@ def test_two_processes_on_a_cold_category_render_it_once(tmp_path):
     assert sum(text.count("RENDERED") for text in texts) == 1
     hashes = {line for text in texts for line in text.splitlines() if line.startswith("HASH")}
     assert len(hashes) == 1  # both read the same verified arrays
+
+
+def test_an_installed_package_never_gets_a_manifest_written_into_it(tmp_path, monkeypatch):
+    from bench import paths
+
+    shipped = paths.SPEC_DIR / "symmetric.splits.json"
+    assert splits.may_write_manifest(shipped)  # a source checkout: written on first use
+    assert splits.may_write_manifest(tmp_path / "mine.splits.json")
+    monkeypatch.setattr(paths, "REPO_ROOT", tmp_path)  # as in site-packages: no pyproject
+    assert not splits.may_write_manifest(shipped)
+    assert splits.may_write_manifest(tmp_path / "mine.splits.json")  # a user's spec: yes
