@@ -47,6 +47,8 @@ SPEC_FILES = {
     "up_x": (COLLECTION + 'path = "meshes"\nup = "x"\n', "up must be one of y, z"),
     "path_file": (COLLECTION + 'path = "bad.csv"\n', "path must be a folder or a .zip"),
     "nan_mesh": (COLLECTION + 'path = "meshes"\n', "1 of 6 meshes cannot be rendered"),
+    "flat_mesh": (COLLECTION + 'path = "flat"\n', "m5.obj: no surface"),
+    "huge_mesh": (COLLECTION + 'path = "huge"\n', "m5.obj: vertex coordinates beyond ±1e+12"),
     "package_no_tables": (PACKAGE, "a package source needs one or more [[packages]] tables"),
     "package_front_up": (PACKAGE + PLANES.format(root="planes") + 'up = "+y"\nfront = "-y"\n',
                          "must be different axes"),
@@ -203,6 +205,14 @@ def store_template(tmp_path_factory):
     for i in range(6):  # the last one has a NaN vertex
         (widgets / f"m{i}.obj").write_text(TETRAHEDRON.format(
             vertex="nan 0 0" if i == 5 else f"0 0 {i * 0.1}"))
+    for folder, last in (("flat", TETRAHEDRON.replace("1 0 0", "0 0 0").replace(
+            "0 1 0", "0 0 0").replace("0 0 1", "0 0 0").format(vertex="0 0 0")),
+                         ("huge", TETRAHEDRON.format(vertex="1e308 0 0"))):
+        shapes = root / folder / "widget"  # six meshes; the last one flat or huge
+        shapes.mkdir(parents=True)
+        for i in range(5):
+            (shapes / f"m{i}.obj").write_text(TETRAHEDRON.format(vertex=f"0 0 {i * 0.1}"))
+        (shapes / "m5.obj").write_text(last)
     planes = root / "planes"  # six AC3D files; the last one is not AC3D
     planes.mkdir()
     for i in range(5):

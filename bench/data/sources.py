@@ -32,6 +32,11 @@ SHAPENET_FILE = "model_normalized.obj"
 SHAPENET_SYNSETS = {"02691156": "aeroplane", "02958343": "car", "03001627": "chair"}
 
 
+# Any real model's units (metres, millimetres) fit far below this; near 1e154 and above,
+# the squared distances of normalisation overflow float64.
+MAX_COORDINATE = 1e12
+
+
 class UnreadableMesh(Exception):
     pass
 
@@ -66,6 +71,11 @@ def load_meshes(source: tuple) -> list[trimesh.Trimesh]:
         raise UnreadableMesh(f"{source[1]}: no triangles")
     if not all(np.isfinite(m.vertices).all() for m in meshes):
         raise UnreadableMesh(f"{source[1]}: vertex coordinates that are NaN or infinite")
+    if max(np.abs(m.vertices).max() for m in meshes) > MAX_COORDINATE:
+        raise UnreadableMesh(f"{source[1]}: vertex coordinates beyond ±{MAX_COORDINATE:g}, "
+                             "which normalising to the unit sphere would overflow")
+    if sum(m.area for m in meshes) <= 0:
+        raise UnreadableMesh(f"{source[1]}: no surface (every triangle has zero area)")
     return normalize_collection([_renderable(m) for m in meshes], up, front)
 
 
