@@ -10,7 +10,7 @@ import time
 import traceback
 from pathlib import Path
 
-from bench import geometry, plots, runner, tracking
+from bench import geometry, plots, runner, signals, tracking
 from bench.cells import run_name
 from bench.config import RunConfig, validate
 from bench.errors import failure
@@ -48,13 +48,15 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
     tags = {"method": cfg.method, "framework": prepared.method_cls.framework,
             "dataset": prepared.spec.name, "dataset_hash": prepared.spec.digest(),
             "profile": cfg.profile, "category": cfg.category, **(extra_tags or {})}
-    tracker = tracking.RunTracker(cfg, tags, parent_run_id,
-                                  run_name=run_name(cfg),
-                                  options=dataclasses.asdict(prepared.options),
-                                  inputs=[tracking.dataset_input(prepared.spec, cfg.category,
-                                                                 prepared.splits)])
+    with signals.held():  # a run in the store has its params and, in the end, a status
+        tracker = tracking.RunTracker(cfg, tags, parent_run_id,
+                                      run_name=run_name(cfg),
+                                      options=dataclasses.asdict(prepared.options),
+                                      inputs=[tracking.dataset_input(
+                                          prepared.spec, cfg.category, prepared.splits)])
     started = time.perf_counter()
     try:
+        signals.raise_if_asked()  # one that came while the run was being created
         result = runner.train(
             prepared, progress=progress,
             on_step=lambda step, losses: tracker.log_metrics(
@@ -62,6 +64,7 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
             on_eval=lambda step, val, learning_rate: tracker.log_metrics(
                 {"val_acc30": val.acc30, "val_mederr": val.mederr, "lr": learning_rate}, step,
                 flush=True))
+        signals.raise_if_asked()  # one that came in the last evaluation or after an early stop
         metrics = {**tracking.summary_metrics(result), **tracking.split_metrics(prepared.splits)}
         metrics["total_wall_s"] = time.perf_counter() - started
         tracker.log_metrics(metrics, result.steps)
@@ -70,12 +73,15 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
         with tracking.artifact_folder() as folder:
             write_artifacts(result, prepared, folder)
             tracker.log_artifacts(str(folder))
+        signals.raise_if_asked()  # one that came while the artefacts were written
     except BaseException as err:
         killed = isinstance(err, KeyboardInterrupt)
-        tracker.end("KILLED" if killed else "FAILED", failure(err),
-                    None if killed else traceback.format_exc())
+        with signals.held():
+            tracker.end("KILLED" if killed else "FAILED", failure(err),
+                        None if killed else traceback.format_exc())
         raise
-    tracker.end("FINISHED")
+    with signals.held():
+        tracker.end("FINISHED")
     return summary(result, prepared.options, tracker.run_id, tracker.uri,
                    tracker.experiment_id)
 

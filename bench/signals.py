@@ -1,17 +1,20 @@
 """Stopping on SIGTERM and SIGINT: the running run ends KILLED, never RUNNING forever.
 
-A signal raises at once, except inside the training loop, where it is raised at the next
-step: raised in the middle of a tracking call it would surface as a database error and
-the run would end FAILED instead of KILLED.
+The first signal raises at once, except where it is held: inside the training loop (it is
+raised at the next step) and while a run is being created or ended in the store (raised
+right after), since raised in the middle of a tracking call it would surface as a database
+error, or leave a run without its status. Later signals are only recorded: the first one
+is already stopping the process, and raising again would cut its clean-up short.
 """
 
 from __future__ import annotations
 
+import contextlib
 import signal
 from collections.abc import Iterator
 
 _ASKED: list[int] = []  # the signals that asked this process to stop
-_IN_TRAINING: list[bool] = []  # non-empty while a training loop runs
+_HELD: list[bool] = []  # non-empty while a signal must wait (training, store writes)
 
 
 class Terminated(KeyboardInterrupt):
@@ -29,9 +32,23 @@ def asked() -> bool:
 
 
 def handle(signum, frame, wait: bool = False) -> None:
-    """The handler: stop now, or at the next training step (``wait``: only there)."""
+    """The handler: stop now, or where the hold ends (``wait``: only there)."""
+    first = not _ASKED
     _ASKED.append(signum)
-    if not (_IN_TRAINING or wait):
+    if first and not (_HELD or wait):
+        raise_if_asked()
+
+
+@contextlib.contextmanager
+def held() -> Iterator[None]:
+    """A block that a signal does not interrupt: one that arrives meanwhile is raised when
+    the block ends (if no outer hold is still on)."""
+    _HELD.append(True)
+    try:
+        yield
+    finally:
+        _HELD.pop()
+    if not _HELD:
         raise_if_asked()
 
 
@@ -43,11 +60,13 @@ def stop_on_signals(sigint: bool = True) -> None:
 
 
 def training_steps(count: int) -> Iterator[int]:
-    """1..count, for the training loop: a stop asked for meanwhile is raised between steps."""
-    _IN_TRAINING.append(True)
+    """1..count, for the training loop: a stop asked for meanwhile is raised between steps.
+    One that comes after the last check (in the last evaluation, or once the loop has
+    stopped early) is the caller's to raise: a generator's clean-up cannot raise it."""
+    _HELD.append(True)
     try:
         for step in range(1, count + 1):
             raise_if_asked()
             yield step
     finally:
-        _IN_TRAINING.pop()
+        _HELD.pop()

@@ -75,3 +75,31 @@ def test_a_stopped_sweep_starts_no_queued_cell_and_kills_its_running_ones(
     assert "Traceback" not in err and "leaked" not in err, err
     assert err.strip().splitlines()[-1] in ("bench: interrupted", "bench: stopped by SIGTERM")
     assert sorted(statuses(new_store).values()) == ["KILLED"] * 3  # nothing else started
+
+
+def test_the_first_signal_stops_held_ones_wait_and_later_ones_never_cut_the_clean_up(
+        monkeypatch):
+    from bench import signals
+
+    monkeypatch.setattr(signals, "_ASKED", [])
+    with pytest.raises(signals.Terminated):
+        signals.handle(signal.SIGTERM, None)
+    signals.handle(signal.SIGINT, None)  # a second one, 20 ms later: recorded, not raised
+    assert signals._ASKED == [signal.SIGTERM, signal.SIGINT]
+
+    monkeypatch.setattr(signals, "_ASKED", [])
+    with pytest.raises(KeyboardInterrupt):
+        with signals.held():  # e.g. a run being created in the store
+            signals.handle(signal.SIGINT, None)
+            done = True  # the block goes on to its end
+    assert done
+
+    monkeypatch.setattr(signals, "_ASKED", [])
+    steps = []
+    for step in signals.training_steps(3):
+        steps.append(step)
+        if step == 3:  # during the last step's evaluation
+            signals.handle(signal.SIGTERM, None)
+    assert steps == [1, 2, 3] and signals.asked()  # the caller raises it (run_experiment)
+    with pytest.raises(signals.Terminated):
+        signals.raise_if_asked()
