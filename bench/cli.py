@@ -317,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "INFO" if debug else "WARNING")
     # a killed run ends KILLED, not RUNNING forever; a killed report says so and leaves
     # every file it had written whole (bench.paths.write_atomically)
-    if args.command in ("run", "sweep", "report", "index"):
+    if args.command in ("run", "sweep", "render", "report", "index"):
         stop_on_signals()
     try:
         return args.func(args)

@@ -103,3 +103,14 @@ def test_the_first_signal_stops_held_ones_wait_and_later_ones_never_cut_the_clea
     assert steps == [1, 2, 3] and signals.asked()  # the caller raises it (run_experiment)
     with pytest.raises(signals.Terminated):
         signals.raise_if_asked()
+
+
+def test_sigterm_to_a_render_with_workers_is_one_line(store_env, started, tmp_path):
+    env = {**store_env, "VIEWBENCH_CACHE": str(tmp_path / "cache")}
+    process = started(["render", "--dataset", "default", "--workers", "2"], env)
+    time.sleep(6)  # the workers have started; three categories take far longer to render
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "bench: stopped by SIGTERM"
+    assert "Traceback" not in err and "leaked" not in err, err

@@ -110,6 +110,11 @@ _WORKER: dict = {}
 
 
 def _init_worker(settings: RenderSettings) -> None:
+    import signal
+
+    # Ctrl-C reaches the whole process group: the parent stops the pool, and a worker's
+    # own KeyboardInterrupt would only print its traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER["renderer"] = Renderer(settings)
 
 
