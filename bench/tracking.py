@@ -156,13 +156,12 @@ SERVER_TIMEOUT_S = 5.0
 
 
 def answering(uri: str) -> str:
-    """``uri``, once a tracking server there has answered its health check; MLflow's own
-    client would retry a server that does not answer for minutes, silently."""
-    if not uri.startswith(("http://", "https://")):
+    """``uri``, once a tracking server there has answered its health check and one call of
+    its API with JSON, each within the timeout from the first byte asked to the last byte
+    read (MLflow's own client would retry a server that does not answer for minutes,
+    silently, and a per-read timeout never trips on a server that drips a byte at a time)."""
+    if not uri.startswith(SERVER_SCHEMES):
         return uri
-    import urllib.error
-    import urllib.request
-
     raw = os.environ.get(SERVER_TIMEOUT_VARIABLE, str(SERVER_TIMEOUT_S))
     try:
         timeout = float(raw)
@@ -171,13 +170,49 @@ def answering(uri: str) -> str:
     if not 0 < timeout < float("inf"):
         raise ConfigError(f"${SERVER_TIMEOUT_VARIABLE} must be a positive number of seconds, "
                           f"got {raw!r}")
+    base = uri.rstrip("/")
+    _fetch(f"{base}/health", timeout, uri)
+    body = _fetch(f"{base}/api/2.0/mlflow/experiments/search?max_results=1", timeout, uri)
     try:
-        with urllib.request.urlopen(f"{uri.rstrip('/')}/health", timeout=timeout):
-            return uri
-    except (OSError, urllib.error.URLError) as err:  # refused, timed out, an HTTP error
-        reason = getattr(err, "reason", err)
-        raise ConfigError(f"the tracking server at {uri} does not answer within {timeout:g} s "
-                          f"({reason}); start it, or raise ${SERVER_TIMEOUT_VARIABLE}") from None
+        json.loads(body)
+    except ValueError:
+        raise ConfigError(f"{uri} answers, but not as an MLflow tracking server (its API "
+                          "sent something that is not JSON)") from None
+    return uri
+
+
+def _fetch(url: str, timeout: float, uri: str) -> bytes:
+    """The body of ``url``, read whole within ``timeout`` seconds (in a thread, so that
+    the deadline holds however slowly the bytes come), else a ConfigError."""
+    import threading
+    import urllib.error
+    import urllib.request
+
+    outcome: dict = {}
+
+    def read():
+        try:
+            with urllib.request.urlopen(url, timeout=timeout) as answer:
+                outcome["body"] = answer.read()
+        except Exception as err:  # refused, an HTTP error, bytes that are not HTTP
+            outcome["error"] = err
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    reader.join(timeout)
+    if "body" in outcome:
+        return outcome["body"]
+    err = outcome.get("error")
+    if err is None:
+        reason = "timed out"
+    elif isinstance(err, urllib.error.HTTPError):
+        reason = f"HTTP {err.code}"
+    elif isinstance(err, urllib.error.URLError | OSError):
+        reason = str(getattr(err, "reason", err))
+    else:  # e.g. http.client.BadStatusLine: not an HTTP server; its bytes are not shown
+        reason = f"not HTTP ({type(err).__name__})"
+    raise ConfigError(f"the tracking server at {uri} does not answer within {timeout:g} s "
+                      f"({reason}); start it, or raise ${SERVER_TIMEOUT_VARIABLE}")
 
 
 def is_local_store(uri: str) -> bool:

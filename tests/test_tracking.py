@@ -1,6 +1,7 @@
 """What a researcher sees in MLflow: experiment kind, source tags, dataset input, groups."""
 
 import json
+import re
 
 import pytest
 
@@ -101,3 +102,65 @@ def test_a_tracking_server_that_never_answers_is_an_error_within_the_timeout(mon
     monkeypatch.setenv(tracking.SERVER_TIMEOUT_VARIABLE, "soon")
     assert main(["report", "x", "--tracking-uri", uri]) == 2
     assert "must be a positive number of seconds" in capsys.readouterr().err
+
+
+def _serve(mode: str):
+    """A local server that misbehaves as ``mode`` says: it answers /health but never the
+    API, sends its answer a byte every half second, sends bytes that are not HTTP, or
+    answers the API with 200 and HTML. Returns the server and its URI."""
+    import http.server
+    import threading
+    import time
+
+    class Handler(http.server.BaseHTTPRequestHandler):
+        def log_message(self, *args):
+            pass
+
+        def do_GET(self):
+            if mode == "garbage":
+                self.wfile.write(b"\x00\x01\x02 not http\r\n\r\n")
+                return
+            if mode == "drip":
+                self.wfile.write(b"HTTP/1.0 200 OK\r\n")
+                for byte in b"Content-Length: 2\r\n\r\nOK":
+                    time.sleep(0.5)
+                    self.wfile.write(bytes([byte]))
+                    self.wfile.flush()
+                return
+            if self.path != "/health" and mode == "health_only":
+                time.sleep(30)
+                return
+            body = b"OK" if self.path == "/health" else b"<html>not an API</html>"
+            self.send_response(200)
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    server.daemon_threads = True
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server, f"http://127.0.0.1:{server.server_address[1]}"
+
+
+@pytest.mark.parametrize("mode, reason", [
+    ("health_only", "does not answer within 2 s (timed out)"),
+    ("drip", "does not answer within 2 s (timed out)"),
+    ("garbage", "does not answer within 2 s (not HTTP"),
+    ("not_json", "answers, but not as an MLflow tracking server"),
+])
+def test_a_server_that_hangs_drips_or_is_not_mlflow_is_refused_within_the_deadline(
+        mode, reason, monkeypatch):
+    import time
+
+    from bench.errors import ConfigError
+
+    server, uri = _serve(mode)
+    monkeypatch.setenv(tracking.SERVER_TIMEOUT_VARIABLE, "2")
+    started = time.monotonic()
+    try:
+        with pytest.raises(ConfigError, match=re.escape(reason)) as caught:
+            tracking.answering(uri)
+    finally:
+        server.shutdown()
+    assert time.monotonic() - started < 2 * 2 + 1  # two requests, each within the deadline
+    assert "\x00" not in str(caught.value)
