@@ -40,6 +40,20 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
+def check_port(port: int) -> None:
+    """A --port that can be listened on: 0 (a free one) or 1-65535, and free on 127.0.0.1
+    (else the server would fail to start while another one there answered for it)."""
+    if not 0 <= port <= 65535:
+        raise ConfigError(f"--port must be in [0, 65535] (0: a free one), got {port}")
+    if port:
+        with socket.socket() as probe:
+            try:
+                probe.bind(("127.0.0.1", port))
+            except OSError as err:
+                raise ConfigError(f"--port {port}: cannot listen there ({err.strerror}); "
+                                  "choose another, or 0 for a free one") from None
+
+
 def _get(url: str) -> dict:
     with urllib.request.urlopen(url, timeout=10) as response:
         return json.loads(response.read())
@@ -102,6 +116,7 @@ def serve(uri: str, port: int, experiment: str, sweep: str | None) -> int:
     check_name("--experiment", experiment)
     if sweep is not None:
         check_name("--sweep", sweep)
+    check_port(port)
     path = store_path(uri)
     # SIGTERM stops the server as Ctrl-C does, and so does SIGINT where the shell that
     # started this command in the background set it to be ignored

@@ -135,6 +135,8 @@ BAD_INPUTS = [
     (["report", "x", "--against", "a/b"], "--against must be 1-100 letters"),
     (["ui", "--tracking-uri", "sqlite:///{tmp}/nowhere/mlflow.db"], "no tracking store at"),
     (["ui", "--sweep", "../x"], "--sweep must be 1-100 letters"),
+    (["ui", "--port", "70000"], "--port must be in [0, 65535]"),
+    (["ui", "--port", "-1"], "--port must be in [0, 65535]"),
     # file contents: config files, dataset specs, stores, CSVs, weights, meshes
     *((RUN + ["--config", f"{{tmp}}/{name}.toml"], message) for name, (_, message) in
       CONFIG_FILES.items()),

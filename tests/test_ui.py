@@ -6,6 +6,8 @@ import subprocess
 import sys
 import urllib.request
 
+import pytest
+
 from bench import claims
 from tests.helpers import REPO, bench
 
@@ -50,3 +52,20 @@ def test_bench_ui_refuses_a_store_that_does_not_exist_and_creates_nothing(tmp_pa
     assert out.returncode == 2 and "a server already has its own UI" in out.stderr
     out = bench("ui", "--tracking-uri", new_store)  # a store without the experiment
     assert out.returncode == 2 and "no experiment 'viewbench'" in out.stderr, out.stderr
+
+
+def test_a_port_in_use_or_out_of_range_is_refused_before_the_server_starts():
+    import socket
+
+    from bench.errors import ConfigError
+    from bench.ui import check_port
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen(1)
+        port = taken.getsockname()[1]
+        with pytest.raises(ConfigError, match=f"--port {port}: cannot listen there"):
+            check_port(port)
+    with pytest.raises(ConfigError, match=r"--port must be in \[0, 65535\]"):
+        check_port(70000)
+    check_port(0)
