@@ -48,6 +48,9 @@ SPEC_FILES = {
     "path_file": (COLLECTION + 'path = "bad.csv"\n', "path must be a folder or a .zip"),
     "nan_mesh": (COLLECTION + 'path = "meshes"\n', "1 of 6 meshes cannot be rendered"),
     "flat_mesh": (COLLECTION + 'path = "flat"\n', "m5.obj: no surface"),
+    "not_a_zip": (COLLECTION + 'path = "bad.zip"\n', "cannot be read: BadZipFile"),
+    "azimuth_huge": (SPEC + "azimuth = [-1e308, 1e308]\n", "azimuth range must lie in"),
+    "models_huge": (SPEC.replace("10", "1000000000000"), "models_per_category must be in"),
     "huge_mesh": (COLLECTION + 'path = "huge"\n', "m5.obj: vertex coordinates beyond ±1e+12"),
     "package_no_tables": (PACKAGE, "a package source needs one or more [[packages]] tables"),
     "package_front_up": (PACKAGE + PLANES.format(root="planes") + 'up = "+y"\nfront = "-y"\n',
@@ -172,6 +175,7 @@ BAD_INPUTS = [
     (["sweep", "{tmp}/missing.toml"], "no sweep file"),
     (["sweep", "{tmp}/bad.csv.toml"], "not a readable sweep file"),
     (["index", "--out", "{tmp}/nowhere"], "no reports folder"),
+    (["render", "--workers", "1", "--dataset", "{tmp}/utf16.toml"], "cannot read dataset spec"),
 ]
 
 
@@ -225,6 +229,8 @@ def store_template(tmp_path_factory):
         db.execute("CREATE TABLE notes (text)")
         db.commit()
     (root / "garbage.db").write_bytes(bytes(range(256)) * 20)
+    (root / "bad.zip").write_text("not a zip archive\n")
+    (root / "utf16.toml").write_text(SPEC, encoding="utf-16")
     return root
 
 

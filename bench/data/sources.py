@@ -25,6 +25,7 @@ import trimesh
 from bench.data import packages
 from bench.data.procedural import FAMILIES
 from bench.data.spec import COLLECTION_AXES
+from bench.errors import ConfigError
 
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".off", ".stl")
 SHAPENET_FILE = "model_normalized.obj"
@@ -138,6 +139,16 @@ def discover(root: str, up: str) -> dict[str, list[tuple[str, tuple]]]:
     path = Path(root)
     if not path.exists():
         raise FileNotFoundError(f"mesh collection {root} does not exist")
+    try:
+        return _discover(path, root, up)
+    except FileNotFoundError:
+        raise
+    except (zipfile.BadZipFile, OSError) as err:  # not a zip; a symlink loop; unreadable
+        raise ConfigError(f"mesh collection {root} cannot be read: "
+                          f"{type(err).__name__}: {err}") from None
+
+
+def _discover(path: Path, root: str, up: str) -> dict[str, list[tuple[str, tuple]]]:
     if path.is_file() and path.suffix == ".zip":
         with zipfile.ZipFile(path) as zf:
             members = sorted(m for m in zf.namelist() if m.lower().endswith(MESH_SUFFIXES))

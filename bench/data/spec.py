@@ -17,6 +17,7 @@ from bench.paths import SPEC_DIR
 
 MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = 8, 1024  # pixels; the offscreen framebuffer's sane range
 MAX_VIEWS = 1000
+MAX_MODELS = 1_000_000  # per category: the model list and its splits are held in memory
 # A collection's up axis, as the (up, front) it means: ShapeNet's y-up models face -z.
 COLLECTION_AXES = {"y": ("+y", "-z"), "z": ("+z", "+y")}
 
@@ -78,8 +79,8 @@ def load_spec(name_or_path: str, **overrides) -> DatasetSpec:
             raise ConfigError(f"unknown dataset {name_or_path!r}; known: "
                               f"{', '.join(spec_names())} (or give a path to a .toml spec)")
     try:
-        raw = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as err:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ConfigError(f"cannot read dataset spec {path}: {err}") from None
     raw.setdefault("name", path.stem)
     raw.update({k: v for k, v in overrides.items() if v is not None})
@@ -171,6 +172,12 @@ def validate_spec(spec: DatasetSpec) -> None:
         fail(f"elevation range must satisfy -90 < low <= high < 90, got [{low}, {high}]")
     if not spec.azimuth[0] <= spec.azimuth[1]:
         fail(f"azimuth range is inverted: [{spec.azimuth[0]}, {spec.azimuth[1]}]")
+    if not (-360 <= spec.azimuth[0] and spec.azimuth[1] <= 720):
+        fail(f"azimuth range must lie in [-360, 720] degrees, got [{spec.azimuth[0]}, "
+             f"{spec.azimuth[1]}]")
+    if not 1 <= spec.models_per_category <= MAX_MODELS:
+        fail(f"models_per_category must be in [1, {MAX_MODELS}], got "
+             f"{spec.models_per_category}")
     if spec.views < 2:
         fail(f"views must be >= 2 (pairs need two views of a model), got {spec.views}")
     if spec.views > MAX_VIEWS:
