@@ -69,3 +69,23 @@ def write_atomically(path: Path, write) -> None:
         os.replace(temporary, path)
     finally:
         temporary.unlink(missing_ok=True)
+
+
+# Folders of the system, never a place for a report (their sub-folders neither).
+SYSTEM_FOLDERS = tuple(Path(p) for p in ("/bin", "/boot", "/dev", "/etc", "/lib", "/lib64",
+                                         "/proc", "/sbin", "/sys", "/usr", "/var/lib"))
+
+
+def check_output_folder(folder: Path, what: str) -> None:
+    """Refuse an output folder bench should not write into: the filesystem root, a system
+    folder, the installed package (site-packages), or one that cannot be written."""
+    from bench.errors import ConfigError
+
+    resolved = Path(folder).resolve()
+    inside = [resolved, *resolved.parents]
+    if resolved == Path("/") or any(s in inside for s in SYSTEM_FOLDERS):
+        raise ConfigError(f"{what} {folder}: not into the filesystem root or a system folder")
+    installed = not (REPO_ROOT / "pyproject.toml").is_file()
+    if installed and REPO_ROOT.resolve() in inside:
+        raise ConfigError(f"{what} {folder}: not into the installed package ({REPO_ROOT})")
+    check_writable_folder(folder, what)

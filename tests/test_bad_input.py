@@ -175,6 +175,9 @@ BAD_INPUTS = [
     (["sweep", "{tmp}/missing.toml"], "no sweep file"),
     (["sweep", "{tmp}/bad.csv.toml"], "not a readable sweep file"),
     (["index", "--out", "{tmp}/nowhere"], "no reports folder"),
+    (["report", "x", "--out", "/"], "not into the filesystem root or a system folder"),
+    (["report", "x", "--out", "/usr/share/x"], "not into the filesystem root"),
+    (["report", "x", "--out", "{tmp}/bad.csv"], "bad.csv is not a folder"),
     (["render", "--workers", "1", "--dataset", "{tmp}/utf16.toml"], "cannot read dataset spec"),
 ]
 
@@ -309,3 +312,13 @@ def test_a_store_or_cache_a_run_cannot_use_is_refused_before_anything_is_rendere
     assert snapshot(folder) == before and not (folder / "cache").exists()
     assert sorted(p.name for p in folder.iterdir()) == ["bad.csv", "deleted", "garbage.db",
                                                        "other.db"]
+
+
+def test_a_report_never_goes_into_the_installed_package(tmp_path, monkeypatch):
+    from bench import paths
+    from bench.errors import ConfigError
+
+    paths.check_output_folder(tmp_path / "reports", "--out")  # a source checkout: fine
+    monkeypatch.setattr(paths, "REPO_ROOT", tmp_path)  # as in site-packages: no pyproject
+    with pytest.raises(ConfigError, match="not into the installed package"):
+        paths.check_output_folder(tmp_path / "reports", "--out")

@@ -15,7 +15,7 @@ import pandas as pd
 
 from bench import tracking
 from bench.errors import ConfigError, check_name
-from bench.paths import write_atomically
+from bench.paths import check_output_folder, write_atomically
 from bench.presets import sweep_name
 from bench.report import records as records_
 from bench.report import tables
@@ -366,6 +366,7 @@ def report_command(args) -> dict:
     if name is not None:
         check_name("--as", name)
     out = Path(args.out)
+    check_output_folder(out, "--out")
     source = getattr(args, "from_records", None)
     if source:
         if getattr(args, "against", None):
