@@ -63,7 +63,7 @@ def find_vgg_weights(path: str = "") -> Path:
         if candidate.is_file():
             with open(candidate, "rb") as handle:
                 start = handle.read(2)
-            if not (zipfile.is_zipfile(candidate) or start[:1] == PICKLE_PROTOCOL_BYTE):
+            if not (_is_torch_zip(candidate) or start[:1] == PICKLE_PROTOCOL_BYTE):
                 raise ConfigError(f"vgg_weights {candidate} is not a torch weights file")
             return candidate
     raise ConfigError(
@@ -73,6 +73,17 @@ def find_vgg_weights(path: str = "") -> Path:
 
 
 PICKLE_PROTOCOL_BYTE = b"\x80"  # how a pickle of protocol 2 or later starts
+
+
+def _is_torch_zip(path: Path) -> bool:
+    """A zip as torch.save writes one: a folder holding data.pkl (any other zip is not)."""
+    if not zipfile.is_zipfile(path):
+        return False
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return any(name.endswith("/data.pkl") for name in archive.namelist())
+    except zipfile.BadZipFile:
+        return False
 
 
 class Perceptual(nn.Module):

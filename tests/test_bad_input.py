@@ -3,6 +3,7 @@
 import hashlib
 import shutil
 import sqlite3
+import zipfile
 from contextlib import closing
 from pathlib import Path
 
@@ -155,6 +156,8 @@ BAD_INPUTS = [
     (["score", "{tmp}/elevation.csv"], "'gt_elevation' must be in [-90, 90], got 120"),
     (RUN + ["--set", "recon_loss=perceptual", "--set", "vgg_weights={tmp}/bad.csv"],
      "is not a torch weights file"),
+    (RUN + ["--set", "recon_loss=perceptual", "--set", "vgg_weights={tmp}/other.zip"],
+     "is not a torch weights file"),
     (RUN + ["--print-config", "--lr", "-1"], "--lr must be"),
     (RUN + ["--seed", "1.5"], "invalid int value: '1.5'"),
     (["render", "--backend", "bogus"], "invalid choice: 'bogus'"),
@@ -233,6 +236,8 @@ def store_template(tmp_path_factory):
         db.commit()
     (root / "garbage.db").write_bytes(bytes(range(256)) * 20)
     (root / "bad.zip").write_text("not a zip archive\n")
+    with zipfile.ZipFile(root / "other.zip", "w") as archive:  # a zip, not torch.save's
+        archive.writestr("notes/readme.txt", "hello")
     (root / "utf16.toml").write_text(SPEC, encoding="utf-16")
     return root
 
