@@ -63,6 +63,13 @@ def synth_from_run(run_id: str, tracking_uri: str, out_path: str) -> str:
                               f"file, refused ({err})") from None
     prepared = runner.prepare(cfg, render_quiet=True)
     method = prepared.build_method()
+    expected = method.state()
+    misfit = next((k for k in sorted(expected) if k not in state
+                   or np.shape(state[k]) != np.shape(expected[k])), None)
+    if misfit is not None or set(state) != set(expected):
+        raise ConfigError(f"run {run_id}: {tracking.STATE_FILE} does not fit the network its "
+                          f"config.json describes (first misfit: "
+                          f"{misfit or sorted(set(state) - set(expected))[0]})")
     method.load_state(state)
     rows = novel_view_rows(method, prepared.splits.test)
     if rows is None:

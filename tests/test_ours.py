@@ -227,3 +227,27 @@ def test_the_decoder_learns_each_images_colour():
     got = square - square.mean(1, keepdims=True)
     r2 = 1 - ((wanted - got) ** 2).sum() / (wanted**2).sum()
     assert r2 > 0.9, r2
+
+
+def test_bench_synth_refuses_a_state_of_another_network_in_one_line(ours_run, tmp_path,
+                                                                    capsys):
+    from bench import tracking
+    from bench.cli import main
+
+    store = tracking.client(ours_run["tracking_uri"])
+    trained = store.get_run(ours_run["run_id"])
+    planted_run = store.create_run(trained.info.experiment_id).info.run_id
+    store.log_artifact(planted_run, store.download_artifacts(trained.info.run_id,
+                                                             "config.json", str(tmp_path)))
+    state = tracking.load_state(store.download_artifacts(trained.info.run_id,
+                                                         tracking.STATE_FILE, str(tmp_path)))
+    first = sorted(state)[0]
+    state[first] = np.zeros((*np.shape(state[first]), 2), np.float32)  # another width
+    planted = tmp_path / "planted" / tracking.STATE_FILE
+    planted.parent.mkdir()
+    tracking.save_state(state, planted)
+    store.log_artifact(planted_run, str(planted))
+    assert main(["synth", "--run", planted_run, "--out", str(tmp_path / "grid.png")]) == 2
+    err = capsys.readouterr().err
+    assert f"does not fit the network its config.json describes (first misfit: {first})" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "grid.png").exists()
