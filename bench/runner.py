@@ -115,6 +115,10 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
                           f"dataset {spec.name}")
     if cfg.views == 0:
         cfg = dataclasses.replace(cfg, views=spec.views)
+    most = splitting.most_training_images(spec, cfg.views, cfg.truncate_to_views)
+    if cfg.batch_size > most:  # checked again below, once unreadable models are dropped
+        raise ConfigError(f"--batch-size {cfg.batch_size} exceeds the {most} training images "
+                          "of this run")
     root = cache_dir(cfg)
     check_writable_folder(root, "the cache")
     cache.render_category(spec, root, cfg.category, cfg.workers, quiet=render_quiet)

@@ -172,9 +172,9 @@ BAD_INPUTS = [
     (RUN + ["--method", "mean_teacher", "--set", "noise=1e308"], "noise must be in [0, 1]"),
     (RUN + ["--method", "fishermatch", "--set", "ratio=100"], "ratio must be in [1, 64]"),
     (RUN + ["--method", "fishermatch", "--set", "ema=1"], "ema must be in [0, 1)"),
-    (["report", "x", "--from", "{tmp}/cache"], "not a sweep's run records"),
-    (["report", "x", "--from", "{tmp}/cache", "--against", "y"], "--against reads the "
-                                                                 "tracking store"),
+    (["report", "x", "--from", "{tmp}/planes"], "not a sweep's run records"),
+    (["report", "x", "--from", "{tmp}/planes", "--against", "y"], "--against reads the "
+                                                                  "tracking store"),
     (["sweep", "{tmp}/missing.toml"], "no sweep file"),
     (["sweep", "{tmp}/bad.csv.toml"], "not a readable sweep file"),
     (["index", "--out", "{tmp}/nowhere"], "no reports folder"),
@@ -193,16 +193,13 @@ def snapshot(folder: Path) -> dict[str, str]:
 
 @pytest.fixture(scope="session")
 def store_template(tmp_path_factory):
-    """A store that already holds an experiment, and a cache that holds a category: made
-    once (creating an MLflow store takes seconds), copied for every case."""
+    """A store that already holds an experiment, and the files the cases read: made once
+    (creating an MLflow store takes seconds), copied for every case."""
     from bench import tracking
-    from bench.data import cache
-    from bench.data.spec import load_spec
 
     root = tmp_path_factory.mktemp("bad_input_template")
     uri = f"sqlite:///{root / 'store' / 'mlflow.db'}"
     tracking.experiment_id(tracking.client(uri), "viewbench", uri)
-    cache.render_category(load_spec("smoke"), root / "cache", "car", quiet=True)
     (root / "bad.csv").write_text("gt_azimuth,pred_azimuth\n1,2\n")
     (root / "bad.csv.toml").write_text("gt_azimuth,pred_azimuth\n1,2\n")
     (root / "escape.toml").write_text('name = "../escape"\ncategories = ["car"]\n'
@@ -244,7 +241,8 @@ def store_template(tmp_path_factory):
 
 @pytest.fixture()
 def written_store(store_template, tmp_path, monkeypatch):
-    """A fresh copy of the template store and cache for one case."""
+    """A fresh copy of the template store for one case, with an empty cache: a case that
+    rendered anything before it failed would show in the snapshot."""
     folder = tmp_path / "written"
     shutil.copytree(store_template, folder)
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{folder / 'store' / 'mlflow.db'}")

@@ -59,6 +59,15 @@ def split_models(spec: DatasetSpec, category: str, names: list[str]) -> dict[str
             "test": shuffled[n_train + n_val:]}
 
 
+def most_training_images(spec: DatasetSpec, views: int, truncate_to_views: int = 0) -> int:
+    """The training images a run can have, known from the spec before anything is
+    rendered (make_splits may drop unreadable models, never add any)."""
+    models = split_sizes(spec.split, spec.models_per_category)[0]
+    if truncate_to_views:
+        models = math.floor(models * truncate_to_views / views)
+    return models * views
+
+
 def labelled_count(percent: float, num_models: int) -> int:
     if percent <= 0:
         return 0
