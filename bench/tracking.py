@@ -101,14 +101,19 @@ def check_writable_store(uri: str, experiment: str) -> None:
     """Refuse, before anything is rendered or written, a store a run could not log to: a
     sqlite path that is a folder, not a store, read-only or whose experiment is deleted;
     another program's sqlite file (MLflow would add its tables to it); a server that does
-    not answer; a database whose driver is not installed; any other kind of URI (a file:
-    store among them). It writes nothing."""
+    not answer; a database whose driver is not installed; Databricks without credentials;
+    any other kind of URI (a file: store among them). It writes nothing."""
     if uri.startswith(SERVER_SCHEMES):
         answering(uri)
         return
-    scheme = uri.split(":", 1)[0].split("+", 1)[0] if ":" in uri else ""
+    scheme = uri.split(":", 1)[0].split("+", 1)[0]
     if scheme in DATABASE_SCHEMES:
         _check_driver(uri)
+        return
+    if scheme == "databricks":
+        if not (os.environ.get("DATABRICKS_HOST") or (Path.home() / ".databrickscfg").is_file()):
+            raise ConfigError(f"the tracking store {uri!r} needs Databricks credentials "
+                              "($DATABRICKS_HOST and $DATABRICKS_TOKEN, or ~/.databrickscfg)")
         return
     if not uri.startswith("sqlite:///"):
         raise ConfigError(f"the tracking store {uri!r} is not one bench logs to: give a sqlite "

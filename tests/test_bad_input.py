@@ -284,6 +284,7 @@ BAD_PLACES = [
     ("MLFLOW_TRACKING_URI", "{tmp}/mlruns", "is not one bench logs to"),
     ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/deleted/mlflow.db", "is deleted; restore it"),
     ("MLFLOW_TRACKING_URI", "postgresql+nodriver://u@127.0.0.1:1/db", "cannot be opened"),
+    ("MLFLOW_TRACKING_URI", "databricks", "needs Databricks credentials"),
     ("VIEWBENCH_CACHE", "{tmp}/bad.csv", "bad.csv is not a folder"),
     ("VIEWBENCH_CACHE", "/dev/null", "/dev/null is not a folder"),
     ("VIEWBENCH_CACHE", "{tmp}/bad.csv/inside", "bad.csv is not a folder"),
