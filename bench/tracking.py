@@ -90,7 +90,26 @@ def existing_store(uri: str) -> str:
     if not MLFLOW_TABLES <= tables:
         raise ConfigError(f"{path} is not an MLflow store (it has no "
                           f"{', '.join(sorted(MLFLOW_TABLES - tables))} table)")
+    with contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro",
+                                            uri=True)) as db:
+        found = db.execute("SELECT version_num FROM alembic_version").fetchone()
+    wanted = _schema_head()
+    if wanted is not None and (found or [None])[0] != wanted:
+        raise ConfigError(f"{path} has MLflow schema revision {(found or ['none'])[0]}, and "
+                          f"this MLflow reads {wanted}: back the file up, then run `mlflow db "
+                          f"upgrade {uri}` (or use the MLflow that wrote it)")
     return uri
+
+
+@functools.cache
+def _schema_head() -> str | None:
+    """The store schema revision this MLflow reads (None where MLflow no longer says)."""
+    try:
+        from mlflow.store.db.utils import _get_latest_schema_revision
+
+        return _get_latest_schema_revision()
+    except Exception:  # a private helper: an MLflow without it skips the check
+        return None
 
 
 SERVER_SCHEMES = ("http://", "https://")

@@ -150,6 +150,8 @@ BAD_INPUTS = [
     (["report", "x", "--tracking-uri", "sqlite:///{tmp}/garbage.db"], "is not an MLflow store"),
     (["report", "x", "--tracking-uri", "sqlite:///{tmp}/none/mlflow.db"], "no tracking store"),
     (["report", "x", "--tracking-uri", "sqlite:///"], "no tracking store at sqlite:///"),
+    (["report", "x", "--tracking-uri", "sqlite:///{tmp}/store/old.db"],
+     "has MLflow schema revision 0a1b"),
     (["synth", "--run", "x", "--tracking-uri", "sqlite:///{tmp}/none.db"], "no tracking store"),
     (["synth", "--run", "x", "--out", "{tmp}/grid.txt"], "--out must be an image file"),
     (["synth", "--run", "x", "--out", "{tmp}"], "--out must be an image file"),
@@ -232,6 +234,10 @@ def store_template(tmp_path_factory):
         db.execute("CREATE TABLE notes (text)")
         db.commit()
     (root / "garbage.db").write_bytes(bytes(range(256)) * 20)
+    shutil.copy(root / "store" / "mlflow.db", root / "store" / "old.db")
+    with closing(sqlite3.connect(root / "store" / "old.db")) as db:  # an older schema
+        db.execute("UPDATE alembic_version SET version_num = '0a1b'")
+        db.commit()
     (root / "bad.zip").write_text("not a zip archive\n")
     with zipfile.ZipFile(root / "other.zip", "w") as archive:  # a zip, not torch.save's
         archive.writestr("notes/readme.txt", "hello")
@@ -283,6 +289,7 @@ BAD_PLACES = [
     ("MLFLOW_TRACKING_URI", "file://{tmp}/mlruns", "is not one bench logs to"),
     ("MLFLOW_TRACKING_URI", "{tmp}/mlruns", "is not one bench logs to"),
     ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/deleted/mlflow.db", "is deleted; restore it"),
+    ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/old/mlflow.db", "has MLflow schema revision 0a1b"),
     ("MLFLOW_TRACKING_URI", "postgresql+nodriver://u@127.0.0.1:1/db", "cannot be opened"),
     ("MLFLOW_TRACKING_URI", "databricks", "needs Databricks credentials"),
     ("VIEWBENCH_CACHE", "{tmp}/bad.csv", "bad.csv is not a folder"),
@@ -304,6 +311,10 @@ def test_a_store_or_cache_a_run_cannot_use_is_refused_before_anything_is_rendere
     with closing(sqlite3.connect(folder / "deleted" / "mlflow.db")) as db:
         db.execute("UPDATE experiments SET lifecycle_stage = 'deleted' WHERE name = 'viewbench'")
         db.commit()
+    shutil.copytree(store_template / "store", folder / "old")
+    with closing(sqlite3.connect(folder / "old" / "mlflow.db")) as db:  # another revision
+        db.execute("UPDATE alembic_version SET version_num = '0a1b'")
+        db.commit()
     monkeypatch.chdir(folder)
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{folder / 'store.db'}")
     monkeypatch.setenv("VIEWBENCH_CACHE", str(folder / "cache"))
@@ -315,7 +326,7 @@ def test_a_store_or_cache_a_run_cannot_use_is_refused_before_anything_is_rendere
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert snapshot(folder) == before and not (folder / "cache").exists()
     assert sorted(p.name for p in folder.iterdir()) == ["bad.csv", "deleted", "garbage.db",
-                                                       "other.db"]
+                                                       "old", "other.db"]
 
 
 def test_a_report_never_goes_into_the_installed_package(tmp_path, monkeypatch):
