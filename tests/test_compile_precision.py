@@ -52,7 +52,13 @@ def test_compile_auto_follows_this_machines_verdict_and_says_why(smoke_splits, t
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", TORCH_METHODS)
-def test_a_compiled_step_matches_the_eager_step(name, smoke_splits, tmp_path):
+def test_a_compiled_step_matches_the_eager_step(name, smoke_splits, tmp_path, monkeypatch):
+    from methods import torch_compile
+
+    # as in a fresh process whose user named no kernel folder: whatever an earlier test of
+    # this worker left in the variable (inductor writes its default back) is not the user's
+    monkeypatch.setattr(torch_compile, "USER_CACHE", None)
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", "")  # restored after the test
     eager, batch = make_method(name, smoke_splits, cache_dir=str(tmp_path))
     compiled, _ = make_method(name, smoke_splits, compile="on", cache_dir=str(tmp_path))
     assert compiled.numerics()["compile"] == "inductor"
