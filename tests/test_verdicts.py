@@ -150,6 +150,17 @@ def test_the_index_is_generated_from_records_and_the_legacy_list(tmp_path):
            "+5.6, B ahead |" in text
     assert "| old.md | ours ahead | no verdict: at most 3 pairs, under the 5 a verdict " \
            "needs; every contrast is undecided |" in text
+    # a legacy report made again from new runs leaves the list of the unregenerable and
+    # keeps its old headline beside its verdicts now
+    (tmp_path / "legacy.toml").write_text(
+        '[[report]]\nfile = "ci.md"\nquestion = "q?"\ncommands = "`bench sweep ci`"\n'
+        'most_pairs = 3\nold_headline = "regression ahead"\n')
+    text = write_index(tmp_path).read_text()
+    without = text.split("## Reports without run records")[1].split("## History")[0]
+    assert "ci.md" not in without
+    assert "| ci.md | regression ahead | regenerated from new runs (above): **planned** " \
+           "(family of 1): 1 of the 1 shown decided; ours − regression, car 1%: +5.6, " \
+           "B ahead |" in text
 
 
 def test_a_report_is_made_without_importing_any_method(tmp_path):

@@ -154,16 +154,17 @@ def contrast_figure(rows: list[dict], deltas: dict, methods: dict, out: Path,
                     else "equivalent" if word.startswith("equivalent") else "undecided")
             ax.errorbar(result["mean"], y, xerr=[[result["mean"] - low], [high - result["mean"]]],
                         fmt="o", color=VERDICT_COLOURS[kind], capsize=3)
-            shown = {"ahead": f"ahead of {row['a']}", "behind": f"behind {row['a']}"}.get(
-                kind, word)
+            shown = {"ahead": "B ahead", "behind": "A ahead"}.get(kind, word)
             ax.annotate(f"{shown} (n={result['n']})", (1.01, y), xycoords=("axes fraction",
                         "data"), va="center", fontsize=8, color=VERDICT_COLOURS[kind])
-        ax.set_yticks(range(len(mine)), [f"{r['b']} − {r['a']}, {r['labels']:g}%"
+        ax.set_yticks(range(len(mine)), [f"B {r['b']} − A {r['a']}, {r['labels']:g}%"
                                         for r in mine], fontsize=8)
         ax.set_ylim(len(mine) - 0.5, -0.5)
         ax.set(title=category, xlabel="paired difference in Acc@30 (points)")
     fig.tight_layout()
-    write_atomically(out / f"{name}_contrasts.png", lambda path: fig.savefig(path))
+    # tight: the arms' names and the verdicts lie outside the axes
+    write_atomically(out / f"{name}_contrasts.png",
+                     lambda path: fig.savefig(path, bbox_inches="tight"))
     plt.close(fig)
     return {f"{name}_contrasts.png": (
         "Each method against regression, seed by seed: the mean paired difference in "

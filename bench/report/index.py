@@ -32,9 +32,13 @@ def write_index(out: Path) -> Path:
     lines = [INTRO, "## Reports with run records\n",
              "| Report | Question it answers | Regenerate | Verdicts (primary metric: Acc@30) |",
              "|---|---|---|---|"]
+    regenerated = {}  # report name -> its verdicts now, for the history of the old ones
     for folder in sorted((out / records_.DATA).glob("*/meta.json")):
-        lines += record_rows(records_.read(folder.parent), out)
-    legacy = legacy_reports(out)
+        for name, row, words in record_rows(records_.read(folder.parent), out):
+            lines.append(row)
+            regenerated[name] = words
+    everything = legacy_reports(out)
+    legacy = [r for r in everything if Path(r["file"]).stem not in regenerated]
     lines += ["", "## Reports without run records\n",
               "Their stores are gone, so they cannot be regenerated and no verdict is "
               "generated for them; the commands rerun their sweeps, and `bench report` then "
@@ -49,17 +53,21 @@ def write_index(out: Path) -> Path:
               for r in legacy]
     lines += ["", "## History\n",
               "The hand-written headlines of the reports above, which the index no longer "
-              "carries, and what the current rule says of each.\n",
+              "carries, and what the current rule says of each (for a report made again "
+              "from new runs, its verdicts now).\n",
               "| Report | Old headline | Under the current rule |", "|---|---|---|"]
-    lines += [f"| {r['file']} | {r['old_headline']} | {current_rule(r['most_pairs'])} |"
-              for r in legacy]
+    lines += [f"| {r['file']} | {r['old_headline']} | "
+              + (f"regenerated from new runs (above): {regenerated[Path(r['file']).stem]}"
+                 if Path(r["file"]).stem in regenerated else current_rule(r["most_pairs"]))
+              + " |" for r in everything]
     path = out / "README.md"
     write_atomically(path, lambda temporary: temporary.write_text("\n".join(lines) + "\n"))
     return path
 
 
-def record_rows(records: records_.Records, out: Path) -> list[str]:
-    """One row per report made from these records (each ``bench report`` of the sweep)."""
+def record_rows(records: records_.Records, out: Path) -> list[tuple[str, str, str]]:
+    """(report name, its index row, its verdicts in words) for each report made from these
+    records (each ``bench report`` of the sweep)."""
     from bench.presets import load_sweep
 
     questions = [Question(**q) for q in records.questions] or [Question()]
@@ -78,8 +86,9 @@ def record_rows(records: records_.Records, out: Path) -> list[str]:
         rerun = "; ".join(f"`{c}`" for c in records.commands)
         report = (f"`bench report {records.sweep}{selection}"
                   + (f" --as {name}`" if name != records.sweep else "`"))
-        rows.append(f"| [{name}.md]({name}.md) | {about} | {rerun}, then {report} (or "
-                    f"`--from data/{records.sweep}` without the store) | {words} |")
+        rows.append((name, f"| [{name}.md]({name}.md) | {about} | {rerun}, then {report} "
+                           f"(or `--from data/{records.sweep}` without the store) | {words} |",
+                     words))
     return rows
 
 
