@@ -85,9 +85,10 @@ def plan_table(rows: list[dict], max_seeds: int) -> str:
         mean = "?" if row["mean"] is None else f"{row['mean']:+.1f}"
         lines.append(f"| {row['question']} | {row['category']} | {row['labels']:g} | "
                      f"{row['b']} − {row['a']} | {row['n']} | {mean} | {sd} | "
-                     f"{row['verdict'].split(' (')[0]} | {pairs(row['ahead_pairs'])} "
-                     f"(δ = {row['delta']:g}) | {pairs(row['equivalent_pairs'])} "
-                     f"(±{row['margin']:g}) |")
+                     f"{row['verdict'].split(' (')[0]} | "
+                     + ("– | – |" if is_decided(row["verdict"]) else
+                        f"{pairs(row['ahead_pairs'])} (δ = {row['delta']:g}) | "
+                        f"{pairs(row['equivalent_pairs'])} (±{row['margin']:g}) |"))
     return "\n".join(lines) + "\n"
 
 
