@@ -86,6 +86,8 @@ def existing_store(uri: str) -> str:
             tables = {row[0] for row in
                       db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     except sqlite3.DatabaseError as err:
+        if "locked" in str(err):
+            raise _locked(path, err) from None
         raise ConfigError(f"{path} is not an MLflow store ({err})") from None
     if not MLFLOW_TABLES <= tables:
         raise ConfigError(f"{path} is not an MLflow store (it has no "
@@ -156,8 +158,29 @@ def check_writable_store(uri: str, experiment: str) -> None:
         if stage and stage[0] == "deleted":
             raise ConfigError(f"experiment {experiment!r} in {path} is deleted; restore it "
                               "(mlflow experiments restore) or name another with --experiment")
+        _check_unlocked(path)
     if not os.access(path, os.W_OK) or not os.access(path.parent, os.W_OK | os.X_OK):
         raise ConfigError(f"the tracking store {path} is not writable")
+
+
+LOCK_WAIT_S = 10.0  # a sweep's own workers hold the store for milliseconds at a time
+
+
+def _check_unlocked(path: Path) -> None:
+    """Refuse a sqlite store that another process keeps locked for writing: ask for the
+    write lock and give it back at once (nothing is written)."""
+    with contextlib.closing(sqlite3.connect(path, timeout=LOCK_WAIT_S,
+                                            isolation_level=None)) as db:
+        try:
+            db.execute("BEGIN IMMEDIATE")
+            db.execute("ROLLBACK")
+        except sqlite3.OperationalError as err:
+            raise _locked(path, err) from None
+
+
+def _locked(path: Path, err: Exception) -> ConfigError:
+    return ConfigError(f"the tracking store {path} is locked by another process ({err}); "
+                       "wait for it, or use another store")
 
 
 def _check_driver(uri: str) -> None:

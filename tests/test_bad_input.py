@@ -337,3 +337,22 @@ def test_a_report_never_goes_into_the_installed_package(tmp_path, monkeypatch):
     monkeypatch.setattr(paths, "REPO_ROOT", tmp_path)  # as in site-packages: no pyproject
     with pytest.raises(ConfigError, match="not into the installed package"):
         paths.check_output_folder(tmp_path / "reports", "--out")
+
+
+def test_a_store_another_process_keeps_locked_is_refused_before_rendering(
+        store_template, tmp_path, capsys, monkeypatch):
+    from bench import tracking
+
+    shutil.copytree(store_template / "store", tmp_path / "store")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'store' / 'mlflow.db'}")
+    monkeypatch.setenv("VIEWBENCH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(tracking, "LOCK_WAIT_S", 0.2)
+    with closing(sqlite3.connect(tmp_path / "store" / "mlflow.db",
+                                 isolation_level=None)) as other:
+        other.execute("BEGIN EXCLUSIVE")  # another program in the middle of a write
+        assert main(RUN) == 2
+        other.execute("ROLLBACK")
+    err = capsys.readouterr().err
+    assert "is locked by another process" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "cache").exists()
