@@ -128,6 +128,7 @@ def cmd_sweep(args) -> int:
         labels=() if args.labels_list is None else tuple(args.labels_list.split(",")),
         executor=args.executor, parallel=args.parallel, address=args.address,
         cpus_per_cell=args.cpus_per_cell, reuse=not args.no_reuse, dry_run=args.dry_run,
+        until_decided=args.until_decided, max_seeds=args.max_seeds, round_seeds=args.round,
         command=" ".join(["bench", *sys.argv[1:]]))
     code, summary = sweep_command(request, _overrides(args))
     emit(args, summary.pop("text"), summary)
@@ -243,6 +244,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cpus-per-cell", type=int, default=1, help="CPUs (and torch/XLA threads) "
                    "each Ray task asks for (default: 1, one cell per core)")
     p.add_argument("--name", help="sweep name (default: the preset)")
+    p.add_argument("--until-decided", action="store_true", help="add seeds in rounds: "
+                   "--seeds (default 5) first, then --round more to each arm with a contrast "
+                   "still undecided but decidable within --max-seeds, until none is left "
+                   "(each look tests at α/looks; bench/rounds.py)")
+    p.add_argument("--max-seeds", type=int, default=20, metavar="N", help="with "
+                   "--until-decided: the most seeds an arm gets (default 20)")
+    p.add_argument("--round", type=int, default=5, metavar="K", help="with --until-decided: "
+                   "the seeds each round adds (default 5)")
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
     p.add_argument("--no-reuse", action="store_true", help="train every cell of this sweep "
                    "even where another sweep of the store finished it at the same code "

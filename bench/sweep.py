@@ -23,6 +23,8 @@ from bench.executors import execute, local_workers
 from bench.paths import check_writable_folder
 from bench.presets import declared_questions, expand, own_options_only, sweep_name
 from bench.registry import METHODS
+from bench.report.stats import VERDICT_MIN_N
+from bench.rounds import check_rounds, run_in_rounds
 
 EXECUTORS = ("local", "ray")
 
@@ -44,6 +46,9 @@ class SweepRequest:
     reuse: bool = True  # reuse cells other sweeps finished at the same code version
     dry_run: bool = False
     command: str = ""  # the command line, recorded on the sweep's parent run
+    until_decided: bool = False  # add seeds in rounds (bench/rounds.py); seeds: the first
+    max_seeds: int = 20  # with until_decided: the most seeds an arm gets
+    round_seeds: int = 5  # with until_decided: the seeds each round adds
 
 
 def render_needed(cells: list[RunConfig]) -> None:
@@ -79,8 +84,12 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     for axis in ("category", "labels", "lam", "views", "profile", "dataset", "augment"):
         if base.get(axis) is not None:  # a run flag narrows that axis to one value
             keep[axis] = [base.pop(axis)]
-    cells = own_options_only(expand(request.preset, request.seeds, base, keep,
-                                    request.label_seeds))
+    first = request.seeds or VERDICT_MIN_N
+    if request.until_decided:
+        check_rounds(first, request.round_seeds, request.max_seeds)
+    cells = own_options_only(expand(
+        request.preset, request.max_seeds if request.until_decided else request.seeds, base,
+        keep, request.label_seeds))
     local_workers(request.parallel, len(cells))  # a bad --parallel fails before anything
     for cfg in cells:  # every cell must parse, method options included, before any runs
         validate(cfg)
@@ -103,28 +112,38 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
              for c in cells]
     render_needed(cells)
     store = SweepStore(uri, cells[0].experiment, name, request.preset, request.command)
+    log = []
     try:
-        ran, status = execute(cells, store, executor, request.parallel, request.reuse)
+        if request.until_decided:
+            ran, status, log = run_in_rounds(cells, store, executor, request.parallel,
+                                             request.reuse, first, request.round_seeds,
+                                             request.max_seeds)
+        else:
+            ran, status = execute(cells, store, executor, request.parallel, request.reuse)
     except KeyboardInterrupt:
         store.store.set_terminated(store.parent, "KILLED")
         raise
     # a cell another process is still running has not failed
     failed = sum(value == "FAILED" for value in status.values())
     store.close(failed, len(cells))
-    for cell in listed:
-        cell["status"] = status[cell["cell"]]
+    for cell in listed:  # in rounds, the seeds a decided arm never needed are not run
+        cell["status"] = status.get(cell["cell"], "NOT_NEEDED")
     elsewhere = sum(cell["status"] == "RUNNING" for cell in listed)
     reused = sum(cell["status"] == "REUSED" for cell in listed)
     address = tracking.run_address(uri, store.experiment, store.parent)
+    skipped = sum(cell["status"] == "NOT_NEEDED" for cell in listed)
     return (1 if failed else 0), {
-        "text": f"sweep {name}: {len(cells)} cells, ran {ran}, "
-                f"{f'reused {reused}, ' if reused else ''}{failed} failed"
+        "text": "".join(f"{line}\n" for line in log)
+                + f"sweep {name}: {len(cells)} cells, ran {ran}, "
+                + (f"{skipped} not needed (their arms were decided), " if skipped else "")
+                + f"{f'reused {reused}, ' if reused else ''}{failed} failed"
                 f"{f', {elsewhere} still running in another process' if elsewhere else ''}; "
                 f"report with: bench report {name}" + (f"\n  {address}" if address else ""),
         "address": address,
         "sweep": name, "parent_run_id": store.parent, "cells": listed,
         "counts": {"total": len(cells),
-                   "already_finished": len(cells) - ran - elsewhere - reused,
+                   "already_finished": len(cells) - ran - elsewhere - reused - skipped,
+                   "not_needed": skipped,
                    "ran": ran, "reused": reused, "failed": failed,
                    "running_elsewhere": elsewhere}}
 

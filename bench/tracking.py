@@ -26,6 +26,8 @@ from bench.paths import REPO_ROOT, check_writable_folder, default_tracking_uri
 SWEEP_TAG = "viewbench.sweep"  # the sweep a run (or a sweep's parent run) belongs to
 CELL_TAG = "viewbench.cell"  # a cell's identity: hash of its resolved config
 PRESET_TAG = "viewbench.preset"  # on a sweep's parent run: the preset it expanded
+LOOKS_TAG = "viewbench.looks"  # on a sweep's parent run, if run in rounds: its planned looks
+ROUNDS_TAG = "viewbench.rounds"  # ... and a line for each round it has run
 KIND_TAG = "kind"  # "sweep" on a sweep's parent run
 HOST_TAG = "viewbench.host"  # where a sweep cell ran (Ray node id or host name)
 PROCESS_TAG = "viewbench.process"  # the process running a sweep cell: machine:pid:start

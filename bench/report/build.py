@@ -120,7 +120,8 @@ def questions_lines(view: View) -> list[str]:
     for q in view.questions:
         runs = "; ".join(f"{k} ∈ {{{', '.join(v)}}}" for k, v in q.where) or "all"
         here = sum(r["planned"] for r in view.rows if r["question"] == q.name)
-        lines.append(f"| {q.name} | {q.text} | {runs} | {q.alpha:g} | {q.delta:g} | "
+        alpha = f"{q.alpha:g}" + (f" over {q.looks} looks" if q.looks > 1 else "")
+        lines.append(f"| {q.name} | {q.text} | {runs} | {alpha} | {q.delta:g} | "
                      f"{q.margin:g} | {view.family_sizes[q.name]} | {here} |")
     return ["\n".join(lines) + "\n"]
 
@@ -140,6 +141,17 @@ def tuning(view: View) -> list[str]:
             "The tuning budget of each method: its trials and the label seeds each ran on "
             "(every method gets the same number of runs).\n",
             tables.budget_table(view.frame)]
+
+
+def rounds(view: View) -> list[str]:
+    """A sweep run in rounds (bench sweep --until-decided): what each look decided."""
+    if not view.records.rounds:
+        return []
+    return ["## Rounds\n",
+            "The sweep added seeds in rounds (`bench/rounds.py`): after each, the verdict "
+            "engine looked at the runs, and only the arms with a contrast still undecided, "
+            "and decidable within the most seeds, got more. Each look tested at α/looks.\n",
+            "\n".join(f"- {line}" for line in view.records.rounds) + "\n"]
 
 
 def results(view: View) -> list[str]:
@@ -303,7 +315,7 @@ def figures(view: View) -> list[str]:
                               for f, caption in view.figures.items())]
 
 
-SECTIONS = (header, tuning, results, labelled, verdicts, transfer, gaps, paired, spread,
+SECTIONS = (header, tuning, rounds, results, labelled, verdicts, transfer, gaps, paired, spread,
             per_seed, diagnostics, against, compute, published, figures)
 
 
@@ -415,9 +427,12 @@ def open_store(args) -> tuple:
 
 
 def store_records(store, experiment: str, sweep: str) -> records_.Records:
-    """A sweep's run records read from the store, with the questions its preset declares."""
+    """A sweep's run records read from the store, with the questions its preset declares
+    (one, every planned contrast, where it declares none), each with the looks the sweep
+    planned if it ran in rounds."""
     records = records_.from_store(store, experiment, sweep)
-    records.questions = sweep_questions(records.preset)
+    declared = sweep_questions(records.preset) or [dataclasses.asdict(Question())]
+    records.questions = [{**q, "looks": records.looks} for q in declared]
     return records
 
 

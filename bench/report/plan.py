@@ -38,7 +38,7 @@ def plan_rows(records: records_.Records, max_seeds: int) -> list[dict]:
             continue
         question = next(q for q in questions if q.name == row["question"])
         result = row[PRIMARY]
-        level = question.alpha / max(row["family"], 1)
+        level = question.level / max(row["family"], 1)
         rows.append({
             "question": row["question"], "category": row["category"],
             "labels": row["labels"], "views": row["views"], "a": row["a"], "b": row["b"],

@@ -65,6 +65,8 @@ class Records:
     figures: dict  # report name -> {file: caption} of the per-run figures it showed
     questions: list = dataclasses.field(default_factory=list)  # the declared, as dicts
     reports: dict = dataclasses.field(default_factory=dict)  # report name -> its --where
+    looks: int = 1  # a sweep run in rounds: the looks it planned (its parent run's tag)
+    rounds: list = dataclasses.field(default_factory=list)  # ... and a line per round run
 
 
 def migrate(run) -> dict:
@@ -149,7 +151,10 @@ def from_store(store, experiment_id: str, sweep: str) -> Records:
     command = tags.get(tracking.COMMAND_TAG, "?")
     return Records(sweep, frame.reset_index(drop=True), curves_from_store(store, frame),
                    [c.strip() for c in command.split(tracking.COMMANDS_SEPARATOR)],
-                   tags.get(tracking.PRESET_TAG) or legacy_preset(command, sweep), {})
+                   tags.get(tracking.PRESET_TAG) or legacy_preset(command, sweep), {},
+                   looks=int(tags.get(tracking.LOOKS_TAG, 1)),
+                   rounds=[line for line in tags.get(tracking.ROUNDS_TAG, "").split("\n")
+                           if line])
 
 
 def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
@@ -227,7 +232,8 @@ def write(records: Records, folder: Path) -> None:
     write_atomically(folder / "curves.csv", lambda path: curves.to_csv(path, index=False))
     meta = {"schema": SCHEMA, "sweep": records.sweep, "preset": records.preset,
             "commands": records.commands, "figures": records.figures,
-            "questions": records.questions, "reports": records.reports}
+            "questions": records.questions, "reports": records.reports,
+            **({"rounds": records.rounds} if records.rounds else {})}
     # in the order written: a report lists its figures in the order it made them
     write_atomically(folder / "meta.json",
                      lambda path: path.write_text(json.dumps(meta, indent=1) + "\n"))
@@ -259,7 +265,8 @@ def read(folder: Path) -> Records:
     questions = [{**q, "where": tuple((key, tuple(values)) for key, values in q["where"])}
                  for q in meta.get("questions", [])]
     return Records(meta["sweep"], runs, curves, meta["commands"], meta["preset"],
-                   meta.get("figures", {}), questions, meta.get("reports", {}))
+                   meta.get("figures", {}), questions, meta.get("reports", {}),
+                   rounds=meta.get("rounds", []))
 
 
 # The run settings `bench report --where` can select on.

@@ -13,6 +13,10 @@ of three words:
 - "undecided": neither, always with the pairs that would detect a δ difference at 80%
   power at level α/K, given the observed spread of the paired differences.
 
+A sweep run in rounds (bench sweep --until-decided) looks at its runs after every round:
+its questions then test each look at α/looks, the α of the question spent equally over
+the looks it may take, which keeps the chance of any false verdict over all looks at α.
+
 No contrast of fewer than VERDICT_MIN_N pairs gets a verdict. MedErr is secondary and
 descriptive: its differences and unadjusted p are shown, never a verdict word.
 """
@@ -63,6 +67,16 @@ class Question:
                 "needed are planned for"})
     margin: float = dataclasses.field(default=3.0, metadata={
         "help": "the equivalence margin in Acc@30 points: 'equivalent' means inside ±margin"})
+    looks: int = dataclasses.field(default=1, metadata={
+        "help": "how many times the sweep may look at its runs before it stops (a sweep run "
+                "in rounds, bench sweep --until-decided, looks after each): every look tests "
+                "at α/looks (Bonferroni α-spending), so that looking after every round keeps "
+                "the family-wise error at α"})
+
+    @property
+    def level(self) -> float:
+        """The level of each look's tests: α spent equally over the planned looks."""
+        return self.alpha / self.looks
 
     @classmethod
     def from_dict(cls, entry: dict, source: str) -> Question:
@@ -78,15 +92,16 @@ class Question:
         values = {**entry, "where": tuple(
             (key, tuple(value_label(v) for v in (value if isinstance(value, list) else [value])))
             for key, value in where.items())}
-        for key in ("alpha", "delta", "margin"):
+        for key in ("alpha", "delta", "margin", "looks"):
             if key in values and (isinstance(values[key], bool)
                                   or not isinstance(values[key], int | float)):
                 raise ConfigError(f"{source}: a question's {key} is a number, got "
                                   f"{values[key]!r}")
         question = cls(**values)
-        if not 0 < question.alpha < 1 or question.delta <= 0 or question.margin <= 0:
+        if not 0 < question.alpha < 1 or question.delta <= 0 or question.margin <= 0 \
+                or question.looks != int(question.looks) or question.looks < 1:
             raise ConfigError(f"{source}: question {question.name!r} needs 0 < alpha < 1, "
-                              "delta > 0 and margin > 0")
+                              "delta > 0, margin > 0 and a whole number of looks >= 1")
         return question
 
     def runs(self, frame: pd.DataFrame) -> pd.DataFrame:
@@ -194,16 +209,16 @@ def verdict(result: dict, question: Question, family: int, higher_is_better: boo
         return "exploratory"
     n = result["n"]
     needed = pairs_to_decide(stats.seeds_needed(result.get("sd"), question.delta,
-                                                question.alpha / max(family, 1), POWER))
+                                                question.level / max(family, 1), POWER))
     plan = (f" (needs ≈{needed} pairs for δ = {question.delta:g})" if needed is not None
             else "")
     if n < stats.VERDICT_MIN_N:
         return f"undecided: n < {stats.VERDICT_MIN_N}" + plan
     p, wide = result.get("p_t_holm"), result.get("ci_test")
-    if p is not None and p < question.alpha and not (wide and wide[0] <= 0 <= wide[1]):
+    if p is not None and p < question.level and not (wide and wide[0] <= 0 <= wide[1]):
         return "B ahead" if (result["mean"] > 0) == higher_is_better else "A ahead"
     p_eq, narrow = result.get("p_tost_holm"), result.get("ci_test_eq")
-    if p_eq is not None and p_eq < question.alpha and not (
+    if p_eq is not None and p_eq < question.level and not (
             narrow and (narrow[0] <= -question.margin or narrow[1] >= question.margin)):
         return f"equivalent within ±{question.margin:g}"
     return "undecided" + plan
@@ -240,13 +255,13 @@ def decide(frame: pd.DataFrame, questions: list[Question], categories=None) -> l
             result["p_tost"] = stats.tost_paired(*pairs, question.margin) \
                 if row["planned"] else None
             result["ci_test_eq"] = stats.with_test_models(differences,
-                                                          1 - 2 * question.alpha)
+                                                          1 - 2 * question.level)
             # the difference as an estimate that covers the test models too, for
             # comparing it with the same contrast on another dataset
             result["estimate"] = stats.sample_with_models(differences) or {
                 "n": result["n"], "mean": result["mean"], "sem": result["sem"]}
         for key in ("p_t", "p_tost"):
-            adjusted = stats.holm([row[PRIMARY][key] for row in family], question.alpha)
+            adjusted = stats.holm([row[PRIMARY][key] for row in family], question.level)
             for row, p in zip(family, adjusted, strict=True):
                 row[PRIMARY][f"{key}_holm"] = p
         for row in contrasts:

@@ -1,0 +1,82 @@
+"""`bench sweep PRESET --until-decided`: seeds added in rounds until each contrast is decided.
+
+The first round runs every arm at ``first`` seeds (at least the 5 a verdict takes). After
+each round the verdict engine looks at the runs: an arm gets more seeds only while one of
+its planned contrasts is undecided and could still be decided within ``max_seeds`` pairs
+(bench plan's pairs for a δ difference or for equivalence). The next round adds ``step``
+seeds to those arms, until none is left or ``max_seeds`` is reached. Each look tests at
+α/looks, the looks this plan allows (bench/report/verdicts.py), so looking after every
+round does not raise the chance of a false verdict above α. Rerunning the same command
+resumes: finished cells are skipped and the same looks give the same decisions.
+"""
+
+from __future__ import annotations
+
+import math
+
+from bench import tracking
+from bench.cells import cell_id
+from bench.config import RunConfig
+from bench.errors import ConfigError
+from bench.executors import execute
+
+
+def planned_looks(first: int, step: int, max_seeds: int) -> int:
+    """How many times a sweep in rounds may look: after the first round and after each
+    round of ``step`` more seeds up to ``max_seeds``."""
+    return 1 + math.ceil((max_seeds - first) / step)
+
+
+def check_rounds(first: int, step: int, max_seeds: int) -> None:
+    from bench.report.stats import VERDICT_MIN_N
+
+    if not VERDICT_MIN_N <= first <= max_seeds:
+        raise ConfigError(f"--until-decided needs {VERDICT_MIN_N} <= --seeds (the first "
+                          f"round, default {VERDICT_MIN_N}) <= --max-seeds, got {first} and "
+                          f"{max_seeds}")
+    if step < 1:
+        raise ConfigError(f"--round must be >= 1 seed, got {step}")
+
+
+def arm_of(cfg: RunConfig) -> str:
+    """An arm: a cell without its seeds (every seed of one setting of one method)."""
+    return cell_id(cfg, without=("seed", "label_seed"))
+
+
+def open_arms(rows: list[dict], arms: dict[str, str]) -> set[str]:
+    """The arms (``arms``: cell id -> arm) of every contrast in ``rows`` (bench plan's) that
+    is undecided and could still be decided within the most seeds."""
+    from bench.report.verdicts import is_decided
+
+    found = set()
+    for row in rows:
+        if not is_decided(row["verdict"]) and row["reachable"]:
+            found |= {arms[c] for c in row["cells_a"] + row["cells_b"] if c in arms}
+    return found
+
+
+def run_in_rounds(cells: list[RunConfig], store, executor, parallel: str, reuse: bool,
+                  first: int, step: int, max_seeds: int) -> tuple[int, dict, list[str]]:
+    """Run ``cells`` (every arm at every seed up to ``max_seeds``) in rounds; returns the
+    cells run, each run cell's status and one line per round."""
+    from bench.report.build import store_records
+    from bench.report.plan import plan_rows
+
+    looks = planned_looks(first, step, max_seeds)
+    store.store.set_tag(store.parent, tracking.LOOKS_TAG, str(looks))
+    arms = {cell_id(c): arm_of(c) for c in cells}
+    going, seeds, ran, status, log = set(arms.values()), first, 0, {}, []
+    for look in range(1, looks + 1):
+        batch = [c for c in cells if arms[cell_id(c)] in going and c.seed < seeds]
+        done, found = execute(batch, store, executor, parallel, reuse)
+        ran, status = ran + done, {**status, **found}
+        rows = plan_rows(store_records(store.store, store.experiment, store.sweep), max_seeds)
+        going = open_arms(rows, arms)
+        decided = sum(not r["verdict"].startswith("undecided") for r in rows)
+        log.append(f"look {look} of {looks}, {seeds} seeds: {decided} of {len(rows)} "
+                   f"contrasts decided; {len(going)} arms go on")
+        store.store.set_tag(store.parent, tracking.ROUNDS_TAG, "\n".join(log))
+        if not going or seeds >= max_seeds:
+            break
+        seeds = min(seeds + step, max_seeds)
+    return ran, status, log
