@@ -143,7 +143,7 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
         "sweep": name, "parent_run_id": store.parent, "cells": listed,
         "counts": {"total": len(cells),
                    "already_finished": len(cells) - ran - elsewhere - reused - skipped,
-                   "not_needed": skipped,
+                   **({"not_needed": skipped} if request.until_decided else {}),
                    "ran": ran, "reused": reused, "failed": failed,
                    "running_elsewhere": elsewhere}}
 

@@ -16,15 +16,13 @@ SEQUENCES = 4000  # Monte Carlo error of a share near 0.05: about 0.0034
 
 
 def _holm(p: np.ndarray) -> np.ndarray:
-    """Holm-adjusted p-values of each row (a family), vectorised over the rows; the first
-    rows are checked against the engine's own (statsmodels') below."""
+    """Holm-adjusted p-values of each row (a family), vectorised over the rows (checked
+    against the engine's own, statsmodels', in the test below)."""
     order = np.argsort(p, axis=1)
     ranked = np.take_along_axis(p, order, axis=1) * (p.shape[1] - np.arange(p.shape[1]))
     ranked = np.minimum(np.maximum.accumulate(ranked, axis=1), 1.0)
     adjusted = np.empty_like(ranked)
     np.put_along_axis(adjusted, order, ranked, axis=1)
-    for row in range(5):
-        np.testing.assert_allclose(adjusted[row], stats.holm(list(p[row])))
     return adjusted
 
 
@@ -60,6 +58,9 @@ def _sequential_claims(true_difference: float, margin: float, seed: int) -> np.n
 
 @pytest.mark.parametrize("seed", [0])
 def test_looking_after_every_round_keeps_the_family_wise_error_at_alpha(seed):
+    p = np.array([[0.01, 0.04, 0.03], [0.5, 0.001, 0.02]])
+    for row in range(len(p)):  # the vectorised Holm is the engine's
+        np.testing.assert_allclose(_holm(p)[row], stats.holm(list(p[row])))
     # no difference at all: any "ahead" is false
     ahead, _ = _sequential_claims(0.0, margin=0.5, seed=seed)
     monte_carlo = np.sqrt(ALPHA * (1 - ALPHA) / SEQUENCES)
