@@ -122,7 +122,8 @@ DATABASE_SCHEMES = ("postgresql", "mysql", "mssql")  # MLflow's SQLAlchemy store
 
 def check_writable_store(uri: str, experiment: str) -> None:
     """Refuse, before anything is rendered or written, a store a run could not log to: a
-    sqlite path that is a folder, not a store, read-only or whose experiment is deleted;
+    sqlite path that is a folder, not a store, of another MLflow schema revision, locked by
+    another process, read-only or whose experiment is deleted;
     another program's sqlite file (MLflow would add its tables to it); a server that does
     not answer; a database whose driver is not installed; Databricks without credentials;
     any other kind of URI (a file: store among them). It writes nothing."""
