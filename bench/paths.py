@@ -33,6 +33,12 @@ def spec_dir() -> Path:
 SPEC_DIR = spec_dir()
 
 
+def is_source_checkout() -> bool:
+    """Whether bench runs from a source checkout (REPO_ROOT holds pyproject.toml), not from
+    an installed package in site-packages, where it must never write."""
+    return (REPO_ROOT / "pyproject.toml").is_file()
+
+
 def default_tracking_uri() -> str:
     if os.environ.get("MLFLOW_TRACKING_URI"):
         return os.environ["MLFLOW_TRACKING_URI"]
@@ -85,7 +91,6 @@ def check_output_folder(folder: Path, what: str) -> None:
     inside = [resolved, *resolved.parents]
     if resolved == Path("/") or any(s in inside for s in SYSTEM_FOLDERS):
         raise ConfigError(f"{what} {folder}: not into the filesystem root or a system folder")
-    installed = not (REPO_ROOT / "pyproject.toml").is_file()
-    if installed and REPO_ROOT.resolve() in inside:
+    if not is_source_checkout() and REPO_ROOT.resolve() in inside:
         raise ConfigError(f"{what} {folder}: not into the installed package ({REPO_ROOT})")
     check_writable_folder(folder, what)

@@ -27,15 +27,19 @@ def planned_looks(first: int, step: int, max_seeds: int) -> int:
     return 1 + math.ceil((max_seeds - first) / step)
 
 
-def check_rounds(first: int, step: int, max_seeds: int) -> None:
+def check_rounds(seeds: int | None, step: int, max_seeds: int) -> int:
+    """The seeds of the first round (--seeds, else the fewest pairs a verdict takes), once
+    the rounds' settings are checked."""
     from bench.report.stats import VERDICT_MIN_N
 
+    first = seeds or VERDICT_MIN_N
     if not VERDICT_MIN_N <= first <= max_seeds:
         raise ConfigError(f"--until-decided needs {VERDICT_MIN_N} <= --seeds (the first "
                           f"round, default {VERDICT_MIN_N}) <= --max-seeds, got {first} and "
                           f"{max_seeds}")
     if step < 1:
         raise ConfigError(f"--round must be >= 1 seed, got {step}")
+    return first
 
 
 def arm_of(cfg: RunConfig) -> str:
@@ -61,6 +65,7 @@ def run_in_rounds(cells: list[RunConfig], store, executor, parallel: str, reuse:
     cells run, each run cell's status and one line per round."""
     from bench.report.build import store_records
     from bench.report.plan import plan_rows
+    from bench.report.verdicts import is_decided
 
     looks = planned_looks(first, step, max_seeds)
     store.store.set_tag(store.parent, tracking.LOOKS_TAG, str(looks))
@@ -72,7 +77,7 @@ def run_in_rounds(cells: list[RunConfig], store, executor, parallel: str, reuse:
         ran, status = ran + done, {**status, **found}
         rows = plan_rows(store_records(store.store, store.experiment, store.sweep), max_seeds)
         going = open_arms(rows, arms)
-        decided = sum(not r["verdict"].startswith("undecided") for r in rows)
+        decided = sum(is_decided(r["verdict"]) for r in rows)
         log.append(f"look {look} of {looks}, {seeds} seeds: {decided} of {len(rows)} "
                    f"contrasts decided; {len(going)} arms go on")
         store.store.set_tag(store.parent, tracking.ROUNDS_TAG, "\n".join(log))

@@ -23,7 +23,6 @@ from bench.executors import execute, local_workers
 from bench.paths import check_writable_folder
 from bench.presets import declared_questions, expand, own_options_only, sweep_name
 from bench.registry import METHODS
-from bench.report.stats import VERDICT_MIN_N
 from bench.rounds import check_rounds, run_in_rounds
 
 EXECUTORS = ("local", "ray")
@@ -84,9 +83,8 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     for axis in ("category", "labels", "lam", "views", "profile", "dataset", "augment"):
         if base.get(axis) is not None:  # a run flag narrows that axis to one value
             keep[axis] = [base.pop(axis)]
-    first = request.seeds or VERDICT_MIN_N
-    if request.until_decided:
-        check_rounds(first, request.round_seeds, request.max_seeds)
+    first = (check_rounds(request.seeds, request.round_seeds, request.max_seeds)
+             if request.until_decided else None)
     cells = own_options_only(expand(
         request.preset, request.max_seeds if request.until_decided else request.seeds, base,
         keep, request.label_seeds))

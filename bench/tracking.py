@@ -83,10 +83,11 @@ def existing_store(uri: str) -> str:
     if not uri.removeprefix("sqlite:///") or not path.is_file():
         raise ConfigError(f"no tracking store at {uri}")
     try:
-        with contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro",
-                                                uri=True)) as db:
+        with _read_only(path) as db:
             tables = {row[0] for row in
                       db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            found = (db.execute("SELECT version_num FROM alembic_version").fetchone()
+                     if "alembic_version" in tables else None)
     except sqlite3.DatabaseError as err:
         if "locked" in str(err):
             raise _locked(path, err) from None
@@ -94,15 +95,17 @@ def existing_store(uri: str) -> str:
     if not MLFLOW_TABLES <= tables:
         raise ConfigError(f"{path} is not an MLflow store (it has no "
                           f"{', '.join(sorted(MLFLOW_TABLES - tables))} table)")
-    with contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro",
-                                            uri=True)) as db:
-        found = db.execute("SELECT version_num FROM alembic_version").fetchone()
     wanted = _schema_head()
     if wanted is not None and (found or [None])[0] != wanted:
         raise ConfigError(f"{path} has MLflow schema revision {(found or ['none'])[0]}, and "
                           f"this MLflow reads {wanted}: back the file up, then run `mlflow db "
                           f"upgrade {uri}` (or use the MLflow that wrote it)")
     return uri
+
+
+def _read_only(path: Path):
+    """A connection to the sqlite file ``path`` that can neither write nor create it."""
+    return contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True))
 
 
 @functools.cache
@@ -154,8 +157,7 @@ def check_writable_store(uri: str, experiment: str) -> None:
         raise ConfigError(f"the tracking store {path} is not a regular file")
     if path.stat().st_size:  # an empty file is a new store
         existing_store(uri)
-        with contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro",
-                                                uri=True)) as db:
+        with _read_only(path) as db:
             stage = db.execute("SELECT lifecycle_stage FROM experiments WHERE name = ?",
                                (experiment,)).fetchone()
         if stage and stage[0] == "deleted":

@@ -123,7 +123,7 @@ def may_write_manifest(path) -> bool:
 
     if Path(path).resolve().parent != paths.SPEC_DIR.resolve():
         return True
-    return (paths.REPO_ROOT / "pyproject.toml").is_file()
+    return paths.is_source_checkout()
 
 
 def make_splits(spec: DatasetSpec, rendered: RenderedCategory, labels: float, label_seed: int,
