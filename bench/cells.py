@@ -19,7 +19,7 @@ NOT_IN_IDENTITY = ("tracking_uri", "threads", "compile", "workers", "device", "c
 # Settings added after sweeps were first stored: at these defaults they are left out of a
 # cell's identity, so a store written before them still resumes instead of rerunning.
 ADDED_WITH_DEFAULT = {"augment": "none", "precision": "fp32", "label_seed": -1,
-                      "val_labels": "full", "select": "best"}
+                      "val_labels": "full", "select": "best", "labelled_models": 0}
 
 
 def cell_id(cfg: RunConfig, without: tuple = ()) -> str:
@@ -39,7 +39,8 @@ def group_id(cfg: RunConfig) -> str:
 
 def describe_cell(cfg: RunConfig) -> str:
     options = ",".join(f"{k}={v}" for k, v in cfg.method_options) or "-"
-    protocol = [f"{k}={getattr(cfg, k)}" for k in ("label_seed", "val_labels", "select")
+    protocol = [f"{k}={getattr(cfg, k)}" for k in ("label_seed", "val_labels", "select",
+                                                  "labelled_models")
                 if getattr(cfg, k) != ADDED_WITH_DEFAULT[k]]
     if cfg.dataset != RunConfig.dataset:
         protocol.append(f"dataset={cfg.dataset}")
@@ -51,7 +52,8 @@ def run_name(cfg: RunConfig) -> str:
     """A run's name in the MLflow UI: method, category, labels, then whatever sets its arm
     apart from the defaults (perturbation, validation protocol, method options, dataset,
     a label seed of its own), then its seed, so that no two cells share a name."""
-    parts = [cfg.method, cfg.category, f"{cfg.labels:g}pct"]
+    parts = [cfg.method, cfg.category, f"{cfg.labelled_models}models" if cfg.labelled_models
+             else f"{cfg.labels:g}pct"]
     parts += [f"{k}={getattr(cfg, k)}" for k in ("augment", "val_labels", "select")
               if getattr(cfg, k) != RunConfig.__dataclass_fields__[k].default]
     parts += [f"{k}={v}" for k, v in cfg.method_options]

@@ -85,7 +85,8 @@ def _grid(table: dict, path: Path) -> dict:
         raise ConfigError(f"{path}: a grid has no axis {', '.join(sorted(unknown))}; its axes "
                           "are run settings (bench run --help) and seeds, defaults, settings, "
                           "trials")
-    for axis in ("method", "labels", "category"):
+    for axis in ("method", "labels" if "labelled_models" not in table else "labelled_models",
+                 "category"):
         if not isinstance(table.get(axis), list) or not table[axis]:
             raise ConfigError(f"{path}: every grid lists its {axis} (a non-empty array)")
     for axis, values in table.items():
@@ -96,7 +97,8 @@ def _grid(table: dict, path: Path) -> dict:
         try:
             grid["seeds"] = {float(k): int(v) for k, v in grid["seeds"].items()}
         except (AttributeError, TypeError, ValueError):
-            raise ConfigError(f"{path}: seeds maps a label percent to a count, e.g. "
+            raise ConfigError(f"{path}: seeds maps a label percent (or, in a grid of "
+                              "labelled_models, a model count) to a seed count, e.g. "
                               '{"1" = 10}') from None
     if "method_options" in grid:
         grid["method_options"] = [_options(o, path) for o in grid["method_options"]]
@@ -196,7 +198,8 @@ def _grid_cells(grid: dict, seeds: int | None, base: dict, keep: dict,
         overrides = {**{k: v for k, v in base.items() if v is not None},
                      **dict(zip(axes, values, strict=True))}
         overrides.update(overrides.pop(SETTINGS_AXIS, None) or {})
-        count = seeds or seeds_by_labels.get(overrides.get("labels"), DEFAULT_SEEDS)
+        labels = overrides.get("labelled_models", overrides.get("labels"))
+        count = seeds or seeds_by_labels.get(labels, DEFAULT_SEEDS)
         crossed = [{}] if label_seeds is None else [{"label_seed": label} for label in
                                                     range(label_seeds)]
         cells += [resolve({**overrides, **trial, "seed": seed, **label})

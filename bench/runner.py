@@ -115,7 +115,7 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
                           f"dataset {spec.name}")
     if cfg.views == 0:
         cfg = dataclasses.replace(cfg, views=spec.views)
-    most = splitting.most_training_images(spec, cfg.views, cfg.truncate_to_views)
+    most = splitting.most_training_images(spec, cfg.category, cfg.views, cfg.truncate_to_views)
     if cfg.batch_size > most:  # checked again below, once unreadable models are dropped
         raise ConfigError(f"--batch-size {cfg.batch_size} exceeds the {most} training images "
                           "of this run")
@@ -124,7 +124,7 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
     cache.render_category(spec, root, cfg.category, cfg.workers, quiet=render_quiet)
     rendered = cache.load_category(spec, root, cfg.category)
     splits = splitting.make_splits(spec, rendered, cfg.labels, label_seed(cfg), cfg.views,
-                                   cfg.truncate_to_views, cfg.val_labels)
+                                   cfg.truncate_to_views, cfg.val_labels, cfg.labelled_models)
     if cfg.batch_size > splits.train.num_images:  # a batch drawn many times over: no use
         raise ConfigError(f"--batch-size {cfg.batch_size} exceeds the "
                           f"{splits.train.num_images} training images of this run")

@@ -60,14 +60,14 @@ def model_sources(spec: DatasetSpec, category: str
     procedural models always load)."""
     if spec.source == "procedural":
         return [(f"{category}-{i:05d}", ("procedural", category, i))
-                for i in range(spec.models_per_category)], {}
+                for i in range(spec.models(category))], {}
     if spec.source == "package":
         return _distinct_package_models(spec, category)
     found = sources.discover(spec.path, spec.up)
     if category not in found:
         raise ConfigError(f"category {category!r} not in {spec.path}; found: "
                           f"{', '.join(sorted(found))}")
-    models = found[category][: spec.models_per_category]
+    models = found[category][: spec.models(category)]
     return models, sources.unrenderable(source for _, source in models)
 
 
@@ -91,7 +91,7 @@ def _distinct_package_models(spec: DatasetSpec, category: str
               f"an earlier one's geometry and are left out (e.g. {min(duplicates)} = "
               f"{duplicates[min(duplicates)]})", file=sys.stderr)
     models = [(name, source) for name, source in found
-              if name not in duplicates][: spec.models_per_category]
+              if name not in duplicates][: spec.models(category)]
     return models, {i: unreadable[name] for i, (name, _) in enumerate(models)
                     if name in unreadable}
 

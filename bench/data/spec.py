@@ -30,6 +30,9 @@ class DatasetSpec:
     name: str
     categories: tuple[str, ...]
     models_per_category: int
+    # (category, count) pairs: a category named here has its own count (the paper's
+    # ShapeNet categories differ in size); the others have models_per_category
+    category_models: tuple[tuple[str, int], ...] = ()
     views: int = 10
     image_size: int = 32
     azimuth: tuple[float, float] = (0.0, 360.0)
@@ -49,10 +52,15 @@ class DatasetSpec:
         payload = dataclasses.asdict(self)
         payload.pop("description")
         payload.pop("splits_file")
-        if not payload["packages"]:  # specs from before package sources keep their digest
-            payload.pop("packages")
+        for key in ("packages", "category_models"):  # specs from before them keep their digest
+            if not payload[key]:
+                payload.pop(key)
         payload["render_version"] = RENDER_VERSION
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+    def models(self, category: str) -> int:
+        """How many models the spec asks for in ``category``."""
+        return dict(self.category_models).get(category, self.models_per_category)
 
     def splits_path(self) -> Path:
         """The committed split manifest: in datasets/ for a shipped spec, beside the spec
@@ -89,6 +97,7 @@ def load_spec(name_or_path: str, **overrides) -> DatasetSpec:
         raise ConfigError(f"{path}: unknown spec keys {', '.join(sorted(unknown))}")
     for key, value in raw.items():
         raw[key] = _typed(raw["name"], key, value)
+    raw["category_models"] = tuple(sorted(raw.get("category_models", {}).items()))
     if raw.get("path") and not Path(raw["path"]).is_absolute():
         raw["path"] = str((path.parent / raw["path"]).resolve())
     raw["packages"] = tuple(
@@ -107,7 +116,8 @@ SPEC_TYPES = {"name": "str", "categories": ("str", 0), "models_per_category": "i
               "views": "int", "image_size": "int", "azimuth": ("float", 2),
               "elevation": ("float", 2), "background": ("float", 3), "seed": "int",
               "split": ("float", 3), "source": "str", "path": "str", "up": "str",
-              "version": "int", "description": "str", "packages": ("table", 0)}
+              "version": "int", "description": "str", "packages": ("table", 0),
+              "category_models": "counts"}
 # The keys of one [[packages]] table (bench.data.packages.PackageSource).
 PACKAGE_TYPES = {"package": "str", "root": "str", "include": ("str", 0), "category": "str",
                  "exclude": ("str", 0), "up": "str", "front": "str"}
@@ -118,6 +128,12 @@ def _typed(spec_name: str, key: str, value, kind=None):
     """``value`` of spec key ``key`` (of TOML type ``kind``, by default the key's) as the
     DatasetSpec field wants it, or a ConfigError."""
     kind = kind or SPEC_TYPES[key]
+    if kind == "counts":
+        if not isinstance(value, dict) or not all(is_kind("int", v, finite=True)
+                                                  for v in value.values()):
+            raise ConfigError(f"dataset {spec_name}: {key} takes a table of category = "
+                              f"model count, got {value!r}")
+        return value
     if kind == ("table", 0):
         if not isinstance(value, list) or not value or not all(isinstance(v, dict)
                                                                for v in value):
@@ -175,9 +191,6 @@ def validate_spec(spec: DatasetSpec) -> None:
     if not (-360 <= spec.azimuth[0] and spec.azimuth[1] <= 720):
         fail(f"azimuth range must lie in [-360, 720] degrees, got [{spec.azimuth[0]}, "
              f"{spec.azimuth[1]}]")
-    if not 1 <= spec.models_per_category <= MAX_MODELS:
-        fail(f"models_per_category must be in [1, {MAX_MODELS}], got "
-             f"{spec.models_per_category}")
     if spec.views < 2:
         fail(f"views must be >= 2 (pairs need two views of a model), got {spec.views}")
     if spec.views > MAX_VIEWS:
@@ -186,11 +199,18 @@ def validate_spec(spec: DatasetSpec) -> None:
         fail("categories must name at least one category")
     if abs(sum(spec.split) - 1.0) > 1e-6 or min(spec.split) <= 0:
         fail(f"split fractions must be positive and sum to 1, got {list(spec.split)}")
-    sizes = split_sizes(spec.split, spec.models_per_category)
-    if min(sizes) < 1:
-        fail(f"models_per_category = {spec.models_per_category} with split "
-             f"{list(spec.split)} leaves a split empty (train, val, test models: "
-             f"{', '.join(map(str, sizes))})")
+    strays = sorted(set(dict(spec.category_models)) - set(spec.categories))
+    if strays:
+        fail(f"category_models names {', '.join(strays)}, which is not in categories")
+    for category in spec.categories:
+        count = spec.models(category)
+        if not 1 <= count <= MAX_MODELS:
+            fail(f"models_per_category must be in [1, {MAX_MODELS}], got {count}"
+                 + (f" for {category}" if category in dict(spec.category_models) else ""))
+        sizes = split_sizes(spec.split, count)
+        if min(sizes) < 1:
+            fail(f"{count} {category} models with split {list(spec.split)} leave a split "
+                 f"empty (train, val, test models: {', '.join(map(str, sizes))})")
     if spec.source == "procedural":
         for category in spec.categories:
             FAMILIES.entry(category)

@@ -59,10 +59,11 @@ def split_models(spec: DatasetSpec, category: str, names: list[str]) -> dict[str
             "test": shuffled[n_train + n_val:]}
 
 
-def most_training_images(spec: DatasetSpec, views: int, truncate_to_views: int = 0) -> int:
+def most_training_images(spec: DatasetSpec, category: str, views: int,
+                         truncate_to_views: int = 0) -> int:
     """The training images a run can have, known from the spec before anything is
     rendered (make_splits may drop unreadable models, never add any)."""
-    models = split_sizes(spec.split, spec.models_per_category)[0]
+    models = split_sizes(spec.split, spec.models(category))[0]
     if truncate_to_views:
         models = math.floor(models * truncate_to_views / views)
     return models * views
@@ -74,10 +75,12 @@ def labelled_count(percent: float, num_models: int) -> int:
     return min(num_models, max(1, int(round(percent / 100.0 * num_models))))
 
 
-def labelled_models(num_models: int, percent: float, label_seed: int, category: str) -> np.ndarray:
-    """Indices of labelled training models; nested across percents for one label seed."""
+def labelled_models(num_models: int, percent: float, label_seed: int, category: str,
+                    count: int = 0) -> np.ndarray:
+    """Indices of labelled training models, ``count`` of them if given, else ``percent``
+    of them; nested across percents and counts for one label seed."""
     order = np.random.default_rng([label_seed, _stable_int(category), 3]).permutation(num_models)
-    return np.sort(order[: labelled_count(percent, num_models)])
+    return np.sort(order[: min(count, num_models) or labelled_count(percent, num_models)])
 
 
 def validation_models(num_models: int, images: int, views: int, label_seed: int,
@@ -127,7 +130,8 @@ def may_write_manifest(path) -> bool:
 
 
 def make_splits(spec: DatasetSpec, rendered: RenderedCategory, labels: float, label_seed: int,
-                views: int, truncate_to_views: int = 0, val_labels: str = "full") -> Splits:
+                views: int, truncate_to_views: int = 0, val_labels: str = "full",
+                labelled_count: int = 0) -> Splits:
     """Splits for one run.
 
     ``views`` keeps the first V views of every training model. With
@@ -135,7 +139,8 @@ def make_splits(spec: DatasetSpec, rendered: RenderedCategory, labels: float, la
     training set the size it has with T views per model (the paper's multiview
     experiment, T = 2), so that every view count trains on the same number of images.
     ``val_labels`` keeps all validation models, or only those a label budget allows
-    (validation_images); the test split is always whole.
+    (validation_images); the test split is always whole. ``labelled_count`` > 0 labels
+    that many training models instead of ``labels`` percent.
     """
     total_views = rendered.images.shape[1]
     if views > total_views:
@@ -156,7 +161,8 @@ def make_splits(spec: DatasetSpec, rendered: RenderedCategory, labels: float, la
     if truncate_to_views:
         keep = math.floor(train.num_models * truncate_to_views / views)
         train = subset(train.model_names[:keep], views)
-    labelled = labelled_models(train.num_models, labels, label_seed, rendered.category)
+    labelled = labelled_models(train.num_models, labels, label_seed, rendered.category,
+                               labelled_count)
     val = subset(split["val"], total_views)
     budget = validation_images(val_labels, len(labelled) * views)
     if budget is not None:
