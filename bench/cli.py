@@ -82,7 +82,9 @@ def cmd_render(args) -> int:
 def cmd_run(args) -> int:
     from bench.config import resolve, validate
 
-    cfg = resolve(_overrides(args), args.config)
+    from bench.data.spec import with_label_percent
+
+    cfg = with_label_percent(resolve(_overrides(args), args.config))
     if args.print_config:
         validate(cfg)  # print only a config that would run
         print(cfg.to_json())

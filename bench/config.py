@@ -52,8 +52,8 @@ class RunConfig:
     labels: float = _opt(10.0, "percent of training models with viewpoint labels, 0 < x <= 100"
                          " (0: unsupervised, only for methods that support it)")
     labelled_models: int = _opt(0, "labelled training models per category instead of a "
-                                "percent (0: use --labels); the run's labels become the "
-                                "percent this count is of the category's training models")
+                                "percent (0: use --labels); labels then become the percent "
+                                "this count is of the category's training models")
     views: int = _opt(0, "views per model used for training (0: all the dataset has)")
     truncate_to_views: int = _opt(0, "if > 0, keep only as many training models as give the "
                                   "training set its size at this many views per model (the "
@@ -175,35 +175,13 @@ def resolve(overrides: dict | None = None, config_file: str | None = None,
         tuned = _method_learning_rate(values.get("method", RunConfig.method), method_cls)
         if tuned is not None:
             values["lr"] = tuned
-    if values.get("labelled_models"):
-        if "labels" in values:
-            raise ConfigError("give --labels or --labelled-models, not both")
-        values["labels"] = _percent_of_training_models(values)
+    if values.get("labelled_models") and "labels" in values:
+        raise ConfigError("give --labels or --labelled-models, not both")
     for key, kind in (("labels", float), ("lr", float), ("lr_drop_factor", float),
                       ("min_delta", float), ("views", int)):
         if key in values:  # 10 and 10.0 must give the same config (and sweep cell id)
             values[key] = kind(values[key])
     return RunConfig(**values)
-
-
-def _percent_of_training_models(values: dict) -> float:
-    """The label percent that ``values["labelled_models"]`` models are of the category's
-    training models (to four figures: splits use the count itself)."""
-    from bench.data.spec import load_spec, split_sizes
-
-    count = values["labelled_models"]
-    if not is_kind("int", count) or count < 1:
-        raise ConfigError(f"--labelled-models must be an integer >= 1, got {count!r}")
-    spec = load_spec(values.get("dataset", RunConfig.dataset))
-    category = values.get("category", RunConfig.category)
-    if category not in spec.categories:
-        raise ConfigError(f"dataset {spec.name} has no category {category!r}; it has "
-                          f"{', '.join(spec.categories)}")
-    train = split_sizes(spec.split, spec.models(category))[0]
-    if count > train:
-        raise ConfigError(f"--labelled-models {count} exceeds the {train} training models "
-                          f"of {category} in dataset {spec.name}")
-    return float(f"{100 * count / train:.4g}")
 
 
 def _method_learning_rate(name: str, method_cls: type | None) -> float | None:

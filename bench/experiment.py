@@ -13,6 +13,7 @@ from pathlib import Path
 from bench import geometry, plots, runner, signals, tracking
 from bench.cells import run_name
 from bench.config import RunConfig, validate
+from bench.data.spec import with_label_percent
 from bench.errors import failure
 from bench.synth import novel_view_rows
 
@@ -42,6 +43,7 @@ def summary(result, options, run_id: str, uri: str, experiment_id: str) -> dict:
 def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: bool = True,
                    extra_tags: dict | None = None) -> dict:
     """Run one config; the MLflow run ends FINISHED, or FAILED with the reason, always."""
+    cfg = with_label_percent(cfg)
     validate(cfg)  # bad input fails before the store is looked at, the store before rendering
     tracking.check_writable_store(tracking.tracking_uri(cfg), cfg.experiment)
     prepared = runner.prepare(cfg, render_quiet=not progress)  # bad input fails before MLflow

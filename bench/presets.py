@@ -19,6 +19,7 @@ from pathlib import Path
 
 from bench.cells import cell_id
 from bench.config import RunConfig, method_options, resolve
+from bench.data.spec import with_label_percent
 from bench.errors import ConfigError
 from bench.paths import shipped_folder
 from bench.registry import METHODS
@@ -202,7 +203,7 @@ def _grid_cells(grid: dict, seeds: int | None, base: dict, keep: dict,
         count = seeds or seeds_by_labels.get(labels, DEFAULT_SEEDS)
         crossed = [{}] if label_seeds is None else [{"label_seed": label} for label in
                                                     range(label_seeds)]
-        cells += [resolve({**overrides, **trial, "seed": seed, **label})
+        cells += [with_label_percent(resolve({**overrides, **trial, "seed": seed, **label}))
                   for trial in trials.get(overrides.get("method"), [{}])
                   for seed in range(count) for label in crossed]
     return cells

@@ -75,6 +75,23 @@ def split_sizes(fractions: tuple[float, float, float], models: int) -> tuple[int
     return train, val, models - train - val
 
 
+def with_label_percent(cfg):
+    """``cfg`` with --labelled-models N turned into the label percent N is of its
+    category's training models (to four figures: splits use the count itself), so that
+    tables and names that show percents show what the count means; else ``cfg``."""
+    if not cfg.labelled_models:
+        return cfg
+    spec = load_spec(cfg.dataset)
+    if cfg.category not in spec.categories:
+        raise ConfigError(f"dataset {spec.name} has no category {cfg.category!r}; it has "
+                          f"{', '.join(spec.categories)}")
+    train = split_sizes(spec.split, spec.models(cfg.category))[0]
+    if cfg.labelled_models > train:
+        raise ConfigError(f"--labelled-models {cfg.labelled_models} exceeds the {train} "
+                          f"training models of {cfg.category} in dataset {spec.name}")
+    return dataclasses.replace(cfg, labels=float(f"{100 * cfg.labelled_models / train:.4g}"))
+
+
 def spec_names() -> list[str]:
     return sorted(p.stem for p in SPEC_DIR.glob("*.toml"))
 
