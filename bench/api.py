@@ -1,6 +1,6 @@
 """The method contract: what the runner gives a method and what it asks of it.
 
-A method owns its networks, its losses and its optimiser; the runner (bench/runner.py)
+A method owns its networks, its losses and its optimiser; the runner (bench/run/loop.py)
 owns the loop, evaluation, early stopping and tracking. Methods import this module (and
 bench.augment for the perturbations, bench.config for settings); the core never imports a
 method, it only loads one by name through bench.registry.
@@ -36,7 +36,7 @@ STREAMS = {
     "sampler": 4,  # which labelled and unlabelled images each step draws
     "augment": 5,  # the shared --augment perturbation of network inputs
     "method_perturb": 6,  # Method.perturb: a method's own perturbations
-    "diagnostics": 14,  # the decoder diagnostics' pairs (bench/diagnostics.py)
+    "diagnostics": 14,  # the decoder diagnostics' pairs (bench/run/diagnostics.py)
     "method": 15,  # Method.rng: any other random draw a method makes
 }
 NEEDS = ("unlabelled", "pairs")  # the optional parts of a Batch

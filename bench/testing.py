@@ -38,7 +38,7 @@ def smoke_splits(labels: float = 50, seed: int = 0):
 def build(method_cls: type, splits, seed: int = 0, **settings):
     """``(method, sampler)``: the class built on the smoke profile for ``splits``."""
     from bench.config import resolve
-    from bench.runner import build_method, sampler_for
+    from bench.run.loop import build_method, sampler_for
 
     cfg = resolve({"method": method_cls.name, "profile": "smoke", "seed": seed, **settings},
                   method_cls=method_cls)

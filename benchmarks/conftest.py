@@ -14,10 +14,10 @@ ROWS: list[dict] = []
 @pytest.fixture(scope="session")
 def default_splits():
     """The default dataset's car splits, rendered once (10% labels)."""
-    from bench import runner
     from bench.config import resolve
+    from bench.run import loop
 
-    return runner.prepare(resolve({"method": "regression", "labels": 10}), True).splits
+    return loop.prepare(resolve({"method": "regression", "labels": 10}), True).splits
 
 
 @pytest.fixture

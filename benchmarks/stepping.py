@@ -6,11 +6,11 @@ from __future__ import annotations
 
 def method_and_batch(method_name: str, splits=None, **settings):
     """``(method, batch)``; ``splits`` are rendered here when not given (a new process)."""
-    from bench import runner
     from bench.config import resolve
+    from bench.run import loop
 
     cfg = resolve({"method": method_name, "labels": 10, **settings})
     if splits is None:
-        splits = runner.prepare(cfg, True).splits
-    method = runner.build_method(cfg, splits)
-    return method, runner.sampler_for(method, splits, cfg).next(0.5)
+        splits = loop.prepare(cfg, True).splits
+    method = loop.build_method(cfg, splits)
+    return method, loop.sampler_for(method, splits, cfg).next(0.5)

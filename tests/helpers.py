@@ -29,7 +29,7 @@ def bench(*args, env=None, timeout=600):
 def mlflow_server(backend_uri: str, artifacts: Path, env: dict | None = None):
     """A real `mlflow server` on 127.0.0.1, started as `bench ui` starts it; yields its
     URL and stops it by its process group when done."""
-    from bench.ui import mlflow_server as started
+    from bench.cli.ui import mlflow_server as started
 
     with started(backend_uri, Path(artifacts), env=env, timeout_s=90) as server:
         yield server.base

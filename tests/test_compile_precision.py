@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bench.cells import cell_id
 from bench.config import resolve
 from bench.registry import METHODS
+from bench.sweep.cells import cell_id
 from tests.helpers import make_method
 
 TORCH_METHODS = ["regression", "mean_teacher", "ours"]

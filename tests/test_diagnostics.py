@@ -5,7 +5,7 @@ import pytest
 
 from bench import geometry
 from bench.data.splits import ViewSet
-from bench.diagnostics import decoder_ratios, derangement
+from bench.run.diagnostics import decoder_ratios, derangement
 
 AZIMUTHS = np.array([0.0, 90.0, 180.0, 270.0])
 SIZE = 8

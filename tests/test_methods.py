@@ -109,7 +109,7 @@ def test_perturbations_keep_images_close_keep_the_silhouette_and_differ_per_draw
 
 def test_augment_light_perturbs_network_inputs_but_never_the_reconstruction_target(
         smoke_splits):
-    from bench.sampling import BatchSampler
+    from bench.run.sampling import BatchSampler
 
     needs = ("unlabelled", "pairs")
     plain = BatchSampler(smoke_splits, 8, 0, needs).next(0.0)
@@ -132,7 +132,7 @@ def test_augment_light_perturbs_network_inputs_but_never_the_reconstruction_targ
 
 def test_a_batch_holds_only_the_parts_a_method_needs_and_the_draws_do_not_depend_on_them(
         smoke_splits):
-    from bench.sampling import BatchSampler
+    from bench.run.sampling import BatchSampler
 
     only = BatchSampler(smoke_splits, 8, 0, ("unlabelled",)).next(0.0)
     both = BatchSampler(smoke_splits, 8, 0, ("unlabelled", "pairs")).next(0.0)

@@ -85,7 +85,7 @@ def test_novel_views_decode_every_requested_view(ours, smoke_splits):
     assert out.shape == (3, 32, 32, 3) and out.min() >= 0 and out.max() <= 1
     turned = method.decode(batch.pairs.source[:3], cams[6:9])
     assert not np.allclose(out, turned)  # a different viewpoint decodes differently
-    from bench.synth import novel_view_rows
+    from bench.run.novel_views import novel_view_rows
 
     rows = novel_view_rows(method, smoke_splits.test, models=2)
     assert len(rows) == 2 and len(rows[0]) == 13 and rows[0][5].shape == (32, 32, 3)
@@ -233,19 +233,20 @@ def test_bench_synth_refuses_a_state_of_another_network_in_one_line(ours_run, tm
                                                                     capsys):
     from bench import tracking
     from bench.cli import main
+    from bench.run import mlflow_run
 
     store = tracking.client(ours_run["tracking_uri"])
     trained = store.get_run(ours_run["run_id"])
     planted_run = store.create_run(trained.info.experiment_id).info.run_id
     store.log_artifact(planted_run, store.download_artifacts(trained.info.run_id,
                                                              "config.json", str(tmp_path)))
-    state = tracking.load_state(store.download_artifacts(trained.info.run_id,
+    state = mlflow_run.load_state(store.download_artifacts(trained.info.run_id,
                                                          tracking.STATE_FILE, str(tmp_path)))
     first = sorted(state)[0]
     state[first] = np.zeros((*np.shape(state[first]), 2), np.float32)  # another width
     planted = tmp_path / "planted" / tracking.STATE_FILE
     planted.parent.mkdir()
-    tracking.save_state(state, planted)
+    mlflow_run.save_state(state, planted)
     store.log_artifact(planted_run, str(planted))
     assert main(["synth", "--run", planted_run, "--out", str(tmp_path / "grid.png")]) == 2
     err = capsys.readouterr().err

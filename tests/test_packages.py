@@ -206,7 +206,7 @@ def test_install_refuses_without_root(monkeypatch, tmp_path):
 
 
 def test_bench_ls_says_which_package_a_dataset_still_needs(tmp_path, package_root):
-    from bench.listing import dataset_info, listing_text
+    from bench.cli.listing import dataset_info, listing_text
 
     def line(spec_file):
         data = {"methods": [], "families": [], "profiles": {},

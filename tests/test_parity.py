@@ -16,7 +16,7 @@ import pytest
 
 from bench.api import Batch, DataInfo, Labelled, Pairs
 from bench.config import method_options, resolve
-from bench.sampling import BatchSampler
+from bench.run.sampling import BatchSampler
 
 PARITY_ATOL = 1e-5
 

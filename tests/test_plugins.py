@@ -153,8 +153,8 @@ def test_a_plugin_module_without_a_method_or_with_a_syntax_error_is_a_clear_erro
 def test_the_core_imports_no_method():
     code = textwrap.dedent("""
         import sys
-        import bench.api, bench.runner, bench.sweep, bench.report, bench.experiment
-        import bench.cli, bench.synth, bench.tracking, bench.registry
+        import bench.api, bench.run.loop, bench.sweep.command, bench.report, bench.run.experiment
+        import bench.cli, bench.run.novel_views, bench.tracking, bench.registry
         from bench.registry import METHODS
         METHODS.names()  # listing reads entry points and docstrings, imports no method
         loaded = sorted(m for m in sys.modules if m == "methods" or m.startswith("methods."))

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy import stats as scipy_stats
 
-from bench import rounds
 from bench.errors import ConfigError
 from bench.report import stats
+from bench.sweep import rounds
 from tests.helpers import bench
 
 ALPHA, FIRST, STEP, MOST, FAMILY = 0.05, 5, 3, 14, 3

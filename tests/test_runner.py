@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from bench import runner
 from bench.config import resolve
+from bench.run import loop
 from tests.helpers import bench
 
 
@@ -16,17 +16,17 @@ def smoke_cfg(**overrides):
 
 @pytest.mark.parametrize("method", ["regression", "ours"])
 def test_same_seed_same_numbers(method):
-    results = [runner.train(runner.prepare(smoke_cfg(method=method), True), progress=False)
+    results = [loop.train(loop.prepare(smoke_cfg(method=method), True), progress=False)
                for _ in range(2)]
     assert results[0].test.acc30 == results[1].test.acc30
     assert results[0].test.mederr == results[1].test.mederr
     np.testing.assert_array_equal(results[0].test.predicted, results[1].test.predicted)
-    other = runner.train(runner.prepare(smoke_cfg(method=method, seed=1), True), progress=False)
+    other = loop.train(loop.prepare(smoke_cfg(method=method, seed=1), True), progress=False)
     assert not np.array_equal(other.test.predicted, results[0].test.predicted)
 
 
 def test_method_code_never_sees_test_images(monkeypatch):
-    prepared = runner.prepare(smoke_cfg(method="regression", max_steps=9), True)
+    prepared = loop.prepare(smoke_cfg(method="regression", max_steps=9), True)
     test_images = prepared.splits.test.images.reshape(-1, 32, 32, 3).astype(np.float32) / 255
     calls = {"train": 0, "predict_test": 0}
     cls = prepared.method_cls
@@ -47,7 +47,7 @@ def test_method_code_never_sees_test_images(monkeypatch):
 
     monkeypatch.setattr(cls, "train_step", spy_step)
     monkeypatch.setattr(cls, "predict", spy_predict)
-    result = runner.train(prepared, progress=False)
+    result = loop.train(prepared, progress=False)
     assert calls["train"] == 9
     assert calls["predict_test"] == 1  # scored exactly once, at the end
     assert result.steps == 9
@@ -55,7 +55,7 @@ def test_method_code_never_sees_test_images(monkeypatch):
 
 def test_early_stopping_restores_the_best_validation_state():
     cfg = smoke_cfg(method="regression", max_steps=60, eval_every=2, patience=2, lr=0.05)
-    result = runner.train(runner.prepare(cfg, True), progress=False)
+    result = loop.train(loop.prepare(cfg, True), progress=False)
     best = max(result.history, key=lambda h: (h["val_acc30"], -h["val_mederr"]))
     assert result.val.acc30 == pytest.approx(best["val_acc30"])
     assert result.val.mederr == pytest.approx(best["val_mederr"])
@@ -65,7 +65,7 @@ def test_early_stopping_restores_the_best_validation_state():
 
 @pytest.mark.parametrize("lr_drops", [0, 2])
 def test_plateaus_cut_the_learning_rate_then_stop(monkeypatch, lr_drops):
-    prepared = runner.prepare(smoke_cfg(method="regression", max_steps=200, eval_every=1,
+    prepared = loop.prepare(smoke_cfg(method="regression", max_steps=200, eval_every=1,
                                         patience=1, lr_drops=lr_drops, lr_drop_factor=0.5,
                                         lr=0.01), True)
     cuts = []
@@ -76,7 +76,7 @@ def test_plateaus_cut_the_learning_rate_then_stop(monkeypatch, lr_drops):
         original(self, learning_rate)
 
     monkeypatch.setattr(prepared.method_cls, "set_learning_rate", spy)
-    result = runner.train(prepared, progress=False)
+    result = loop.train(prepared, progress=False)
     assert result.stopped_by == "early_stopping"  # patience 1 on a tiny val split
     assert cuts == pytest.approx([0.01 * 0.5**k for k in range(1, lr_drops + 1)])
     assert result.lr_cuts == lr_drops
@@ -90,7 +90,7 @@ def test_gains_below_min_delta_do_not_reset_patience():
     # end the run, however validation moves.
     cfg = smoke_cfg(method="regression", max_steps=200, eval_every=2, patience=3, lr_drops=0,
                     min_delta=200.0)
-    result = runner.train(runner.prepare(cfg, True), progress=False)
+    result = loop.train(loop.prepare(cfg, True), progress=False)
     assert result.stopped_by == "early_stopping" and result.steps == 2 * (1 + 3)
 
 
@@ -150,7 +150,7 @@ def test_unsupervised_mode_aligns_and_says_so():
 
 
 def test_semi_supervised_runs_are_never_aligned():
-    result = runner.train(runner.prepare(smoke_cfg(method="ours"), True), progress=False)
+    result = loop.train(loop.prepare(smoke_cfg(method="ours"), True), progress=False)
     assert result.aligned is False
 
 
@@ -174,10 +174,10 @@ def test_select_last_trains_every_step_cuts_nothing_and_tests_the_last_state(mon
     # The settings that stop test_gains_below_min_delta's run after 8 steps, fixed-length.
     cfg = smoke_cfg(method="regression", max_steps=30, eval_every=2, patience=1, lr_drops=1,
                     min_delta=200.0, select="last")
-    prepared = runner.prepare(cfg, True)
+    prepared = loop.prepare(cfg, True)
     monkeypatch.setattr(prepared.method_cls, "load_state",
                         lambda self, state: pytest.fail("select last restored a state"))
-    result = runner.train(prepared, progress=False)
+    result = loop.train(prepared, progress=False)
     assert result.steps == 30 and result.stopped_by == "step_cap" and result.lr_cuts == 0
     assert {h["lr"] for h in result.history} == {cfg.lr}
     assert result.val.acc30 == pytest.approx(result.history[-1]["val_acc30"])  # the last
@@ -185,7 +185,7 @@ def test_select_last_trains_every_step_cuts_nothing_and_tests_the_last_state(mon
 
 def test_the_label_seed_picks_the_labelled_and_validation_models_apart_from_the_seed():
     def splits(**settings):
-        return runner.prepare(smoke_cfg(method="regression", labels=10, **settings),
+        return loop.prepare(smoke_cfg(method="regression", labels=10, **settings),
                               True).splits
 
     full, budget = splits(seed=3, val_labels="full"), splits(seed=3)
@@ -210,7 +210,7 @@ def test_protocol_settings_are_checked_before_anything_runs(setting, message):
     from bench.errors import ConfigError
 
     with pytest.raises(ConfigError, match=message):
-        runner.prepare(smoke_cfg(method="regression", **setting), True)
+        loop.prepare(smoke_cfg(method="regression", **setting), True)
 
 
 @pytest.mark.parametrize("method", ["regression", "ours_jax"])
@@ -219,7 +219,7 @@ def test_cuda_on_a_machine_without_one_is_refused_before_a_run_is_stored(method,
     from bench import tracking
     from bench.cli import main
 
-    if runner.sees_a_gpu(runner.METHODS.load(method).framework):
+    if loop.sees_a_gpu(loop.METHODS.load(method).framework):
         pytest.skip("this machine has a GPU")
     monkeypatch.setenv("MLFLOW_TRACKING_URI", new_store)
     assert main(["run", "--method", method, "--profile", "smoke", "--device", "cuda"]) == 2
@@ -246,4 +246,4 @@ def test_a_prediction_with_no_direction_fails_the_evaluation_saying_so(bad):
                       np.zeros((1, 4)), np.tile([0.0, 0.0, 1.0], (1, 4, 1)))
     with pytest.raises(FloatingPointError, match="constant predicted 1 of 4 camera positions "
                                                  "that are not finite or are zero"):
-        runner.evaluate(Constant(), viewset)
+        loop.evaluate(Constant(), viewset)

@@ -64,7 +64,7 @@ def test_missing_file_exits_2(tmp_path):
 
 def test_a_header_that_names_a_column_twice_is_refused(tmp_path):
     from bench.errors import ConfigError
-    from bench.score import score_file
+    from bench.report.score import score_file
 
     file = write(tmp_path / "twice.csv", ["gt_azimuth", "gt_elevation", "pred_azimuth",
                                           "pred_elevation", "gt_azimuth"], [(10, 0, 10, 0, 190)])
@@ -73,8 +73,8 @@ def test_a_header_that_names_a_column_twice_is_refused(tmp_path):
 
 
 def test_huge_vectors_are_directions_and_endless_input_is_bounded(tmp_path, monkeypatch):
-    from bench import score
     from bench.errors import ConfigError
+    from bench.report import score
 
     position = geometry.camera_position(np.array([30.0]), np.array([10.0]))[0]
     file = write(tmp_path / "huge.csv", ["gt_azimuth", "gt_elevation", "pred_x", "pred_y",

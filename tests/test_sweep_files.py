@@ -3,9 +3,9 @@ no preset names runs, resumes and reports like one."""
 
 import pytest
 
-from bench import presets
-from bench.cells import cell_id
 from bench.errors import ConfigError
+from bench.sweep import files
+from bench.sweep.cells import cell_id
 from tests.helpers import bench
 
 USER_SWEEP = """
@@ -26,27 +26,27 @@ delta = 5.0
 
 
 def test_every_shipped_sweep_is_a_file_that_expands():
-    assert {"table1", "table2_realistic", "smoke", "tuning"} <= set(presets.PRESETS)
-    for name in presets.PRESETS:
-        assert presets.expand(name, 1, {}, {}), name
-    (question,) = presets.declared_questions("fixmatch")
+    assert {"table1", "table2_realistic", "smoke", "tuning"} <= set(files.PRESETS)
+    for name in files.PRESETS:
+        assert files.expand(name, 1, {}, {}), name
+    (question,) = files.declared_questions("fixmatch")
     assert question.name == "fixmatch_vs_regression" and question.delta == 3.0
 
 
 def test_a_users_sweep_file_expands_and_declares_its_questions(tmp_path):
     path = tmp_path / "twenty.toml"
     path.write_text(USER_SWEEP)
-    cells = presets.expand(str(path), None, {}, {})
+    cells = files.expand(str(path), None, {}, {})
     assert [(c.labels, c.seed, c.profile) for c in cells] == [(20.0, 0, "smoke"),
                                                               (20.0, 1, "smoke")]
     # the same config is the same cell, whichever file it comes from
-    shipped = presets.expand("smoke", 2, {}, {"method": ["regression"], "labels": ["50"]})
+    shipped = files.expand("smoke", 2, {}, {"method": ["regression"], "labels": ["50"]})
     fifty = tmp_path / "fifty.toml"
     fifty.write_text(USER_SWEEP.replace("20", "50"))
-    assert [cell_id(c) for c in presets.expand(str(fifty), 2, {}, {})] == [
+    assert [cell_id(c) for c in files.expand(str(fifty), 2, {}, {})] == [
         cell_id(c) for c in shipped]
-    assert presets.sweep_name(str(path)) == "twenty"
-    (question,) = presets.declared_questions(str(path))
+    assert files.sweep_name(str(path)) == "twenty"
+    (question,) = files.declared_questions(str(path))
     assert (question.name, question.delta, question.margin) == ("twenty", 5.0, 3.0)
 
 
@@ -67,8 +67,8 @@ def test_a_bad_sweep_file_gets_one_line_and_exit_2(tmp_path, text, message):
     path.write_text(text)
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("(", r"\(")
                        .replace(")", r"\)")):
-        presets.expand(str(path), None, {}, {})
-        presets.declared_questions(str(path))
+        files.expand(str(path), None, {}, {})
+        files.declared_questions(str(path))
     out = bench("sweep", str(path), "--dry-run")
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
 
@@ -94,11 +94,11 @@ def test_a_users_sweep_file_runs_resumes_and_reports_from_its_records(tmp_path, 
 
 
 def test_the_runs_of_two_arms_never_share_a_name():
-    from bench.cells import run_name
+    from bench.run.mlflow_run import run_name
 
-    cells = presets.expand("protocol", 1, {}, {"method": ["ours"]})
+    cells = files.expand("protocol", 1, {}, {"method": ["ours"]})
     names = [run_name(c) for c in cells]
     assert len(set(names)) == len(names) == 3
     assert "ours-car-1pct-augment=light-val_labels=full-select=last-s0" in names
-    tuned = presets.expand("tuning", None, {}, {"method": ["fixmatch"]})
+    tuned = files.expand("tuning", None, {}, {"method": ["fixmatch"]})
     assert len({run_name(c) for c in tuned}) == len(tuned)

@@ -14,10 +14,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bench import claims, executors, presets, tracking
-from bench.cells import cell_id, group_id
+from bench import tracking
 from bench.config import resolve
 from bench.errors import ConfigError
+from bench.sweep import claims, executors, files
+from bench.sweep.cells import cell_id, group_id
 from tests.helpers import REPO, bench, mlflow_server
 
 GOLDEN = Path(__file__).parent / "golden"
@@ -46,20 +47,20 @@ def finished_children(uri, name):
 
 
 def test_presets_expand_to_the_papers_grids():
-    cells = presets.expand("table1", 3, {}, {})
+    cells = files.expand("table1", 3, {}, {})
     assert len(cells) == 2 * 5 * 3 * 3
     assert {c.labels for c in cells} == {100.0, 25.0, 10.0, 5.0, 1.0}
-    narrowed = presets.expand("table1", 3, {}, {"category": ["car"], "labels": ["10", "1"]})
+    narrowed = files.expand("table1", 3, {}, {"category": ["car"], "labels": ["10", "1"]})
     assert len(narrowed) == 12 and {c.category for c in narrowed} == {"car"}
     # seed-major, so a sweep stopped after its first k cells holds whole seeds
     assert [c.seed for c in narrowed] == sorted(c.seed for c in narrowed)
     assert {(c.method, c.labels) for c in narrowed[:4]} == {
         (m, x) for m in ("regression", "ours") for x in (10.0, 1.0)}
-    views = presets.expand("table3", 1, {}, {"category": ["car"]})
+    views = files.expand("table3", 1, {}, {"category": ["car"]})
     assert sorted((c.method, c.views) for c in views) == [
         (m, v) for m in ("ours", "regression") for v in (2, 5, 10)]
     assert {c.truncate_to_views for c in views} == {2}
-    lambdas = presets.own_options_only(presets.expand("lambda", 2, {}, {"category": ["car"]}))
+    lambdas = files.own_options_only(files.expand("lambda", 2, {}, {"category": ["car"]}))
     # six λ of ours and one regression (λ is not its option) per label percent and seed
     assert sorted((c.method, c.labels) for c in lambdas if c.seed == 1) == sorted(
         [("ours", x) for x in (10.0, 1.0) for _ in range(6)] + [("regression", 10.0),
@@ -68,34 +69,34 @@ def test_presets_expand_to_the_papers_grids():
     assert [c.seed for c in lambdas] == sorted(c.seed for c in lambdas)
     # λ = auto restates ours' default: that arm is table2's unaugmented ours cell, so the
     # two sweeps share its runs; 3*auto is an option of its own
-    table2 = {cell_id(c) for c in presets.own_options_only(presets.expand(
+    table2 = {cell_id(c) for c in files.own_options_only(files.expand(
         "table2", 2, {}, {"category": ["car"], "augment": ["none"]}))}
     assert {c.method_options for c in lambdas if cell_id(c) in table2} == {()}
     assert len({cell_id(c) for c in lambdas} & table2) == 2 * 2 * 2  # ours, regression
-    explicit = presets.own_options_only([resolve({"method": "ours", "profile": "smoke",
+    explicit = files.own_options_only([resolve({"method": "ours", "profile": "smoke",
                                                   "method_options": (("points", 64),)})])
     assert explicit[0].method_options == (("points", 64),)  # smoke's default is 8
-    octahedron = presets.expand("unsupervised", 2, {}, {})
+    octahedron = files.expand("unsupervised", 2, {}, {})
     assert {(c.labels, c.dataset, c.category) for c in octahedron} == {
         (0.0, "octahedron", "octahedron")}
     # the preset's dataset is a default that a flag replaces, not an axis that it narrows
-    cars = presets.expand("unsupervised", 2, {}, {"dataset": ["default"], "category": ["car"]})
+    cars = files.expand("unsupervised", 2, {}, {"dataset": ["default"], "category": ["car"]})
     assert {(c.labels, c.dataset, c.category) for c in cars} == {(0.0, "default", "car")}
-    jax_cells = presets.expand("table1", 3, {}, {"category": ["car"], "method": ["ours_jax"]})
+    jax_cells = files.expand("table1", 3, {}, {"category": ["car"], "method": ["ours_jax"]})
     assert {c.method for c in jax_cells} == {"ours_jax"} and len(jax_cells) == 15
     ids = {cell_id(c) for c in cells}
     assert len(ids) == len(cells)  # distinct configs, distinct cells
     # the protocol preset sets val_labels and select together; its budget arm is the
     # cell of every other preset (a store's finished cells still count)
-    protocol = presets.expand("protocol", 1, {}, {"method": ["fixmatch"]})
+    protocol = files.expand("protocol", 1, {}, {"method": ["fixmatch"]})
     assert [(c.val_labels, c.select) for c in protocol] == [
         ("full", "best"), ("budget", "best"), ("full", "last")]
-    assert cell_id(protocol[1]) in {cell_id(c) for c in presets.expand(
+    assert cell_id(protocol[1]) in {cell_id(c) for c in files.expand(
         "fixmatch", 1, {}, {"method": ["fixmatch"], "labels": ["1"]})}
     # --label-seeds crosses which models are labelled with the initialisation; the cell
     # whose label seed is its seed is the plain one
-    plain = presets.expand("fixmatch", 2, {}, {"method": ["fixmatch"], "labels": ["1"]})
-    crossed = presets.expand("fixmatch", 2, {}, {"method": ["fixmatch"], "labels": ["1"]}, 3)
+    plain = files.expand("fixmatch", 2, {}, {"method": ["fixmatch"], "labels": ["1"]})
+    crossed = files.expand("fixmatch", 2, {}, {"method": ["fixmatch"], "labels": ["1"]}, 3)
     assert [(c.seed, c.label_seed) for c in crossed] == [(s, k) for s in range(2)
                                                          for k in range(3)]
     assert len({cell_id(c) for c in crossed}) == 6
@@ -103,7 +104,7 @@ def test_presets_expand_to_the_papers_grids():
     assert len({group_id(c) for c in crossed}) == 1
     # the tuning preset: every method the same number of trials, each its own knobs, on
     # a budgeted validation set and label seeds that no test sweep uses
-    tuning = presets.own_options_only(presets.expand("tuning", None, {}, {}))
+    tuning = files.own_options_only(files.expand("tuning", None, {}, {}))
     per_method = {m: [c for c in tuning if c.method == m] for m in {c.method for c in tuning}}
     assert {m: len(c) for m, c in per_method.items()} == dict.fromkeys(
         ["regression", "mean_teacher", "ours", "fixmatch", "fishermatch"], 4 * 2)
@@ -117,24 +118,24 @@ def test_presets_expand_to_the_papers_grids():
     assert sorted(c.lr for c in per_method["ours"][:4]) == [1e-3, 1e-3, 1e-3, 3e-3]
     # a preset of two grids: the semi-supervised arms and a full-supervision reference;
     # a flag narrows each grid, leaves out one it empties, and --method narrows there
-    real = presets.expand("real_aeroplane", None, {}, {})
+    real = files.expand("real_aeroplane", None, {}, {})
     assert len(real) == (5 * 2 * 2 + 2) * 5 and len({cell_id(c) for c in real}) == 110
     assert {(c.method, c.augment) for c in real if c.labels == 100} == {("regression",
                                                                          "light")}
-    assert {cell_id(c) for c in presets.expand("real_aeroplane_full", None, {}, {})} <= {
+    assert {cell_id(c) for c in files.expand("real_aeroplane_full", None, {}, {})} <= {
         cell_id(c) for c in real}
-    assert {c.labels for c in presets.expand("real_aeroplane", None, {},
+    assert {c.labels for c in files.expand("real_aeroplane", None, {},
                                              {"labels": ["25"]})} == {25.0}
-    assert {(c.method, c.labels) for c in presets.expand(
+    assert {(c.method, c.labels) for c in files.expand(
         "real_aeroplane", None, {}, {"method": ["ours"]})} == {("ours", 10.0), ("ours", 25.0)}
     with pytest.raises(ConfigError, match="--labels leaves no cells in preset real_aeroplane"):
-        presets.expand("real_aeroplane", None, {}, {"labels": ["5"]})
-    again = presets.expand("table1", 3, {"tracking_uri": "http://elsewhere"}, {})
+        files.expand("real_aeroplane", None, {}, {"labels": ["5"]})
+    again = files.expand("table1", 3, {"tracking_uri": "http://elsewhere"}, {})
     assert {cell_id(c) for c in again} == ids  # where results go is not identity
     with pytest.raises(ConfigError, match="unknown sweep preset"):
-        presets.expand("table9", 1, {}, {})
+        files.expand("table9", 1, {}, {})
     with pytest.raises(ConfigError, match="leaves no cells"):
-        presets.expand("table1", 1, {}, {"labels": ["3"]})
+        files.expand("table1", 1, {}, {"labels": ["3"]})
 
 
 @pytest.mark.slow
@@ -505,7 +506,7 @@ def test_a_cell_another_sweep_finished_is_reused_not_trained_again(tmp_path, cap
     # share theirs): the second links the first's run instead of training it, its report
     # says so and reads the first run's predictions; --no-reuse trains it again.
     uri = new_store
-    shared, own = presets.expand("smoke", 1, {"tracking_uri": uri},
+    shared, own = files.expand("smoke", 1, {"tracking_uri": uri},
                                  {"method": ["regression"]})
 
     def sweep(name, cells, reuse=True):
@@ -548,11 +549,11 @@ def test_a_cell_another_sweep_finished_is_reused_not_trained_again(tmp_path, cap
 def test_a_report_against_another_sweep_pairs_the_same_cells(tmp_path, capfd, new_store):
     # Two sweeps of the same cells (as before and after a change to a method): --against
     # pairs them cell by cell, per arm; here the same code, so every difference is 0.
-    from bench import cells as cells_module
     from bench.cli import main
+    from bench.sweep import cells as cells_module
 
     uri = new_store
-    cells = presets.expand("smoke", 3, {"tracking_uri": uri},
+    cells = files.expand("smoke", 3, {"tracking_uri": uri},
                            {"method": ["regression"], "labels": ["50"]})
     before = claims.SweepStore(uri, "viewbench", "before", "smoke", "bench sweep before")
     executors.execute(cells, before, parallel="1")
@@ -576,9 +577,9 @@ def test_a_report_against_another_sweep_pairs_the_same_cells(tmp_path, capfd, ne
 
 
 def test_the_code_version_follows_the_code_that_makes_the_numbers(tmp_path, monkeypatch):
-    from bench import cells
+    from bench.sweep import cells
 
-    cfg = presets.expand("smoke", 1, {}, {"method": ["regression"]})[0]
+    cfg = files.expand("smoke", 1, {}, {"method": ["regression"]})[0]
     before = cells.code_version(cfg)
     assert cells.code_version(dataclasses.replace(cfg, seed=7)) == before
     assert cells.code_version(dataclasses.replace(cfg, method="ours")) == before  # one folder
@@ -602,7 +603,7 @@ def test_a_cell_taken_after_the_sweep_started_is_not_run_again(tmp_path, new_sto
     # Another command of the sweep finished one cell and is running another after this
     # command made its claims: checked again just before each run, neither runs twice.
     uri = new_store
-    first, second = presets.expand("smoke", 1, {"tracking_uri": uri,
+    first, second = files.expand("smoke", 1, {"tracking_uri": uri,
                                               "cache_dir": str(tmp_path / "cache")},
                                  {"method": ["regression"]})
     store = claims.SweepStore(uri, "viewbench", "late", "smoke", "bench sweep smoke")

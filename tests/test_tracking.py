@@ -6,6 +6,7 @@ import re
 import pytest
 
 from bench import tracking
+from bench.run import mlflow_run
 from tests.helpers import bench
 
 
@@ -67,7 +68,7 @@ def test_a_run_that_loses_the_race_to_create_its_dataset_still_logs_it(new_store
                                       "datasets.experiment_id, datasets.name, datasets.digest")
             store.log_inputs(run_id, datasets=datasets)
 
-    tracking.log_inputs(LosesOnce(), loser, [dataset])
+    mlflow_run.log_inputs(LosesOnce(), loser, [dataset])
     for run_id in (winner, loser):
         (logged,) = store.get_run(run_id).inputs.dataset_inputs
         assert logged.dataset.digest == "d1"
@@ -77,7 +78,7 @@ def test_a_run_that_loses_the_race_to_create_its_dataset_still_logs_it(new_store
             raise MlflowException("disk I/O error")
 
     with pytest.raises(MlflowException, match="disk I/O"):  # any other failure propagates
-        tracking.log_inputs(AlwaysBroken(), loser, [dataset])
+        mlflow_run.log_inputs(AlwaysBroken(), loser, [dataset])
 
 
 def test_a_tracking_server_that_never_answers_is_an_error_within_the_timeout(monkeypatch,

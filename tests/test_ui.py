@@ -8,7 +8,7 @@ import urllib.request
 
 import pytest
 
-from bench import claims
+from bench.sweep import claims
 from tests.helpers import REPO, bench
 
 
@@ -57,8 +57,8 @@ def test_bench_ui_refuses_a_store_that_does_not_exist_and_creates_nothing(tmp_pa
 def test_a_port_in_use_or_out_of_range_is_refused_before_the_server_starts():
     import socket
 
+    from bench.cli.ui import check_port
     from bench.errors import ConfigError
-    from bench.ui import check_port
 
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))

@@ -16,12 +16,12 @@ import pandas as pd
 from bench import tracking
 from bench.errors import ConfigError, check_name
 from bench.paths import check_output_folder, write_atomically
-from bench.presets import sweep_name
 from bench.report import records as records_
 from bench.report import tables
 from bench.report.arms import with_arm_names
 from bench.report.figures import write_figures
 from bench.report.verdicts import Question, decide, shown
+from bench.sweep.files import sweep_name
 
 DATA_FOLDER = records_.DATA
 
@@ -148,7 +148,7 @@ def rounds(view: View) -> list[str]:
     if not view.records.rounds:
         return []
     return ["## Rounds\n",
-            "The sweep added seeds in rounds (`bench/rounds.py`): after each, the verdict "
+            "The sweep added seeds in rounds (`bench/sweep/rounds.py`): after each, the verdict "
             "engine looked at the runs, and only the arms with a contrast still undecided, "
             "and decidable within the most seeds, got more. Each look tested at α/looks.\n",
             "\n".join(f"- {line}" for line in view.records.rounds) + "\n"]
@@ -447,7 +447,7 @@ def sweep_questions(preset: str) -> list[dict]:
     """The questions the preset (or sweep file) declares, as the records keep them; []
     where it declares none or cannot be found (then one question: every planned
     contrast)."""
-    from bench.presets import declared_questions
+    from bench.sweep.files import declared_questions
 
     try:  # a sweep file that has moved since: its records keep no questions
         return [dataclasses.asdict(q) for q in declared_questions(preset)]

@@ -21,8 +21,8 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     without a store the ``recorded`` ones that are in ``out`` already. Returns file name
     -> caption ("" for none) of all, in the order the report shows them, and of the
     per-run ones alone (for the records)."""
-    from bench import plots
     from bench.report.arms import arm_labels, varies
+    from bench.run import plots
 
     plt = plots._pyplot()
     import seaborn as sns
@@ -95,7 +95,8 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
 def selective_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
     """Acc@30 of the surest share of test images against that share, for the runs that
     carry an uncertainty: one line per arm and label percent, one panel per category."""
-    from bench import geometry, plots
+    from bench import geometry
+    from bench.run import plots
 
     rows = frame[frame.get("test_uncertainty_auroc", pd.Series(index=frame.index,
                                                                 dtype=float)).notna()]
@@ -128,8 +129,8 @@ def contrast_figure(rows: list[dict], deltas: dict, methods: dict, out: Path,
     Acc@30 with its 95% interval (the one with the test models where the runs have it),
     the question's ±δ band and the verdict, one panel per category. ``deltas``: question
     name -> δ; ``methods``: arm name -> method."""
-    from bench import plots
     from bench.report.verdicts import PRIMARY
+    from bench.run import plots
 
     chosen = [r for r in rows if r["planned"] and methods.get(r["a"]) == "regression"
               and r[PRIMARY]["ci"] is not None]
@@ -194,9 +195,9 @@ def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
     seed's runs joined by a thin line (a seed fixes the labelled set, so the lines are the
     paired comparison), the mean and its 95% t interval in black, and each method without
     a λ (regression) as a dashed line with its interval shaded."""
-    from bench import plots
     from bench.report import stats
     from bench.report.arms import METRICS, sorted_values
+    from bench.run import plots
 
     plt = plots._pyplot()
     values = sorted_values(frame, "lam")

@@ -68,7 +68,7 @@ def write_index(out: Path) -> Path:
 def record_rows(records: records_.Records, out: Path) -> list[tuple[str, str, str]]:
     """(report name, its index row, its verdicts in words) for each report made from these
     records (each ``bench report`` of the sweep)."""
-    from bench.presets import load_sweep
+    from bench.sweep.files import load_sweep
 
     questions = [Question(**q) for q in records.questions] or [Question()]
     everything = records_.by_dataset(records.runs)

@@ -284,7 +284,7 @@ def mirrors_table(frame: pd.DataFrame, categories=None) -> str | None:
 
 
 def published_table(preset: str) -> str | None:
-    from bench.paper_numbers import PUBLISHED
+    from bench.report.paper_numbers import PUBLISHED
 
     if preset not in PUBLISHED:
         return None

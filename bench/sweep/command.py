@@ -1,9 +1,9 @@
 """`bench sweep`: a preset's grid of runs as child MLflow runs of one parent, resumable.
 
-A cell's identity is a hash of its fully resolved config (bench/cells.py; without settings
+A cell's identity is a hash of its fully resolved config (bench/sweep/cells.py; without settings
 that do not change results, such as the tracking URI or thread count). Rerunning a sweep
 skips cells that already have a FINISHED run, or a RUNNING one whose process lives
-(bench/claims.py; checked at the start and again just before each cell runs), marks runs
+(bench/sweep/claims.py; checked at the start and again just before each cell runs), marks runs
 left RUNNING by a killed sweep as KILLED and runs those cells again; a finished cell is
 never run twice. A cell that another sweep of the store finished, at the same code
 version, is reused rather than trained again unless the request says not to.
@@ -15,15 +15,15 @@ import dataclasses
 from pathlib import Path
 
 from bench import tracking
-from bench.cells import cell_id, describe_cell
-from bench.claims import SweepStore
 from bench.config import RunConfig, method_option, method_options, validate
 from bench.errors import ConfigError, check_name, missing_extra
-from bench.executors import execute, local_workers
 from bench.paths import check_writable_folder
-from bench.presets import declared_questions, expand, own_options_only, sweep_name
 from bench.registry import METHODS
-from bench.rounds import check_rounds, run_in_rounds
+from bench.sweep.cells import cell_id, describe_cell
+from bench.sweep.claims import SweepStore
+from bench.sweep.executors import execute, local_workers
+from bench.sweep.files import declared_questions, expand, own_options_only, sweep_name
+from bench.sweep.rounds import check_rounds, run_in_rounds
 
 EXECUTORS = ("local", "ray")
 
@@ -45,7 +45,7 @@ class SweepRequest:
     reuse: bool = True  # reuse cells other sweeps finished at the same code version
     dry_run: bool = False
     command: str = ""  # the command line, recorded on the sweep's parent run
-    until_decided: bool = False  # add seeds in rounds (bench/rounds.py); seeds: the first
+    until_decided: bool = False  # add seeds in rounds (bench/sweep/rounds.py); seeds: the first
     max_seeds: int = 20  # with until_decided: the most seeds an arm gets
     round_seeds: int = 5  # with until_decided: the seeds each round adds
 
@@ -153,7 +153,7 @@ def _executor(request: SweepRequest, uri: str, cells: list[RunConfig]):
         return None
     import importlib.util
 
-    from bench.ray_executor import LOCAL_ADDRESSES, OnRay
+    from bench.sweep.ray_executor import LOCAL_ADDRESSES, OnRay
 
     if request.address not in LOCAL_ADDRESSES and tracking.is_local_store(uri):
         raise ConfigError(f"a Ray cluster needs a tracking server every node reaches: pass "

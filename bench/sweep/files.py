@@ -17,12 +17,12 @@ import tomllib
 from itertools import product
 from pathlib import Path
 
-from bench.cells import cell_id
 from bench.config import RunConfig, method_options, resolve
 from bench.data.spec import with_label_percent
 from bench.errors import ConfigError
 from bench.paths import shipped_folder
 from bench.registry import METHODS
+from bench.sweep.cells import cell_id
 
 EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
 SWEEP_KEYS = ("about", "grid", "question")  # the top-level tables of a sweep file

@@ -10,12 +10,13 @@ import time
 import traceback
 from pathlib import Path
 
-from bench import geometry, plots, runner, signals, tracking
-from bench.cells import run_name
+from bench import geometry, signals, tracking
 from bench.config import RunConfig, validate
 from bench.data.spec import with_label_percent
 from bench.errors import failure
-from bench.synth import novel_view_rows
+from bench.run import loop, mlflow_run, plots
+from bench.run.mlflow_run import run_name
+from bench.run.novel_views import novel_view_rows
 
 
 def summary(result, options, run_id: str, uri: str, experiment_id: str) -> dict:
@@ -46,20 +47,20 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
     cfg = with_label_percent(cfg)
     validate(cfg)  # bad input fails before the store is looked at, the store before rendering
     tracking.check_writable_store(tracking.tracking_uri(cfg), cfg.experiment)
-    prepared = runner.prepare(cfg, render_quiet=not progress)  # bad input fails before MLflow
+    prepared = loop.prepare(cfg, render_quiet=not progress)  # bad input fails before MLflow
     tags = {"method": cfg.method, "framework": prepared.method_cls.framework,
             "dataset": prepared.spec.name, "dataset_hash": prepared.spec.digest(),
             "profile": cfg.profile, "category": cfg.category, **(extra_tags or {})}
     with signals.held():  # a run in the store has its params and, in the end, a status
-        tracker = tracking.RunTracker(cfg, tags, parent_run_id,
+        tracker = mlflow_run.RunTracker(cfg, tags, parent_run_id,
                                       run_name=run_name(cfg),
                                       options=dataclasses.asdict(prepared.options),
-                                      inputs=[tracking.dataset_input(
+                                      inputs=[mlflow_run.dataset_input(
                                           prepared.spec, cfg.category, prepared.splits)])
     started = time.perf_counter()
     try:
         signals.raise_if_asked()  # one that came while the run was being created
-        result = runner.train(
+        result = loop.train(
             prepared, progress=progress,
             on_step=lambda step, losses: tracker.log_metrics(
                 {f"train_{k}": v for k, v in losses.items()}, step) if step % 10 == 0 else None,
@@ -67,12 +68,13 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
                 {"val_acc30": val.acc30, "val_mederr": val.mederr, "lr": learning_rate}, step,
                 flush=True))
         signals.raise_if_asked()  # one that came in the last evaluation or after an early stop
-        metrics = {**tracking.summary_metrics(result), **tracking.split_metrics(prepared.splits)}
+        metrics = {**mlflow_run.summary_metrics(result),
+                   **mlflow_run.split_metrics(prepared.splits)}
         metrics["total_wall_s"] = time.perf_counter() - started
         tracker.log_metrics(metrics, result.steps)
         tracker.set_tags({"stopped_by": result.stopped_by, "aligned": result.aligned,
                           **{f"numerics.{k}": v for k, v in result.method.numerics().items()}})
-        with tracking.artifact_folder() as folder:
+        with mlflow_run.artifact_folder() as folder:
             write_artifacts(result, prepared, folder)
             tracker.log_artifacts(str(folder))
         signals.raise_if_asked()  # one that came while the artefacts were written
@@ -103,7 +105,7 @@ def write_artifacts(result, prepared, folder: Path) -> None:
     if rows is not None:
         plots.image_grid(rows, folder / "novel_views.png")
     (folder / "history.json").write_text(json.dumps(result.history, indent=1))
-    tracking.save_state(result.method.state(), folder / tracking.STATE_FILE)
+    mlflow_run.save_state(result.method.state(), folder / tracking.STATE_FILE)
 
 
 def write_predictions(path, viewset, evaluation) -> None:

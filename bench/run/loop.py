@@ -33,11 +33,11 @@ from bench.config import RunConfig, cache_dir, method_options, validate
 from bench.data import cache
 from bench.data import spec as specs
 from bench.data import splits as splitting
-from bench.diagnostics import decoder_ratios
 from bench.errors import ConfigError
 from bench.paths import check_writable_folder
 from bench.registry import METHODS
-from bench.sampling import BatchSampler, as_float
+from bench.run.diagnostics import decoder_ratios
+from bench.run.sampling import BatchSampler, as_float
 from bench.signals import training_steps
 
 EVAL_BATCH = 256
@@ -88,7 +88,7 @@ class RunResult:
     aligned: bool
     lr_cuts: int = 0
     history: list = field(default_factory=list)
-    diagnostics: dict = field(default_factory=dict)  # decoder ratios (bench/diagnostics.py)
+    diagnostics: dict = field(default_factory=dict)  # decoder ratios (bench/run/diagnostics.py)
 
     @property
     def train_flops(self) -> float:

@@ -15,10 +15,10 @@ from __future__ import annotations
 import math
 
 from bench import tracking
-from bench.cells import cell_id
 from bench.config import RunConfig
 from bench.errors import ConfigError
-from bench.executors import execute
+from bench.sweep.cells import cell_id
+from bench.sweep.executors import execute
 
 
 def planned_looks(first: int, step: int, max_seeds: int) -> int:

@@ -13,8 +13,8 @@ from pathlib import Path
 from bench import __version__
 from bench.config import RunConfig
 from bench.errors import ConfigError, RegistryError, failure
-from bench.presets import PRESETS
 from bench.signals import Terminated, stop_on_signals
+from bench.sweep.files import PRESETS
 
 DEBUG_VARIABLE = "VIEWBENCH_DEBUG"  # set (not 0): as --debug
 
@@ -59,7 +59,7 @@ def emit(args, text: str, data) -> None:
 
 
 def cmd_ls(args) -> int:
-    from bench import listing
+    from bench.cli import listing
 
     if args.options:
         options = listing.method_options(args.options)
@@ -81,7 +81,6 @@ def cmd_render(args) -> int:
 
 def cmd_run(args) -> int:
     from bench.config import resolve, validate
-
     from bench.data.spec import with_label_percent
 
     cfg = with_label_percent(resolve(_overrides(args), args.config))
@@ -89,7 +88,7 @@ def cmd_run(args) -> int:
         validate(cfg)  # print only a config that would run
         print(cfg.to_json())
         return 0
-    from bench.experiment import run_experiment
+    from bench.run.experiment import run_experiment
 
     result = run_experiment(cfg, progress=not args.quiet)
     test, val = result["test"], result["val"]
@@ -104,7 +103,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_score(args) -> int:
-    from bench.score import score_file
+    from bench.report.score import score_file
 
     result = score_file(args.file)
     emit(args, f"{result['n']} predictions: Acc@30 {result['acc30']:.2f}%  "
@@ -113,7 +112,7 @@ def cmd_score(args) -> int:
 
 
 def cmd_synth(args) -> int:
-    from bench.synth import synth_from_run
+    from bench.run.novel_views import synth_from_run
     from bench.tracking import tracking_uri
 
     uri = args.tracking_uri or tracking_uri()
@@ -122,7 +121,7 @@ def cmd_synth(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from bench.sweep import SweepRequest, sweep_command
+    from bench.sweep.command import SweepRequest, sweep_command
 
     request = SweepRequest(
         preset=args.preset, name=args.name, seeds=args.seeds, label_seeds=args.label_seeds,
@@ -165,8 +164,8 @@ def cmd_index(args) -> int:
 
 
 def cmd_ui(args) -> int:
+    from bench.cli.ui import serve
     from bench.tracking import tracking_uri
-    from bench.ui import serve
 
     return serve(args.tracking_uri or tracking_uri(), args.port, args.experiment, args.sweep)
 
@@ -249,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--until-decided", action="store_true", help="add seeds in rounds: "
                    "--seeds (default 5) first, then --round more to each arm with a contrast "
                    "still undecided but decidable within --max-seeds, until none is left "
-                   "(each look tests at α/looks; bench/rounds.py)")
+                   "(each look tests at α/looks; bench/sweep/rounds.py)")
     p.add_argument("--max-seeds", type=int, default=20, metavar="N", help="with "
                    "--until-decided: the most seeds an arm gets (default 20)")
     p.add_argument("--round", type=int, default=5, metavar="K", help="with --until-decided: "
@@ -348,6 +347,3 @@ def main(argv: list[str] | None = None) -> int:
               + ("" if debug else " (--debug prints the traceback)"), file=sys.stderr)
         return 1
 
-
-if __name__ == "__main__":
-    sys.exit(main())

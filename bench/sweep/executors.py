@@ -11,10 +11,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from bench import signals, tracking
-from bench.cells import cell_id, code_version, describe_cell, group_id
-from bench.claims import SweepStore, claim, host, this_process
 from bench.config import RunConfig
 from bench.errors import ConfigError, failure
+from bench.sweep.cells import cell_id, code_version, describe_cell, group_id
+from bench.sweep.claims import SweepStore, claim, host, this_process
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,7 +30,7 @@ class Job:
 
 def run_cell(job: Job, threads: int) -> dict:
     """Run one cell in this process; returns a small status record (never raises)."""
-    from bench.experiment import run_experiment
+    from bench.run.experiment import run_experiment
 
     cfg = RunConfig.from_dict(job.config)
     # An explicit --threads wins; else the executor's share of the cores.

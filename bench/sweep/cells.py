@@ -48,22 +48,6 @@ def describe_cell(cfg: RunConfig) -> str:
                               options, cfg.augment, cfg.seed, cfg.profile, *protocol)))
 
 
-def run_name(cfg: RunConfig) -> str:
-    """A run's name in the MLflow UI: method, category, labels, then whatever sets its arm
-    apart from the defaults (perturbation, validation protocol, method options, dataset,
-    a label seed of its own), then its seed, so that no two cells share a name."""
-    parts = [cfg.method, cfg.category, f"{cfg.labelled_models}models" if cfg.labelled_models
-             else f"{cfg.labels:g}pct"]
-    parts += [f"{k}={getattr(cfg, k)}" for k in ("augment", "val_labels", "select")
-              if getattr(cfg, k) != RunConfig.__dataclass_fields__[k].default]
-    parts += [f"{k}={v}" for k, v in cfg.method_options]
-    if cfg.dataset != RunConfig.dataset:
-        parts.append(cfg.dataset)
-    if cfg.label_seed not in (-1, cfg.seed):
-        parts.append(f"label_seed={cfg.label_seed}")
-    return "-".join([*parts, f"s{cfg.seed}"])
-
-
 # Modules that list, report or schedule runs: editing them cannot change a run's numbers,
 # so the code version that a reused cell must match leaves them out (and bench/report/,
 # all of which reports).

@@ -10,7 +10,7 @@ import numpy as np
 
 from bench import geometry
 from bench.errors import ConfigError
-from bench.sampling import as_float
+from bench.run.sampling import as_float
 
 SYNTH_ELEVATION = 20.0
 SYNTH_AZIMUTHS = np.arange(0.0, 360.0, 30.0)
@@ -34,8 +34,9 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")  # what the novel-view grid can be sa
 
 def synth_from_run(run_id: str, tracking_uri: str, out_path: str) -> str:
     """Rebuild a finished run's model from its artifacts and write its novel-view grid."""
-    from bench import plots, runner, tracking
+    from bench import tracking
     from bench.config import RunConfig
+    from bench.run import loop, mlflow_run, plots
 
     if Path(out_path).suffix.lower() not in IMAGE_SUFFIXES or Path(out_path).is_dir():
         raise ConfigError(f"--out must be an image file ({', '.join(IMAGE_SUFFIXES)}), got "
@@ -57,11 +58,11 @@ def synth_from_run(run_id: str, tracking_uri: str, out_path: str) -> str:
                               "cannot be rebuilt)") from None
         cfg = RunConfig.from_dict(json.loads(Path(config_file).read_text()))
         try:
-            state = tracking.load_state(state_file)
+            state = mlflow_run.load_state(state_file)
         except ValueError as err:
             raise ConfigError(f"run {run_id}: {tracking.STATE_FILE} is not a plain array "
                               f"file, refused ({err})") from None
-    prepared = runner.prepare(cfg, render_quiet=True)
+    prepared = loop.prepare(cfg, render_quiet=True)
     method = prepared.build_method()
     expected = method.state()
     misfit = next((k for k in sorted(expected) if k not in state

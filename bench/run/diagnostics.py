@@ -17,7 +17,7 @@ import numpy as np
 
 from bench.api import stream
 from bench.data.splits import ViewSet
-from bench.sampling import as_float
+from bench.run.sampling import as_float
 
 DIAGNOSTIC_BATCH = 256
 

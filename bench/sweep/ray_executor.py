@@ -30,7 +30,7 @@ class OnRay:
         self.address, self.cpus_per_cell, self.use_gpu = address, cpus_per_cell, use_gpu
 
     def run(self, jobs):
-        from bench.executors import run_cell
+        from bench.sweep.executors import run_cell
 
         try:
             import ray
