@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import torch
 from torch import nn
@@ -97,37 +95,3 @@ def rotate_points(points: torch.Tensor, camera_positions: torch.Tensor) -> torch
     """Object-frame points (B, k, 3) into the frame of a camera at each position: R(v)ᵀ x."""
     rotation = torch_look_at_rotation(camera_positions)  # (B, 3, 3) camera -> object
     return torch.einsum("bji,bkj->bki", rotation, points)
-
-
-def pick_device(requested: str) -> torch.device:
-    if requested == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if requested == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("--device cuda was asked for but torch sees no CUDA device")
-    return torch.device(requested)
-
-
-def start(run, seed: int) -> torch.device:
-    """Seed torch, set its CPU threads (the cores this process may use unless the run says
-    otherwise, so parallel sweep workers do not oversubscribe) and pick the device."""
-    torch.manual_seed(seed)
-    torch.set_num_threads(run.threads or len(os.sched_getaffinity(0)))
-    return pick_device(run.device)
-
-
-def count_training_flops(step, *args) -> float:
-    """FLOPs of one forward+backward call of ``step`` (counted by torch, not estimated)."""
-    from torch.utils.flop_counter import FlopCounterMode
-
-    with FlopCounterMode(display=False) as counter:
-        step(*args)
-    return float(counter.get_total_flops())
-
-
-def gradient_norms(module: nn.Module, loss: torch.Tensor) -> dict[str, float]:
-    module.zero_grad(set_to_none=True)
-    loss.backward()
-    norms = {name: 0.0 if p.grad is None else p.grad.norm().item()
-             for name, p in module.named_parameters() if p.requires_grad}
-    module.zero_grad(set_to_none=True)
-    return norms

@@ -1,4 +1,5 @@
-"""The PyTorch plumbing every torch method shares, written once.
+"""The PyTorch plumbing every torch method shares, written once: seeding, threads and the
+device, FLOP counting, gradient norms, the optimiser, state and compilation.
 
 A torch method subclasses TorchMethod and writes only what is its own: ``build`` (its
 networks), ``losses`` (a dict of scalar tensors with "loss", the one minimised) and
@@ -14,6 +15,7 @@ are in bench/teacher.py.
 from __future__ import annotations
 
 import copy
+import os
 
 import numpy as np
 import torch
@@ -22,6 +24,40 @@ from bench.api import Batch, DataInfo, Method
 from bench.config import cache_dir
 from methods import nets_torch as nets
 from methods import torch_compile
+
+
+def pick_device(requested: str) -> torch.device:
+    if requested == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if requested == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("--device cuda was asked for but torch sees no CUDA device")
+    return torch.device(requested)
+
+
+def start(run, seed: int) -> torch.device:
+    """Seed torch, set its CPU threads (the cores this process may use unless the run says
+    otherwise, so parallel sweep workers do not oversubscribe) and pick the device."""
+    torch.manual_seed(seed)
+    torch.set_num_threads(run.threads or len(os.sched_getaffinity(0)))
+    return pick_device(run.device)
+
+
+def count_training_flops(step, *args) -> float:
+    """FLOPs of one forward+backward call of ``step`` (counted by torch, not estimated)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        step(*args)
+    return float(counter.get_total_flops())
+
+
+def gradient_norms(module: torch.nn.Module, loss: torch.Tensor) -> dict[str, float]:
+    module.zero_grad(set_to_none=True)
+    loss.backward()
+    norms = {name: 0.0 if p.grad is None else p.grad.norm().item()
+             for name, p in module.named_parameters() if p.requires_grad}
+    module.zero_grad(set_to_none=True)
+    return norms
 
 
 def ema_copy(network: torch.nn.Module) -> torch.nn.Module:
@@ -49,7 +85,7 @@ class TorchMethod(Method):
 
     def __init__(self, run, options, data: DataInfo):
         super().__init__(run, options, data)
-        self.device = nets.start(run, data.seed)
+        self.device = start(run, data.seed)
         self.networks = torch.nn.ModuleDict(self.build(data)).to(
             self.device, memory_format=torch.channels_last)
         self.optimizer = torch.optim.Adam(
@@ -140,13 +176,13 @@ class TorchMethod(Method):
     def gradient_norms(self, batch: Batch) -> dict[str, float]:
         self.networks.train()
         with self.eager(), self.streams_kept():
-            return nets.gradient_norms(self.networks, self.losses(batch)["loss"])
+            return gradient_norms(self.networks, self.losses(batch)["loss"])
 
     def flops_per_step(self, batch: Batch) -> float:
         self.networks.train()
         # the counter sees eager operators, not inductor kernels
         with self.eager(), self.streams_kept():
-            return nets.count_training_flops(lambda: self.losses(batch)["loss"].backward())
+            return count_training_flops(lambda: self.losses(batch)["loss"].backward())
 
     def numerics(self) -> dict[str, str]:
         return {"threads": str(torch.get_num_threads()),

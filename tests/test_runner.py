@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bench.config import resolve
-from bench.run import loop
+from bench.run import evaluation, loop
 from tests.helpers import bench
 
 
@@ -246,4 +246,4 @@ def test_a_prediction_with_no_direction_fails_the_evaluation_saying_so(bad):
                       np.zeros((1, 4)), np.tile([0.0, 0.0, 1.0], (1, 4, 1)))
     with pytest.raises(FloatingPointError, match="constant predicted 1 of 4 camera positions "
                                                  "that are not finite or are zero"):
-        loop.evaluate(Constant(), viewset)
+        evaluation.evaluate(Constant(), viewset)

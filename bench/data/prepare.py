@@ -1,0 +1,55 @@
+"""The dataset one run trains on, ready before the run starts: its spec checked against
+the run's settings, its category rendered (once, into the cache) and split."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from bench.config import RunConfig, cache_dir
+from bench.data import cache
+from bench.data import spec as specs
+from bench.data import splits as splitting
+from bench.errors import ConfigError
+from bench.paths import check_writable_folder
+
+
+@dataclass(frozen=True)
+class RunData:
+    cfg: RunConfig  # with views = 0 replaced by the views the dataset has
+    spec: specs.DatasetSpec
+    rendered: cache.RenderedCategory
+    splits: splitting.Splits
+
+
+def label_seed(cfg: RunConfig) -> int:
+    """The seed that picks the labelled models: --label-seed, else --seed."""
+    return cfg.seed if cfg.label_seed < 0 else cfg.label_seed
+
+
+def prepare_data(cfg: RunConfig, quiet: bool = False) -> RunData:
+    """Check the run's settings against its dataset, render the category if the cache
+    lacks it, and split it; a ConfigError before anything is rendered where it can be."""
+    spec = specs.load_spec(cfg.dataset)
+    if cfg.category not in spec.categories:
+        raise ConfigError(f"dataset {spec.name} has no category {cfg.category!r}; it has "
+                          f"{', '.join(spec.categories)}")
+    if cfg.views > spec.views:
+        raise ConfigError(f"--views {cfg.views} exceeds the {spec.views} views per model of "
+                          f"dataset {spec.name}")
+    if cfg.views == 0:
+        cfg = dataclasses.replace(cfg, views=spec.views)
+    most = splitting.most_training_images(spec, cfg.category, cfg.views, cfg.truncate_to_views)
+    if cfg.batch_size > most:  # checked again below, once unreadable models are dropped
+        raise ConfigError(f"--batch-size {cfg.batch_size} exceeds the {most} training images "
+                          "of this run")
+    root = cache_dir(cfg)
+    check_writable_folder(root, "the cache")
+    cache.render_category(spec, root, cfg.category, cfg.workers, quiet=quiet)
+    rendered = cache.load_category(spec, root, cfg.category)
+    splits = splitting.make_splits(spec, rendered, cfg.labels, label_seed(cfg), cfg.views,
+                                   cfg.truncate_to_views, cfg.val_labels, cfg.labelled_models)
+    if cfg.batch_size > splits.train.num_images:  # a batch drawn many times over: no use
+        raise ConfigError(f"--batch-size {cfg.batch_size} exceeds the "
+                          f"{splits.train.num_images} training images of this run")
+    return RunData(cfg, spec, rendered, splits)
