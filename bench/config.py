@@ -2,8 +2,8 @@
 
 Precedence, lowest first: dataclass defaults < profile < config file (TOML) < flags.
 Method-specific hyperparameters live in each method's own ``Options`` and are set with
-``--set name=value`` (or a ``[method]`` table in the config file); a profile may set the
-scale-type ones (k points) for the methods that have them.
+``--set name=value`` (or a ``[method]`` table in the config file); an option that is a
+scale (the k points of ours) says its value per profile in its field's metadata.
 """
 
 from __future__ import annotations
@@ -19,9 +19,28 @@ from bench.augment import AUGMENTATIONS
 from bench.errors import ConfigError, check_name
 from bench.paths import default_cache_dir
 
+NOT_ADDED = object()  # a setting that every stored run has had from the start
 
-def _opt(default, help: str, **kw):
-    return field(default=default, metadata={"help": help, **kw})
+
+def _opt(default, help: str, *, choices: tuple = (), valid=None, identity: bool = True,
+         before=NOT_ADDED):
+    """A run setting and every fact about it, read by the parser (help, choices), the
+    validator (choices, valid), `bench ls` and a sweep cell's identity (identity,
+    before). ``valid``: (test, what the value must be), a range. ``identity``: whether
+    the setting makes a run what it is (not where it ran or logged). ``before``: for a
+    setting added after sweeps were first stored, the value runs had before it; at that
+    value it is left out of a cell's identity, so an old store still resumes."""
+    return field(default=default, metadata={"help": help, "choices": tuple(choices),
+                                            "valid": valid, "identity": identity,
+                                            "before": before})
+
+
+def _within(low, high, words):
+    return (lambda v: low <= v <= high, words)
+
+
+POSITIVE = (lambda v: 0 < v < float("inf"), "a positive number")
+AT_LEAST_ONE = (lambda v: v >= 1, ">= 1")
 
 
 VAL_LABELS_HELP = ("full (every validation model), budget (as many labelled validation "
@@ -50,52 +69,77 @@ class RunConfig:
     dataset: str = _opt("default", "dataset spec name in datasets/ or a path to a TOML spec")
     category: str = _opt("car", "object family inside the dataset")
     labels: float = _opt(10.0, "percent of training models with viewpoint labels, 0 < x <= 100"
-                         " (0: unsupervised, only for methods that support it)")
+                         " (0: unsupervised, only for methods that support it)",
+                         valid=_within(0, 100, "a percentage in [0, 100] (0: unsupervised)"))
     labelled_models: int = _opt(0, "labelled training models per category instead of a "
                                 "percent (0: use --labels); labels then become the percent "
-                                "this count is of the category's training models")
-    views: int = _opt(0, "views per model used for training (0: all the dataset has)")
+                                "this count is of the category's training models",
+                                valid=(lambda v: v >= 0, ">= 0 (0: use --labels)"), before=0)
+    views: int = _opt(0, "views per model used for training (0: all the dataset has)",
+                      valid=(lambda v: v == 0 or v >= 2, ">= 2 (pairs need two views), or 0 "
+                             "for all"))
     truncate_to_views: int = _opt(0, "if > 0, keep only as many training models as give the "
                                   "training set its size at this many views per model (the "
-                                  "paper's multiview experiment uses 2)")
+                                  "paper's multiview experiment uses 2)",
+                                  valid=(lambda v: v >= 0, ">= 0"))
     seed: int = _opt(0, "seed for the initialisation and the draw order (numpy, torch, JAX); "
-                     "also for the labelled subset unless --label-seed is set")
+                     "also for the labelled subset unless --label-seed is set",
+                     valid=(lambda v: 0 <= v < 2**32, ">= 0 and < 2**32 (numpy's seed range)"))
     label_seed: int = _opt(-1, "seed for which training models are labelled (and which "
-                           "validation models, with --val-labels budget); -1: --seed")
-    val_labels: str = _opt("budget", f"labelled validation set: {VAL_LABELS_HELP}")
+                           "validation models, with --val-labels budget); -1: --seed",
+                           valid=(lambda v: -1 <= v < 2**32, ">= 0 and < 2**32, or -1 for the "
+                                  "same as --seed"), before=-1)
+    val_labels: str = _opt("budget", f"labelled validation set: {VAL_LABELS_HELP}",
+                           before="full")
     select: str = _opt("best", "best: keep the state with the best validation Acc@30 and stop "
                        "on plateaus (the stopping rule below); last: train max_steps steps "
-                       "with no cut, no stopping and no selection, and test the last state")
+                       "with no cut, no stopping and no selection, and test the last state",
+                       choices=("best", "last"), before="best")
     profile: str = _opt("default", "smoke | default | paper")
-    batch_size: int = _opt(64, "images per labelled batch and pairs per pair batch")
-    lr: float = _opt(1e-3, "Adam learning rate (other Adam parameters at their defaults)")
+    batch_size: int = _opt(64, "images per labelled batch and pairs per pair batch",
+                           valid=AT_LEAST_ONE)
+    lr: float = _opt(1e-3, "Adam learning rate (other Adam parameters at their defaults)",
+                     valid=POSITIVE)
     augment: str = _opt("none", "none | light: viewpoint-preserving perturbations (zoom, gain, "
                         "noise) of every network input, never of a reconstruction target "
-                        "(bench/augment.py); the paper trains with none")
-    width: int = _opt(8, "channels of the first convolution block (doubles per block)")
-    max_steps: int = _opt(5000, "step cap; early stopping should end most runs first")
-    eval_every: int = _opt(100, "steps between validation evaluations")
+                        "(bench/augment.py); the paper trains with none",
+                        choices=AUGMENTATIONS, before="none")
+    width: int = _opt(8, "channels of the first convolution block (doubles per block)",
+                      valid=_within(1, 1024, "in [1, 1024]"))  # what a network can be built with
+    max_steps: int = _opt(5000, "step cap; early stopping should end most runs first",
+                          valid=AT_LEAST_ONE)
+    eval_every: int = _opt(100, "steps between validation evaluations", valid=AT_LEAST_ONE)
     patience: int = _opt(4, "evaluations without a validation gain of more than min_delta "
                          "before the learning rate is cut or, once it has been cut lr_drops "
-                         "times, training stops")
+                         "times, training stops", valid=AT_LEAST_ONE)
     min_delta: float = _opt(1.0, "validation Acc@30 points a gain must exceed to reset patience "
-                            "(the best state is kept whatever the gain)")
+                            "(the best state is kept whatever the gain)",
+                            valid=(lambda v: 0 <= v < float("inf"), ">= 0"))
     lr_drops: int = _opt(1, "times the learning rate is cut on a validation plateau before a "
-                         "plateau ends the run (0: the first plateau ends it)")
-    lr_drop_factor: float = _opt(0.1, "what each cut multiplies the learning rate by")
-    device: str = _opt("auto", "auto | cpu | cuda")
-    threads: int = _opt(0, "CPU threads for torch/XLA (0: the cores this process may use)")
+                         "plateau ends the run (0: the first plateau ends it)",
+                         valid=(lambda v: v >= 0, ">= 0"))
+    lr_drop_factor: float = _opt(0.1, "what each cut multiplies the learning rate by",
+                                 valid=(lambda v: 0 < v < 1, "in (0, 1)"))
+    device: str = _opt("auto", "auto | cpu | cuda: where the networks run",
+                       choices=("auto", "cpu", "cuda"), identity=False)
+    threads: int = _opt(0, "CPU threads for torch/XLA (0: the cores this process may use)",
+                        valid=_within(0, 1024, "in [0, 1024] (0: the cores this process may "
+                                      "use)"), identity=False)
     compile: str = _opt("auto", "auto | on | off: compile the torch methods' training step "
                         "with torch.compile (kernels cached under the cache folder; eager "
                         "without a C++ compiler). auto: where a compiled step measured "
                         "faster on this kind of machine by enough to earn its compile back "
-                        "within the run (make compile-verdicts measures it); else eager")
+                        "within the run (make compile-verdicts measures it); else eager",
+                        choices=("auto", "on", "off"), identity=False)
     precision: str = _opt("fp32", "fp32 | bf16: bf16 computes the networks in bfloat16 "
-                          "(torch autocast, JAX dtype); it changes the numbers")
-    tracking_uri: str = _opt("", "MLflow tracking URI (default: sqlite store in results/)")
-    experiment: str = _opt("viewbench", "MLflow experiment name")
-    cache_dir: str = _opt("", "rendered-dataset cache (default: $VIEWBENCH_CACHE or .cache/)")
-    workers: int = _opt(2, "render worker processes")
+                          "(torch autocast, JAX dtype); it changes the numbers",
+                          choices=("fp32", "bf16"), before="fp32")
+    tracking_uri: str = _opt("", "MLflow tracking URI (default: sqlite store in results/)",
+                             identity=False)
+    experiment: str = _opt("viewbench", "MLflow experiment name", identity=False)
+    cache_dir: str = _opt("", "rendered-dataset cache (default: $VIEWBENCH_CACHE or .cache/)",
+                          identity=False)
+    workers: int = _opt(2, "render worker processes", valid=AT_LEAST_ONE, identity=False)
     method_options: tuple = _opt((), "method hyperparameters as (name, value) pairs")
 
     def to_dict(self) -> dict:
@@ -114,21 +158,19 @@ class RunConfig:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
 
 
-# Profiles change scale, never method behaviour. `default` is sized for a 2-core CPU.
-# "method" holds scale settings of the methods that have them (k, the points of ours).
+# Profiles change scale, never method behaviour. `default` is sized for a 2-core CPU. A
+# method's own scale options say their value per profile themselves (Options field
+# metadata "profiles", e.g. the points of ours).
 PROFILES: dict[str, dict] = {
-    "smoke": dict(dataset="smoke", batch_size=8, width=4, max_steps=6, eval_every=3,
-                  patience=2, min_delta=0.0, workers=1, compile="off", method={"points": 8}),
-    "default": dict(dataset="default", batch_size=64, width=8, max_steps=5000,
-                    eval_every=100, patience=4, lr_drops=1, method={"points": 64}),
-    "paper": dict(dataset="paper", batch_size=64, width=32, max_steps=200000,
-                  eval_every=1000, patience=30, lr_drops=0, min_delta=0.0,
-                  method={"points": 256}),
-}
-PROFILE_HELP = {
-    "smoke": "tiny dataset and nets; seconds; for tests",
-    "default": "32x32 images, C=8, k=64; a few minutes per run on a 2-core CPU",
-    "paper": "the paper's scale (64x64, C=32, k=256, ShapeNet-sized counts); a GPU",
+    "smoke": dict(help="tiny dataset and nets; seconds; for tests",
+                  dataset="smoke", batch_size=8, width=4, max_steps=6, eval_every=3,
+                  patience=2, min_delta=0.0, workers=1, compile="off"),
+    "default": dict(help="32x32 images, C=8, k=64; a few minutes per run on a 2-core CPU",
+                    dataset="default", batch_size=64, width=8, max_steps=5000,
+                    eval_every=100, patience=4, lr_drops=1),
+    "paper": dict(help="the paper's scale (64x64, C=32, k=256, ShapeNet-sized counts); a GPU",
+                  dataset="paper", batch_size=64, width=32, max_steps=200000,
+                  eval_every=1000, patience=30, lr_drops=0, min_delta=0.0),
 }
 # Flags that set a method option (the paper's λ is also a sweep axis): --lam X is --set lam=X.
 METHOD_OPTION_FLAGS = ("lam",)
@@ -163,7 +205,7 @@ def resolve(overrides: dict | None = None, config_file: str | None = None,
             raise ConfigError(f"unknown config key {key!r}")
     for key, value in from_file.items():
         _check_file_type(config_file, key, value, kinds.get(key, "str"))
-    scale = {k: v for k, v in PROFILES[profile].items() if k != "method"}
+    scale = {k: v for k, v in PROFILES[profile].items() if k != "help"}
     values = {**scale, **from_file, **overrides, "profile": profile}
     options = dict(method_table)
     for flag in METHOD_OPTION_FLAGS:  # lowest first: file, then the flag, then --set
@@ -262,7 +304,8 @@ def method_options(options_cls, cfg: RunConfig):
     Unknown names and values of the wrong type are ConfigErrors, as is whatever the
     Options class itself rejects."""
     fields = {f.name: f for f in dataclasses.fields(options_cls)}
-    values = {k: v for k, v in PROFILES[cfg.profile].get("method", {}).items() if k in fields}
+    values = {name: f.metadata["profiles"][cfg.profile] for name, f in fields.items()
+              if cfg.profile in f.metadata.get("profiles", {})}
     for key, value in cfg.method_options:
         if key not in fields:
             known = ", ".join(fields) or "none"
@@ -283,55 +326,27 @@ def method_option(cfg: RunConfig, name: str, default=None):
     return dict(cfg.method_options).get(name, default)
 
 
-PRECISIONS = ("fp32", "bf16")
-SELECTIONS = ("best", "last")
-COMPILE_MODES = ("auto", "on", "off")
-
-# Every numeric setting's valid range: (test, what the flag must be).
-RANGES = {
-    "labels": (lambda v: 0 <= v <= 100, "a percentage in [0, 100] (0: unsupervised)"),
-    "labelled_models": (lambda v: v >= 0, ">= 0 (0: use --labels)"),
-    "views": (lambda v: v == 0 or v >= 2, ">= 2 (pairs need two views), or 0 for all"),
-    "truncate_to_views": (lambda v: v >= 0, ">= 0"),
-    "seed": (lambda v: 0 <= v < 2**32, ">= 0 and < 2**32 (numpy's seed range)"),
-    "label_seed": (lambda v: -1 <= v < 2**32, ">= 0 and < 2**32, or -1 for the same as --seed"),
-    "batch_size": (lambda v: v >= 1, ">= 1"),
-    "lr": (lambda v: 0 < v < float("inf"), "a positive number"),
-    # upper bounds: what a network and a thread pool can be built with
-    "width": (lambda v: 1 <= v <= 1024, "in [1, 1024]"),
-    "max_steps": (lambda v: v >= 1, ">= 1"),
-    "eval_every": (lambda v: v >= 1, ">= 1"),
-    "patience": (lambda v: v >= 1, ">= 1"),
-    "min_delta": (lambda v: 0 <= v < float("inf"), ">= 0"),
-    "lr_drops": (lambda v: v >= 0, ">= 0"),
-    "lr_drop_factor": (lambda v: 0 < v < 1, "in (0, 1)"),
-    "threads": (lambda v: 0 <= v <= 1024, "in [0, 1024] (0: the cores this process may use)"),
-    "workers": (lambda v: v >= 1, ">= 1"),
-}
+def setting_facts() -> list[dict]:
+    """Every run setting's facts, as `bench ls --json` lists them."""
+    return [{"name": f.name, "default": f.default, "help": f.metadata["help"],
+             "choices": list(f.metadata["choices"]),
+             "valid": f.metadata["valid"][1] if f.metadata["valid"] else None,
+             "in_cell_identity": f.metadata["identity"]}
+            for f in dataclasses.fields(RunConfig) if f.name != "method_options"]
 
 
 def validate(cfg: RunConfig) -> None:
-    """Every setting in range, or a ConfigError naming its flag (before anything runs)."""
-    for name, (ok, wanted) in RANGES.items():
-        value = getattr(cfg, name)
-        if not ok(value):
+    """Every setting in range and among its choices, or a ConfigError naming its flag
+    (before anything runs)."""
+    for f in dataclasses.fields(RunConfig):
+        value, flag = getattr(cfg, f.name), f"--{f.name.replace('_', '-')}"
+        valid, choices = f.metadata.get("valid"), f.metadata.get("choices")
+        if valid and not valid[0](value):
             shown = value if isinstance(value, int) else f"{value:g}"
-            raise ConfigError(f"--{name.replace('_', '-')} must be {wanted}, got {shown}")
-    if cfg.augment not in AUGMENTATIONS:
-        raise ConfigError(f"--augment must be one of {', '.join(AUGMENTATIONS)}, got "
-                          f"{cfg.augment!r}")
-    if cfg.compile not in COMPILE_MODES:
-        raise ConfigError(f"--compile must be one of {', '.join(COMPILE_MODES)}, got "
-                          f"{cfg.compile!r}")
-    if cfg.precision not in PRECISIONS:
-        raise ConfigError(f"--precision must be one of {', '.join(PRECISIONS)}, got "
-                          f"{cfg.precision!r}")
-    if cfg.select not in SELECTIONS:
-        raise ConfigError(f"--select must be one of {', '.join(SELECTIONS)}, got "
-                          f"{cfg.select!r}")
+            raise ConfigError(f"{flag} must be {valid[1]}, got {shown}")
+        if choices and value not in choices:
+            raise ConfigError(f"{flag} must be one of {', '.join(choices)}, got {value!r}")
     validation_images(cfg.val_labels, 1)  # refuses a malformed --val-labels
-    if cfg.device not in ("auto", "cpu", "cuda"):
-        raise ConfigError(f"--device must be auto, cpu or cuda, got {cfg.device!r}")
     check_name("--experiment", cfg.experiment)
 
 

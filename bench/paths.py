@@ -33,6 +33,36 @@ def spec_dir() -> Path:
 SPEC_DIR = spec_dir()
 
 
+def sweep_dir() -> Path:
+    """sweeps/ of a source checkout, else the sweep files installed as package data."""
+    return shipped_folder("sweeps", "viewbench_sweeps", "smoke.toml")
+
+
+SWEEP_DIR = sweep_dir()
+# The shipped sweep files by name; `bench sweep PATH.toml` runs a user's own.
+PRESETS = sorted(path.stem for path in SWEEP_DIR.glob("*.toml"))
+
+
+def sweep_file(preset: str) -> Path:
+    """The file of a shipped preset's name, or a user's sweep file given by its path."""
+    from bench.errors import ConfigError
+
+    if preset.endswith(".toml"):
+        path = Path(preset)
+        if not path.is_file():
+            raise ConfigError(f"no sweep file {preset}")
+        return path
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown sweep preset {preset!r}; known: {', '.join(PRESETS)} "
+                          "(or a sweep file, PATH.toml)")
+    return SWEEP_DIR / f"{preset}.toml"
+
+
+def sweep_name(preset: str) -> str:
+    """The name a sweep of ``preset`` goes by in the store: a file's stem."""
+    return Path(preset).stem if preset.endswith(".toml") else preset
+
+
 def is_source_checkout() -> bool:
     """Whether bench runs from a source checkout (REPO_ROOT holds pyproject.toml), not from
     an installed package in site-packages, where it must never write."""

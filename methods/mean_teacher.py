@@ -29,15 +29,14 @@ from methods.torch_base import TorchMethod, ema_copy, ema_update
 @dataclass(frozen=True)
 class MeanTeacherOptions:
     consistency: float = field(default=1.0, metadata={
-        "help": "weight of the consistency MSE once ramped up (chosen from 1, 10 and 30 on "
-                "a budgeted validation set, car 1%: reports/tuning.md)"})
+        "help": "weight of the consistency MSE once ramped up (tuned on validation: "
+                "reports/tuning.md)"})
     rampup_steps: int = field(default=500, metadata={
         "help": "steps over which the consistency weight ramps up, exp(-5(1-t)^2), and the "
                 "EMA uses ema_rampup"})
     ema_rampup: float = field(default=0.99, metadata={"help": "EMA alpha during the ramp-up"})
     ema: float = field(default=0.99, metadata={
-        "help": "EMA alpha after the ramp-up (0.99 won on validation over 0.999, car 10%: "
-                "reports/mt_tuning.md)"})
+        "help": "EMA alpha after the ramp-up (tuned on validation: reports/mt_tuning.md)"})
     noise: float = field(default=0.03, metadata={"help": "std of additive pixel noise"})
     jitter: float = field(default=0.1, metadata={"help": "max brightness / per-channel gain"})
     scale: float = field(default=0.05, metadata={"help": "max relative zoom in or out"})

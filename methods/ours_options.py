@@ -21,8 +21,9 @@ class OursOptions:
         "help": "the paper's λ: 'auto' (labelled/unlabelled ratio), 'F*auto' or a number "
                 "(also --lam)"})
     points: int = field(default=64, metadata={
-        "help": "k, number of 3D points in the embedding f_e(I) (profiles set it: smoke 8, "
-                "default 64, paper 256)"})
+        "help": "k, number of 3D points in the embedding f_e(I) (per profile: smoke 8, "
+                "default 64, paper 256)",
+        "profiles": {"smoke": 8, "default": 64, "paper": 256}})
     recon_loss: str = field(default="l2", metadata={
         "help": "reconstruction loss: l2 | ssim | perceptual (VGG16 relu2_2, PyTorch only)"})
     vgg_weights: str = field(default="", metadata={

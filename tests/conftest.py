@@ -81,3 +81,17 @@ def smoke_splits(smoke_spec, smoke_car):
     from bench.data.splits import make_splits
 
     return make_splits(smoke_spec, smoke_car, labels=50, label_seed=0, views=4)
+
+
+GOLDEN = Path(__file__).parent / "golden"
+
+
+@pytest.fixture()
+def golden(request):
+    """Compare text with a golden file; `pytest --update-golden` rewrites it on purpose."""
+    def check(path: Path, text: str) -> None:
+        if request.config.getoption("--update-golden"):
+            path.write_text(text)
+        assert text == path.read_text()
+
+    return check

@@ -33,3 +33,15 @@ def mlflow_server(backend_uri: str, artifacts: Path, env: dict | None = None):
 
     with started(backend_uri, Path(artifacts), env=env, timeout_s=90) as server:
         yield server.base
+
+
+def finished_children(uri, name):
+    from bench import tracking
+
+    store = tracking.client(uri)
+    exp = store.get_experiment_by_name("viewbench")
+    if exp is None:
+        return []
+    runs = store.search_runs([exp.experiment_id], f"tags.`{tracking.SWEEP_TAG}` = '{name}'",
+                             max_results=1000)
+    return [r for r in runs if r.data.tags.get("kind") != "sweep"]

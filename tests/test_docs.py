@@ -16,7 +16,7 @@ import pytest
 
 from bench.cli import build_parser
 from bench.data.spec import load_spec, spec_names
-from bench.sweep.files import PRESETS
+from bench.paths import PRESETS
 from tests.helpers import REPO
 from tests.test_workflows import apt_packages, make_targets
 

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from bench.cli import build_parser
-from bench.sweep.files import PRESETS
+from bench.paths import PRESETS
 from tests.helpers import REPO
 
 WORKFLOWS = sorted((REPO / ".github" / "workflows").glob("*.yml"))

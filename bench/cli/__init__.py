@@ -13,8 +13,8 @@ from pathlib import Path
 from bench import __version__
 from bench.config import RunConfig
 from bench.errors import ConfigError, RegistryError, failure
+from bench.paths import PRESETS
 from bench.signals import Terminated, stop_on_signals
-from bench.sweep.files import PRESETS
 
 DEBUG_VARIABLE = "VIEWBENCH_DEBUG"  # set (not 0): as --debug
 
@@ -137,7 +137,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from bench.report.build import report_command
+    from bench.report.command import report_command
 
     summary = report_command(args)
     if args.summary and not args.json:  # Markdown on stdout, the files written on stderr

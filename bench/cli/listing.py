@@ -21,7 +21,7 @@ def dataset_info(name: str) -> dict:
 
 def listing() -> dict:
     """Methods, dataset families, datasets and profiles; imports no framework."""
-    from bench.config import PROFILE_HELP
+    from bench.config import PROFILES, setting_facts
     from bench.data.procedural import FAMILIES
     from bench.data.spec import spec_names
     from bench.registry import METHODS
@@ -32,7 +32,8 @@ def listing() -> dict:
 
     return {"methods": entries(METHODS), "families": entries(FAMILIES),
             "datasets": [dataset_info(name) for name in spec_names()],
-            "profiles": dict(PROFILE_HELP)}
+            "profiles": {name: profile["help"] for name, profile in PROFILES.items()},
+            "settings": setting_facts()}
 
 
 def listing_text(data: dict) -> str:

@@ -228,6 +228,11 @@ def validate_spec(spec: DatasetSpec) -> None:
         if min(sizes) < 1:
             fail(f"{count} {category} models with split {list(spec.split)} leave a split "
                  f"empty (train, val, test models: {', '.join(map(str, sizes))})")
+    check_source(spec, fail)
+
+
+def check_source(spec: DatasetSpec, fail) -> None:
+    """Where the spec's meshes come from exists and names its categories; ``fail`` raises."""
     if spec.source == "procedural":
         for category in spec.categories:
             FAMILIES.entry(category)

@@ -13,15 +13,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from bench import tracking
-from bench.errors import ConfigError, check_name
-from bench.paths import check_output_folder, write_atomically
+from bench.errors import ConfigError
+from bench.paths import sweep_name, write_atomically
+from bench.report import contrast_tables, tables
 from bench.report import records as records_
-from bench.report import tables
 from bench.report.arms import with_arm_names
 from bench.report.figures import write_figures
 from bench.report.verdicts import Question, decide, shown
-from bench.sweep.files import sweep_name
 
 DATA_FOLDER = records_.DATA
 
@@ -64,7 +62,7 @@ def build_report(records: records_.Records, out: Path, where=None, name: str | N
                 f"bench report {records.sweep}{selection}" + (f" --as {name}"
                                                                if name != records.sweep else ""))
     if against is not None:
-        compared = tables.against_rows(frame, records_.by_dataset(records_.select_runs(
+        compared = contrast_tables.against_rows(frame, records_.by_dataset(records_.select_runs(
             against.runs, where or {})))
         if not compared:
             raise ConfigError(f"sweeps {records.sweep!r} and {against.sweep!r} share no "
@@ -172,7 +170,7 @@ def labelled(view: View) -> list[str]:
 
 
 def verdicts(view: View) -> list[str]:
-    return _section("Verdicts", VERDICT_TEXT, tables.verdict_table(view.rows))
+    return _section("Verdicts", VERDICT_TEXT, contrast_tables.verdict_table(view.rows))
 
 
 VERDICT_TEXT = (
@@ -198,7 +196,8 @@ def transfer(view: View) -> list[str]:
         "two differences are apart (Welch's t on the two estimates, each with a standard "
         "error that covers its own test models, since the datasets' runs see different "
         "models and are not paired). \"yes\": the same decided verdict on both; \"only on\": "
-        "decided on one; \"reversed\": ahead both ways.\n", tables.transfer_table(view.rows))
+        "decided on one; \"reversed\": ahead both ways.\n",
+        contrast_tables.transfer_table(view.rows))
 
 
 def gaps(view: View) -> list[str]:
@@ -208,7 +207,8 @@ def gaps(view: View) -> list[str]:
         "Welch's t (the datasets' runs see different models, so they are not paired), whose "
         "Acc@30 standard errors cover each dataset's test models as well as its seeds. "
         "Descriptive: unadjusted, no verdict. At 100% labels it says how much harder one "
-        "dataset is than the other.\n", tables.dataset_gap_table(view.frame, view.categories))
+        "dataset is than the other.\n",
+        contrast_tables.dataset_gap_table(view.frame, view.categories))
 
 
 def paired(view: View) -> list[str]:
@@ -220,7 +220,7 @@ def paired(view: View) -> list[str]:
         "and the verdict (see Verdicts; the other pairs are exploratory: unadjusted, no "
         "verdict), and the Wilcoxon signed-rank test (not reported under 5 pairs). MedErr: "
         "unadjusted and without verdict. Positive ΔAcc@30 and negative ΔMedErr favour B.\n",
-        tables.paired_table(view.rows))
+        contrast_tables.paired_table(view.rows))
 
 
 def spread(view: View) -> list[str]:
@@ -230,7 +230,7 @@ def spread(view: View) -> list[str]:
         "validation) and seeds (initialisation and draw order): the standard deviation of "
         "test Acc@30 (points) that each explains, from the two variance components of a "
         "one-way random-effects model with the label seed as the factor (the ANOVA estimator "
-        "for unbalanced designs).\n", tables.spread_table(view.frame, view.categories))
+        "for unbalanced designs).\n", contrast_tables.spread_table(view.frame, view.categories))
 
 
 def per_seed(view: View) -> list[str]:
@@ -288,7 +288,7 @@ def against(view: View) -> list[str]:
                     "same config and seed, e.g. before and after a change to a method), "
                     "paired cell by cell: this sweep's number minus the other's, the 95% t "
                     "interval over the pairs, the paired t-test and Holm's adjustment over "
-                    "the arms.\n", tables.against_table(rows, view.records.sweep, other))
+                    "the arms.\n", contrast_tables.against_table(rows, view.records.sweep, other))
 
 
 def compute(view: View) -> list[str]:
@@ -326,8 +326,8 @@ def short_summary(view: View, path: Path) -> str:
     frame = view.frame
     minutes = frame.wall_s.sum() / 60
     spent = f"{minutes / 60:.1f} h" if minutes >= 60 else f"{minutes:.1f} min"
-    verdict_text = tables.verdict_table(view.rows)
-    transfer_text = tables.transfer_table(view.rows)
+    verdict_text = contrast_tables.verdict_table(view.rows)
+    transfer_text = contrast_tables.transfer_table(view.rows)
     parts = [f"### viewbench: `{view.name}`\n",
              f"{len(frame)} finished runs ({', '.join(sorted(frame.profile.unique()))} "
              f"profile), {spent} of run wall time; test split, mean ± std [95% t "
@@ -339,7 +339,8 @@ def short_summary(view: View, path: Path) -> str:
         parts += ["The same contrasts on each dataset:\n", transfer_text]
     if view.against:
         parts += ["The same cells against the other sweep:\n",
-                  tables.against_table(view.against[1], view.records.sweep, view.against[0])]
+                  contrast_tables.against_table(view.against[1], view.records.sweep,
+                                                view.against[0])]
     parts.append(f"Full report: `{path}` (from `{view.invocation}`).\n")
     return "\n".join(parts)
 
@@ -371,85 +372,3 @@ def reused_note(frame: pd.DataFrame) -> str:
                                                   in sorted(reused.items())))
 
 
-def report_command(args) -> dict:
-    where = records_.parse_where(getattr(args, "where", None))
-    check_name("the sweep name", args.sweep)
-    name = getattr(args, "as_name", None)
-    if name is not None:
-        check_name("--as", name)
-    out = Path(args.out)
-    check_output_folder(out, "--out")
-    source = getattr(args, "from_records", None)
-    if source:
-        if getattr(args, "against", None):
-            raise ConfigError("--against reads the tracking store; it cannot be used with "
-                              "--from")
-        records = read_folder(Path(source), args.sweep)
-        result = build_report(records, out, where, name)
-        records_.write(records, Path(source))  # the figures it showed, if new
-        return result
-    store, experiment, uri = open_store(args)
-    other = None
-    if getattr(args, "against", None):
-        check_name("--against", args.against)
-        other_uri = args.against_tracking_uri or uri
-        other_store = tracking.reading_client(other_uri)
-        other = records_.from_store(other_store, _experiment(other_store, args.experiment,
-                                                             other_uri), args.against)
-    folder = out / DATA_FOLDER / args.sweep
-    fresh = store_records(store, experiment, args.sweep)
-    old = records_.read(folder) if (folder / "meta.json").is_file() else None
-    if old is not None:  # what the sweep's other reports showed
-        fresh.figures, fresh.reports = old.figures, old.reports
-    records_.write(fresh, folder)
-    records = records_.read(folder)  # the report is made from what a reader gets back
-    result = build_report(records, out, where, name, store, other)
-    records_.write(records, folder)
-    return result
-
-
-def read_folder(source: Path, sweep: str) -> records_.Records:
-    """The run records in ``source``, which must be those of ``sweep``."""
-    records = records_.read(source)
-    if records.sweep != sweep:
-        raise ConfigError(f"{source} holds the records of sweep {records.sweep!r}, "
-                          f"not {sweep!r}")
-    return records
-
-
-def open_store(args) -> tuple:
-    """The store of --tracking-uri (or the default) for reading, the id of --experiment in
-    it, and the URI."""
-    check_name("--experiment", args.experiment)
-    uri = args.tracking_uri or tracking.tracking_uri()
-    store = tracking.reading_client(uri)
-    return store, _experiment(store, args.experiment, uri), uri
-
-
-def store_records(store, experiment: str, sweep: str) -> records_.Records:
-    """A sweep's run records read from the store, with the questions its preset declares
-    (one, every planned contrast, where it declares none), each with the looks the sweep
-    planned if it ran in rounds."""
-    records = records_.from_store(store, experiment, sweep)
-    declared = sweep_questions(records.preset) or [dataclasses.asdict(Question())]
-    records.questions = [{**q, "looks": records.looks} for q in declared]
-    return records
-
-
-def _experiment(store, name: str, uri: str) -> str:
-    experiment = store.get_experiment_by_name(name)
-    if experiment is None:
-        raise ConfigError(f"no experiment {name!r} in {uri}")
-    return experiment.experiment_id
-
-
-def sweep_questions(preset: str) -> list[dict]:
-    """The questions the preset (or sweep file) declares, as the records keep them; []
-    where it declares none or cannot be found (then one question: every planned
-    contrast)."""
-    from bench.sweep.files import declared_questions
-
-    try:  # a sweep file that has moved since: its records keep no questions
-        return [dataclasses.asdict(q) for q in declared_questions(preset)]
-    except ConfigError:
-        return []

@@ -10,6 +10,7 @@ from pathlib import Path
 import pandas as pd
 
 from bench.paths import write_atomically
+from bench.run import plots
 
 
 def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: str,
@@ -22,10 +23,6 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     -> caption ("" for none) of all, in the order the report shows them, and of the
     per-run ones alone (for the records)."""
     from bench.report.arms import arm_labels, varies
-    from bench.run import plots
-
-    plt = plots._pyplot()
-    import seaborn as sns
 
     # the verdict rows name arms as the report does; the figures' legends more briefly
     methods = dict(zip(frame.arm, frame.method, strict=True)) if "arm" in frame else {}
@@ -34,52 +31,75 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     if varies(frame, "lam"):  # its own figure; seven arms against labels would be a tangle
         written.update(lambda_figure(frame, out, name))
     elif frame["labels"].nunique() > 1:
-        # One legend under both rows: drawn inside an axis it covered the 1% points.
-        legend_rows = math.ceil(frame.arm.nunique() / 2)
-        height = 6 + 0.25 * legend_rows
-        fig, axes = plt.subplots(2, frame.category.nunique(), figsize=(
-            max(4 * frame.category.nunique(), 6), height), squeeze=False, dpi=110)
-        arms = list(pd.unique(frame.arm))  # one colour per arm in every panel
-        for j, (category, rows) in enumerate(frame.groupby("category")):
-            for i, metric in enumerate(("test_acc30", "test_mederr")):
-                dodge = 0.2 if rows.arm.nunique() > 1 else False  # seaborn needs 2+ hues
-                sns.pointplot(rows, x="labels", y=metric, hue="arm", hue_order=arms,
-                              errorbar="sd", dodge=dodge, ax=axes[i, j], native_scale=False)
-                axes[i, j].set(title=category if i == 0 else "", xlabel="labels (%)",
-                               ylabel="Acc@30 (%)" if i == 0 else "MedErr (°)")
-        handles, names = axes[0, 0].get_legend_handles_labels()
-        for ax in axes.flat:
-            if ax.get_legend() is not None:
-                ax.get_legend().remove()
-        fig.legend(handles, names, loc="lower center", ncol=2, frameon=False)
-        fig.tight_layout(rect=(0, 0.25 * legend_rows / height + 0.01, 1, 1))
-        write_atomically(out / f"{name}_vs_labels.png", lambda path: fig.savefig(path))
-        plt.close(fig)
-        written[f"{name}_vs_labels.png"] = ""
+        written.update(labels_figure(frame, out, name))
     written.update(contrast_figure(*contrasts, methods, out, name))
     written.update(selective_figure(frame, out, name))
-    curves = validation_curves(frame, curves)
-    if not curves.empty:  # were runs still improving when they stopped?
-        grid = sns.relplot(curves, x="step", y="val_acc30", hue="arm", kind="line",
-                           col="labels", row="category", errorbar="sd", height=3,
-                           aspect=1.5,
-                           col_order=[f"{v:g}%" for v in sorted(frame["labels"].unique(),
-                                                                 reverse=True)],
-                           facet_kws=dict(margin_titles=True))
-        grid.set_axis_labels("training step", "val Acc@30 (%)")
-        write_atomically(out / f"{name}_val_curves.png", lambda path: grid.savefig(path, dpi=110))
-        plt.close(grid.figure)
-        written[f"{name}_val_curves.png"] = (
-            "Validation Acc@30 during training, mean ± std over seeds. Each arm's curve "
-            "ends at its median run's last evaluation, so every point averages at least "
-            "half of its runs.")
+    written.update(curves_figure(frame, curves, out, name))
     if store is None:
         per_run = {f: caption for f, caption in (recorded or {}).items()
                    if (out / f).is_file()}
         return {**written, **per_run}, per_run
-    per_run = {}
     frame = frame[few_arms(frame)]
-    # predicted-vs-true azimuth of the lowest seed at 1% and 10%, per arm and category
+    per_run = azimuth_figures(frame, store, out, name)
+    per_run.update(novel_view_figures(frame, store, out, name))
+    return {**written, **per_run}, per_run
+
+
+def labels_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
+    """Acc@30 and MedErr against the label percent, one panel per category and metric."""
+    import seaborn as sns
+
+    plt = plots.pyplot()
+    # One legend under both rows: drawn inside an axis it covered the 1% points.
+    legend_rows = math.ceil(frame.arm.nunique() / 2)
+    height = 6 + 0.25 * legend_rows
+    fig, axes = plt.subplots(2, frame.category.nunique(), figsize=(
+        max(4 * frame.category.nunique(), 6), height), squeeze=False, dpi=110)
+    arms = list(pd.unique(frame.arm))  # one colour per arm in every panel
+    for j, (category, rows) in enumerate(frame.groupby("category")):
+        for i, metric in enumerate(("test_acc30", "test_mederr")):
+            dodge = 0.2 if rows.arm.nunique() > 1 else False  # seaborn needs 2+ hues
+            sns.pointplot(rows, x="labels", y=metric, hue="arm", hue_order=arms,
+                          errorbar="sd", dodge=dodge, ax=axes[i, j], native_scale=False)
+            axes[i, j].set(title=category if i == 0 else "", xlabel="labels (%)",
+                           ylabel="Acc@30 (%)" if i == 0 else "MedErr (°)")
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    for ax in axes.flat:
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+    fig.legend(handles, names, loc="lower center", ncol=2, frameon=False)
+    fig.tight_layout(rect=(0, 0.25 * legend_rows / height + 0.01, 1, 1))
+    write_atomically(out / f"{name}_vs_labels.png", lambda path: fig.savefig(path))
+    plt.close(fig)
+    return {f"{name}_vs_labels.png": ""}
+
+
+def curves_figure(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: str
+                  ) -> dict[str, str]:
+    """Validation Acc@30 during training: were runs still improving when they stopped?"""
+    import seaborn as sns
+
+    curves = validation_curves(frame, curves)
+    if curves.empty:
+        return {}
+    grid = sns.relplot(curves, x="step", y="val_acc30", hue="arm", kind="line",
+                       col="labels", row="category", errorbar="sd", height=3, aspect=1.5,
+                       col_order=[f"{v:g}%" for v in sorted(frame["labels"].unique(),
+                                                             reverse=True)],
+                       facet_kws=dict(margin_titles=True))
+    grid.set_axis_labels("training step", "val Acc@30 (%)")
+    write_atomically(out / f"{name}_val_curves.png", lambda path: grid.savefig(path, dpi=110))
+    plots.pyplot().close(grid.figure)
+    return {f"{name}_val_curves.png": (
+        "Validation Acc@30 during training, mean ± std over seeds. Each arm's curve ends at "
+        "its median run's last evaluation, so every point averages at least half of its "
+        "runs.")}
+
+
+def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str, str]:
+    """Predicted against true azimuth of the lowest seed at 1% and 10%, per arm and
+    category, copied from the runs' artefacts."""
+    written = {}
     for (method, arm, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
             ["method", "arm", "category", "labels"]):
         if labels not in (1.0, 10.0) and frame["labels"].nunique() > 1:
@@ -87,16 +107,14 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
         run = rows.sort_values("views").iloc[-1]
         target = f"{name}_azimuth_{method}{_variant(method, arm)}_{category}_{labels:g}.png"
         if _copy_artifact(store, run.run_id, "azimuth_scatter.png", out / target):
-            per_run[target] = f"{arm}, {category}, {labels:g}% labels, seed {run.seed}."
-    per_run.update(novel_view_figures(frame, store, out, name))
-    return {**written, **per_run}, per_run
+            written[target] = f"{arm}, {category}, {labels:g}% labels, seed {run.seed}."
+    return written
 
 
 def selective_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
     """Acc@30 of the surest share of test images against that share, for the runs that
     carry an uncertainty: one line per arm and label percent, one panel per category."""
     from bench import geometry
-    from bench.run import plots
 
     rows = frame[frame.get("test_uncertainty_auroc", pd.Series(index=frame.index,
                                                                 dtype=float)).notna()]
@@ -106,7 +124,7 @@ def selective_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str
     long = pd.concat([rows.assign(kept=share, acc30=rows[
         f"test_acc30_surest{share}" if share < 100 else "test_acc30"]) for share in shares])
     long["arm, labels"] = long.arm + ", " + long["labels"].map("{:g}%".format)
-    plt = plots._pyplot()
+    plt = plots.pyplot()
     import seaborn as sns
 
     grid = sns.relplot(long, x="kept", y="acc30", hue="arm, labels", col="category", kind="line",
@@ -130,7 +148,6 @@ def contrast_figure(rows: list[dict], deltas: dict, methods: dict, out: Path,
     the question's ±δ band and the verdict, one panel per category. ``deltas``: question
     name -> δ; ``methods``: arm name -> method."""
     from bench.report.verdicts import PRIMARY
-    from bench.run import plots
 
     chosen = [r for r in rows if r["planned"] and methods.get(r["a"]) == "regression"
               and r[PRIMARY]["ci"] is not None]
@@ -138,7 +155,7 @@ def contrast_figure(rows: list[dict], deltas: dict, methods: dict, out: Path,
         return {}
     categories = list(dict.fromkeys(r["category"] for r in chosen))
     most = max(sum(r["category"] == c for r in chosen) for c in categories)
-    plt = plots._pyplot()
+    plt = plots.pyplot()
     fig, axes = plt.subplots(1, len(categories), figsize=(5.5 * len(categories),
                                                            1.2 + 0.45 * most),
                              squeeze=False, dpi=110)
@@ -197,9 +214,8 @@ def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
     a λ (regression) as a dashed line with its interval shaded."""
     from bench.report import stats
     from bench.report.arms import METRICS, sorted_values
-    from bench.run import plots
 
-    plt = plots._pyplot()
+    plt = plots.pyplot()
     values = sorted_values(frame, "lam")
     panels = [(c, x) for c in sorted(frame.category.unique())
               for x in sorted(frame["labels"].unique(), reverse=True)]

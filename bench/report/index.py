@@ -68,13 +68,13 @@ def write_index(out: Path) -> Path:
 def record_rows(records: records_.Records, out: Path) -> list[tuple[str, str, str]]:
     """(report name, its index row, its verdicts in words) for each report made from these
     records (each ``bench report`` of the sweep)."""
-    from bench.sweep.files import load_sweep
+    from bench.report.questions import sweep_about
 
     questions = [Question(**q) for q in records.questions] or [Question()]
     everything = records_.by_dataset(records.runs)
     verdicts = decide(everything, questions, records_.dataset_categories(everything))
     try:
-        about = load_sweep(records.preset)["about"]
+        about = sweep_about(records.preset)
     except ConfigError:
         about = ""
     rows = []

@@ -123,7 +123,7 @@ def plan_command(args) -> dict:
     from pathlib import Path
 
     from bench.errors import ConfigError, check_name
-    from bench.report.build import open_store, read_folder, store_records
+    from bench.report.command import open_store, read_folder, store_records
 
     check_name("the sweep name", args.sweep)
     if args.max_seeds < stats.VERDICT_MIN_N:

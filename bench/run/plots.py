@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the headless Agg backend."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -16,7 +17,7 @@ def _pyplot():
 
 def azimuth_scatter(true_azimuth, predicted_azimuth, true_elevation, title: str, path) -> None:
     """The paper's figure: predicted vs true azimuth, coloured by true elevation."""
-    plt = _pyplot()
+    plt = pyplot()
     import seaborn as sns
 
     fig, ax = plt.subplots(figsize=(4.2, 3.6), dpi=120)

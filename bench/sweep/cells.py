@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import hashlib
 import inspect
@@ -10,16 +11,16 @@ from functools import cache
 from importlib import metadata
 from pathlib import Path
 
-from bench.config import RunConfig
+from bench.config import NOT_ADDED, RunConfig
+from bench.paths import REPO_ROOT
 from bench.registry import METHODS
 
-NOT_IN_IDENTITY = ("tracking_uri", "threads", "compile", "workers", "device", "cache_dir",
-                   "experiment")
-
-# Settings added after sweeps were first stored: at these defaults they are left out of a
-# cell's identity, so a store written before them still resumes instead of rerunning.
-ADDED_WITH_DEFAULT = {"augment": "none", "precision": "fp32", "label_seed": -1,
-                      "val_labels": "full", "select": "best", "labelled_models": 0}
+FIELDS = [f for f in dataclasses.fields(RunConfig) if f.name != "method_options"]
+NOT_IN_IDENTITY = tuple(f.name for f in FIELDS if not f.metadata["identity"])
+# Settings added after sweeps were first stored: at the value runs had before them they are
+# left out of a cell's identity, so a store written before them still resumes.
+ADDED_WITH_DEFAULT = {f.name: f.metadata["before"] for f in FIELDS
+                      if f.metadata["before"] is not NOT_ADDED}
 
 
 def cell_id(cfg: RunConfig, without: tuple = ()) -> str:
@@ -48,40 +49,62 @@ def describe_cell(cfg: RunConfig) -> str:
                               options, cfg.augment, cfg.seed, cfg.profile, *protocol)))
 
 
-# Modules that list, report or schedule runs: editing them cannot change a run's numbers,
-# so the code version that a reused cell must match leaves them out (and bench/report/,
-# all of which reports).
-NOT_NUMERIC = {"cli", "listing", "report", "tables", "figures", "stats", "paper_numbers",
-               "score", "presets", "cells", "claims", "executors", "sweep", "ray_executor",
-               "testing"}
+# Where a run's numbers cannot come from: what lists, reports, schedules or logs runs. The
+# code version a reused cell must match leaves these out.
+NOT_NUMERIC = ("bench/cli", "bench/report", "bench/sweep", "bench/testing.py",
+               "bench/tracking.py", "bench/run/mlflow_run.py")
 # The libraries whose versions change a run's numbers.
 NUMERIC_LIBRARIES = ("numpy", "torch", "jax", "jaxlib", "flax", "optax", "pyrender", "trimesh")
-PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 
 
 def code_version(cfg: RunConfig) -> str:
-    """What a cell's numbers depend on besides its config: the source of bench/ and
-    methods/ (less NOT_NUMERIC), the folder of a plugin method's module, the dataset
-    spec and the numeric libraries' versions. Two runs of one cell identity and code
-    version are the same experiment, so a sweep may reuse one for the other."""
+    """What a cell's numbers depend on besides its config: the code of bench/ and methods/
+    (less NOT_NUMERIC), of the folder of a plugin method's module, the dataset spec and
+    the numeric libraries' versions. Two runs of one cell identity and code version are
+    the same experiment, so a sweep may reuse one for the other."""
     from bench.data.spec import load_spec
 
     method_folder = Path(inspect.getsourcefile(METHODS.load(cfg.method))).resolve().parent
-    payload = [_source_digest(folder) for folder in
-               sorted({PACKAGE_ROOT / "bench", PACKAGE_ROOT / "methods", method_folder})]
+    folders = sorted({REPO_ROOT / "bench", REPO_ROOT / "methods", method_folder})
+    payload = [source_digest(folder) for folder in folders]
     payload += [load_spec(cfg.dataset).digest(), *map(_library_version, NUMERIC_LIBRARIES)]
     return hashlib.sha256(json.dumps(payload).encode()).hexdigest()[:16]
 
 
 @cache
-def _source_digest(folder: Path) -> str:
-    digest = hashlib.sha256()
-    for path in sorted(folder.rglob("*.py")):
-        reporting = path.parent.name == "report" and path.parent.parent.name == "bench"
-        if not reporting and (path.stem not in NOT_NUMERIC or path.parent.name != "bench"):
-            digest.update(path.relative_to(folder).as_posix().encode())
-            digest.update(path.read_bytes())
-    return digest.hexdigest()
+def source_digest(folder: Path) -> str:
+    """The code of the numeric modules under ``folder``, blind to where each file sits
+    and what it is called: a module's statements less its imports' module paths and its
+    docstrings (the names it imports stay), so moving files between packages keeps a
+    stored cell reusable while any change to code that runs does not."""
+    digests = sorted(_statements_digest(path) for path in folder.rglob("*.py")
+                     if not _is_listed(path, NOT_NUMERIC))
+    return hashlib.sha256("".join(digests).encode()).hexdigest()
+
+
+def _is_listed(path: Path, listed: tuple[str, ...]) -> bool:
+    try:
+        relative = path.resolve().relative_to(REPO_ROOT).as_posix()
+    except ValueError:  # a plugin's folder outside the checkout: all of it counts
+        return False
+    return any(relative == entry or relative.startswith(entry + "/") for entry in listed)
+
+
+def _statements_digest(path: Path) -> str:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    imported = []
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if not isinstance(body, list):
+            continue
+        if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) \
+                and isinstance(body[0].value.value, str):
+            body.pop(0)  # a docstring
+        for statement in [s for s in body if isinstance(s, ast.Import | ast.ImportFrom)]:
+            imported += [alias.asname or alias.name for alias in statement.names]
+            body.remove(statement)
+    payload = ast.dump(tree) + "|" + ",".join(sorted(imported))
+    return hashlib.sha256(payload.encode()).hexdigest()
 
 
 def _library_version(name: str) -> str:

@@ -17,12 +17,13 @@ from pathlib import Path
 from bench import tracking
 from bench.config import RunConfig, method_option, method_options, validate
 from bench.errors import ConfigError, check_name, missing_extra
-from bench.paths import check_writable_folder
+from bench.paths import check_writable_folder, sweep_name
 from bench.registry import METHODS
+from bench.report.questions import declared_questions
 from bench.sweep.cells import cell_id, describe_cell
 from bench.sweep.claims import SweepStore
 from bench.sweep.executors import execute, local_workers
-from bench.sweep.files import declared_questions, expand, own_options_only, sweep_name
+from bench.sweep.files import expand, own_options_only
 from bench.sweep.rounds import check_rounds, run_in_rounds
 
 EXECUTORS = ("local", "ray")
@@ -65,33 +66,7 @@ def render_needed(cells: list[RunConfig]) -> None:
 def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     """Expand, check and run a sweep; returns the exit code and its summary (with the
     human text under "text")."""
-    if request.name is not None:
-        check_name("--name", request.name)
-    for flag, values in (("--methods", request.methods), ("--labels-list", request.labels)):
-        if any(not value for value in values):
-            raise ConfigError(f"{flag} takes a comma-separated list with no empty entry, "
-                              f"got {','.join(values)!r}")
-    if request.executor not in EXECUTORS:
-        raise ConfigError(f"--executor must be local or ray, got {request.executor!r}")
-    declared_questions(request.preset)  # a sweep file's questions are checked up front too
-    base = {k: v for k, v in overrides.items() if k not in ("method", "seed", "label_seed")}
-    keep = {}
-    if request.methods:
-        keep["method"] = list(request.methods)
-    if request.labels:
-        keep["labels"] = list(request.labels)
-    for axis in ("category", "labels", "lam", "views", "profile", "dataset", "augment"):
-        if base.get(axis) is not None:  # a run flag narrows that axis to one value
-            keep[axis] = [base.pop(axis)]
-    first = (check_rounds(request.seeds, request.round_seeds, request.max_seeds)
-             if request.until_decided else None)
-    cells = own_options_only(expand(
-        request.preset, request.max_seeds if request.until_decided else request.seeds, base,
-        keep, request.label_seeds))
-    local_workers(request.parallel, len(cells))  # a bad --parallel fails before anything
-    for cfg in cells:  # every cell must parse, method options included, before any runs
-        validate(cfg)
-        method_options(METHODS.load(cfg.method).Options, cfg)
+    first, cells = checked_cells(request, overrides)
     name = request.name or sweep_name(request.preset)
     listed = [{"cell": cell_id(c), "method": c.method, "category": c.category,
                "labels": c.labels, "views": c.views, "lam": method_option(c, "lam"),
@@ -126,21 +101,61 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     store.close(failed, len(cells))
     for cell in listed:  # in rounds, the seeds a decided arm never needed are not run
         cell["status"] = status.get(cell["cell"], "NOT_NEEDED")
+    address = tracking.run_address(uri, store.experiment, store.parent)
+    return (1 if failed else 0), summary(request, name, listed, ran, failed, log, address,
+                                         store.parent)
+
+
+def checked_cells(request: SweepRequest, overrides: dict) -> tuple:
+    """The first round (with --until-decided) and the sweep's cells, every flag and cell
+    checked (method options included) before anything runs."""
+    if request.name is not None:
+        check_name("--name", request.name)
+    for flag, values in (("--methods", request.methods), ("--labels-list", request.labels)):
+        if any(not value for value in values):
+            raise ConfigError(f"{flag} takes a comma-separated list with no empty entry, "
+                              f"got {','.join(values)!r}")
+    if request.executor not in EXECUTORS:
+        raise ConfigError(f"--executor must be local or ray, got {request.executor!r}")
+    declared_questions(request.preset)  # a sweep file's questions are checked up front too
+    base = {k: v for k, v in overrides.items() if k not in ("method", "seed", "label_seed")}
+    keep = {}
+    if request.methods:
+        keep["method"] = list(request.methods)
+    if request.labels:
+        keep["labels"] = list(request.labels)
+    for axis in ("category", "labels", "lam", "views", "profile", "dataset", "augment"):
+        if base.get(axis) is not None:  # a run flag narrows that axis to one value
+            keep[axis] = [base.pop(axis)]
+    first = (check_rounds(request.seeds, request.round_seeds, request.max_seeds)
+             if request.until_decided else None)
+    cells = own_options_only(expand(
+        request.preset, request.max_seeds if request.until_decided else request.seeds, base,
+        keep, request.label_seeds))
+    local_workers(request.parallel, len(cells))  # a bad --parallel fails before anything
+    for cfg in cells:
+        validate(cfg)
+        method_options(METHODS.load(cfg.method).Options, cfg)
+    return first, cells
+
+
+def summary(request: SweepRequest, name: str, listed: list[dict], ran: int, failed: int,
+            log: list[str], address: str | None, parent: str) -> dict:
+    """A finished sweep command's summary: its counts, and its text for people."""
     elsewhere = sum(cell["status"] == "RUNNING" for cell in listed)
     reused = sum(cell["status"] == "REUSED" for cell in listed)
-    address = tracking.run_address(uri, store.experiment, store.parent)
     skipped = sum(cell["status"] == "NOT_NEEDED" for cell in listed)
-    return (1 if failed else 0), {
+    return {
         "text": "".join(f"{line}\n" for line in log)
-                + f"sweep {name}: {len(cells)} cells, ran {ran}, "
+                + f"sweep {name}: {len(listed)} cells, ran {ran}, "
                 + (f"{skipped} not needed (their arms were decided), " if skipped else "")
                 + f"{f'reused {reused}, ' if reused else ''}{failed} failed"
                 f"{f', {elsewhere} still running in another process' if elsewhere else ''}; "
                 f"report with: bench report {name}" + (f"\n  {address}" if address else ""),
         "address": address,
-        "sweep": name, "parent_run_id": store.parent, "cells": listed,
-        "counts": {"total": len(cells),
-                   "already_finished": len(cells) - ran - elsewhere - reused - skipped,
+        "sweep": name, "parent_run_id": parent, "cells": listed,
+        "counts": {"total": len(listed),
+                   "already_finished": len(listed) - ran - elsewhere - reused - skipped,
                    **({"not_needed": skipped} if request.until_decided else {}),
                    "ran": ran, "reused": reused, "failed": failed,
                    "running_elsewhere": elsewhere}}

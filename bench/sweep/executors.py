@@ -99,13 +99,13 @@ class Progress:
         self.bar.close()
 
 
-CELL_MEMORY_GB = 2.0  # peak resident memory of one default-profile cell, with headroom
+CELL_MEMORY_GB = 2.0  # memory set aside for one default-profile cell
 
 
 def local_workers(parallel: str, cells: int) -> int:
-    """--parallel: a number of worker processes, or "auto": one per core (one thread
-    each, since a second thread speeds a cell up far less than a second cell does),
-    no more than the free memory holds and no more than there are cells."""
+    """--parallel: a number of worker processes, or "auto": one per core, one thread each
+    (`make perf` measures threads against cells on a machine), no more than the free
+    memory holds and no more than there are cells."""
     if parallel != "auto":
         try:
             workers = int(parallel)

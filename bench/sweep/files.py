@@ -13,64 +13,26 @@ beside the semi-supervised arms, in one sweep and one report).
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from itertools import product
 from pathlib import Path
 
 from bench.config import RunConfig, method_options, resolve
 from bench.data.spec import with_label_percent
 from bench.errors import ConfigError
-from bench.paths import shipped_folder
 from bench.registry import METHODS
+from bench.report.questions import read_sweep_file
 from bench.sweep.cells import cell_id
 
 EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
-SWEEP_KEYS = ("about", "grid", "question")  # the top-level tables of a sweep file
 # a grid's axes: any run setting, and its special keys
 GRID_KEYS = (*(f.name for f in dataclasses.fields(RunConfig)), "lam", "settings", "seeds",
              "defaults", "trials")
 
 
-def sweep_dir() -> Path:
-    """sweeps/ of a source checkout, else the sweep files installed as package data."""
-    return shipped_folder("sweeps", "viewbench_sweeps", "smoke.toml")
-
-
-SWEEP_DIR = sweep_dir()
-# The shipped sweep files by name; `bench sweep PATH.toml` runs a user's own.
-PRESETS = sorted(path.stem for path in SWEEP_DIR.glob("*.toml"))
-
-
-def sweep_file(preset: str) -> Path:
-    """The file of a shipped preset's name, or a user's sweep file given by its path."""
-    if preset.endswith(".toml"):
-        path = Path(preset)
-        if not path.is_file():
-            raise ConfigError(f"no sweep file {preset}")
-        return path
-    if preset not in PRESETS:
-        raise ConfigError(f"unknown sweep preset {preset!r}; known: {', '.join(PRESETS)} "
-                          "(or a sweep file, PATH.toml)")
-    return SWEEP_DIR / f"{preset}.toml"
-
-
-def sweep_name(preset: str) -> str:
-    """The name a sweep of ``preset`` goes by in the store: a file's stem."""
-    return Path(preset).stem if preset.endswith(".toml") else preset
-
-
 def load_sweep(preset: str) -> dict:
     """A sweep file, read and checked: its grids (as expand takes them), questions and
     about."""
-    path = sweep_file(preset)
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
-        raise ConfigError(f"{path}: not a readable sweep file ({error})") from None
-    unknown = set(data) - set(SWEEP_KEYS)
-    if unknown:
-        raise ConfigError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}; a sweep file "
-                          f"has {', '.join(SWEEP_KEYS)}")
+    path, data = read_sweep_file(preset)
     grids = data.get("grid")
     if not isinstance(grids, list) or not grids or not all(isinstance(g, dict) for g in grids):
         raise ConfigError(f"{path}: a sweep file needs at least one [[grid]] table")
@@ -121,14 +83,6 @@ def _trial(trial, path: Path) -> dict:
     if "method_options" in trial:
         return {**trial, "method_options": _options(trial["method_options"], path)}
     return trial
-
-
-def declared_questions(preset: str) -> list:
-    """The sweep file's declared questions (verdicts.Question); [] where it declares none."""
-    from bench.report.verdicts import Question
-
-    return [Question.from_dict(q, str(sweep_file(preset)))
-            for q in load_sweep(preset)["questions"]]
 
 
 def preset_grids(preset: str) -> list[dict]:

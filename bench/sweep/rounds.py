@@ -63,7 +63,7 @@ def run_in_rounds(cells: list[RunConfig], store, executor, parallel: str, reuse:
                   first: int, step: int, max_seeds: int) -> tuple[int, dict, list[str]]:
     """Run ``cells`` (every arm at every seed up to ``max_seeds``) in rounds; returns the
     cells run, each run cell's status and one line per round."""
-    from bench.report.build import store_records
+    from bench.report.command import store_records
     from bench.report.plan import plan_rows
     from bench.report.verdicts import is_decided
 

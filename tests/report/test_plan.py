@@ -11,7 +11,7 @@ from scipy import stats as scipy_stats
 from statsmodels.stats.power import TTestPower
 
 from bench.report import records, stats
-from tests.test_sweep_report import _records
+from tests.report_data import report_records
 
 
 def _tost_power(sd, margin, alpha, n, sims=20_000, seed=0):
@@ -43,7 +43,7 @@ def _sweep(gains, wall_s):
                              run_id=f"{method}{seed}", profile="smoke", dataset_hash="ab",
                              git_commit="x", wall_s=wall_s[method], steps=10.0, lr_cuts=0.0,
                              stopped_by="step_cap", stopping_rule="r", start_time=seed))
-    return _records(pd.DataFrame(rows))
+    return report_records(pd.DataFrame(rows))
 
 
 def test_plan_from_records_matches_statsmodels_and_prices_the_missing_seeds(tmp_path, capsys):

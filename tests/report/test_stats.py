@@ -9,14 +9,10 @@ from scipy import stats as scipy_stats
 
 from bench import geometry
 from bench.report import stats
-from bench.report.tables import (
-    markdown_table,
-    paired_table,
-    transfer_table,
-    verdict_table,
-)
+from bench.report.contrast_tables import paired_table, transfer_table, verdict_table
+from bench.report.tables import markdown_table
 from bench.report.verdicts import verdict_rows
-from tests.test_sweep_report import GOLDEN, golden  # noqa: F401  (fixture)
+from tests.conftest import GOLDEN
 
 
 def test_t_interval_by_hand():
@@ -95,9 +91,9 @@ def test_only_a_decided_best_is_bold():
 
 
 def test_paired_table_matches_the_golden_file(golden):  # noqa: F811
-    from tests.test_sweep_report import _frame
+    from tests.report_data import report_frame
 
-    golden(GOLDEN / "paired.md", paired_table(verdict_rows(_frame())))
+    golden(GOLDEN / "paired.md", paired_table(verdict_rows(report_frame())))
 
 
 def test_a_half_turn_in_azimuth_is_all_flip_and_forgiven_when_folded():
@@ -144,9 +140,9 @@ def test_a_mirror_fold_is_forgiven_by_its_own_plane_only(mirrored, forgiven):
 def test_the_report_reads_angle_errors_from_each_runs_predictions(tmp_path):
     from bench.report.records import with_angle_errors
     from bench.report.tables import angles_table, mirrors_table
-    from tests.test_sweep_report import _frame
+    from tests.report_data import report_frame
 
-    frame = _frame()
+    frame = report_frame()
 
     class Store:  # regression predicts every azimuth 90° off, ours exactly; run 0 has none
         def download_artifacts(self, run_id, artifact, folder):
@@ -266,7 +262,7 @@ def test_welch_matches_scipy_on_the_per_seed_differences():
 
 
 def test_each_arm_on_two_datasets_gets_the_gap_between_them():
-    from bench.report.tables import dataset_gap_table
+    from bench.report.contrast_tables import dataset_gap_table
 
     same = {("regression", "none"): 0, ("regression", "light"): 10,
             ("mean_teacher", "none"): 12, ("mean_teacher", "light"): 14,
@@ -318,7 +314,8 @@ def test_a_contrast_on_two_datasets_says_whether_its_verdict_carries_over():
                                                             (0.0, 5.0, (0.0, 0.3))])
 def test_the_spread_splits_into_the_labelled_set_and_the_initialisation(
         label_effect, init_noise, share):
-    from bench.report.tables import per_seed_table, spread_rows
+    from bench.report.contrast_tables import spread_rows
+    from bench.report.tables import per_seed_table
 
     rng = np.random.default_rng(0)
     rows = []
@@ -373,9 +370,9 @@ def test_a_verdict_needs_the_gap_beyond_the_test_splits_noise_too():
 
 def test_the_report_pairs_each_test_model_across_arms(tmp_path):
     from bench.report.records import with_angle_errors
-    from tests.test_sweep_report import _frame
+    from tests.report_data import report_frame
 
-    frame = _frame()
+    frame = report_frame()
     models = [f"car-{i:05d}" for i in range(6)]
 
     class Store:  # ours is right on every model; regression misses on models 0-2
@@ -400,9 +397,9 @@ def test_the_report_pairs_each_test_model_across_arms(tmp_path):
 def test_a_learning_rate_that_varies_is_an_arm_with_the_default_first():
     from bench.report.arms import arm_labels
     from bench.report.tables import markdown_table
-    from tests.test_sweep_report import _frame
+    from tests.report_data import report_frame
 
-    frame = _frame()
+    frame = report_frame()
     tuned = frame[frame.method == "regression"].assign(lr=3e-3, cell=lambda f: f.cell + "t")
     frame = pd.concat([frame.assign(lr=1e-3), tuned], ignore_index=True)
     assert set(arm_labels(frame)) == {"regression [lr=0.001]", "regression [lr=0.003]",

@@ -29,9 +29,9 @@ def make_pair(smoke_splits, double: bool, colour_offset: bool = True):
     import optax
     from flax import nnx
 
-    from methods.convert import copy_ours
     from methods.ours_jax import OursJax
     from methods.ours_torch import Ours
+    from tests.methods.convert import copy_ours
 
     cfg = resolve({"method": "ours", "profile": "smoke", "width": 4,
                    "method_options": (("colour_offset", colour_offset),)})
@@ -83,8 +83,8 @@ def test_training_mode_loss_and_one_adam_step_agree_in_float64(smoke_splits):
     import torch
 
     from methods import nets_jax
-    from methods.convert import copy_ours
     from methods.ours_jax import ours_losses
+    from tests.methods.convert import copy_ours
 
     with jax.enable_x64(True):
         torch_method, jax_method, batch = make_pair(smoke_splits, double=True)

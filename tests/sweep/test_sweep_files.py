@@ -3,7 +3,9 @@ no preset names runs, resumes and reports like one."""
 
 import pytest
 
+from bench import paths
 from bench.errors import ConfigError
+from bench.report import questions
 from bench.sweep import files
 from bench.sweep.cells import cell_id
 from tests.helpers import bench
@@ -26,10 +28,10 @@ delta = 5.0
 
 
 def test_every_shipped_sweep_is_a_file_that_expands():
-    assert {"table1", "table2_realistic", "smoke", "tuning"} <= set(files.PRESETS)
-    for name in files.PRESETS:
+    assert {"table1", "table2_realistic", "smoke", "tuning"} <= set(paths.PRESETS)
+    for name in paths.PRESETS:
         assert files.expand(name, 1, {}, {}), name
-    (question,) = files.declared_questions("fixmatch")
+    (question,) = questions.declared_questions("fixmatch")
     assert question.name == "fixmatch_vs_regression" and question.delta == 3.0
 
 
@@ -45,8 +47,8 @@ def test_a_users_sweep_file_expands_and_declares_its_questions(tmp_path):
     fifty.write_text(USER_SWEEP.replace("20", "50"))
     assert [cell_id(c) for c in files.expand(str(fifty), 2, {}, {})] == [
         cell_id(c) for c in shipped]
-    assert files.sweep_name(str(path)) == "twenty"
-    (question,) = files.declared_questions(str(path))
+    assert paths.sweep_name(str(path)) == "twenty"
+    (question,) = questions.declared_questions(str(path))
     assert (question.name, question.delta, question.margin) == ("twenty", 5.0, 3.0)
 
 
@@ -68,7 +70,7 @@ def test_a_bad_sweep_file_gets_one_line_and_exit_2(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("(", r"\(")
                        .replace(")", r"\)")):
         files.expand(str(path), None, {}, {})
-        files.declared_questions(str(path))
+        questions.declared_questions(str(path))
     out = bench("sweep", str(path), "--dry-run")
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
 

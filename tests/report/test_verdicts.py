@@ -13,7 +13,7 @@ from statsmodels.stats.weightstats import ttost_paired
 from bench.report import records, stats
 from bench.report.build import build_report
 from bench.report.verdicts import Question, decide, verdict_rows
-from tests.test_sweep_report import _records
+from tests.report_data import report_records
 
 
 def _pair(gains, base=60.0, labels=1.0):
@@ -74,7 +74,7 @@ def test_a_report_that_shows_part_of_a_question_keeps_its_whole_family(tmp_path)
     whole = {r["labels"]: r["test_acc30"] for r in verdict_rows(frame) if r["planned"]}
     assert whole[1.0]["p_t_holm"] == pytest.approx(stats.holm(
         [whole[1.0]["p_t"], whole[10.0]["p_t"]])[0])
-    made = _records(frame.assign(run_id=frame.cell, profile="smoke", dataset_hash="ab",
+    made = report_records(frame.assign(run_id=frame.cell, profile="smoke", dataset_hash="ab",
                                  git_commit="x", wall_s=1.0, steps=10.0, lr_cuts=0.0,
                                  stopped_by="step_cap", stopping_rule="r", start_time=0))
     build_report(made, tmp_path, where={"labels": {"1"}}, name="part")
@@ -89,7 +89,7 @@ def test_a_report_that_shows_part_of_a_question_keeps_its_whole_family(tmp_path)
 
 
 def test_a_report_regenerates_byte_for_byte_from_its_records(tmp_path):
-    made = _records()
+    made = report_records()
     made.runs["test_acc30_by_model"] = [{"m1": a, "m2": a - 10.0, "m3": 100.0 - a}
                                         for a in made.runs.test_acc30]
     first = tmp_path / "first"
@@ -135,7 +135,7 @@ def test_a_p_value_within_rounding_of_alpha_says_which_side():
 def test_the_index_is_generated_from_records_and_the_legacy_list(tmp_path):
     from bench.report.index import write_index
 
-    made = _records(_pair([5.0, 6.0, 5.5, 5.2, 5.8, 6.1]).assign(
+    made = report_records(_pair([5.0, 6.0, 5.5, 5.2, 5.8, 6.1]).assign(
         run_id=lambda f: f.cell, profile="smoke", dataset_hash="ab", git_commit="x",
         wall_s=1.0, steps=10.0, lr_cuts=0.0, stopped_by="step_cap", stopping_rule="r",
         start_time=0))
@@ -169,7 +169,7 @@ def test_a_report_is_made_without_importing_any_method(tmp_path):
 
     from tests.helpers import REPO
 
-    made = _records()
+    made = report_records()
     records.write(made, tmp_path / "data" / "ci")
     code = ("import sys; from pathlib import Path; from bench.report import records, build; "
             f"build.build_report(records.read(Path({str(tmp_path / 'data' / 'ci')!r})), "
@@ -195,7 +195,7 @@ def test_the_committed_index_is_the_generated_one(tmp_path):
 
 
 def test_runs_with_an_uncertainty_get_a_selective_prediction_table_and_figure(tmp_path):
-    made = _records()
+    made = report_records()
     fisher = made.runs.method == made.runs.method.iloc[-1]
     for share, acc in ((25, 99.0), (50, 95.0), (75, 90.0)):
         made.runs.loc[fisher, f"test_acc30_surest{share}"] = acc
@@ -227,7 +227,7 @@ def test_the_contrast_figure_shows_each_method_against_regression_with_its_verdi
                            tmp_path, "none") == {}
     assert not (tmp_path / "none_contrasts.png").exists()
     # in a report, the figure is listed with the others
-    made = _records(frame.assign(run_id=frame.cell, profile="smoke", dataset_hash="ab",
+    made = report_records(frame.assign(run_id=frame.cell, profile="smoke", dataset_hash="ab",
                                  git_commit="x", wall_s=1.0, steps=10.0, lr_cuts=0.0,
                                  stopped_by="step_cap", stopping_rule="r", start_time=0),
                     [dataclasses.asdict(Question())])
@@ -252,5 +252,5 @@ def test_a_file_written_atomically_is_whole_or_as_it_was(tmp_path):
     write_atomically(target, lambda path: path.write_text("the new report\n"))
     assert target.read_text() == "the new report\n"
     # a whole report leaves no temporary file behind either
-    build_report(_records(), tmp_path / "out")
+    build_report(report_records(), tmp_path / "out")
     assert not [p for p in (tmp_path / "out").rglob("*") if ".tmp" in p.name]

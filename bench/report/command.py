@@ -1,0 +1,103 @@
+"""`bench report`: where the runs come from (the store, or a folder of run records), the
+records written beside the report, and the report built from what a reader gets back."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from bench import tracking
+from bench.errors import ConfigError, check_name
+from bench.paths import check_output_folder
+from bench.report import records as records_
+from bench.report.build import DATA_FOLDER, build_report
+from bench.report.verdicts import Question
+
+
+def report_command(args) -> dict:
+    where = records_.parse_where(getattr(args, "where", None))
+    check_name("the sweep name", args.sweep)
+    name = getattr(args, "as_name", None)
+    if name is not None:
+        check_name("--as", name)
+    out = Path(args.out)
+    check_output_folder(out, "--out")
+    source = getattr(args, "from_records", None)
+    if source:
+        if getattr(args, "against", None):
+            raise ConfigError("--against reads the tracking store; it cannot be used with "
+                              "--from")
+        records = read_folder(Path(source), args.sweep)
+        result = build_report(records, out, where, name)
+        records_.write(records, Path(source))  # the figures it showed, if new
+        return result
+    store, experiment, uri = open_store(args)
+    other = None
+    if getattr(args, "against", None):
+        check_name("--against", args.against)
+        other_uri = args.against_tracking_uri or uri
+        other_store = tracking.reading_client(other_uri)
+        other = records_.from_store(other_store, _experiment(other_store, args.experiment,
+                                                             other_uri), args.against)
+    folder = out / DATA_FOLDER / args.sweep
+    fresh = store_records(store, experiment, args.sweep)
+    old = records_.read(folder) if (folder / "meta.json").is_file() else None
+    if old is not None:  # what the sweep's other reports showed
+        fresh.figures, fresh.reports = old.figures, old.reports
+    records_.write(fresh, folder)
+    records = records_.read(folder)  # the report is made from what a reader gets back
+    result = build_report(records, out, where, name, store, other)
+    records_.write(records, folder)
+    return result
+
+
+
+def read_folder(source: Path, sweep: str) -> records_.Records:
+    """The run records in ``source``, which must be those of ``sweep``."""
+    records = records_.read(source)
+    if records.sweep != sweep:
+        raise ConfigError(f"{source} holds the records of sweep {records.sweep!r}, "
+                          f"not {sweep!r}")
+    return records
+
+
+
+def open_store(args) -> tuple:
+    """The store of --tracking-uri (or the default) for reading, the id of --experiment in
+    it, and the URI."""
+    check_name("--experiment", args.experiment)
+    uri = args.tracking_uri or tracking.tracking_uri()
+    store = tracking.reading_client(uri)
+    return store, _experiment(store, args.experiment, uri), uri
+
+
+
+def store_records(store, experiment: str, sweep: str) -> records_.Records:
+    """A sweep's run records read from the store, with the questions its preset declares
+    (one, every planned contrast, where it declares none), each with the looks the sweep
+    planned if it ran in rounds."""
+    records = records_.from_store(store, experiment, sweep)
+    declared = sweep_questions(records.preset) or [dataclasses.asdict(Question())]
+    records.questions = [{**q, "looks": records.looks} for q in declared]
+    return records
+
+
+
+def _experiment(store, name: str, uri: str) -> str:
+    experiment = store.get_experiment_by_name(name)
+    if experiment is None:
+        raise ConfigError(f"no experiment {name!r} in {uri}")
+    return experiment.experiment_id
+
+
+
+def sweep_questions(preset: str) -> list[dict]:
+    """The questions the preset (or sweep file) declares, as the records keep them; []
+    where it declares none or cannot be found (then one question: every planned
+    contrast)."""
+    from bench.report.questions import declared_questions
+
+    try:  # a sweep file that has moved since: its records keep no questions
+        return [dataclasses.asdict(q) for q in declared_questions(preset)]
+    except ConfigError:
+        return []

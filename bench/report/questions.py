@@ -1,0 +1,38 @@
+"""What a sweep file says its report answers: its about line and its declared questions
+(a sweep file's grids are bench/sweep/files.py's)."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+from bench.errors import ConfigError
+from bench.paths import sweep_file
+from bench.report.verdicts import Question
+
+SWEEP_KEYS = ("about", "grid", "question")  # the top-level tables of a sweep file
+
+
+def read_sweep_file(preset: str) -> tuple[Path, dict]:
+    """A sweep file's path and its tables, read and checked for unknown keys."""
+    path = sweep_file(preset)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        raise ConfigError(f"{path}: not a readable sweep file ({error})") from None
+    unknown = set(data) - set(SWEEP_KEYS)
+    if unknown:
+        raise ConfigError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}; a sweep file "
+                          f"has {', '.join(SWEEP_KEYS)}")
+    return path, data
+
+
+def declared_questions(preset: str) -> list[Question]:
+    """The sweep file's declared questions; [] where it declares none."""
+    path, data = read_sweep_file(preset)
+    return [Question.from_dict(q, str(path)) for q in data.get("question", [])]
+
+
+def sweep_about(preset: str) -> str:
+    """The sweep file's about line ("" where it has none)."""
+    return str(read_sweep_file(preset)[1].get("about", ""))

@@ -1,0 +1,96 @@
+"""`bench report` end to end: a smoke sweep reported from the store and shown by a
+real MLflow server, and a report against another sweep."""
+
+import json
+import urllib.request
+
+import pytest
+
+from bench import tracking
+from bench.sweep import claims, executors, files
+from bench.sweep.cells import cell_id
+from tests.helpers import bench, mlflow_server
+from tests.report_data import assert_markdown_tables
+
+
+@pytest.mark.slow
+def test_smoke_sweep_report_and_mlflow_server(tmp_path, store_env, capsys, monkeypatch):
+    from bench.cli import main
+
+    env = store_env
+    out = bench("sweep", "smoke", "--seeds", "2", "--methods", "regression,ours,mean_teacher",
+                "--name", "ci", env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", env["MLFLOW_TRACKING_URI"])
+    assert main(["report", "ci", "--out", str(tmp_path / "reports")]) == 0
+    text = (tmp_path / "reports" / "ci.md").read_text()
+    assert "| mean_teacher | 50 |" in text and "| ours | 10 |" in text
+    assert "(2)" in text and "**" in text
+    assert "bench sweep smoke" in text and "Compute" in text
+    assert "- validation: as many labelled validation images as labelled training images" \
+        in text and "selection: the checkpoint with the best validation Acc@30" in text
+    assert "Identity ratio" in text and "| ours | car | 50 |" in text
+    assert "## Azimuth or elevation?" in text and "| regression | car | 50 |" in text
+    assert "## Mirror folds" in text and "a → 180° − a forgiven |" in text
+    for figure in ("ci_vs_labels.png", "ci_val_curves.png", "ci_novel_views_ours_car_10.png"):
+        assert f"]({figure})" in text and (tmp_path / "reports" / figure).stat().st_size > 1000
+    capsys.readouterr()
+    assert main(["report", "ci", "--out", str(tmp_path / "reports"), "--summary"]) == 0
+    assert_markdown_tables(capsys.readouterr().out, results=3 * 2, verdicts=3 * 2)
+    _check_mlflow_server(env, tmp_path)
+
+
+def _check_mlflow_server(env, tmp_path):
+    with mlflow_server(env["MLFLOW_TRACKING_URI"], tmp_path / "served", env) as base:
+        def post(path, body):
+            request = urllib.request.Request(f"{base}{path}", json.dumps(body).encode(),
+                                             {"Content-Type": "application/json"})
+            return json.loads(urllib.request.urlopen(request, timeout=10).read())
+
+        experiment = json.loads(urllib.request.urlopen(
+            f"{base}/api/2.0/mlflow/experiments/get-by-name?experiment_name=viewbench",
+            timeout=10).read())["experiment"]
+        runs = post("/api/2.0/mlflow/runs/search",
+                    {"experiment_ids": [experiment["experiment_id"]],
+                     "filter": f"tags.`{tracking.SWEEP_TAG}` = 'ci'", "max_results": 100})["runs"]
+        parents = [r for r in runs if any(t["key"] == "kind" and t["value"] == "sweep"
+                                          for t in r["data"].get("tags", []))]
+        assert len(parents) == 1
+        parent_id = parents[0]["info"]["run_id"]
+        children = [r for r in runs if r not in parents]
+        assert len(children) == 12
+        for child in children:
+            tags = {t["key"]: t["value"] for t in child["data"]["tags"]}
+            assert tags["mlflow.parentRunId"] == parent_id
+            metrics = {m["key"] for m in child["data"]["metrics"]}
+            assert {"test_acc30", "test_mederr", "val_acc30"} <= metrics
+
+
+def test_a_report_against_another_sweep_pairs_the_same_cells(tmp_path, capfd, new_store):
+    # Two sweeps of the same cells (as before and after a change to a method): --against
+    # pairs them cell by cell, per arm; here the same code, so every difference is 0.
+    from bench.cli import main
+    from bench.sweep import cells as cells_module
+
+    uri = new_store
+    cells = files.expand("smoke", 3, {"tracking_uri": uri},
+                           {"method": ["regression"], "labels": ["50"]})
+    before = claims.SweepStore(uri, "viewbench", "before", "smoke", "bench sweep before")
+    executors.execute(cells, before, parallel="1")
+    after = claims.SweepStore(uri, "viewbench", "after", "smoke", "bench sweep after")
+    after.reuse({cell_id(c): cells_module.code_version(c) for c in cells})  # the same runs
+    capfd.readouterr()
+    out = tmp_path / "reports"
+    args = ["report", "after", "--against", "before", "--tracking-uri", uri, "--out", str(out)]
+    assert main([*args, "--summary"]) == 0
+    summary = capfd.readouterr().out
+    against = summary[summary.index("against the other sweep"):]
+    row = next(line for line in against.splitlines() if line.startswith("| regression |"))
+    assert row.split(" | ")[3:6] == ["3", "+0.0 [+0.0, +0.0]", "1.000"]
+    assert "## Against `before`" in (out / "after.md").read_text()
+    assert main(["report", "after", "--against", "nothing", "--tracking-uri", uri,
+                 "--out", str(out / "b")]) == 2
+    assert "no finished runs of sweep 'nothing'" in capfd.readouterr().err
+    assert not (out / "b").exists()
+    assert main([*args, "--against-tracking-uri", f"sqlite:///{tmp_path / 'no.db'}"]) == 2
+    assert not (tmp_path / "no.db").exists()
