@@ -290,7 +290,8 @@ def experiment_id(store, name: str, uri: str) -> str:
     if found is None:
         location = None
         if uri.startswith("sqlite:///"):
-            location = (Path(uri.removeprefix("sqlite:///")).parent / "artifacts").as_uri()
+            location = (Path(uri.removeprefix("sqlite:///")).resolve().parent
+                        / "artifacts").as_uri()
         try:
             return store.create_experiment(name, artifact_location=location,
                                            tags={EXPERIMENT_KIND_TAG: MODEL_TRAINING})

@@ -165,3 +165,12 @@ def test_a_server_that_hangs_drips_or_is_not_mlflow_is_refused_within_the_deadli
         server.shutdown()
     assert time.monotonic() - started < 2 * 2 + 1  # two requests, each within the deadline
     assert "\x00" not in str(caught.value)
+
+
+def test_a_store_given_by_a_relative_sqlite_path_keeps_its_artifacts_beside_it(
+        new_store, tmp_path, monkeypatch):
+    # sqlite:///mlflow.db is a path relative to the working folder, which MLflow accepts
+    monkeypatch.chdir(tmp_path)
+    store = tracking.client("sqlite:///mlflow.db")
+    experiment = tracking.experiment_id(store, "relative", "sqlite:///mlflow.db")
+    assert store.get_experiment(experiment).artifact_location == (tmp_path / "artifacts").as_uri()
