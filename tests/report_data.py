@@ -65,3 +65,13 @@ def report_records(frame=None, questions=()):
                            for cell in full.cell for k in range(1, 4)])
     return records.Records("ci", full, curves, ["bench sweep smoke --name ci"], "smoke", {},
                            list(questions))
+
+
+def two_methods(gains):
+    """Regression and ours at car 10%, one run each per seed, ours ahead by ``gains``."""
+    rows = []
+    for seed, gain in enumerate(gains):
+        for method, acc in (("regression", 50.0), ("ours", 50.0 + gain)):
+            rows.append(dict(method=method, seed=seed, category="car", labels=10.0, views=10,
+                             lam="auto", test_acc30=acc, test_mederr=100 - acc))
+    return pd.DataFrame(rows)

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import subprocess
 import sys
@@ -5,7 +6,7 @@ import sys
 import pytest
 
 from bench import config
-from bench.config import resolve
+from bench.config import RunConfig, resolve, validate
 from bench.errors import ConfigError, RegistryError
 from bench.registry import METHODS, Registry
 from tests.helpers import REPO, bench
@@ -143,3 +144,24 @@ def test_profiles_set_scale_options_only_where_a_method_has_them():
     assert method_options(OursOptions, resolve({"profile": "paper"})).recon_loss == "l2"
     mt = resolve({"profile": "smoke", "method": "mean_teacher"})
     assert method_options(MeanTeacherOptions, mt) == MeanTeacherOptions()
+
+
+@pytest.mark.parametrize("name", [f.name for f in dataclasses.fields(RunConfig)
+                                  if f.metadata.get("choices")])
+def test_a_setting_with_choices_refuses_any_other_value_naming_its_flag(name):
+    cfg = dataclasses.replace(resolve({}), **{name: "bogus"})
+    with pytest.raises(ConfigError, match=f"--{name.replace('_', '-')} must be one of"):
+        validate(cfg)
+
+
+def test_bench_ls_and_the_cell_identity_read_the_same_setting_facts():
+    from bench.sweep.cells import NOT_IN_IDENTITY, cell_id
+
+    out = bench("ls", "--json")
+    settings = {s["name"]: s for s in json.loads(out.stdout)["settings"]}
+    assert settings["select"]["choices"] == ["best", "last"]
+    assert settings["width"]["valid"] == "in [1, 1024]"
+    assert {n for n, s in settings.items() if not s["in_cell_identity"]} == set(NOT_IN_IDENTITY)
+    cfg = resolve({})
+    assert cell_id(dataclasses.replace(cfg, threads=3)) == cell_id(cfg)
+    assert cell_id(dataclasses.replace(cfg, width=9)) != cell_id(cfg)

@@ -226,8 +226,9 @@ def validate_spec(spec: DatasetSpec) -> None:
                  + (f" for {category}" if category in dict(spec.category_models) else ""))
         sizes = split_sizes(spec.split, count)
         if min(sizes) < 1:
-            fail(f"{count} {category} models with split {list(spec.split)} leave a split "
-                 f"empty (train, val, test models: {', '.join(map(str, sizes))})")
+            fail(f"{count} {category} models with split {list(spec.split)}: that "
+                 f"leaves a split empty (train, val, test models: "
+                 f"{', '.join(map(str, sizes))})")
     check_source(spec, fail)
 
 
