@@ -81,10 +81,11 @@ def cmd_render(args) -> int:
 
 def cmd_run(args) -> int:
     from bench.config import resolve, validate
-    from bench.data.spec import with_label_percent
-
-    cfg = with_label_percent(resolve(_overrides(args), args.config))
+    cfg = resolve(_overrides(args), args.config)
     if args.print_config:
+        from bench.data.spec import with_label_percent
+
+        cfg = with_label_percent(cfg)  # as the run logs it
         validate(cfg)  # print only a config that would run
         print(cfg.to_json())
         return 0

@@ -124,7 +124,8 @@ def checked_cells(request: SweepRequest, overrides: dict) -> tuple:
         keep["method"] = list(request.methods)
     if request.labels:
         keep["labels"] = list(request.labels)
-    for axis in ("category", "labels", "lam", "views", "profile", "dataset", "augment"):
+    for axis in ("category", "labels", "labelled_models", "lam", "views", "profile", "dataset",
+                 "augment"):
         if base.get(axis) is not None:  # a run flag narrows that axis to one value
             keep[axis] = [base.pop(axis)]
     first = (check_rounds(request.seeds, request.round_seeds, request.max_seeds)
