@@ -41,6 +41,32 @@ def test_labelled_subsets_are_nested():
         splits.labelled_models(504, 10, 1, "car"))
 
 
+def test_a_count_of_labelled_models_is_the_same_subset_as_the_percent_it_is():
+    for seed in range(3):
+        five = splits.labelled_models(504, 1, seed, "car", count=5)
+        np.testing.assert_array_equal(five, splits.labelled_models(504, 1, seed, "car"))
+        assert set(five) <= set(splits.labelled_models(504, 1, seed, "car", count=12))
+        assert len(splits.labelled_models(504, 1, seed, "car", count=600)) == 504
+
+
+def test_a_spec_gives_a_category_a_count_of_its_own(tmp_path):
+    spec_text = ('categories = ["car", "chair"]\nmodels_per_category = 40\n'
+                 'category_models = {chair = 70}\n')
+    (tmp_path / "sized.toml").write_text(spec_text)
+    spec = load_spec(str(tmp_path / "sized.toml"))
+    assert (spec.models("car"), spec.models("chair")) == (40, 70)
+    (tmp_path / "plain.toml").write_text(spec_text.replace("category_models = {chair = 70}\n",
+                                                           ""))
+    plain = load_spec(str(tmp_path / "plain.toml"))
+    assert plain.digest() != spec.digest() and plain.category_models == ()
+    for table, message in (("{plane = 5}", "names plane, which is not in categories"),
+                           ("{chair = 0}", "must be in \\[1, 1000000\\], got 0 for chair"),
+                           ("{chair = 'x'}", "a table of category = model count")):
+        (tmp_path / "bad.toml").write_text(spec_text.replace("{chair = 70}", table))
+        with pytest.raises(ConfigError, match=message):
+            load_spec(str(tmp_path / "bad.toml"))
+
+
 def test_default_dataset_keeps_five_labelled_models_per_category_at_1_percent():
     spec = load_spec("default")
     train = round(spec.split[0] * spec.models_per_category)

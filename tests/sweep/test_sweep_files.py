@@ -52,6 +52,22 @@ def test_a_users_sweep_file_expands_and_declares_its_questions(tmp_path):
     assert (question.name, question.delta, question.margin) == ("twenty", 5.0, 3.0)
 
 
+def test_a_grid_of_labelled_model_counts_names_each_count_and_the_percent_it_is(tmp_path):
+    path = tmp_path / "counts.toml"
+    path.write_text(USER_SWEEP.replace("labels = [20]", "labelled_models = [2, 7]")
+                    .replace('seeds = {"20" = 2}', 'seeds = {"2" = 2, "7" = 1}'))
+    cells = files.expand(str(path), None, {}, {})
+    # the smoke set has 20 models a category, 14 of them for training
+    assert [(c.labelled_models, c.labels, c.seed) for c in cells] == [
+        (2, 14.29, 0), (7, 50.0, 0), (2, 14.29, 1)]
+    assert len({cell_id(c) for c in cells}) == 3
+    narrowed = files.expand(str(path), 1, {}, {"labelled_models": [7]})
+    assert [c.labelled_models for c in narrowed] == [7]
+    path.write_text(path.read_text().replace("[2, 7]", "[15]"))
+    with pytest.raises(ConfigError, match="exceeds the 14 training models of car"):
+        files.expand(str(path), 1, {}, {})
+
+
 @pytest.mark.parametrize("text, message", [
     ("[[grid]]\nmethod = ['regression']\ncategory = ['car']\n", "lists its labels"),
     ("about = 'x'\n", "at least one [[grid]]"),
