@@ -31,9 +31,7 @@ def prepare_data(cfg: RunConfig, quiet: bool = False) -> RunData:
     """Check the run's settings against its dataset, render the category if the cache
     lacks it, and split it; a ConfigError before anything is rendered where it can be."""
     spec = specs.load_spec(cfg.dataset)
-    if cfg.category not in spec.categories:
-        raise ConfigError(f"dataset {spec.name} has no category {cfg.category!r}; it has "
-                          f"{', '.join(spec.categories)}")
+    spec.check_category(cfg.category)
     if cfg.views > spec.views:
         raise ConfigError(f"--views {cfg.views} exceeds the {spec.views} views per model of "
                           f"dataset {spec.name}")

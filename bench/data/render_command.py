@@ -17,9 +17,8 @@ def render_dataset(dataset: str, category: str | None, workers: int, backend: st
     spec = load_spec(dataset)
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
-    if category and category not in spec.categories:
-        raise ConfigError(f"dataset {spec.name} has no category {category!r}; it has "
-                          f"{', '.join(spec.categories)}")
+    if category:
+        spec.check_category(category)
     if install and spec.source != "package":
         raise ConfigError(f"--install is for package datasets; {spec.name} is "
                           f"{spec.source}")

@@ -62,6 +62,16 @@ class DatasetSpec:
         """How many models the spec asks for in ``category``."""
         return dict(self.category_models).get(category, self.models_per_category)
 
+    def training_models(self, category: str) -> int:
+        """How many of ``category``'s models the split puts in training."""
+        return split_sizes(self.split, self.models(category))[0]
+
+    def check_category(self, category: str) -> None:
+        """A ConfigError unless the spec has ``category``."""
+        if category not in self.categories:
+            raise ConfigError(f"dataset {self.name} has no category {category!r}; it has "
+                              f"{', '.join(self.categories)}")
+
     def splits_path(self) -> Path:
         """The committed split manifest: in datasets/ for a shipped spec, beside the spec
         file for a user's."""
@@ -82,10 +92,8 @@ def with_label_percent(cfg):
     if not cfg.labelled_models:
         return cfg
     spec = load_spec(cfg.dataset)
-    if cfg.category not in spec.categories:
-        raise ConfigError(f"dataset {spec.name} has no category {cfg.category!r}; it has "
-                          f"{', '.join(spec.categories)}")
-    train = split_sizes(spec.split, spec.models(cfg.category))[0]
+    spec.check_category(cfg.category)
+    train = spec.training_models(cfg.category)
     if cfg.labelled_models > train:
         raise ConfigError(f"--labelled-models {cfg.labelled_models} exceeds the {train} "
                           f"training models of {cfg.category} in dataset {spec.name}")

@@ -63,7 +63,7 @@ def most_training_images(spec: DatasetSpec, category: str, views: int,
                          truncate_to_views: int = 0) -> int:
     """The training images a run can have, known from the spec before anything is
     rendered (make_splits may drop unreadable models, never add any)."""
-    models = split_sizes(spec.split, spec.models(category))[0]
+    models = spec.training_models(category)
     if truncate_to_views:
         models = math.floor(models * truncate_to_views / views)
     return models * views
