@@ -31,6 +31,9 @@ GROUP_TAG = "viewbench.group"  # a cell without its seed: "Group by" it to avera
 CODE_TAG = "viewbench.code"  # what a cell's numbers depend on besides its config
 REUSED_TAG = "viewbench.reused_from"  # on a reused cell's run: the run that trained it
 REUSED_SWEEP_TAG = "viewbench.reused_from_sweep"  # ... and that run's sweep
+# On a sweep's parent run resumed from committed records: their folder, and the code
+# versions of the cells it took from them (bench/report/records.py, carry).
+CARRIED_TAG, CARRIED_CODES_TAG = "viewbench.carried_from", "viewbench.carried_codes"
 # Marks the experiment as model training, with the value MLflow 3's own experiment-kind
 # selector writes. (MLflow 3.18 still opens a bare experiment address on the GenAI overview
 # in a browser that remembers, or defaults to, GenAI; ?workflowType=machine_learning opens

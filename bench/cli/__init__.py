@@ -131,7 +131,7 @@ def cmd_sweep(args) -> int:
         executor=args.executor, parallel=args.parallel, address=args.address,
         cpus_per_cell=args.cpus_per_cell, reuse=not args.no_reuse, dry_run=args.dry_run,
         until_decided=args.until_decided, max_seeds=args.max_seeds, round_seeds=args.round,
-        command=" ".join(["bench", *sys.argv[1:]]))
+        resume_from=args.resume_from, command=" ".join(["bench", *sys.argv[1:]]))
     code, summary = sweep_command(request, _overrides(args))
     emit(args, summary.pop("text"), summary)
     return code
@@ -254,6 +254,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "--until-decided: the most seeds an arm gets (default 20)")
     p.add_argument("--round", type=int, default=5, metavar="K", help="with --until-decided: "
                    "the seeds each round adds (default 5)")
+    p.add_argument("--resume-from", metavar="DIR", help="this sweep's committed run records "
+                   "(reports/data/NAME, written by bench report): the cells they hold at this "
+                   "code version count as finished, and the sweep's reports keep their rows, "
+                   "so a sweep goes on in a fresh store")
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
     p.add_argument("--no-reuse", action="store_true", help="train every cell of this sweep "
                    "even where another sweep of the store finished it at the same code "

@@ -15,6 +15,19 @@ SETTING_AXES = ("labels", "views", "lam", "lr", "augment", "precision", "val_lab
 
 GROUP_AXES = ("labels", "views")  # rows compared with each other share these
 
+
+def label_column(frame: pd.DataFrame) -> tuple[str, str]:
+    """The column that lines the categories' runs up, and its name: the labelled-model
+    count where the categories do not share their label percents (a sweep over
+    --labelled-models), else the label percent."""
+    def per_category(column):
+        return {tuple(sorted(v)) for v in frame.groupby("category")[column].unique()}
+
+    if ("labelled_models" in frame and frame.labelled_models.notna().all()
+            and len(per_category("labels")) > 1):
+        return "labelled_models", "Labelled models"
+    return "labels", "Labels (%)"
+
 METRICS = (("test_acc30", "Acc@30", True), ("test_mederr", "MedErr", False))
 
 def split_metrics(split: str) -> tuple:

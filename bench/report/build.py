@@ -15,9 +15,9 @@ import pandas as pd
 
 from bench.errors import ConfigError
 from bench.paths import sweep_name, write_atomically
-from bench.report import contrast_tables, tables
+from bench.report import aggregate, contrast_tables, tables
 from bench.report import records as records_
-from bench.report.arms import with_arm_names
+from bench.report.arms import label_column, with_arm_names
 from bench.report.figures import write_figures
 from bench.report.verdicts import Question, decide, shown
 
@@ -188,6 +188,20 @@ VERDICT_TEXT = (
     "error over seeds. MedErr is secondary and has no verdict words (Paired differences).\n")
 
 
+def across_categories(view: View) -> list[str]:
+    column, name = label_column(view.frame)
+    return _section(
+        "Across categories",
+        "One answer beside the per-category verdicts: each arm against the reference arm "
+        "(augmented regression where it ran) over every category of a dataset and setting "
+        "(`bench/report/aggregate.py`). The aggregate "
+        "ΔAcc@30 is the mean over categories of the mean paired difference; P(improvement) is "
+        "the mean over categories of the chance that a run of the arm beats a run of the "
+        "reference (ties count half). The intervals are stratified bootstrap percentile "
+        "intervals (runs resampled within each category). Descriptive: no verdict words.\n",
+        aggregate.aggregate_table(view.frame, column, name))
+
+
 def transfer(view: View) -> list[str]:
     return _section(
         "Does the ordering transfer between datasets?",
@@ -315,8 +329,8 @@ def figures(view: View) -> list[str]:
                               for f, caption in view.figures.items())]
 
 
-SECTIONS = (header, tuning, rounds, results, labelled, verdicts, transfer, gaps, paired, spread,
-            per_seed, diagnostics, against, compute, published, figures)
+SECTIONS = (header, tuning, rounds, results, labelled, verdicts, across_categories, transfer,
+            gaps, paired, spread, per_seed, diagnostics, against, compute, published, figures)
 
 
 def short_summary(view: View, path: Path) -> str:

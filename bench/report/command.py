@@ -73,10 +73,17 @@ def open_store(args) -> tuple:
 
 
 def store_records(store, experiment: str, sweep: str) -> records_.Records:
-    """A sweep's run records read from the store, with the questions its preset declares
+    """A sweep's run records read from the store (with those it carries from committed
+    records, where it was resumed from them), with the questions its preset declares
     (one, every planned contrast, where it declares none), each with the looks the sweep
     planned if it ran in rounds."""
-    records = records_.from_store(store, experiment, sweep)
+    parent = tracking.sweep_parent(store, experiment, sweep)
+    tags = parent.data.tags if parent else {}
+    folder = tags.get(tracking.CARRIED_TAG)
+    records = records_.from_store(store, experiment, sweep, none_ok=folder is not None)
+    if folder is not None:  # resumed from committed records: the cells it took from them
+        records = records_.carry(records, read_folder(Path(folder), sweep),
+                                 set(tags.get(tracking.CARRIED_CODES_TAG, "").split()))
     declared = sweep_questions(records.preset) or [dataclasses.asdict(Question())]
     records.questions = [{**q, "looks": records.looks} for q in declared]
     return records

@@ -10,6 +10,11 @@ One folder per sweep (``reports/data/SWEEP/``):
 - ``meta.json``: the commands that ran the sweep, its preset, and the per-run figures
   (store artefacts) each report of it showed.
 
+A store does not outlive every machine; committed records do. A sweep resumed in a fresh
+store from its records (``bench sweep NAME --resume-from reports/data/NAME``) carries the
+rows of the cells it did not train again (``carry``), so its reports and its rounds see
+every finished cell.
+
 Every back-fill for runs logged by older code is in ``migrate``, the one place that knows
 the older formats.
 """
@@ -30,7 +35,8 @@ from bench.errors import ConfigError
 from bench.paths import write_atomically
 from bench.report.arms import value_label
 
-SCHEMA = 1  # meta.json's "schema": bump when a file's columns change meaning
+SCHEMA = 2  # meta.json's "schema": bump when a file's columns change meaning
+OLDER_SCHEMAS = {1: "code"}  # schema -> the runs.csv column it lacked (read as "")
 DATA = "data"  # records go to OUT/data/SWEEP/
 
 # Filled from each run's predictions.csv, not from its metrics.
@@ -38,14 +44,14 @@ ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_s
                  "test_acc30_mirror_y", "test_acc30_mirror_x")
 TEXT_COLUMNS = ("run_id", "cell", "reused_from", "method", "category", "lam", "augment",
                 "precision", "val_labels", "select", "options", "profile", "dataset",
-                "dataset_hash", "git_commit", "stopped_by", "stopping_rule")
+                "dataset_hash", "git_commit", "code", "stopped_by", "stopping_rule")
 # Only runs of a method with an uncertainty have them (bench.geometry.selective_summary).
 SURE_COLUMNS = (*(f"test_{metric}_surest{share}" for share in geometry.SURE_SHARES
                   for metric in ("acc30", "mederr")), "test_uncertainty_auroc")
 INTEGER_COLUMNS = ("views", "label_seed", "seed", "start_time")
 COLUMNS = ["run_id", "cell", "reused_from", "method", "category", "labels", "views", "lam",
            "lr", "augment", "precision", "val_labels", "select", "options", "label_seed", "seed",
-           "profile", "dataset", "dataset_hash", "git_commit", "test_acc30", "test_mederr",
+           "profile", "dataset", "dataset_hash", "git_commit", "code", "test_acc30", "test_mederr",
            "val_acc30", "val_mederr", "wall_s",
            "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
            "test_acc30_folded", *ANGLE_COLUMNS, "steps", "lr_cuts", "stopped_by",
@@ -93,7 +99,7 @@ def migrate(run) -> dict:
         "label_seed": (int(params["label_seed"]) if int(params.get("label_seed", -1)) >= 0
                        else int(params["seed"])),
         "dataset": tags.get("dataset", "?"), "dataset_hash": tags.get("dataset_hash", "?"),
-        "git_commit": tags.get("git_commit", "?"),
+        "git_commit": tags.get("git_commit", "?"), "code": tags.get(tracking.CODE_TAG, ""),
         "test_acc30": metrics["test_acc30"], "test_mederr": metrics["test_mederr"],
         "val_acc30": metrics.get("best_val_acc30", math.nan),
         "val_mederr": metrics.get("best_val_mederr", math.nan),
@@ -134,14 +140,15 @@ def varying_options(frame: pd.DataFrame) -> list[str]:
             for method, options in zip(frame.method, frame.options, strict=True)]
 
 
-def from_store(store, experiment_id: str, sweep: str) -> Records:
+def from_store(store, experiment_id: str, sweep: str, none_ok: bool = False) -> Records:
     """The records of one sweep, read from the tracking store (its runs, each run's
-    predictions and validation curve, the sweep's parent run)."""
+    predictions and validation curve, the sweep's parent run); with ``none_ok``, a sweep
+    that has no finished run yet gives records without runs."""
     runs = tracking.search_all(store, [experiment_id], f"tags.`{tracking.SWEEP_TAG}` = "
                                f"'{sweep}' and attributes.status = 'FINISHED'")
     rows = [migrate(run) for run in runs if run.data.tags.get(tracking.KIND_TAG) != "sweep"
             and "test_acc30" in run.data.metrics]
-    if not rows:
+    if not rows and not none_ok:
         raise ConfigError(f"no finished runs of sweep {sweep!r} in the tracking store")
     frame = pd.DataFrame(rows, columns=COLUMNS)
     frame = frame.sort_values("start_time").drop_duplicates("cell", keep="last")
@@ -252,10 +259,14 @@ def read(folder: Path) -> Records:
                                   **dict.fromkeys(floats, "float64")})
         long = pd.read_csv(folder / "by_model.csv", dtype={"cell": str, "model": str})
         curves = pd.read_csv(folder / "curves.csv", dtype={"cell": str})
-    except (OSError, ValueError, KeyError) as error:
+    except (OSError, ValueError, KeyError, AttributeError) as error:
         raise ConfigError(f"{folder}: not a sweep's run records ({error.__class__.__name__}: "
                           f"{str(error).splitlines()[0] if str(error) else ''})") from None
-    if meta.get("schema") != SCHEMA or list(runs.columns) != COLUMNS:
+    lacked = OLDER_SCHEMAS.get(meta.get("schema"))
+    if lacked is not None and lacked not in runs and list(runs.columns) == [
+            c for c in COLUMNS if c != lacked]:
+        runs.insert(COLUMNS.index(lacked), lacked, "")
+    elif meta.get("schema") != SCHEMA or list(runs.columns) != COLUMNS:
         raise ConfigError(f"{folder}: run records of another schema "
                           f"({meta.get('schema')!r}; this code reads {SCHEMA})")
     for column, name in BY_MODEL.items():
@@ -267,6 +278,19 @@ def read(folder: Path) -> Records:
     return Records(meta["sweep"], runs, curves, meta["commands"], meta["preset"],
                    meta.get("figures", {}), questions, meta.get("reports", {}),
                    rounds=meta.get("rounds", []))
+
+
+def carry(fresh: Records, older: Records, codes: set[str]) -> Records:
+    """``fresh`` (read from a store) with the rows of ``older`` (the same sweep's committed
+    records) whose cells ``fresh`` lacks and whose code version is one of ``codes``: the
+    cells a sweep resumed from those records did not train again. A fresh row wins."""
+    kept = older.runs[~older.runs.cell.isin(fresh.runs.cell) & older.runs.code.isin(codes)]
+    runs = pd.concat([fresh.runs, kept], ignore_index=True) if len(fresh.runs) else kept
+    curves = pd.concat([fresh.curves, older.curves[older.curves.cell.isin(kept.cell)]],
+                       ignore_index=True)
+    commands = older.commands + [c for c in fresh.commands if c not in older.commands]
+    return dataclasses.replace(fresh, runs=runs.reset_index(drop=True), curves=curves,
+                               commands=commands)
 
 
 # The run settings `bench report --where` can select on.

@@ -109,11 +109,23 @@ class SweepStore:
                                               tracking.COMMAND_TAG: command,
                                               "git_commit": tracking.git_commit()})
             self.parent = run.info.run_id
+        self.carried: set[str] = set()
+
+    def carry(self, folder: Path, cells: dict[str, str]) -> None:
+        """Count ``cells`` (cell id -> code version), finished in the committed records in
+        ``folder``, as finished here; the parent run names the folder and the code
+        versions, so that this sweep's reports carry those rows (bench/report/records.py)."""
+        self.carried = set(cells)
+        self.store.set_tag(self.parent, tracking.CARRIED_TAG, str(folder))
+        self.store.set_tag(self.parent, tracking.CARRIED_CODES_TAG,
+                           " ".join(sorted(set(cells.values()))))
 
     def claimed_cells(self) -> tuple[set[str], set[str]]:
-        """The cells with a FINISHED run, and those another live process of this machine
-        is running now (a second `bench sweep` of the same name, side by side)."""
-        return claimed_cells(self.store, self.experiment, self.sweep)
+        """The cells with a FINISHED run (or carried from committed records), and those
+        another live process of this machine is running now (a second `bench sweep` of the
+        same name, side by side)."""
+        done, running = claimed_cells(self.store, self.experiment, self.sweep)
+        return done | self.carried, running - self.carried
 
     def reuse(self, code_of: dict[str, str]) -> dict[str, str]:
         """Record, as part of this sweep, each cell of ``code_of`` (cell id -> code

@@ -12,6 +12,7 @@ version, is reused rather than trained again unless the request says not to.
 from __future__ import annotations
 
 import dataclasses
+import sys
 from pathlib import Path
 
 from bench import tracking
@@ -49,6 +50,7 @@ class SweepRequest:
     until_decided: bool = False  # add seeds in rounds (bench/sweep/rounds.py); seeds: the first
     max_seeds: int = 20  # with until_decided: the most seeds an arm gets
     round_seeds: int = 5  # with until_decided: the seeds each round adds
+    resume_from: str | None = None  # the sweep's committed run records: cells to carry
 
 
 def render_needed(cells: list[RunConfig]) -> None:
@@ -68,6 +70,7 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     human text under "text")."""
     first, cells = checked_cells(request, overrides)
     name = request.name or sweep_name(request.preset)
+    carried = carried_cells(request.resume_from, name, cells)
     listed = [{"cell": cell_id(c), "method": c.method, "category": c.category,
                "labels": c.labels, "views": c.views, "lam": method_option(c, "lam"),
                "seed": c.seed, "profile": c.profile} for c in cells]
@@ -85,6 +88,8 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
              for c in cells]
     render_needed(cells)
     store = SweepStore(uri, cells[0].experiment, name, request.preset, request.command)
+    if carried is not None:
+        store.carry(*carried)
     log = []
     try:
         if request.until_decided:
@@ -138,6 +143,24 @@ def checked_cells(request: SweepRequest, overrides: dict) -> tuple:
         validate(cfg)
         method_options(METHODS.load(cfg.method).Options, cfg)
     return first, cells
+
+
+def carried_cells(folder: str | None, name: str, cells: list[RunConfig]):
+    """From ``folder``, the committed run records of this sweep: the folder and each of
+    ``cells`` they hold a finished run of at the cell's code version (None: no folder)."""
+    if folder is None:
+        return None
+    from bench.report.command import read_folder
+    from bench.sweep.cells import code_version
+
+    records = read_folder(Path(folder), name)
+    code_of = {cell_id(c): code_version(c) for c in cells}
+    found = {cell: code for cell, code in zip(records.runs.cell, records.runs.code,
+                                               strict=True) if code_of.get(cell) == code}
+    print(f"sweep {name}: {len(found)} of the {len(records.runs)} runs in {folder} are "
+          f"cells of this sweep at this code version; they count as finished",
+          file=sys.stderr)
+    return Path(folder).resolve(), found
 
 
 def summary(request: SweepRequest, name: str, listed: list[dict], ran: int, failed: int,

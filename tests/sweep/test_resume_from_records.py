@@ -1,0 +1,68 @@
+"""A sweep goes on in a fresh store from its committed run records (--resume-from)."""
+
+import shutil
+
+import pandas as pd
+import pytest
+
+from bench import tracking
+from bench.errors import ConfigError
+from bench.report import records
+from bench.report.command import store_records
+from bench.sweep.command import SweepRequest, sweep_command
+
+
+def _sweep(uri, seeds, resume_from=None):
+    request = SweepRequest(preset="smoke", name="carried", seeds=seeds,
+                           methods=("regression",), labels=("50",), parallel="1",
+                           resume_from=resume_from and str(resume_from))
+    code, summary = sweep_command(request, {"tracking_uri": uri})
+    assert code == 0
+    return summary["counts"]
+
+
+def _records(uri):
+    store = tracking.client(uri)
+    experiment = store.get_experiment_by_name("viewbench").experiment_id
+    return store_records(store, experiment, "carried")
+
+
+def test_a_sweep_resumed_in_a_fresh_store_trains_only_what_its_records_lack(
+        tmp_path, empty_store_file, smoke_car, new_store):
+    # The first part ran in a store that is then lost; its report's records were committed.
+    assert _sweep(new_store, 2)["ran"] == 2
+    committed = tmp_path / "data" / "carried"
+    records.write(_records(new_store), committed)
+    first = records.read(committed).runs.set_index("cell")
+    assert first.code.str.fullmatch("[0-9a-f]{16}").all()
+
+    fresh = tmp_path / "fresh.db"
+    shutil.copyfile(empty_store_file, fresh)
+    uri = f"sqlite:///{fresh}"
+    # one more seed: only the new cell trains, the two committed ones are carried
+    counts = _sweep(uri, 3, resume_from=committed)
+    assert counts["ran"] == 1 and counts["already_finished"] == 2
+    both = _records(uri).runs.set_index("cell")
+    assert len(both) == 3 and set(first.index) < set(both.index)
+    pd.testing.assert_series_equal(both.loc[first.index, "test_acc30"], first.test_acc30)
+    # written back and resumed again, nothing is left to run
+    records.write(_records(uri), committed)
+    assert _sweep(uri, 3, resume_from=committed)["ran"] == 0
+
+
+def test_a_carried_row_of_other_code_is_trained_again_and_other_records_are_refused(
+        tmp_path, empty_store_file, smoke_car, new_store):
+    assert _sweep(new_store, 1)["ran"] == 1
+    committed = tmp_path / "carried"
+    records.write(_records(new_store), committed)
+    runs = pd.read_csv(committed / "runs.csv", dtype=str, keep_default_na=False)
+    runs["code"] = "0" * 16  # made by code that has changed since
+    runs.to_csv(committed / "runs.csv", index=False)
+    fresh = tmp_path / "fresh.db"
+    shutil.copyfile(empty_store_file, fresh)
+    assert _sweep(f"sqlite:///{fresh}", 1, resume_from=committed)["ran"] == 1
+    with pytest.raises(ConfigError, match="holds the records of sweep 'carried', not"):
+        sweep_command(SweepRequest(preset="smoke", name="other", seeds=1,
+                                   resume_from=str(committed)), {"tracking_uri": new_store})
+    with pytest.raises(ConfigError, match="not a sweep's run records"):
+        _sweep(new_store, 1, resume_from=tmp_path / "nowhere")
