@@ -24,6 +24,7 @@ CELL_TAG = "viewbench.cell"  # a cell's identity: hash of its resolved config
 PRESET_TAG = "viewbench.preset"  # on a sweep's parent run: the preset it expanded
 LOOKS_TAG = "viewbench.looks"  # on a sweep's parent run, if run in rounds: its planned looks
 ROUNDS_TAG = "viewbench.rounds"  # ... and a line for each round it has run
+FAMILIES_TAG = "viewbench.families"  # ... and each question's planned contrasts (JSON)
 KIND_TAG = "kind"  # "sweep" on a sweep's parent run
 HOST_TAG = "viewbench.host"  # where a sweep cell ran (Ray node id or host name)
 PROCESS_TAG = "viewbench.process"  # the process running a sweep cell: machine:pid:start

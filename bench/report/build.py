@@ -57,8 +57,8 @@ def build_report(records: records_.Records, out: Path, where=None, name: str | N
     selection = "".join(f" --where {key}={value}" for key, values in (where or {}).items()
                         for value in sorted(values))
     view = View(records, with_arm_names(frame), categories, questions, shown(verdicts, frame),
-                {q.name: sum(r["planned"] for r in verdicts if r["question"] == q.name)
-                 for q in questions}, name,
+                {q.name: next((r["family"] for r in verdicts if r["question"] == q.name),
+                              q.family) for q in questions}, name,
                 f"bench report {records.sweep}{selection}" + (f" --as {name}"
                                                                if name != records.sweep else ""))
     if against is not None:

@@ -76,7 +76,7 @@ def store_records(store, experiment: str, sweep: str) -> records_.Records:
     """A sweep's run records read from the store (with those it carries from committed
     records, where it was resumed from them), with the questions its preset declares
     (one, every planned contrast, where it declares none), each with the looks the sweep
-    planned if it ran in rounds."""
+    planned if it ran in rounds and the planned contrasts of the whole sweep file."""
     parent = tracking.sweep_parent(store, experiment, sweep)
     tags = parent.data.tags if parent else {}
     folder = tags.get(tracking.CARRIED_TAG)
@@ -85,7 +85,8 @@ def store_records(store, experiment: str, sweep: str) -> records_.Records:
         records = records_.carry(records, read_folder(Path(folder), sweep),
                                  set(tags.get(tracking.CARRIED_CODES_TAG, "").split()))
     declared = sweep_questions(records.preset) or [dataclasses.asdict(Question())]
-    records.questions = [{**q, "looks": records.looks} for q in declared]
+    records.questions = [{**q, "looks": records.looks,
+                          "family": records.families.get(q["name"], 0)} for q in declared]
     return records
 
 

@@ -73,6 +73,7 @@ class Records:
     reports: dict = dataclasses.field(default_factory=dict)  # report name -> its --where
     looks: int = 1  # a sweep run in rounds: the looks it planned (its parent run's tag)
     rounds: list = dataclasses.field(default_factory=list)  # ... and a line per round run
+    families: dict = dataclasses.field(default_factory=dict)  # question -> planned contrasts
 
 
 def migrate(run) -> dict:
@@ -160,6 +161,7 @@ def from_store(store, experiment_id: str, sweep: str, none_ok: bool = False) -> 
                    [c.strip() for c in command.split(tracking.COMMANDS_SEPARATOR)],
                    tags.get(tracking.PRESET_TAG) or legacy_preset(command, sweep), {},
                    looks=int(tags.get(tracking.LOOKS_TAG, 1)),
+                   families=json.loads(tags.get(tracking.FAMILIES_TAG, "{}")),
                    rounds=[line for line in tags.get(tracking.ROUNDS_TAG, "").split("\n")
                            if line])
 

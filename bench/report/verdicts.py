@@ -67,6 +67,11 @@ class Question:
                 "needed are planned for"})
     margin: float = dataclasses.field(default=3.0, metadata={
         "help": "the equivalence margin in Acc@30 points: 'equivalent' means inside ±margin"})
+    family: int = dataclasses.field(default=0, metadata={
+        "help": "the planned contrasts of the whole sweep as its file declares it (every "
+                "arm and setting, counted when the sweep ran, bench/sweep/command.py); the "
+                "Holm family is never smaller, whatever has run so far: a contrast not run "
+                "yet counts as p = 1. 0: the planned contrasts among the runs"})
     looks: int = dataclasses.field(default=1, metadata={
         "help": "how many times the sweep may look at its runs before it stops (a sweep run "
                 "in rounds, bench sweep --until-decided, looks after each): every look tests "
@@ -170,35 +175,49 @@ def _pairs(arms: list) -> list[tuple]:
     return chosen
 
 
+def arm_pairs(frame: pd.DataFrame, categories=None):
+    """Each pair of arms ``_pairs`` compares, in every (category, labels, views) group:
+    (category, group, (name, runs) of a, (name, runs) of b, whether it is planned)."""
+    axes = arm_axes(frame)
+    for category in category_order(frame, categories):
+        in_category = frame[frame.category == category]
+        for _, key in _settings(in_category, GROUP_AXES).iterrows():
+            group = _where(in_category, key, GROUP_AXES)
+            for (name_a, a), (name_b, b) in _pairs(_arms(group, axes)):
+                yield category, group, (name_a, a), (name_b, b), planned(a, b, axes)
+
+
+def planned_families(frame: pd.DataFrame, questions: list[Question]) -> dict[str, int]:
+    """Each question's planned contrasts among the arms of ``frame`` (runs or cells still
+    to run: only their settings are read)."""
+    return {q.name: sum(row[-1] for row in arm_pairs(q.runs(_with_cells(frame))))
+            for q in questions}
+
+
 def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
     """Seed-by-seed differences ``b - a`` between the arms of each (category, labels,
     views) group (the pairs of ``_pairs``), each with its tests but no verdict yet
     (``decide`` gives those). ``planned``: the pair differs in one thing; the others are
     exploratory, unadjusted and never a verdict. Each row names the cells of its two arms,
     so a report that shows part of the runs can find the contrasts it shows."""
-    axes = arm_axes(frame)
     rows = []
-    for category in category_order(frame, categories):
-        in_category = frame[frame.category == category]
-        for _, key in _settings(in_category, GROUP_AXES).iterrows():
-            group = _where(in_category, key, GROUP_AXES)
-            for (name_a, a), (name_b, b) in _pairs(_arms(group, axes)):
-                record = {"category": category,
-                          **{k: group[k].iloc[0].item() for k in GROUP_AXES},
-                          "a": name_a, "b": name_b, "planned": planned(a, b, axes),
-                          "cells_a": sorted(a.cell), "cells_b": sorted(b.cell)}
-                for column, _, _ in METRICS:
-                    values_a, values_b = _by_seed(a, column), _by_seed(b, column)
-                    seeds = values_a.index.intersection(values_b.index)
-                    record[column] = {**stats.paired(values_a[seeds], values_b[seeds]),
-                                      "planned": record["planned"], "verdict": "",
-                                      "p_t_holm": None}
-                primary = record[PRIMARY]
-                differences = model_differences(a, b)
-                primary["ci_test"] = stats.with_test_models(differences)
-                primary["_differences"] = differences
-                primary["_pairs"] = (values_a[seeds].to_numpy(), values_b[seeds].to_numpy())
-                rows.append(record)
+    for category, group, (name_a, a), (name_b, b), is_planned in arm_pairs(frame, categories):
+        record = {"category": category,
+                  **{k: group[k].iloc[0].item() for k in GROUP_AXES},
+                  "a": name_a, "b": name_b, "planned": is_planned,
+                  "cells_a": sorted(a.cell), "cells_b": sorted(b.cell)}
+        for column, _, _ in METRICS:
+            values_a, values_b = _by_seed(a, column), _by_seed(b, column)
+            seeds = values_a.index.intersection(values_b.index)
+            record[column] = {**stats.paired(values_a[seeds], values_b[seeds]),
+                              "planned": record["planned"], "verdict": "",
+                              "p_t_holm": None}
+        primary = record[PRIMARY]
+        differences = model_differences(a, b)
+        primary["ci_test"] = stats.with_test_models(differences)
+        primary["_differences"] = differences
+        primary["_pairs"] = (values_a[seeds].to_numpy(), values_b[seeds].to_numpy())
+        rows.append(record)
     return rows
 
 
@@ -247,8 +266,9 @@ def decide(frame: pd.DataFrame, questions: list[Question], categories=None) -> l
             continue
         contrasts = paired_rows(runs, categories)
         family = [row for row in contrasts if row["planned"]]
+        size = max(len(family), question.family)
         for row in contrasts:
-            row["question"], row["family"] = question.name, len(family)
+            row["question"], row["family"] = question.name, size
             result = row[PRIMARY]
             pairs = result.pop("_pairs")
             differences = result.pop("_differences")
@@ -261,11 +281,14 @@ def decide(frame: pd.DataFrame, questions: list[Question], categories=None) -> l
             result["estimate"] = stats.sample_with_models(differences) or {
                 "n": result["n"], "mean": result["mean"], "sem": result["sem"]}
         for key in ("p_t", "p_tost"):
-            adjusted = stats.holm([row[PRIMARY][key] for row in family], question.level)
-            for row, p in zip(family, adjusted, strict=True):
-                row[PRIMARY][f"{key}_holm"] = p
+            # every planned contrast is in the family, tested or not (p = 1 until it is)
+            found = [row[PRIMARY][key] for row in family]
+            adjusted = stats.holm([1.0 if p is None else p for p in found]
+                                  + [1.0] * (size - len(family)), question.level)
+            for row, p, raw in zip(family, adjusted, found, strict=False):
+                row[PRIMARY][f"{key}_holm"] = None if raw is None else p
         for row in contrasts:
-            row[PRIMARY]["verdict"] = verdict(row[PRIMARY], question, len(family))
+            row[PRIMARY]["verdict"] = verdict(row[PRIMARY], question, size)
         rows += contrasts
     return rows
 

@@ -12,6 +12,7 @@ version, is reused rather than trained again unless the request says not to.
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 from pathlib import Path
 
@@ -88,6 +89,8 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
              for c in cells]
     render_needed(cells)
     store = SweepStore(uri, cells[0].experiment, name, request.preset, request.command)
+    store.store.set_tag(store.parent, tracking.FAMILIES_TAG,
+                        json.dumps(declared_families(request.preset), sort_keys=True))
     if carried is not None:
         store.carry(*carried)
     log = []
@@ -143,6 +146,27 @@ def checked_cells(request: SweepRequest, overrides: dict) -> tuple:
         validate(cfg)
         method_options(METHODS.load(cfg.method).Options, cfg)
     return first, cells
+
+
+def declared_families(preset: str) -> dict[str, int]:
+    """Each of the sweep file's questions' planned contrasts over the whole file, every
+    grid, arm and setting of it, whatever part of it a command runs (--category,
+    --methods, a first round): the family its verdicts are adjusted for from the start."""
+    import pandas as pd
+
+    from bench.report.records import by_dataset, varying_options
+    from bench.report.verdicts import Question, planned_families
+
+    cells = own_options_only(expand(preset, 1, {}, {}, None))
+    frame = pd.DataFrame([{
+        "cell": cell_id(c), "method": c.method, "category": c.category,
+        "labels": float(c.labels), "views": c.views, "lam": str(method_option(c, "lam", "")),
+        "lr": c.lr, "augment": c.augment, "precision": c.precision,
+        "val_labels": c.val_labels, "select": c.select, "dataset": c.dataset,
+        "options": {k: v for k, v in c.method_options if k != "lam"},
+        "seed": c.seed, "label_seed": c.seed} for c in cells])
+    frame = by_dataset(frame.assign(options=varying_options(frame)))
+    return planned_families(frame, declared_questions(preset) or [Question()])
 
 
 def carried_cells(folder: str | None, name: str, cells: list[RunConfig]):

@@ -88,6 +88,28 @@ def test_a_report_that_shows_part_of_a_question_keeps_its_whole_family(tmp_path)
         pytest.approx(own[0]["test_acc30"]["p_t"])
 
 
+def test_a_sweep_part_way_through_is_adjusted_for_its_declared_family():
+    # Only 1% has run of a sweep file that plans 6 contrasts: the 5 not run yet count as
+    # p = 1, so the one that has run is adjusted as one of 6, not as one of 1.
+    frame = _pair([3.0, 4.5, 2.0, 5.0, 3.5])
+    alone, = decide(frame, [Question()])
+    declared, = decide(frame, [Question(family=6)])
+    assert (alone["family"], declared["family"]) == (1, 6)
+    p = alone["test_acc30"]["p_t"]
+    assert alone["test_acc30"]["p_t_holm"] == pytest.approx(p)
+    assert declared["test_acc30"]["p_t_holm"] == pytest.approx(min(1.0, 6 * p))
+    # a declared family smaller than the runs' (a stale count) never shrinks it
+    assert decide(frame, [Question(family=0)])[0]["family"] == 1
+
+
+def test_the_declared_family_is_the_whole_sweep_files():
+    from bench.sweep.command import declared_families
+
+    # the realistic Table 2: 36 planned contrasts, as its committed report counts them
+    assert declared_families("table2_realistic") == {"table2": 36}
+    assert declared_families("headroom") == {"headroom": 10}
+
+
 def test_a_report_regenerates_byte_for_byte_from_its_records(tmp_path):
     made = report_records()
     made.runs["test_acc30_by_model"] = [{"m1": a, "m2": a - 10.0, "m3": 100.0 - a}

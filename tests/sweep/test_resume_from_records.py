@@ -34,6 +34,8 @@ def test_a_sweep_resumed_in_a_fresh_store_trains_only_what_its_records_lack(
     committed = tmp_path / "data" / "carried"
     records.write(_records(new_store), committed)
     first = records.read(committed).runs.set_index("cell")
+    # one method of the four ran, yet the family is the sweep file's: 12 planned contrasts
+    assert records.read(committed).questions[0]["family"] == 12
     assert first.code.str.fullmatch("[0-9a-f]{16}").all()
 
     fresh = tmp_path / "fresh.db"
