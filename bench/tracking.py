@@ -130,6 +130,7 @@ def check_writable_store(uri: str, experiment: str) -> None:
     another program's sqlite file (MLflow would add its tables to it); a server that does
     not answer; a database whose driver is not installed; Databricks without credentials;
     any other kind of URI (a file: store among them). It writes nothing."""
+    server_timeout()
     if uri.startswith(SERVER_SCHEMES):
         answering(uri)
         return
@@ -207,13 +208,9 @@ SERVER_TIMEOUT_VARIABLE = "VIEWBENCH_SERVER_TIMEOUT"  # seconds a server has to 
 SERVER_TIMEOUT_S = 5.0
 
 
-def answering(uri: str) -> str:
-    """``uri``, once a tracking server there has answered its health check and one call of
-    its API with JSON, each within the timeout from the first byte asked to the last byte
-    read (MLflow's own client would retry a server that does not answer for minutes,
-    silently, and a per-read timeout never trips on a server that drips a byte at a time)."""
-    if not uri.startswith(SERVER_SCHEMES):
-        return uri
+def server_timeout() -> float:
+    """$VIEWBENCH_SERVER_TIMEOUT, checked wherever a store is (a bad value is bad input even
+    where the store is a local file and no server is asked)."""
     raw = os.environ.get(SERVER_TIMEOUT_VARIABLE, str(SERVER_TIMEOUT_S))
     try:
         timeout = float(raw)
@@ -222,6 +219,17 @@ def answering(uri: str) -> str:
     if not 0 < timeout < float("inf"):
         raise ConfigError(f"${SERVER_TIMEOUT_VARIABLE} must be a positive number of seconds, "
                           f"got {raw!r}")
+    return timeout
+
+
+def answering(uri: str) -> str:
+    """``uri``, once a tracking server there has answered its health check and one call of
+    its API with JSON, each within the timeout from the first byte asked to the last byte
+    read (MLflow's own client would retry a server that does not answer for minutes,
+    silently, and a per-read timeout never trips on a server that drips a byte at a time)."""
+    if not uri.startswith(SERVER_SCHEMES):
+        return uri
+    timeout = server_timeout()
     base = uri.rstrip("/")
     _fetch(f"{base}/health", timeout, uri)
     body = _fetch(f"{base}/api/2.0/mlflow/experiments/search?max_results=1", timeout, uri)

@@ -295,6 +295,8 @@ BAD_PLACES = [
     ("VIEWBENCH_CACHE", "{tmp}/bad.csv", "bad.csv is not a folder"),
     ("VIEWBENCH_CACHE", "/dev/null", "/dev/null is not a folder"),
     ("VIEWBENCH_CACHE", "{tmp}/bad.csv/inside", "bad.csv is not a folder"),
+    # used only with a server, yet checked beside a local store as well
+    ("VIEWBENCH_SERVER_TIMEOUT", "abc", "must be a positive number of seconds, got 'abc'"),
 ]
 
 
