@@ -25,6 +25,7 @@ PRESET_TAG = "viewbench.preset"  # on a sweep's parent run: the preset it expand
 LOOKS_TAG = "viewbench.looks"  # on a sweep's parent run, if run in rounds: its planned looks
 ROUNDS_TAG = "viewbench.rounds"  # ... and a line for each round it has run
 FAMILIES_TAG = "viewbench.families"  # ... and each question's planned contrasts (JSON)
+ROUND_PLAN_TAG = "viewbench.round_plan"  # ... and its first round, round and most seeds
 KIND_TAG = "kind"  # "sweep" on a sweep's parent run
 HOST_TAG = "viewbench.host"  # where a sweep cell ran (Ray node id or host name)
 PROCESS_TAG = "viewbench.process"  # the process running a sweep cell: machine:pid:start

@@ -15,7 +15,7 @@ import pandas as pd
 
 from bench.errors import ConfigError
 from bench.paths import sweep_name, write_atomically
-from bench.report import aggregate, contrast_tables, tables
+from bench.report import aggregate, contrast_tables, plan, tables
 from bench.report import records as records_
 from bench.report.arms import label_column, with_arm_names
 from bench.report.figures import write_figures
@@ -149,7 +149,8 @@ def rounds(view: View) -> list[str]:
             "The sweep added seeds in rounds (`bench/sweep/rounds.py`): after each, the verdict "
             "engine looked at the runs, and only the arms with a contrast still undecided, "
             "and decidable within the most seeds, got more. Each look tested at α/looks.\n",
-            "\n".join(f"- {line}" for line in view.records.rounds) + "\n"]
+            "\n".join(f"- {line}" for line in view.records.rounds) + "\n",
+            *([plan.rounds_table(view.records)] if view.records.round_plan else [])]
 
 
 def results(view: View) -> list[str]:

@@ -92,6 +92,34 @@ def plan_table(rows: list[dict], max_seeds: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def rounds_table(records: records_.Records) -> str:
+    """A sweep run in rounds: each planned contrast's pairs, the rounds they took and why
+    it took no more (its round plan: the first round's seeds, the seeds a round adds, the
+    most seeds)."""
+    plan = records.round_plan
+    first, step, most = plan["first"], plan["step"], plan["max_seeds"]
+    lines = ["| Question | Category | Labels % | B − A | Pairs | Rounds | Verdict | "
+             "Why no more seeds |", "|---|---|---:|---|---:|---:|---|---|"]
+    for row in plan_rows(records, most):
+        n = row["n"]
+        rounds = 1 + math.ceil((n - first) / step) if n >= first else 0
+        if is_decided(row["verdict"]):
+            why = "decided"
+        elif n >= most:
+            why = f"the most seeds ({most}) ran"
+        elif row["target"] is None:
+            why = "no spread to plan from yet" if n < first else "going on"
+        elif not row["reachable"]:
+            why = f"needs ≈{row['target']} pairs, more than {most}: not worth more"
+        else:
+            why = f"going on: needs ≈{row['target']} pairs"
+        lines.append(f"| {row['question']} | {row['category']} | {row['labels']:g} | "
+                     f"{row['b']} − {row['a']} | {n} | "
+                     f"{rounds if rounds else 'first round not done'} | "
+                     f"{row['verdict'].split(' (')[0]} | {why} |")
+    return "\n".join(lines) + "\n"
+
+
 def plan_text(records: records_.Records, max_seeds: int) -> tuple[str, dict]:
     rows = plan_rows(records, max_seeds)
     total = cost(rows, records.runs)

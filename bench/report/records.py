@@ -74,6 +74,7 @@ class Records:
     looks: int = 1  # a sweep run in rounds: the looks it planned (its parent run's tag)
     rounds: list = dataclasses.field(default_factory=list)  # ... and a line per round run
     families: dict = dataclasses.field(default_factory=dict)  # question -> planned contrasts
+    round_plan: dict = dataclasses.field(default_factory=dict)  # first, step, max_seeds
 
 
 def migrate(run) -> dict:
@@ -162,6 +163,7 @@ def from_store(store, experiment_id: str, sweep: str, none_ok: bool = False) -> 
                    tags.get(tracking.PRESET_TAG) or legacy_preset(command, sweep), {},
                    looks=int(tags.get(tracking.LOOKS_TAG, 1)),
                    families=json.loads(tags.get(tracking.FAMILIES_TAG, "{}")),
+                   round_plan=json.loads(tags.get(tracking.ROUND_PLAN_TAG, "{}")),
                    rounds=[line for line in tags.get(tracking.ROUNDS_TAG, "").split("\n")
                            if line])
 
@@ -242,7 +244,8 @@ def write(records: Records, folder: Path) -> None:
     meta = {"schema": SCHEMA, "sweep": records.sweep, "preset": records.preset,
             "commands": records.commands, "figures": records.figures,
             "questions": records.questions, "reports": records.reports,
-            **({"rounds": records.rounds} if records.rounds else {})}
+            **({"rounds": records.rounds} if records.rounds else {}),
+            **({"round_plan": records.round_plan} if records.round_plan else {})}
     # in the order written: a report lists its figures in the order it made them
     write_atomically(folder / "meta.json",
                      lambda path: path.write_text(json.dumps(meta, indent=1) + "\n"))
@@ -279,7 +282,7 @@ def read(folder: Path) -> Records:
                  for q in meta.get("questions", [])]
     return Records(meta["sweep"], runs, curves, meta["commands"], meta["preset"],
                    meta.get("figures", {}), questions, meta.get("reports", {}),
-                   rounds=meta.get("rounds", []))
+                   rounds=meta.get("rounds", []), round_plan=meta.get("round_plan", {}))
 
 
 def carry(fresh: Records, older: Records, codes: set[str]) -> Records:
@@ -291,8 +294,10 @@ def carry(fresh: Records, older: Records, codes: set[str]) -> Records:
     curves = pd.concat([fresh.curves, older.curves[older.curves.cell.isin(kept.cell)]],
                        ignore_index=True)
     commands = older.commands + [c for c in fresh.commands if c not in older.commands]
+    rounds = older.rounds + [line for line in fresh.rounds if line not in older.rounds]
     return dataclasses.replace(fresh, runs=runs.reset_index(drop=True), curves=curves,
-                               commands=commands)
+                               commands=commands, rounds=rounds,
+                               round_plan=fresh.round_plan or older.round_plan)
 
 
 # The run settings `bench report --where` can select on.

@@ -12,6 +12,7 @@ resumes: finished cells are skipped and the same looks give the same decisions.
 
 from __future__ import annotations
 
+import json
 import math
 
 from bench import tracking
@@ -69,6 +70,8 @@ def run_in_rounds(cells: list[RunConfig], store, executor, parallel: str, reuse:
 
     looks = planned_looks(first, step, max_seeds)
     store.store.set_tag(store.parent, tracking.LOOKS_TAG, str(looks))
+    store.store.set_tag(store.parent, tracking.ROUND_PLAN_TAG, json.dumps(
+        {"first": first, "step": step, "max_seeds": max_seeds}))
     arms = {cell_id(c): arm_of(c) for c in cells}
     going, seeds, ran, status, log = set(arms.values()), first, 0, {}, []
     for look in range(1, looks + 1):

@@ -132,3 +132,5 @@ def test_a_sweep_in_rounds_stops_decided_arms_resumes_and_reports_its_rounds(tmp
     made = (out / "rounds.md").read_text()
     assert "| 0.05 over 3 looks |" in made
     assert "## Rounds" in made and "equivalent within ±100" in made
+    # each contrast: its pairs, the rounds they took, and why it got no more
+    assert "| 5 | 1 | equivalent within ±100 | decided |" in made
