@@ -28,6 +28,18 @@ def label_column(frame: pd.DataFrame) -> tuple[str, str]:
         return "labelled_models", "Labelled models"
     return "labels", "Labels (%)"
 
+
+def table_axes(frame: pd.DataFrame) -> list[str]:
+    """setting_axes, with the label percent read as the labelled-model count where
+    label_column says the categories line up by count: one row per count, not one
+    per category's own percent."""
+    column, _ = label_column(frame)
+    return list(dict.fromkeys(column if a == "labels" else a for a in setting_axes(frame)))
+
+
+def axis_header(axis: str) -> str:
+    return "Labelled models" if axis == "labelled_models" else axis.capitalize()
+
 METRICS = (("test_acc30", "Acc@30", True), ("test_mederr", "MedErr", False))
 
 def split_metrics(split: str) -> tuple:
@@ -72,7 +84,7 @@ def _value_key(axis: str, value) -> tuple:
     """Where a setting's value sorts: label percents and views largest first (100% on
     top, as the paper); otherwise a method's plain arm first (no setting, no perturbation,
     fp32), then λ as plain numbers and then as multiples of auto, each by size."""
-    if axis in ("labels", "views"):
+    if axis in ("labels", "labelled_models", "views"):
         return (0, -float(value), "")
     if value == "":
         return (0, 0.0, "")

@@ -23,11 +23,13 @@ from bench.report.arms import (
     _settings,
     _where,
     arm_axes,
+    axis_header,
     category_order,
     method_order,
     replicate_name,
     setting_axes,
     split_metrics,
+    table_axes,
     value_label,
     with_arm_names,
 )
@@ -56,10 +58,10 @@ def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test",
     test split or, for a tuning sweep, of the validation split. ``contrasts``: the verdict
     rows (verdicts.shown) that decide the bold; none given, nothing is bold."""
     metrics = split_metrics(split)
-    axes = setting_axes(frame)
+    axes = table_axes(frame)
     categories = category_order(frame, categories)
     methods = method_order(frame["method"].unique())
-    header = ["Method", *[a.capitalize() for a in axes]]
+    header = ["Method", *[axis_header(a) for a in axes]]
     header += [f"{c} {m}" for c in categories for m in ("Acc@30 ↑", "MedErr ↓")]
     lines = ["| " + " | ".join(header) + " |",
              "|" + "|".join(["---"] * (1 + len(axes)) + ["---:"] * 2 * len(categories)) + "|"]
@@ -145,8 +147,8 @@ def _per_cell_table(rows: pd.DataFrame, categories, columns: dict[str, str],
                     digits: int = 1) -> str:
     """One line per method, category and setting (the axes that vary); ``columns`` maps a
     frame column to its header, each shown as mean ± std (n) over seeds."""
-    axes = list(dict.fromkeys(["labels", *setting_axes(rows)]))
-    lines = ["| Method | Category | " + " | ".join(a.capitalize() for a in axes) + " | "
+    axes = list(dict.fromkeys(["labels", *table_axes(rows)]))
+    lines = ["| Method | Category | " + " | ".join(axis_header(a) for a in axes) + " | "
              + " | ".join(columns.values()) + " |",
              "|---|---|" + "---|" * len(axes) + "---:|" * len(columns)]
     settings = _settings(rows, axes)

@@ -287,3 +287,19 @@ def test_label_percents_are_given_as_model_counts():
     assert labelled_table(frame).strip().endswith("12 of the 24 runs were logged before runs "
                                                   "recorded these sizes, so they are not "
                                                   "counted here.")
+
+
+def test_a_grid_of_model_counts_has_one_row_per_count_not_per_category_percent():
+    from bench.report.tables import markdown_table
+
+    frame = report_frame()
+    frame = frame[frame.labels == 10].copy()
+    # 10 labelled models are a different percent of each category's training models
+    frame["labels"] = frame.category.map({"car": 0.39, "chair": 0.21})
+    frame["labelled_models"] = 10.0
+    lines = markdown_table(frame).strip().splitlines()
+    assert lines[0].startswith("| Method | Labelled models | car Acc@30")
+    rows = lines[2:]
+    assert len(rows) == frame.method.nunique()
+    assert all(row.startswith(("| regression | 10 |", "| ours | 10 |")) for row in rows)
+    assert all("–" not in row for row in rows)  # each row has both categories
