@@ -22,7 +22,7 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     without a store the ``recorded`` ones that are in ``out`` already. Returns file name
     -> caption ("" for none) of all, in the order the report shows them, and of the
     per-run ones alone (for the records)."""
-    from bench.report.arms import arm_labels, varies
+    from bench.report.arms import arm_labels, label_column, varies
 
     # the verdict rows name arms as the report does; the figures' legends more briefly
     methods = dict(zip(frame.arm, frame.method, strict=True)) if "arm" in frame else {}
@@ -30,7 +30,7 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     written: dict[str, str] = {}
     if varies(frame, "lam"):  # its own figure; seven arms against labels would be a tangle
         written.update(lambda_figure(frame, out, name))
-    elif frame["labels"].nunique() > 1:
+    elif frame[label_column(frame)[0]].nunique() > 1:
         written.update(labels_figure(frame, out, name))
     written.update(contrast_figure(*contrasts, methods, out, name))
     written.update(selective_figure(frame, out, name))
@@ -46,8 +46,13 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
 
 
 def labels_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
-    """Acc@30 and MedErr against the label percent, one panel per category and metric."""
+    """Acc@30 and MedErr against the label percent (or the labelled-model count, in a grid
+    of counts), one panel per category and metric."""
     import seaborn as sns
+
+    from bench.report.arms import label_column
+
+    column, axis_name = label_column(frame)
 
     plt = plots.pyplot()
     # One legend under both rows: drawn inside an axis it covered the 1% points.
@@ -59,9 +64,9 @@ def labels_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
     for j, (category, rows) in enumerate(frame.groupby("category")):
         for i, metric in enumerate(("test_acc30", "test_mederr")):
             dodge = 0.2 if rows.arm.nunique() > 1 else False  # seaborn needs 2+ hues
-            sns.pointplot(rows, x="labels", y=metric, hue="arm", hue_order=arms,
+            sns.pointplot(rows, x=column, y=metric, hue="arm", hue_order=arms,
                           errorbar="sd", dodge=dodge, ax=axes[i, j], native_scale=False)
-            axes[i, j].set(title=category if i == 0 else "", xlabel="labels (%)",
+            axes[i, j].set(title=category if i == 0 else "", xlabel=axis_name.lower(),
                            ylabel="Acc@30 (%)" if i == 0 else "MedErr (°)")
     handles, names = axes[0, 0].get_legend_handles_labels()
     for ax in axes.flat:
@@ -82,11 +87,14 @@ def curves_figure(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     curves = validation_curves(frame, curves)
     if curves.empty:
         return {}
+    from bench.report.arms import label_column
+
+    # panels from the most labels to the fewest, as the tables
+    order = list(dict.fromkeys(label_facets(frame.sort_values(label_column(frame)[0],
+                                                              ascending=False))))
     grid = sns.relplot(curves, x="step", y="val_acc30", hue="arm", kind="line",
                        col="labels", row="category", errorbar="sd", height=3, aspect=1.5,
-                       col_order=[f"{v:g}%" for v in sorted(frame["labels"].unique(),
-                                                             reverse=True)],
-                       facet_kws=dict(margin_titles=True))
+                       col_order=order, facet_kws=dict(margin_titles=True))
     grid.set_axis_labels("training step", "val Acc@30 (%)")
     write_atomically(out / f"{name}_val_curves.png", lambda path: grid.savefig(path, dpi=110))
     plots.pyplot().close(grid.figure)
@@ -294,7 +302,7 @@ def validation_curves(frame: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame
     if curves.empty:
         return pd.DataFrame()
     runs = frame[["cell", "method", "arm", "category", "labels"]].assign(
-        labels=[f"{x:g}%" for x in frame["labels"]])
+        labels=label_facets(frame))
     curves = curves.merge(runs, on="cell")
     if curves.empty:
         return curves
@@ -306,6 +314,16 @@ def validation_curves(frame: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame
     last = curves.groupby(cell + ["cell"]).step.max().groupby(cell).median().rename("end")
     curves = curves.join(last, on=cell)
     return curves[curves.step <= curves.end].drop(columns=["cell", "end"])
+
+
+def label_facets(frame: pd.DataFrame) -> pd.Series:
+    """Each run's label setting as a panel names it: "1%", or "10 labelled models" in a
+    grid of model counts (whose categories do not share their percents)."""
+    from bench.report.arms import label_column
+
+    column, _ = label_column(frame)
+    unit = "%" if column == "labels" else " labelled models"
+    return frame[column].map(lambda value: f"{value:g}{unit}")
 
 
 def _copy_artifact(store, run_id: str, artifact: str, target: Path) -> bool:

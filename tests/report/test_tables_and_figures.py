@@ -178,6 +178,11 @@ def test_validation_curves_end_where_half_of_an_arms_runs_have_stopped():
     assert per_cell.step.value_counts().unstack().iloc[0].to_dict() == {100: 3, 200: 3, 300: 2}
     assert (curves.val_acc30 == curves.step).all()  # the restored state's repeat is dropped
     assert set(curves.labels) == {"10%", "1%"}
+    # a grid of model counts: one panel per count, not one per category's own percent
+    counts = frame.assign(labelled_models=frame.labels.map({10.0: 50.0, 1.0: 5.0}),
+                          labels=frame.labels * frame.category.map({"car": 1.0, "chair": 0.5}))
+    curves = validation_curves(counts, curves_from_store(CurveStore(), counts))
+    assert set(curves.labels) == {"50 labelled models", "5 labelled models"}
 
 
 def test_a_lambda_sweep_draws_lambda_on_the_x_axis_and_few_per_run_figures(tmp_path):
