@@ -143,13 +143,14 @@ def tuning(view: View) -> list[str]:
 
 def rounds(view: View) -> list[str]:
     """A sweep run in rounds (bench sweep --until-decided): what each look decided."""
-    if not view.records.rounds:
+    if not view.records.rounds and not view.records.round_plan:
         return []
     return ["## Rounds\n",
             "The sweep added seeds in rounds (`bench/sweep/rounds.py`): after each, the verdict "
             "engine looked at the runs, and only the arms with a contrast still undecided, "
             "and decidable within the most seeds, got more. Each look tested at α/looks.\n",
-            "\n".join(f"- {line}" for line in view.records.rounds) + "\n",
+            "\n".join(f"- {line}" for line in view.records.rounds) + "\n"
+            if view.records.rounds else "No round has ended yet.\n",
             *([plan.rounds_table(view.records)] if view.records.round_plan else [])]
 
 
