@@ -69,8 +69,8 @@ def aggregate_rows(frame: pd.DataFrame, setting: str) -> list[dict]:
         reference = reference_arm(runs.arm)
         if reference is None:
             continue
-        arms = runs.drop_duplicates("arm").sort_values("arm", key=lambda a: a.map(
-            dict(zip(runs.arm, runs.method.map(order), strict=False)))).arm
+        arms = runs.drop_duplicates("arm").sort_values(
+            "method", key=lambda methods: methods.map(order), kind="stable").arm
         for arm in [a for a in arms if a != reference]:
             gains, duels, counts = [], [], []
             for _, category in runs.groupby("category", sort=False):

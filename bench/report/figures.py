@@ -10,6 +10,15 @@ from pathlib import Path
 import pandas as pd
 
 from bench.paths import write_atomically
+from bench.report.arms import (
+    ARM_AXES,
+    METRICS,
+    PLAIN_VALUES,
+    arm_labels,
+    label_column,
+    sorted_values,
+    varies,
+)
 from bench.run import plots
 
 
@@ -22,7 +31,6 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     without a store the ``recorded`` ones that are in ``out`` already. Returns file name
     -> caption ("" for none) of all, in the order the report shows them, and of the
     per-run ones alone (for the records)."""
-    from bench.report.arms import arm_labels, label_column, varies
 
     # the verdict rows name arms as the report does; the figures' legends more briefly
     methods = dict(zip(frame.arm, frame.method, strict=True)) if "arm" in frame else {}
@@ -49,8 +57,6 @@ def labels_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
     """Acc@30 and MedErr against the label percent (or the labelled-model count, in a grid
     of counts), one panel per category and metric."""
     import seaborn as sns
-
-    from bench.report.arms import label_column
 
     column, axis_name = label_column(frame)
 
@@ -87,8 +93,6 @@ def curves_figure(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     curves = validation_curves(frame, curves)
     if curves.empty:
         return {}
-    from bench.report.arms import label_column
-
     # panels from the most labels to the fewest, as the tables
     order = list(dict.fromkeys(label_facets(frame.sort_values(label_column(frame)[0],
                                                               ascending=False))))
@@ -204,7 +208,6 @@ def few_arms(frame: pd.DataFrame) -> pd.Series:
     setting takes more than three values; of those only the two ends and the plain value
     are kept (λ = 0, auto and 10×auto of the λ preset), one figure per arm being too many
     to look at."""
-    from bench.report.arms import ARM_AXES, PLAIN_VALUES, sorted_values
 
     keep = pd.Series(True, index=frame.index)
     for axis in (a for a in ARM_AXES if a in frame):
@@ -221,7 +224,6 @@ def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
     paired comparison), the mean and its 95% t interval in black, and each method without
     a λ (regression) as a dashed line with its interval shaded."""
     from bench.report import stats
-    from bench.report.arms import METRICS, sorted_values
 
     plt = plots.pyplot()
     values = sorted_values(frame, "lam")
@@ -319,8 +321,6 @@ def validation_curves(frame: pd.DataFrame, curves: pd.DataFrame) -> pd.DataFrame
 def label_facets(frame: pd.DataFrame) -> pd.Series:
     """Each run's label setting as a panel names it: "1%", or "10 labelled models" in a
     grid of model counts (whose categories do not share their percents)."""
-    from bench.report.arms import label_column
-
     column, _ = label_column(frame)
     unit = "%" if column == "labels" else " labelled models"
     return frame[column].map(lambda value: f"{value:g}{unit}")
