@@ -112,14 +112,16 @@ def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[st
     """Predicted against true azimuth of the lowest seed at 1% and 10%, per arm and
     category, copied from the runs' artefacts."""
     written = {}
+    # a grid of model counts has its own percent per category: draw every count there
+    by_count = label_column(frame)[0] == "labelled_models"
     for (method, arm, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
             ["method", "arm", "category", "labels"]):
-        if labels not in (1.0, 10.0) and frame["labels"].nunique() > 1:
+        if labels not in (1.0, 10.0) and frame["labels"].nunique() > 1 and not by_count:
             continue
         run = rows.sort_values("views").iloc[-1]
         target = f"{name}_azimuth_{method}{_variant(method, arm)}_{category}_{labels:g}.png"
         if _copy_artifact(store, run.run_id, "azimuth_scatter.png", out / target):
-            written[target] = f"{arm}, {category}, {labels:g}% labels, seed {run.seed}."
+            written[target] = f"{arm}, {category}, {label_setting(frame, run)}, seed {run.seed}."
     return written
 
 
@@ -282,7 +284,7 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict
                   f"{run.labels:g}{views}.png")
         if _copy_artifact(store, run.run_id, "novel_views.png", out / target):
             cell = rows[(rows.labels == run.labels) & (rows.views == run.views)].identity_ratio
-            setting = f"{run.labels:g}% labels" + (f", {run.views} views per model"
+            setting = label_setting(frame, run) + (f", {run.views} views per model"
                                                    if several_views else "")
             written[target] = (
                 f"{arm}, {category}, {setting}, seed {run.seed}: each row is a test "
@@ -324,6 +326,14 @@ def label_facets(frame: pd.DataFrame) -> pd.Series:
     column, _ = label_column(frame)
     unit = "%" if column == "labels" else " labelled models"
     return frame[column].map(lambda value: f"{value:g}{unit}")
+
+
+def label_setting(frame: pd.DataFrame, run) -> str:
+    """One run's labels as a caption says them: "1% labels", or "5 labelled models
+    (0.19%)" in a grid of model counts."""
+    if label_column(frame)[0] == "labelled_models":
+        return f"{run.labelled_models:g} labelled models ({run.labels:g}%)"
+    return f"{run.labels:g}% labels"
 
 
 def _copy_artifact(store, run_id: str, artifact: str, target: Path) -> bool:

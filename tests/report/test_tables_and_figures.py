@@ -154,6 +154,23 @@ def test_each_arm_gets_its_own_azimuth_and_novel_view_figures(tmp_path):
     assert "seed 0" in written["arms_azimuth_regression_augment_none_car_10.png"]
 
 
+def test_a_grid_of_model_counts_draws_every_count_and_captions_it_as_a_count(tmp_path):
+    from bench.report.figures import azimuth_figures, novel_view_figures
+
+    frame = report_frame().assign(arm=lambda f: f.method)
+    frame["identity_ratio"] = np.where(frame.method == "ours", 0.6, np.nan)
+    # 5 and 50 labelled models: a different percent of each category, none of them 1 or 10
+    frame["labelled_models"] = frame.labels.map({10.0: 50.0, 1.0: 5.0})
+    frame["labels"] = frame.labels * frame.category.map({"car": 0.19, "chair": 0.11})
+    azimuth = azimuth_figures(frame, RunNamingStore(), tmp_path, "counts")
+    assert len(azimuth) == 2 * 2 * 2  # methods x categories x counts
+    assert azimuth["counts_azimuth_ours_chair_0.11.png"] == (
+        "ours, chair, 5 labelled models (0.11%), seed 0.")
+    novel = novel_view_figures(frame, RunNamingStore(), tmp_path, "counts")
+    assert [caption.split(", seed")[0] for caption in novel.values()] == [
+        "ours, car, 50 labelled models (1.9%)", "ours, chair, 50 labelled models (1.1%)"]
+
+
 class CurveStore:
     """A tracking store whose runs logged val Acc@30 every 100 steps up to 100 x (seed + 2),
     the last step twice (training, then the restored best state)."""
