@@ -170,10 +170,12 @@ def contrast_figure(rows: list[dict], deltas: dict, methods: dict, out: Path,
     categories = list(dict.fromkeys(r["category"] for r in chosen))
     most = max(sum(r["category"] == c for r in chosen) for c in categories)
     plt = plots.pyplot()
-    fig, axes = plt.subplots(1, len(categories), figsize=(5.5 * len(categories),
-                                                           1.2 + 0.45 * most),
+    # one panel above another: side by side, a panel's long contrast names run into the
+    # panel on its left
+    fig, axes = plt.subplots(len(categories), 1, figsize=(5.5, (1.2 + 0.45 * most)
+                                                          * len(categories)),
                              squeeze=False, dpi=110)
-    for ax, category in zip(axes[0], categories, strict=True):
+    for ax, category in zip(axes[:, 0], categories, strict=True):
         mine = [r for r in chosen if r["category"] == category]
         delta = max(deltas[r["question"]] for r in mine)
         ax.axvspan(-delta, delta, color="0.9", zorder=0)
@@ -192,7 +194,8 @@ def contrast_figure(rows: list[dict], deltas: dict, methods: dict, out: Path,
         ax.set_yticks(range(len(mine)), [f"B {r['b']} − A {r['a']}, {r['labels']:g}%"
                                         for r in mine], fontsize=8)
         ax.set_ylim(len(mine) - 0.5, -0.5)
-        ax.set(title=category, xlabel="paired difference in Acc@30 (points)")
+        ax.set_title(category)
+    axes[-1, 0].set_xlabel("paired difference in Acc@30 (points)")
     fig.tight_layout()
     # tight: the arms' names and the verdicts lie outside the axes
     write_atomically(out / f"{name}_contrasts.png",
