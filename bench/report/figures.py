@@ -109,10 +109,10 @@ def curves_figure(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
 
 
 def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str, str]:
-    """Predicted against true azimuth of the lowest seed at 1% and 10%, per arm and
-    category, copied from the runs' artefacts."""
+    """Predicted against true azimuth of the lowest seed at 1% and 10% (at every count in
+    a grid of model counts, whose percents differ by category), per arm and category,
+    copied from the runs' artefacts."""
     written = {}
-    # a grid of model counts has its own percent per category: draw every count there
     by_count = label_column(frame)[0] == "labelled_models"
     for (method, arm, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
             ["method", "arm", "category", "labels"]):
