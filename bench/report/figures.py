@@ -113,15 +113,16 @@ def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[st
     a grid of model counts, whose percents differ by category), per arm and category,
     copied from the runs' artefacts."""
     written = {}
-    by_count = label_column(frame)[0] == "labelled_models"
+    column, _ = label_column(frame)
     for (method, arm, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
             ["method", "arm", "category", "labels"]):
-        if labels not in (1.0, 10.0) and frame["labels"].nunique() > 1 and not by_count:
+        if (labels not in (1.0, 10.0) and frame["labels"].nunique() > 1
+                and column != "labelled_models"):
             continue
         run = rows.sort_values("views").iloc[-1]
         target = f"{name}_azimuth_{method}{_variant(method, arm)}_{category}_{labels:g}.png"
         if _copy_artifact(store, run.run_id, "azimuth_scatter.png", out / target):
-            written[target] = f"{arm}, {category}, {label_setting(frame, run)}, seed {run.seed}."
+            written[target] = f"{arm}, {category}, {label_setting(run, column)}, seed {run.seed}."
     return written
 
 
@@ -277,6 +278,7 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict
     to 10%, the most views per model, the lowest seed): 4 test inputs, each beside its 12
     decoded views, captioned with the identity ratio of that run's cell."""
     written = {}
+    column, _ = label_column(frame)
     decoders = frame[frame.identity_ratio.notna()] if "identity_ratio" in frame else frame[:0]
     several_views = decoders.views.nunique() > 1 if len(decoders) else False
     for (method, arm, category), rows in decoders.groupby(["method", "arm", "category"]):
@@ -287,7 +289,7 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict
                   f"{run.labels:g}{views}.png")
         if _copy_artifact(store, run.run_id, "novel_views.png", out / target):
             cell = rows[(rows.labels == run.labels) & (rows.views == run.views)].identity_ratio
-            setting = label_setting(frame, run) + (f", {run.views} views per model"
+            setting = label_setting(run, column) + (f", {run.views} views per model"
                                                    if several_views else "")
             written[target] = (
                 f"{arm}, {category}, {setting}, seed {run.seed}: each row is a test "
@@ -331,10 +333,10 @@ def label_facets(frame: pd.DataFrame) -> pd.Series:
     return frame[column].map(lambda value: f"{value:g}{unit}")
 
 
-def label_setting(frame: pd.DataFrame, run) -> str:
+def label_setting(run, column: str) -> str:
     """One run's labels as a caption says them: "1% labels", or "5 labelled models
-    (0.19%)" in a grid of model counts."""
-    if label_column(frame)[0] == "labelled_models":
+    (0.19%)" in a grid of model counts (``column``, from label_column, names which)."""
+    if column == "labelled_models":
         return f"{run.labelled_models:g} labelled models ({run.labels:g}%)"
     return f"{run.labels:g}% labels"
 
