@@ -175,6 +175,8 @@ BAD_INPUTS = [
     (RUN + ["--method", "fishermatch", "--set", "ratio=100"], "ratio must be in [1, 64]"),
     (RUN + ["--method", "fishermatch", "--set", "ema=1"], "ema must be in [0, 1)"),
     (["report", "x", "--from", "{tmp}/planes"], "not a sweep's run records"),
+    # a sweep resumed from records that have gone since (a removed worktree)
+    (["report", "resumed"], "not a sweep's run records"),
     (["report", "x", "--from", "{tmp}/planes", "--against", "y"], "--against reads the "
                                                                   "tracking store"),
     (["sweep", "{tmp}/missing.toml"], "no sweep file"),
@@ -198,10 +200,13 @@ def store_template(tmp_path_factory):
     """A store that already holds an experiment, and the files the cases read: made once
     (creating an MLflow store takes seconds), copied for every case."""
     from bench import tracking
+    from bench.sweep.claims import SweepStore
 
     root = tmp_path_factory.mktemp("bad_input_template")
     uri = f"sqlite:///{root / 'store' / 'mlflow.db'}"
     tracking.experiment_id(tracking.client(uri), "viewbench", uri)
+    SweepStore(uri, "viewbench", "resumed", "resumed", "bench sweep resumed").carry(
+        root / "gone" / "resumed", {})
     (root / "bad.csv").write_text("gt_azimuth,pred_azimuth\n1,2\n")
     (root / "bad.csv.toml").write_text("gt_azimuth,pred_azimuth\n1,2\n")
     (root / "escape.toml").write_text('name = "../escape"\ncategories = ["car"]\n'
