@@ -17,7 +17,7 @@ from pathlib import Path
 
 from bench.config import RunConfig
 from bench.errors import ConfigError
-from bench.paths import REPO_ROOT, check_writable_folder, default_tracking_uri
+from bench.paths import REPO_ROOT, check_writable_folder, default_tracking_uri, is_source_checkout
 
 SWEEP_TAG = "viewbench.sweep"  # the sweep a run (or a sweep's parent run) belongs to
 CELL_TAG = "viewbench.cell"  # a cell's identity: hash of its resolved config
@@ -47,6 +47,21 @@ COMMAND_TAG = "command"  # on a sweep's parent run: every command that ran it
 COMMANDS_SEPARATOR = " ; "  # between the commands of an extended sweep, in its tag
 STATE_FILE = "state.npz"  # model arrays for `bench synth --run`; never a pickle
 TRACEBACK_FILE = "traceback.txt"  # a FAILED run's traceback
+
+
+def carried_folder_tag(folder: Path) -> str:
+    """The CARRIED_TAG value of ``folder``: its path inside this source checkout where it
+    lies in one, so that another checkout of the repository (main, once the worktree a
+    sweep ran from is removed) reads its own copy of the committed records; else absolute."""
+    resolved = Path(folder).resolve()
+    if is_source_checkout() and resolved.is_relative_to(REPO_ROOT):
+        return resolved.relative_to(REPO_ROOT).as_posix()
+    return str(resolved)
+
+
+def carried_folder(tag: str) -> Path:
+    """The folder a CARRIED_TAG value names, in this checkout where it is relative."""
+    return Path(tag) if Path(tag).is_absolute() else REPO_ROOT / tag
 
 
 def _mlflow():

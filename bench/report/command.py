@@ -82,7 +82,7 @@ def store_records(store, experiment: str, sweep: str) -> records_.Records:
     folder = tags.get(tracking.CARRIED_TAG)
     records = records_.from_store(store, experiment, sweep, none_ok=folder is not None)
     if folder is not None:  # resumed from committed records: the cells it took from them
-        records = records_.carry(records, read_folder(Path(folder), sweep),
+        records = records_.carry(records, read_folder(tracking.carried_folder(folder), sweep),
                                  set(tags.get(tracking.CARRIED_CODES_TAG, "").split()))
     declared = sweep_questions(records.preset) or [dataclasses.asdict(Question())]
     records.questions = [{**q, "looks": records.looks,

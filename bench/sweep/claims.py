@@ -116,7 +116,8 @@ class SweepStore:
         ``folder``, as finished here; the parent run names the folder and the code
         versions, so that this sweep's reports carry those rows (bench/report/records.py)."""
         self.carried = set(cells)
-        self.store.set_tag(self.parent, tracking.CARRIED_TAG, str(folder))
+        self.store.set_tag(self.parent, tracking.CARRIED_TAG,
+                           tracking.carried_folder_tag(folder))
         self.store.set_tag(self.parent, tracking.CARRIED_CODES_TAG,
                            " ".join(sorted(set(cells.values()))))
 

@@ -28,10 +28,13 @@ def _records(uri):
 
 
 def test_a_sweep_resumed_in_a_fresh_store_trains_only_what_its_records_lack(
-        tmp_path, empty_store_file, smoke_car, new_store):
-    # The first part ran in a store that is then lost; its report's records were committed.
+        tmp_path, empty_store_file, smoke_car, new_store, monkeypatch):
+    # The first part ran in a store that is then lost; its report's records were committed,
+    # in the checkout (a worktree) the sweep goes on from.
+    monkeypatch.setattr(tracking, "REPO_ROOT", tmp_path / "worktree")
+    monkeypatch.setattr(tracking, "is_source_checkout", lambda: True)
     assert _sweep(new_store, 2)["ran"] == 2
-    committed = tmp_path / "data" / "carried"
+    committed = tmp_path / "worktree" / "reports" / "data" / "carried"
     records.write(_records(new_store), committed)
     first = records.read(committed).runs.set_index("cell")
     # one method of the four ran, yet the family is the sweep file's: 12 planned contrasts
@@ -50,6 +53,17 @@ def test_a_sweep_resumed_in_a_fresh_store_trains_only_what_its_records_lack(
     # written back and resumed again, nothing is left to run
     records.write(_records(uri), committed)
     assert _sweep(uri, 3, resume_from=committed)["ran"] == 0
+    # the parent names the records inside the checkout, so a report from another checkout
+    # of the repository (main, the worktree removed) reads that checkout's copy of them
+    store = tracking.client(uri)
+    experiment = store.get_experiment_by_name("viewbench").experiment_id
+    tags = tracking.sweep_parent(store, experiment, "carried").data.tags
+    assert tags[tracking.CARRIED_TAG] == "reports/data/carried"
+    shutil.copytree(tmp_path / "worktree", tmp_path / "main")
+    shutil.rmtree(tmp_path / "worktree")
+    monkeypatch.setattr(tracking, "REPO_ROOT", tmp_path / "main")
+    again = _records(uri).runs.set_index("cell")
+    pd.testing.assert_frame_equal(again.loc[both.index], both)
 
 
 def test_a_carried_row_of_other_code_is_trained_again_and_other_records_are_refused(
