@@ -212,11 +212,13 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
             record[column] = {**stats.paired(values_a[seeds], values_b[seeds]),
                               "planned": record["planned"], "verdict": "",
                               "p_t_holm": None}
+            if column == PRIMARY:  # the seed pairs the equivalence test is about
+                pairs = (values_a[seeds].to_numpy(), values_b[seeds].to_numpy())
         primary = record[PRIMARY]
         differences = model_differences(a, b)
         primary["ci_test"] = stats.with_test_models(differences)
         primary["_differences"] = differences
-        primary["_pairs"] = (values_a[seeds].to_numpy(), values_b[seeds].to_numpy())
+        primary["_pairs"] = pairs
         rows.append(record)
     return rows
 

@@ -58,6 +58,18 @@ def test_each_verdict_word_comes_from_its_own_test():
     assert _word(_pair([5.0, 6.0, 5.5, 5.2]))["verdict"].startswith("undecided: n < 5")
 
 
+def test_equivalence_is_tested_on_the_verdicts_metric_not_on_the_secondary_one():
+    # Acc@30 equal within the margin, while ours' median error is far worse on every seed
+    gains = [0.3, -0.2, 0.1, 0.0, -0.3, 0.2, 0.1, -0.1]
+    frame = _pair(gains)
+    worse = frame.method == "ours"
+    frame.loc[worse, "test_mederr"] += 20.0 + np.arange(worse.sum())
+    equal = _word(frame)
+    expected = ttost_paired(60.0 + np.array(gains), np.full(8, 60.0), -3.0, 3.0)[0]
+    assert equal["p_tost"] == pytest.approx(expected)
+    assert equal["verdict"] == "equivalent within ±3"
+
+
 def test_the_pairs_needed_grow_with_the_family():
     one = stats.seeds_needed(10.0, 3.0, 0.05)
     assert one == stats.seeds_needed(10.0, 3.0, 0.05 / 1)
