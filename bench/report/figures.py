@@ -109,19 +109,21 @@ def curves_figure(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
 
 
 def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str, str]:
-    """Predicted against true azimuth of the lowest seed at 1% and 10% (at every count in
-    a grid of model counts, whose percents differ by category), per arm and category,
-    copied from the runs' artefacts."""
+    """Predicted against true azimuth at 1% and 10% (at every count in a grid of model
+    counts, whose percents differ by category), per arm and category, copied from the
+    artefacts of the lowest seed whose run the store holds (a sweep resumed from run
+    records has its first seeds' runs in another, perhaps deleted, store)."""
     written = {}
     column, _ = label_column(frame)
-    for (method, arm, category, labels), rows in frame[frame.seed == frame.seed.min()].groupby(
+    for (method, arm, category, labels), rows in frame.groupby(
             ["method", "arm", "category", "labels"]):
         if (labels not in (1.0, 10.0) and frame["labels"].nunique() > 1
                 and column != "labelled_models"):
             continue
-        run = rows.sort_values("views").iloc[-1]
+        most_views = rows[rows.views == rows.views.max()]
         target = f"{name}_azimuth_{method}{_variant(method, arm)}_{category}_{labels:g}.png"
-        if _copy_artifact(store, run.run_id, "azimuth_scatter.png", out / target):
+        run = _first_copied(most_views, store, "azimuth_scatter.png", out / target)
+        if run is not None:
             written[target] = f"{arm}, {category}, {label_setting(run, column)}, seed {run.seed}."
     return written
 
@@ -275,19 +277,22 @@ def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
 
 def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str, str]:
     """Per decoder arm and category, the novel views of one run (the label percent closest
-    to 10%, the most views per model, the lowest seed): 4 test inputs, each beside its 12
-    decoded views, captioned with the identity ratio of that run's cell."""
+    to 10%, the most views per model, the lowest seed the store holds): 4 test inputs,
+    each beside its 12 decoded views, captioned with the identity ratio of that run's
+    cell."""
     written = {}
     column, _ = label_column(frame)
     decoders = frame[frame.identity_ratio.notna()] if "identity_ratio" in frame else frame[:0]
     several_views = decoders.views.nunique() > 1 if len(decoders) else False
     for (method, arm, category), rows in decoders.groupby(["method", "arm", "category"]):
-        run = rows.assign(distance=(rows.labels - 10).abs(), fewer=-rows.views).sort_values(
-            ["distance", "fewer", "seed"]).iloc[0]
-        views = f"_{run.views}views" if several_views else ""
+        chosen = rows.assign(distance=(rows.labels - 10).abs(), fewer=-rows.views
+                             ).sort_values(["distance", "fewer"]).iloc[0]
+        cell_runs = rows[(rows.labels == chosen.labels) & (rows.views == chosen.views)]
+        views = f"_{chosen.views}views" if several_views else ""
         target = (f"{name}_novel_views_{method}{_variant(method, arm)}_{category}_"
-                  f"{run.labels:g}{views}.png")
-        if _copy_artifact(store, run.run_id, "novel_views.png", out / target):
+                  f"{chosen.labels:g}{views}.png")
+        run = _first_copied(cell_runs, store, "novel_views.png", out / target)
+        if run is not None:
             cell = rows[(rows.labels == run.labels) & (rows.views == run.views)].identity_ratio
             setting = label_setting(run, column) + (f", {run.views} views per model"
                                                    if several_views else "")
@@ -339,6 +344,15 @@ def label_setting(run, column: str) -> str:
     if column == "labelled_models":
         return f"{run.labelled_models:g} labelled models ({run.labels:g}%)"
     return f"{run.labels:g}% labels"
+
+
+def _first_copied(runs: pd.DataFrame, store, artifact: str, target: Path):
+    """The run of lowest seed among ``runs`` whose ``artifact`` could be copied to
+    ``target``, or None if no run's could."""
+    for _, run in runs.sort_values("seed").iterrows():
+        if _copy_artifact(store, run.run_id, artifact, target):
+            return run
+    return None
 
 
 def _copy_artifact(store, run_id: str, artifact: str, target: Path) -> bool:

@@ -171,6 +171,29 @@ def test_a_grid_of_model_counts_draws_every_count_and_captions_it_as_a_count(tmp
         "ours, car, 50 labelled models (1.9%)", "ours, chair, 50 labelled models (1.1%)"]
 
 
+class StoreWithoutSeedZero(RunNamingStore):
+    """A store that lost the runs of seed 0 (a sweep resumed from another store's records)."""
+
+    def download_artifacts(self, run_id, artifact, folder):
+        if run_id.endswith("0"):
+            raise OSError(f"no run {run_id}")
+        return super().download_artifacts(run_id, artifact, folder)
+
+
+def test_per_run_figures_fall_back_to_the_lowest_seed_the_store_still_holds(tmp_path):
+    from bench.report.figures import azimuth_figures, novel_view_figures
+
+    frame = report_frame().assign(arm=lambda f: f.method)
+    frame["identity_ratio"] = np.where(frame.method == "ours", 0.6, np.nan)
+    azimuth = azimuth_figures(frame, StoreWithoutSeedZero(), tmp_path, "resumed")
+    assert len(azimuth) == 2 * 2 * 2  # methods x categories x label percents
+    assert azimuth["resumed_azimuth_ours_car_1.png"] == "ours, car, 1% labels, seed 1."
+    assert (tmp_path / "resumed_azimuth_ours_car_1.png").read_text() == "ours1.0car1"
+    novel = novel_view_figures(frame, StoreWithoutSeedZero(), tmp_path, "resumed")
+    assert (tmp_path / "resumed_novel_views_ours_chair_10.png").read_text() == "ours10.0chair1"
+    assert all(", seed 1:" in caption for caption in novel.values())
+
+
 class CurveStore:
     """A tracking store whose runs logged val Acc@30 every 100 steps up to 100 x (seed + 2),
     the last step twice (training, then the restored best state)."""
