@@ -15,7 +15,7 @@ import pandas as pd
 
 from bench.errors import ConfigError
 from bench.paths import sweep_name, write_atomically
-from bench.report import aggregate, contrast_tables, plan, tables
+from bench.report import aggregate, contrast_tables, paper_check, plan, tables
 from bench.report import records as records_
 from bench.report.arms import label_column, with_arm_names
 from bench.report.figures import write_figures
@@ -204,6 +204,25 @@ def across_categories(view: View) -> list[str]:
         aggregate.aggregate_table(view.frame, column, name))
 
 
+def against_paper(view: View) -> list[str]:
+    from bench.report.questions import paper_labels
+
+    labels = paper_labels(view.records.preset)
+    if labels is None:
+        return []
+    margins = {q.name: q.margin for q in view.questions}
+    return _section(
+        f"Against the paper (ShapeNet, {labels:g}% labels)",
+        "Each planned contrast between two methods of the paper's Tables 1-2, beside the "
+        f"paper's Acc@30 difference at {labels:g}% labels, the setting this sweep file names "
+        "as its counterpart (`bench/report/paper_check.py`). The paper reports one number "
+        "per cell, without an interval: a verdict agrees when it has the paper's sign (an "
+        "equivalence, when the paper's difference lies within the margin). Different data "
+        "and networks: the sizes are not comparable, only the directions.\n",
+        paper_check.paper_table(paper_check.paper_rows(view.rows, view.frame, labels,
+                                                       margins), labels))
+
+
 def transfer(view: View) -> list[str]:
     return _section(
         "Does the ordering transfer between datasets?",
@@ -331,8 +350,9 @@ def figures(view: View) -> list[str]:
                               for f, caption in view.figures.items())]
 
 
-SECTIONS = (header, tuning, rounds, results, labelled, verdicts, across_categories, transfer,
-            gaps, paired, spread, per_seed, diagnostics, against, compute, published, figures)
+SECTIONS = (header, tuning, rounds, results, labelled, verdicts, across_categories,
+            against_paper, transfer, gaps, paired, spread, per_seed, diagnostics, against,
+            compute, published, figures)
 
 
 def short_summary(view: View, path: Path) -> str:

@@ -68,20 +68,27 @@ def write_index(out: Path) -> Path:
 def record_rows(records: records_.Records, out: Path) -> list[tuple[str, str, str]]:
     """(report name, its index row, its verdicts in words) for each report made from these
     records (each ``bench report`` of the sweep)."""
-    from bench.report.questions import sweep_about
+    from bench.report.paper_check import paper_rows, paper_summary
+    from bench.report.questions import paper_labels, sweep_about
 
     questions = [Question(**q) for q in records.questions] or [Question()]
+    margins = {q.name: q.margin for q in questions}
     everything = records_.by_dataset(records.runs)
     verdicts = decide(everything, questions, records_.dataset_categories(everything))
     try:
         about = sweep_about(records.preset)
     except ConfigError:
         about = ""
+    labels = paper_labels(records.preset)
     rows = []
     for name, where in records.reports.items():
         frame = records_.by_dataset(records_.select_runs(
             records.runs, {k: set(v) for k, v in where.items()}))
-        words = summarise(shown(verdicts, frame), questions)
+        rows_shown = shown(verdicts, frame)
+        words = summarise(rows_shown, questions)
+        if labels is not None and (against := paper_summary(
+                paper_rows(rows_shown, frame, labels, margins), labels)):
+            words += f"<br>{against}"
         selection = "".join(f" --where {k}={v}" for k, values in where.items() for v in values)
         rerun = "; ".join(f"`{c}`" for c in records.commands)
         report = (f"`bench report {records.sweep}{selection}"

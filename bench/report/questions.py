@@ -10,7 +10,9 @@ from bench.errors import ConfigError
 from bench.paths import sweep_file
 from bench.report.verdicts import Question
 
-SWEEP_KEYS = ("about", "grid", "question")  # the top-level tables of a sweep file
+# the top-level keys of a sweep file; paper_labels: the paper's label percent whose
+# Tables 1-2 the report sets its verdicts beside (bench/report/paper_check.py)
+SWEEP_KEYS = ("about", "grid", "question", "paper_labels")
 
 
 def read_sweep_file(preset: str) -> tuple[Path, dict]:
@@ -36,3 +38,21 @@ def declared_questions(preset: str) -> list[Question]:
 def sweep_about(preset: str) -> str:
     """The sweep file's about line ("" where it has none)."""
     return str(read_sweep_file(preset)[1].get("about", ""))
+
+
+def paper_labels(preset: str) -> float | None:
+    """The paper's label percent the sweep file sets its verdicts beside; None where it
+    names none or the file is gone."""
+    try:
+        path, data = read_sweep_file(preset)
+    except ConfigError:
+        return None
+    if "paper_labels" not in data:
+        return None
+    from bench.report.paper_numbers import TABLE1
+
+    value, published = data["paper_labels"], sorted({labels for _, labels in TABLE1})
+    if isinstance(value, bool) or value not in published:
+        raise ConfigError(f"{path}: paper_labels is one of the paper's label percents "
+                          f"({', '.join(map(str, published))}), got {value!r}")
+    return float(value)

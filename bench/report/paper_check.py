@@ -1,0 +1,88 @@
+"""Where a sweep's verdicts agree with the paper: each planned contrast between two methods
+the paper also ran (regression, ours, Mean Teacher; Tables 1-2), set beside the paper's
+Acc@30 difference at the label percent the sweep file names as its counterpart
+(``paper_labels``). The paper gives one number per cell, with no interval, so only its
+sign (or, for an equivalence, its size against the margin) is compared."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from bench.report.paper_numbers import TABLE1, TABLE2
+from bench.report.verdicts import PRIMARY
+
+AGREES, DISAGREES, OPEN = "agrees", "disagrees", "undecided here"
+
+
+def published_acc30(method: str, labels: float, category: str) -> float | None:
+    """The paper's Acc@30 (%) of ``method`` at ``labels`` % on ShapeNet ``category``."""
+    for table in (TABLE1, TABLE2):
+        if (method, labels) in table and category in table[(method, labels)]:
+            return table[(method, labels)][category][0]
+    return None
+
+
+def agreement(verdict: str, paper_difference: float, margin: float) -> str:
+    """Whether a verdict on B − A says what the paper's B − A difference says."""
+    if verdict == "B ahead":
+        return AGREES if paper_difference > 0 else DISAGREES
+    if verdict == "A ahead":
+        return AGREES if paper_difference < 0 else DISAGREES
+    if verdict.startswith("equivalent"):
+        return AGREES if abs(paper_difference) <= margin else DISAGREES
+    return OPEN
+
+
+def paper_rows(rows: list[dict], frame: pd.DataFrame, labels: float,
+               margins: dict[str, float]) -> list[dict]:
+    """The planned contrasts of ``rows`` (verdict rows of the runs in ``frame``) between two
+    methods of the paper, each with the paper's B − A at ``labels`` % and whether the
+    verdict agrees. ``margins``: each question's equivalence margin."""
+    method_of = dict(zip(frame.cell, frame.method, strict=True))
+    out = []
+    for row in rows:
+        methods_a = {method_of[c] for c in row["cells_a"] if c in method_of}
+        methods_b = {method_of[c] for c in row["cells_b"] if c in method_of}
+        if not row["planned"] or len(methods_a) != 1 or len(methods_b) != 1 \
+                or methods_a == methods_b:
+            continue
+        (a,), (b,) = methods_a, methods_b
+        # a category named with its dataset ("car@paper-counts") is the paper's category
+        category = row["category"].split("@")[0]
+        paper_a, paper_b = (published_acc30(m, labels, category) for m in (a, b))
+        if paper_a is None or paper_b is None:
+            continue
+        result = row[PRIMARY]
+        out.append({"question": row["question"], "category": row["category"],
+                    "b": row["b"], "a": row["a"], "mean": result["mean"],
+                    "ci": result["ci"], "verdict": result["verdict"],
+                    "paper": paper_b - paper_a,
+                    "agreement": agreement(result["verdict"], paper_b - paper_a,
+                                           margins[row["question"]])})
+    return out
+
+
+def paper_table(found: list[dict], labels: float) -> str | None:
+    if not found:
+        return None
+    lines = [f"| B − A | Category | ΔAcc@30 here [95% CI] | Verdict here | "
+             f"Paper's ΔAcc@30 at {labels:g}% | Agreement |", "|---|---|---:|---|---:|---|"]
+    for row in found:
+        low, high = row["ci"]
+        lines.append(f"| {row['b']} − {row['a']} | {row['category']} | {row['mean']:+.1f} "
+                     f"[{low:+.1f}, {high:+.1f}] | {row['verdict']} | {row['paper']:+.1f} | "
+                     f"{row['agreement']} |")
+    return "\n".join(lines) + "\n"
+
+
+def paper_summary(found: list[dict], labels: float) -> str:
+    """One clause for the index: how many contrasts agree with the paper, and which not."""
+    if not found:
+        return ""
+    count = {word: sum(r["agreement"] == word for r in found) for word in (AGREES, DISAGREES,
+                                                                           OPEN)}
+    against = "".join(f"; {r['b']} − {r['a']}, {r['category']}: {r['verdict']} here, "
+                      f"{r['paper']:+.1f} in the paper" for r in found
+                      if r["agreement"] == DISAGREES)
+    return (f"against the paper's Tables 1-2 at {labels:g}%: {count[AGREES]} agree, "
+            f"{count[DISAGREES]} disagree, {count[OPEN]} undecided of {len(found)}{against}")
