@@ -181,6 +181,7 @@ BAD_INPUTS = [
                                                                   "tracking store"),
     (["sweep", "{tmp}/missing.toml"], "no sweep file"),
     (["sweep", "{tmp}/bad.csv.toml"], "not a readable sweep file"),
+    (["sweep", "{tmp}/paper3.toml"], "paper_labels is one of the paper's label percents"),
     (["index", "--out", "{tmp}/nowhere"], "no reports folder"),
     (["report", "x", "--out", "/"], "not into the filesystem root or a system folder"),
     (["report", "x", "--out", "/usr/share/x"], "not into the filesystem root"),
@@ -209,6 +210,8 @@ def store_template(tmp_path_factory):
         root / "gone" / "resumed", {})
     (root / "bad.csv").write_text("gt_azimuth,pred_azimuth\n1,2\n")
     (root / "bad.csv.toml").write_text("gt_azimuth,pred_azimuth\n1,2\n")
+    (root / "paper3.toml").write_text('paper_labels = 3\n[[grid]]\nmethod = ["regression"]\n'
+                                      'labels = [1]\ncategory = ["car"]\n')
     (root / "escape.toml").write_text('name = "../escape"\ncategories = ["car"]\n'
                                       'models_per_category = 6\n')
     (root / "elevation.csv").write_text("gt_azimuth,gt_elevation,pred_azimuth,pred_elevation\n"

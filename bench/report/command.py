@@ -11,6 +11,7 @@ from bench.errors import ConfigError, check_name
 from bench.paths import check_output_folder
 from bench.report import records as records_
 from bench.report.build import DATA_FOLDER, build_report
+from bench.report.questions import paper_labels
 from bench.report.verdicts import Question
 
 
@@ -28,6 +29,7 @@ def report_command(args) -> dict:
             raise ConfigError("--against reads the tracking store; it cannot be used with "
                               "--from")
         records = read_folder(Path(source), args.sweep)
+        paper_labels(records.preset)  # a bad sweep-file setting stops before any writing
         result = build_report(records, out, where, name)
         records_.write(records, Path(source))  # the figures it showed, if new
         return result
@@ -41,6 +43,7 @@ def report_command(args) -> dict:
                                                              other_uri), args.against)
     folder = out / DATA_FOLDER / args.sweep
     fresh = store_records(store, experiment, args.sweep)
+    paper_labels(fresh.preset)
     old = records_.read(folder) if (folder / "meta.json").is_file() else None
     if old is not None:  # what the sweep's other reports showed
         fresh.figures, fresh.reports = old.figures, old.reports

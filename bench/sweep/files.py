@@ -20,7 +20,7 @@ from bench.config import RunConfig, method_options, resolve
 from bench.data.spec import with_label_percent
 from bench.errors import ConfigError
 from bench.registry import METHODS
-from bench.report.questions import read_sweep_file
+from bench.report.questions import paper_labels, read_sweep_file
 from bench.sweep.cells import cell_id
 
 EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
@@ -33,6 +33,7 @@ def load_sweep(preset: str) -> dict:
     """A sweep file, read and checked: its grids (as expand takes them), questions and
     about."""
     path, data = read_sweep_file(preset)
+    paper_labels(preset)  # checked before any run, though only a report reads it
     grids = data.get("grid")
     if not isinstance(grids, list) or not grids or not all(isinstance(g, dict) for g in grids):
         raise ConfigError(f"{path}: a sweep file needs at least one [[grid]] table")
