@@ -100,7 +100,8 @@ def record_rows(records: records_.Records, out: Path) -> list[tuple[str, str, st
 
 
 def summarise(rows: list[dict], questions: list[Question]) -> str:
-    """Per question: how many of its contrasts shown are decided, and each decided one."""
+    """Per question: how many of its contrasts shown are decided, and the ordering the
+    decided ones give in each setting."""
     parts = []
     for question in questions:
         planned = [r for r in rows if r["planned"] and r["question"] == question.name]
@@ -110,10 +111,31 @@ def summarise(rows: list[dict], questions: list[Question]) -> str:
         family = planned[0]["family"]
         text = (f"**{question.name}** (family of {family}): {len(decided)} of the "
                 f"{len(planned)} shown decided")
-        text += "".join(f"; {r['b']} − {r['a']}, {r['category']} {r['labels']:g}%: "
-                        f"{r[PRIMARY]['mean']:+.1f}, {r[PRIMARY]['verdict']}" for r in decided)
-        parts.append(text)
+        parts.append(text + "".join(f"<br>{line}" for line in ordering(decided)))
     return "<br>".join(parts) or "no planned contrast"
+
+
+def ordering(decided: list[dict]) -> list[str]:
+    """Per (category, labels) setting, what its decided contrasts say: each arm that is
+    ahead, then the arms it is ahead of with the mean gap, the arm with most wins first;
+    then each pair found equivalent."""
+    wins, equal = {}, {}
+    for row in decided:
+        setting = f"{row['category']} {row['labels']:g}%"
+        verdict, mean = row[PRIMARY]["verdict"], row[PRIMARY]["mean"]
+        wins.setdefault(setting, {})
+        if verdict in ("B ahead", "A ahead"):
+            ahead, behind = (row["b"], row["a"]) if verdict == "B ahead" else (row["a"],
+                                                                              row["b"])
+            wins[setting].setdefault(ahead, []).append(f"{behind} ({abs(mean):+.1f})")
+        else:
+            equal.setdefault(setting, []).append(f"{row['b']} ≈ {row['a']} ({mean:+.1f})")
+    lines = []
+    for setting, by_arm in wins.items():
+        most_first = sorted(by_arm.items(), key=lambda item: -len(item[1]))
+        found = [f"{arm} > {', '.join(behind)}" for arm, behind in most_first]
+        lines.append(f"{setting}: {'; '.join(found + equal.get(setting, []))}")
+    return lines
 
 
 def current_rule(most_pairs: int) -> str:

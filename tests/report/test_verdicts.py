@@ -180,8 +180,8 @@ def test_the_index_is_generated_from_records_and_the_legacy_list(tmp_path):
         'most_pairs = 3\nold_headline = "ours ahead"\n')
     text = write_index(tmp_path).read_text()
     assert "| [ci.md](ci.md) | Every torch and JAX method at smoke scale, for CI. |" in text
-    assert "**planned** (family of 1): 1 of the 1 shown decided; ours − regression, car 1%: " \
-           "+5.6, B ahead |" in text
+    assert "**planned** (family of 1): 1 of the 1 shown decided<br>car 1%: ours > regression " \
+           "(+5.6) |" in text
     assert "| old.md | ours ahead | no verdict: at most 3 pairs, under the 5 a verdict " \
            "needs; every contrast is undecided |" in text
     # a legacy report made again from new runs leaves the list of the unregenerable and
@@ -193,8 +193,7 @@ def test_the_index_is_generated_from_records_and_the_legacy_list(tmp_path):
     without = text.split("## Reports without run records")[1].split("## History")[0]
     assert "ci.md" not in without
     assert "| ci.md | regression ahead | regenerated from new runs (above): **planned** " \
-           "(family of 1): 1 of the 1 shown decided; ours − regression, car 1%: +5.6, " \
-           "B ahead |" in text
+           "(family of 1): 1 of the 1 shown decided<br>car 1%: ours > regression (+5.6) |" in text
 
 
 def test_a_report_is_made_without_importing_any_method(tmp_path):
@@ -288,3 +287,20 @@ def test_a_file_written_atomically_is_whole_or_as_it_was(tmp_path):
     # a whole report leaves no temporary file behind either
     build_report(report_records(), tmp_path / "out")
     assert not [p for p in (tmp_path / "out").rglob("*") if ".tmp" in p.name]
+
+
+def test_the_index_orders_each_settings_arms_by_their_decided_contrasts():
+    from bench.report.index import ordering
+
+    def row(category, b, a, mean, verdict):
+        return {"category": category, "labels": 1.0, "b": b, "a": a,
+                "test_acc30": {"mean": mean, "verdict": verdict}}
+
+    lines = ordering([row("car", "ours", "regression", 6.0, "B ahead"),
+                      row("car", "fixmatch", "mean_teacher", 4.0, "B ahead"),
+                      row("car", "mean_teacher", "fixmatch", -2.5, "A ahead"),  # = fixmatch
+                      row("car", "fixmatch", "regression", 1.0, "equivalent within ±3"),
+                      row("chair", "ours", "regression", -5.0, "A ahead")])
+    assert lines == ["car 1%: fixmatch > mean_teacher (+4.0), mean_teacher (+2.5); "
+                     "ours > regression (+6.0); fixmatch ≈ regression (+1.0)",
+                     "chair 1%: regression > ours (+5.0)"]
