@@ -68,10 +68,10 @@ def paper_table(found: list[dict], labels: float) -> str | None:
     lines = [f"| B − A | Category | ΔAcc@30 here [95% CI] | Verdict here | "
              f"Paper's ΔAcc@30 at {labels:g}% | Agreement |", "|---|---|---:|---|---:|---|"]
     for row in found:
-        low, high = row["ci"]
-        lines.append(f"| {row['b']} − {row['a']} | {row['category']} | {row['mean']:+.1f} "
-                     f"[{low:+.1f}, {high:+.1f}] | {row['verdict']} | {row['paper']:+.1f} | "
-                     f"{row['agreement']} |")
+        here = "–" if row["mean"] is None else f"{row['mean']:+.1f}" + (
+            f" [{row['ci'][0]:+.1f}, {row['ci'][1]:+.1f}]" if row["ci"] else "")
+        lines.append(f"| {row['b']} − {row['a']} | {row['category']} | {here} | "
+                     f"{row['verdict']} | {row['paper']:+.1f} | {row['agreement']} |")
     return "\n".join(lines) + "\n"
 
 

@@ -71,3 +71,17 @@ def test_a_sweep_file_names_a_label_percent_the_paper_has(tmp_path):
         path.write_text(f"paper_labels = {value}\n" + grid)
         with pytest.raises(ConfigError, match="paper_labels is one of the paper's"):
             paper_labels(str(path))
+
+
+def test_a_contrast_of_too_few_pairs_for_an_interval_still_gets_its_row():
+    from bench.report.paper_check import paper_table
+
+    found = [{"b": "ours", "a": "regression", "category": "car", "mean": 4.0, "ci": None,
+              "verdict": "undecided: n < 5", "paper": 17.3, "agreement": OPEN},
+             {"b": "ours", "a": "mean_teacher", "category": "car", "mean": None, "ci": None,
+              "verdict": "undecided: n < 5", "paper": 53.9, "agreement": OPEN}]
+    body = paper_table(found, 1.0).splitlines()[2:]
+    assert body == ["| ours − regression | car | +4.0 | undecided: n < 5 | +17.3 | "
+                    "undecided here |",
+                    "| ours − mean_teacher | car | – | undecided: n < 5 | +53.9 | "
+                    "undecided here |"]
