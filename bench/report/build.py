@@ -151,7 +151,24 @@ def rounds(view: View) -> list[str]:
             "and decidable within the most seeds, got more. Each look tested at α/looks.\n",
             "\n".join(f"- {line}" for line in view.records.rounds) + "\n"
             if view.records.rounds else "No round has ended yet.\n",
+            *round_in_progress(view.records),
             *([plan.rounds_table(view.records)] if view.records.round_plan else [])]
+
+
+def round_in_progress(records: records_.Records) -> list[str]:
+    """A line for a report written between two looks: its verdicts are of the runs so far,
+    not of a look the sweep planned, so they may still change at the next look."""
+    plan_ = records.round_plan
+    if not plan_ or not records.rounds:
+        return []
+    looked = plan_["first"] + (len(records.rounds) - 1) * plan_["step"]
+    beyond = int((records.runs.seed >= looked).sum())
+    if not beyond:
+        return []
+    return [f"A round is in progress: {beyond} runs have seeds beyond look "
+            f"{len(records.rounds)}'s {looked}. The verdicts in this report are of the runs "
+            "so far, between two planned looks; the next look's are the ones the sweep "
+            "acts on.\n"]
 
 
 def results(view: View) -> list[str]:

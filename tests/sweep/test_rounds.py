@@ -134,3 +134,22 @@ def test_a_sweep_in_rounds_stops_decided_arms_resumes_and_reports_its_rounds(tmp
     assert "## Rounds" in made and "equivalent within ±100" in made
     # each contrast: its pairs, the rounds they took, and why it got no more
     assert "| 5 | 1 | equivalent within ±100 | decided |" in made
+
+
+def test_a_report_between_two_looks_says_its_verdicts_are_not_a_looks():
+    import dataclasses
+
+    from bench.report.build import round_in_progress
+    from tests.report_data import report_frame, report_records
+
+    frame = report_frame()  # seeds 0-2
+    plan = {"first": 2, "step": 2, "max_seeds": 6}
+    looked = dataclasses.replace(report_records(frame), round_plan=plan,
+                                 rounds=["look 1 of 3, 2 seeds: ..."])
+    (line,) = round_in_progress(looked)
+    assert line.startswith(f"A round is in progress: {(frame.seed >= 2).sum()} runs have "
+                           "seeds beyond look 1's 2.")
+    # at a look (or before the first), nothing to say
+    at_look = dataclasses.replace(looked, runs=looked.runs[looked.runs.seed < 2])
+    assert round_in_progress(at_look) == []
+    assert round_in_progress(dataclasses.replace(looked, rounds=[])) == []
