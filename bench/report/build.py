@@ -151,24 +151,8 @@ def rounds(view: View) -> list[str]:
             "and decidable within the most seeds, got more. Each look tested at α/looks.\n",
             "\n".join(f"- {line}" for line in view.records.rounds) + "\n"
             if view.records.rounds else "No round has ended yet.\n",
-            *round_in_progress(view.records),
+            *plan.round_in_progress(view.records),
             *([plan.rounds_table(view.records)] if view.records.round_plan else [])]
-
-
-def round_in_progress(records: records_.Records) -> list[str]:
-    """A line for a report written between two looks: its verdicts are of the runs so far,
-    not of a look the sweep planned, so they may still change at the next look."""
-    plan_ = records.round_plan
-    if not plan_ or not records.rounds:
-        return []
-    looked = plan_["first"] + (len(records.rounds) - 1) * plan_["step"]
-    beyond = int((records.runs.seed >= looked).sum())
-    if not beyond:
-        return []
-    return [f"A round is in progress: {beyond} runs have seeds beyond look "
-            f"{len(records.rounds)}'s {looked}. The verdicts in this report are of the runs "
-            "so far, between two planned looks; the next look's are the ones the sweep "
-            "acts on.\n"]
 
 
 def results(view: View) -> list[str]:
@@ -222,22 +206,9 @@ def across_categories(view: View) -> list[str]:
 
 
 def against_paper(view: View) -> list[str]:
-    from bench.report.questions import paper_labels
-
-    labels = paper_labels(view.records.preset)
-    if labels is None:
-        return []
-    margins = {q.name: q.margin for q in view.questions}
-    return _section(
-        f"Against the paper (ShapeNet, {labels:g}% labels)",
-        "Each planned contrast between two methods of the paper's Tables 1-2, beside the "
-        f"paper's Acc@30 difference at {labels:g}% labels, the setting this sweep file names "
-        "as its counterpart (`bench/report/paper_check.py`). The paper reports one number "
-        "per cell, without an interval: a verdict agrees when it has the paper's sign (an "
-        "equivalence, when the paper's difference lies within the margin). Different data "
-        "and networks: the sizes are not comparable, only the directions.\n",
-        paper_check.paper_table(paper_check.paper_rows(view.rows, view.frame, labels,
-                                                       margins), labels))
+    found = paper_check.paper_section(view.records.preset, view.rows, view.frame,
+                                      view.questions)
+    return _section(*found) if found else []
 
 
 def transfer(view: View) -> list[str]:

@@ -86,3 +86,23 @@ def paper_summary(found: list[dict], labels: float) -> str:
                       if r["agreement"] == DISAGREES)
     return (f"against the paper's Tables 1-2 at {labels:g}%: {count[AGREES]} agree, "
             f"{count[DISAGREES]} disagree, {count[OPEN]} undecided of {len(found)}{against}")
+
+
+def paper_section(preset: str, rows: list[dict], frame: pd.DataFrame,
+                  questions: list) -> tuple[str, str, str | None] | None:
+    """A report's section (title, text, table) for a sweep file that names its
+    ``paper_labels``; None for one that does not."""
+    from bench.report.questions import paper_labels
+
+    labels = paper_labels(preset)
+    if labels is None:
+        return None
+    margins = {q.name: q.margin for q in questions}
+    return (f"Against the paper (ShapeNet, {labels:g}% labels)",
+            "Each planned contrast between two methods of the paper's Tables 1-2, beside the "
+            f"paper's Acc@30 difference at {labels:g}% labels, the setting this sweep file "
+            "names as its counterpart (`bench/report/paper_check.py`). The paper reports one "
+            "number per cell, without an interval: a verdict agrees when it has the paper's "
+            "sign (an equivalence, when the paper's difference lies within the margin). "
+            "Different data and networks: the sizes are not comparable, only the directions.\n",
+            paper_table(paper_rows(rows, frame, labels, margins), labels))

@@ -164,3 +164,18 @@ def plan_command(args) -> dict:
         records = store_records(store, experiment, args.sweep)
     text, summary = plan_text(records, args.max_seeds)
     return {"text": text, **summary}
+
+
+def round_in_progress(records) -> list[str]:
+    """A line for a report written between two looks: its verdicts are of the runs so far,
+    not of a look the sweep planned, so they may still change at the next look."""
+    if not records.round_plan or not records.rounds:
+        return []
+    looked = records.round_plan["first"] + (len(records.rounds) - 1) * records.round_plan["step"]
+    beyond = int((records.runs.seed >= looked).sum())
+    if not beyond:
+        return []
+    return [f"A round is in progress: {beyond} runs have seeds beyond look "
+            f"{len(records.rounds)}'s {looked}. The verdicts in this report are of the runs "
+            "so far, between two planned looks; the next look's are the ones the sweep "
+            "acts on.\n"]

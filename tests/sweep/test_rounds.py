@@ -139,7 +139,7 @@ def test_a_sweep_in_rounds_stops_decided_arms_resumes_and_reports_its_rounds(tmp
 def test_a_report_between_two_looks_says_its_verdicts_are_not_a_looks():
     import dataclasses
 
-    from bench.report.build import round_in_progress
+    from bench.report.plan import round_in_progress
     from tests.report_data import report_frame, report_records
 
     frame = report_frame()  # seeds 0-2
