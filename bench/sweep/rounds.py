@@ -7,11 +7,13 @@ its planned contrasts is undecided and could still be decided within ``max_seeds
 seeds to those arms, until none is left or ``max_seeds`` is reached. Each look tests at
 α/looks, the looks this plan allows (bench/report/verdicts.py), so looking after every
 round does not raise the chance of a false verdict above α. Rerunning the same command
-resumes: finished cells are skipped and the same looks give the same decisions.
+resumes: finished cells are skipped and the same looks give the same decisions, since a
+look sees only the seeds its round ran, never the later ones a stopped round left behind.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -60,12 +62,21 @@ def open_arms(rows: list[dict], arms: dict[str, str]) -> set[str]:
     return found
 
 
+def look_at(records, seeds: int, max_seeds: int) -> list[dict]:
+    """bench plan's rows at the look after ``seeds`` seeds, of those seeds' runs alone: a
+    sweep resumed from a round stopped midway holds some later seeds already, and they
+    must not change what an earlier look decides."""
+    from bench.report.plan import plan_rows
+
+    return plan_rows(dataclasses.replace(records, runs=records.runs[records.runs.seed < seeds]),
+                     max_seeds)
+
+
 def run_in_rounds(cells: list[RunConfig], store, executor, parallel: str, reuse: bool,
                   first: int, step: int, max_seeds: int) -> tuple[int, dict, list[str]]:
     """Run ``cells`` (every arm at every seed up to ``max_seeds``) in rounds; returns the
     cells run, each run cell's status and one line per round."""
     from bench.report.command import store_records
-    from bench.report.plan import plan_rows
     from bench.report.verdicts import is_decided
 
     looks = planned_looks(first, step, max_seeds)
@@ -78,7 +89,8 @@ def run_in_rounds(cells: list[RunConfig], store, executor, parallel: str, reuse:
         batch = [c for c in cells if arms[cell_id(c)] in going and c.seed < seeds]
         done, found = execute(batch, store, executor, parallel, reuse)
         ran, status = ran + done, {**status, **found}
-        rows = plan_rows(store_records(store.store, store.experiment, store.sweep), max_seeds)
+        rows = look_at(store_records(store.store, store.experiment, store.sweep), seeds,
+                       max_seeds)
         going = open_arms(rows, arms)
         decided = sum(is_decided(r["verdict"]) for r in rows)
         log.append(f"look {look} of {looks}, {seeds} seeds: {decided} of {len(rows)} "
