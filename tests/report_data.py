@@ -75,3 +75,16 @@ def two_methods(gains):
             rows.append(dict(method=method, seed=seed, category="car", labels=10.0, views=10,
                              lam="auto", test_acc30=acc, test_mederr=100 - acc))
     return pd.DataFrame(rows)
+
+
+def steady_then_noisy():
+    """Run records of regression and ours at car 1%, one cell per method and seed: five
+    steady gains of ours (decided "B ahead" at 5 pairs) and three noisy later seeds that
+    leave all eight pairs undecided, though decidable within 30."""
+    gains = [5.0, 6.0, 5.5, 5.2, 5.8, -4.0, 8.0, -5.0]
+    frame = pd.DataFrame([dict(method=method, seed=seed, category="car", labels=1.0, views=10,
+                               test_acc30=60.0 + gain * (method == "ours"),
+                               test_mederr=40.0 - gain * (method == "ours"),
+                               cell=f"{method}{seed}", run_id=f"{method}{seed}")
+                          for seed, gain in enumerate(gains) for method in ("regression", "ours")])
+    return report_records(frame)

@@ -19,7 +19,8 @@ from bench.report import aggregate, contrast_tables, paper_check, plan, tables
 from bench.report import records as records_
 from bench.report.arms import label_column, with_arm_names
 from bench.report.figures import write_figures
-from bench.report.verdicts import Question, decide, shown
+from bench.report.looks import sweep_verdicts
+from bench.report.verdicts import Question, shown
 
 DATA_FOLDER = records_.DATA
 
@@ -51,9 +52,8 @@ def build_report(records: records_.Records, out: Path, where=None, name: str | N
     frame = records_.by_dataset(records_.select_runs(records.runs, where or {}))
     if frame.empty:
         raise ConfigError(f"no finished run of sweep {records.sweep!r} matches --where")
-    questions = [Question(**q) for q in records.questions] or [Question()]
     categories = records_.dataset_categories(everything)
-    verdicts = decide(everything, questions, categories)
+    questions, verdicts = sweep_verdicts(records)
     selection = "".join(f" --where {key}={value}" for key, values in (where or {}).items()
                         for value in sorted(values))
     view = View(records, with_arm_names(frame), categories, questions, shown(verdicts, frame),
@@ -148,7 +148,9 @@ def rounds(view: View) -> list[str]:
     return ["## Rounds\n",
             "The sweep added seeds in rounds (`bench/sweep/rounds.py`): after each, the verdict "
             "engine looked at the runs, and only the arms with a contrast still undecided, "
-            "and decidable within the most seeds, got more. Each look tested at α/looks.\n",
+            "and decidable within the most seeds, got more. Each look tested at α/looks. A "
+            "contrast keeps the verdict of the first look that decided it (its pairs say "
+            "which look): the later seeds its arms got for other contrasts don't undo it.\n",
             "\n".join(f"- {line}" for line in view.records.rounds) + "\n"
             if view.records.rounds else "No round has ended yet.\n",
             *plan.round_in_progress(view.records),

@@ -36,7 +36,7 @@ def paired_table(rows: list[dict]) -> str | None:
     for row in rows:
         result, error = row[PRIMARY], row["test_mederr"]
         cells = [f"{row['b']} − {row['a']}", row["category"], value_label(row["labels"]),
-                 *([str(row["views"])] if with_views else []), str(result["n"])]
+                 *([str(row["views"])] if with_views else []), pairs_cell(result)]
         if result["n"] == 0:
             lines.append("| " + " | ".join(cells + ["–"] * 9) + " |")
             continue
@@ -50,6 +50,12 @@ def paired_table(rows: list[dict]) -> str | None:
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
+
+
+def pairs_cell(result: dict) -> str:
+    """The pairs a verdict is of, and the look that gave it where a later look's runs
+    could not take it back (bench/report/looks.py)."""
+    return f"{result['n']} (look {result['look']})" if result.get("look") else str(result["n"])
 
 
 def verdict_table(rows: list[dict]) -> str | None:
@@ -71,7 +77,7 @@ def verdict_table(rows: list[dict]) -> str | None:
         wider = result.get("ci_test")
         test = ([difference_interval(wider) if wider else "–"] if with_test else [])
         cells = [*([row["question"]] if several else []), f"{row['b']} − {row['a']}",
-                 row["category"], value_label(row["labels"]), str(result["n"]),
+                 row["category"], value_label(row["labels"]), pairs_cell(result),
                  _difference_cell(result), *test,
                  stats.fmt_p(result["p_t_holm"], result["n"], alpha=stats.ALPHA),
                  stats.fmt_p(result["p_tost_holm"], result["n"], alpha=stats.ALPHA),

@@ -12,7 +12,8 @@ from bench.errors import ConfigError
 from bench.paths import write_atomically
 from bench.report import records as records_
 from bench.report import stats
-from bench.report.verdicts import PRIMARY, Question, decide, is_decided, shown
+from bench.report.looks import sweep_verdicts
+from bench.report.verdicts import PRIMARY, Question, is_decided, shown
 
 LEGACY = "legacy.toml"
 INTRO = (
@@ -71,10 +72,8 @@ def record_rows(records: records_.Records, out: Path) -> list[tuple[str, str, st
     from bench.report.paper_check import paper_rows, paper_summary
     from bench.report.questions import paper_labels, sweep_about
 
-    questions = [Question(**q) for q in records.questions] or [Question()]
+    questions, verdicts = sweep_verdicts(records)
     margins = {q.name: q.margin for q in questions}
-    everything = records_.by_dataset(records.runs)
-    verdicts = decide(everything, questions, records_.dataset_categories(everything))
     try:
         about = sweep_about(records.preset)
     except ConfigError:

@@ -17,23 +17,18 @@ import pandas as pd
 
 from bench.report import records as records_
 from bench.report import stats
-from bench.report.verdicts import (
-    POWER,
-    PRIMARY,
-    Question,
-    decide,
-    is_decided,
-    pairs_to_decide,
-)
+from bench.report.looks import sweep_verdicts
+from bench.report.verdicts import POWER, PRIMARY, is_decided, pairs_to_decide
 
 
-def plan_rows(records: records_.Records, max_seeds: int) -> list[dict]:
+def plan_rows(records: records_.Records, max_seeds: int, seeds: int | None = None
+              ) -> list[dict]:
     """One row per planned contrast: the verdict so far, the observed paired SD and the
-    pairs each verdict would need (None: no spread yet, under stats.T_MIN_N pairs)."""
-    frame = records_.by_dataset(records.runs)
-    questions = [Question(**q) for q in records.questions] or [Question()]
+    pairs each verdict would need (None: no spread yet, under stats.T_MIN_N pairs).
+    ``seeds``: as the look after that many seeds saw them (bench/report/looks.py)."""
+    questions, verdicts = sweep_verdicts(records, seeds)
     rows = []
-    for row in decide(frame, questions, records_.dataset_categories(frame)):
+    for row in verdicts:
         if not row["planned"]:
             continue
         question = next(q for q in questions if q.name == row["question"])
@@ -44,6 +39,7 @@ def plan_rows(records: records_.Records, max_seeds: int) -> list[dict]:
             "labels": row["labels"], "views": row["views"], "a": row["a"], "b": row["b"],
             "cells_a": row["cells_a"], "cells_b": row["cells_b"], "n": result["n"],
             "mean": result["mean"], "sd": result["sd"], "verdict": result["verdict"],
+            "look": result.get("look"),
             "delta": question.delta, "margin": question.margin,
             "ahead_pairs": pairs_to_decide(stats.seeds_needed(result["sd"], question.delta,
                                                               level, POWER)),
@@ -104,7 +100,7 @@ def rounds_table(records: records_.Records) -> str:
         n = row["n"]
         rounds = 1 + math.ceil((n - first) / step) if n >= first else 0
         if is_decided(row["verdict"]):
-            why = "decided"
+            why = f"decided at look {row['look']}" if row["look"] else "decided"
         elif n >= most:
             why = f"the most seeds ({most}) ran"
         elif row["target"] is None:

@@ -15,7 +15,8 @@ of three words:
 
 A sweep run in rounds (bench sweep --until-decided) looks at its runs after every round:
 its questions then test each look at α/looks, the α of the question spent equally over
-the looks it may take, which keeps the chance of any false verdict over all looks at α.
+the looks it may take, which keeps the chance of any false verdict over all looks at α;
+a contrast keeps the verdict of the first look that gave one (bench/report/looks.py).
 
 No contrast of fewer than VERDICT_MIN_N pairs gets a verdict. MedErr is secondary and
 descriptive: its differences and unadjusted p are shown, never a verdict word.

@@ -13,7 +13,6 @@ look sees only the seeds its round ran, never the later ones a stopped round lef
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
@@ -63,13 +62,13 @@ def open_arms(rows: list[dict], arms: dict[str, str]) -> set[str]:
 
 
 def look_at(records, seeds: int, max_seeds: int) -> list[dict]:
-    """bench plan's rows at the look after ``seeds`` seeds, of those seeds' runs alone: a
+    """bench plan's rows at the look after ``seeds`` seeds, of those seeds' runs alone (a
     sweep resumed from a round stopped midway holds some later seeds already, and they
-    must not change what an earlier look decides."""
+    must not change what an earlier look decides), each contrast an earlier look decided
+    keeping that verdict (bench/report/looks.py)."""
     from bench.report.plan import plan_rows
 
-    return plan_rows(dataclasses.replace(records, runs=records.runs[records.runs.seed < seeds]),
-                     max_seeds)
+    return plan_rows(records, max_seeds, seeds)
 
 
 def run_in_rounds(cells: list[RunConfig], store, executor, parallel: str, reuse: bool,

@@ -97,22 +97,13 @@ def test_only_arms_with_a_contrast_still_open_get_more_seeds():
 
 
 def test_a_look_decides_on_its_own_rounds_seeds_not_on_later_ones_a_resume_finds():
-    import pandas as pd
-
     from bench.report.plan import plan_rows
-    from tests.report_data import report_records
+    from tests.report_data import steady_then_noisy
 
-    # five steady gains decide "ours ahead"; three noisy later seeds (a round stopped
-    # midway, then resumed) would undo it if the first look saw them
-    gains = [5.0, 6.0, 5.5, 5.2, 5.8, -4.0, 8.0, -5.0]
-    frame = pd.DataFrame([dict(method=method, seed=seed, category="car", labels=1.0, views=10,
-                               test_acc30=60.0 + gain * (method == "ours"),
-                               test_mederr=40.0 - gain * (method == "ours"),
-                               cell=f"{method}{seed}", run_id=f"{method}{seed}")
-                          for seed, gain in enumerate(gains) for method in ("regression", "ours")])
-    records = report_records(frame)
-    arms = {f"{method}{seed}": method for method in ("regression", "ours")
-            for seed in range(len(gains))}
+    # the three later seeds stand for a round stopped midway, then resumed: the first look
+    # must not see them
+    records = steady_then_noisy()
+    arms = {cell: cell.rstrip("0123456789") for cell in records.runs.cell}
     (at_first_look,) = rounds.look_at(records, 5, 30)
     assert at_first_look["n"] == 5 and at_first_look["verdict"] == "B ahead"
     assert rounds.open_arms([at_first_look], arms) == set()

@@ -1,0 +1,74 @@
+"""A sweep's verdicts look by look: a contrast keeps the verdict of the first planned look
+that decided it.
+
+A sweep in rounds (bench sweep --until-decided) looks after every round at α/looks. The
+bound that keeps the family-wise error at α (a false verdict at any look, summed over the
+looks) covers the rule "a verdict given at a look stands", the rule the simulation in
+tests/sweep/test_rounds.py checks. An arm shared with contrasts still open goes on getting
+seeds; those later pairs must not take back a verdict already given, or a contrast could
+be decided at one look and undecided at the next on the same question. So the rows of
+every planned look taken so far are computed on the seeds that look had, and the first
+decided row of each contrast replaces the row the later runs give (with ``look``, the
+look that decided it, in its Acc@30 result); contrasts no look has decided get the verdict
+of all the runs so far.
+"""
+
+from __future__ import annotations
+
+import re
+
+import pandas as pd
+
+from bench.report import records as records_
+from bench.report.verdicts import METRICS, PRIMARY, Question, decide, is_decided
+
+LOOK_LINE = re.compile(r"look (\d+) of \d+")  # bench/sweep/rounds.py's line per look
+
+
+def planned_look_seeds(plan: dict, count: int) -> list[int]:
+    """The seeds the first ``count`` looks of a round plan (first, step, max_seeds) had."""
+    if not plan:
+        return []
+    return [min(plan["first"] + k * plan["step"], plan["max_seeds"]) for k in range(count)]
+
+
+def looks_taken(records: records_.Records) -> int:
+    """How many looks the sweep has taken (its lines per round name each look)."""
+    found = [int(m.group(1)) for line in records.rounds if (m := LOOK_LINE.match(line))]
+    return max(found, default=0)
+
+
+def sweep_verdicts(records: records_.Records, seeds: int | None = None
+                   ) -> tuple[list[Question], list[dict]]:
+    """The sweep's questions and every contrast's row (bench/report/verdicts.py decide),
+    each decided contrast with the verdict of the first look that decided it. ``seeds``:
+    the verdicts of the look after that many seeds, of those seeds' runs and the looks
+    before it (what bench sweep acts on); None: of every run and every look taken."""
+    questions = [Question(**q) for q in records.questions] or [Question()]
+    runs = records.runs if seeds is None else records.runs[records.runs.seed < seeds]
+    earlier = (planned_look_seeds(records.round_plan, looks_taken(records)) if seeds is None
+               else [s for s in planned_look_seeds(records.round_plan, seeds) if s < seeds])
+    rows = _decide(runs, questions)
+    first = {}  # contrast -> its row at the first look that decided it, and that look
+    for look, look_seeds in enumerate(earlier, 1):
+        at_look = runs[runs.seed < look_seeds]
+        if len(at_look) == len(runs):  # this look saw every run: the rows above are its
+            break
+        for row in _decide(at_look, questions):
+            if is_decided(row[PRIMARY]["verdict"]):
+                first.setdefault(_contrast(row), (row, look))
+    for row in rows:
+        if _contrast(row) in first:
+            then, look = first[_contrast(row)]
+            row.update({column: then[column] for column, _, _ in METRICS})
+            row[PRIMARY]["look"] = look
+    return questions, rows
+
+
+def _decide(runs: pd.DataFrame, questions: list[Question]) -> list[dict]:
+    frame = records_.by_dataset(runs)
+    return decide(frame, questions, records_.dataset_categories(frame))
+
+
+def _contrast(row: dict) -> tuple:
+    return (row["question"], row["category"], row["labels"], row["views"], row["a"], row["b"])
