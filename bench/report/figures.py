@@ -192,7 +192,8 @@ def contrast_figure(rows: list[dict], deltas: dict, methods: dict, out: Path,
             ax.errorbar(result["mean"], y, xerr=[[result["mean"] - low], [high - result["mean"]]],
                         fmt="o", color=VERDICT_COLOURS[kind], capsize=3)
             shown = {"ahead": "B ahead", "behind": "A ahead"}.get(kind, word)
-            ax.annotate(f"{shown} (n={result['n']})", (1.01, y), xycoords=("axes fraction",
+            at = f", look {result['look']}" if result.get("look") else ""
+            ax.annotate(f"{shown} (n={result['n']}{at})", (1.01, y), xycoords=("axes fraction",
                         "data"), va="center", fontsize=8, color=VERDICT_COLOURS[kind])
         ax.set_yticks(range(len(mine)), [f"B {r['b']} − A {r['a']}, {r['labels']:g}%"
                                         for r in mine], fontsize=8)
