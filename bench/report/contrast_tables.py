@@ -51,7 +51,6 @@ def paired_table(rows: list[dict]) -> str | None:
     return "\n".join(lines) + "\n"
 
 
-
 def pairs_cell(result: dict) -> str:
     """The pairs a verdict is of, and the look that gave it where a later look's runs
     could not take it back (bench/report/looks.py)."""
