@@ -17,7 +17,7 @@ import pandas as pd
 
 from bench.report import records as records_
 from bench.report import stats
-from bench.report.looks import sweep_verdicts
+from bench.report.looks import looks_taken, planned_look_seeds, sweep_verdicts
 from bench.report.verdicts import POWER, PRIMARY, is_decided, pairs_to_decide
 
 
@@ -165,13 +165,14 @@ def plan_command(args) -> dict:
 def round_in_progress(records) -> list[str]:
     """A line for a report written between two looks: its verdicts are of the runs so far,
     not of a look the sweep planned, so they may still change at the next look."""
-    if not records.round_plan or not records.rounds:
+    taken = looks_taken(records)
+    if not records.round_plan or not taken:
         return []
-    looked = records.round_plan["first"] + (len(records.rounds) - 1) * records.round_plan["step"]
+    looked = planned_look_seeds(records.round_plan, taken)[-1]
     beyond = int((records.runs.seed >= looked).sum())
     if not beyond:
         return []
     return [f"A round is in progress: {beyond} runs have seeds beyond look "
-            f"{len(records.rounds)}'s {looked}. The verdicts in this report are of the runs "
+            f"{taken}'s {looked}. The verdicts in this report are of the runs "
             "so far, between two planned looks; the next look's are the ones the sweep "
             "acts on.\n"]
