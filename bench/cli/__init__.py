@@ -123,15 +123,18 @@ def cmd_synth(args) -> int:
 
 def cmd_sweep(args) -> int:
     from bench.sweep.command import SweepRequest, sweep_command
+    from bench.sweep.files import portable_preset
 
+    preset = portable_preset(args.preset)
+    command = ["bench", *(preset if word == args.preset else word for word in sys.argv[1:])]
     request = SweepRequest(
-        preset=args.preset, name=args.name, seeds=args.seeds, label_seeds=args.label_seeds,
+        preset=preset, name=args.name, seeds=args.seeds, label_seeds=args.label_seeds,
         methods=() if args.methods is None else tuple(args.methods.split(",")),
         labels=() if args.labels_list is None else tuple(args.labels_list.split(",")),
         executor=args.executor, parallel=args.parallel, address=args.address,
         cpus_per_cell=args.cpus_per_cell, reuse=not args.no_reuse, dry_run=args.dry_run,
         until_decided=args.until_decided, max_seeds=args.max_seeds, round_seeds=args.round,
-        resume_from=args.resume_from, command=" ".join(["bench", *sys.argv[1:]]))
+        resume_from=args.resume_from, command=" ".join(command))
     code, summary = sweep_command(request, _overrides(args))
     emit(args, summary.pop("text"), summary)
     return code

@@ -29,8 +29,8 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     (``frame``, ``curves``; ``contrasts``: the verdict rows shown and each question's δ),
     then the per-run ones copied from the store's artefacts, or
     without a store the ``recorded`` ones that are in ``out`` already. Returns file name
-    -> caption ("" for none) of all, in the order the report shows them, and of the
-    per-run ones alone (for the records)."""
+    -> caption ("" for none) of all it shows, in the order the report shows them, and of
+    the per-run ones the records list (without a store: ``recorded``, unchanged)."""
 
     # the verdict rows name arms as the report does; the figures' legends more briefly
     methods = dict(zip(frame.arm, frame.method, strict=True)) if "arm" in frame else {}
@@ -43,10 +43,9 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     written.update(contrast_figure(*contrasts, methods, out, name))
     written.update(selective_figure(frame, out, name))
     written.update(curves_figure(frame, curves, out, name))
-    if store is None:
-        per_run = {f: caption for f, caption in (recorded or {}).items()
-                   if (out / f).is_file()}
-        return {**written, **per_run}, per_run
+    if store is None:  # the records keep their list though ``out`` lacks some files
+        shown = {f: caption for f, caption in (recorded or {}).items() if (out / f).is_file()}
+        return {**written, **shown}, dict(recorded or {})
     frame = frame[few_arms(frame)]
     per_run = azimuth_figures(frame, store, out, name)
     per_run.update(novel_view_figures(frame, store, out, name))

@@ -19,6 +19,7 @@ from pathlib import Path
 from bench.config import RunConfig, method_options, resolve
 from bench.data.spec import with_label_percent
 from bench.errors import ConfigError
+from bench.paths import PRESETS, SWEEP_DIR
 from bench.registry import METHODS
 from bench.report.questions import paper_labels, read_sweep_file
 from bench.sweep.cells import cell_id
@@ -27,6 +28,17 @@ EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' d
 # a grid's axes: any run setting, and its special keys
 GRID_KEYS = (*(f.name for f in dataclasses.fields(RunConfig)), "lam", "settings", "seeds",
              "defaults", "trials")
+
+
+def portable_preset(preset: str) -> str:
+    """``preset`` as a record names it: a path to a shipped sweep file by the file's name,
+    so that the recorded command, and a report that reads the sweep file again, work from
+    any checkout, not only from the folder the sweep ran in."""
+    path = Path(preset)
+    if preset.endswith(".toml") and path.stem in PRESETS \
+            and path.resolve() == (SWEEP_DIR / path.name).resolve():
+        return path.stem
+    return preset
 
 
 def load_sweep(preset: str) -> dict:

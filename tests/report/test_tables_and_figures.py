@@ -348,3 +348,16 @@ def test_a_grid_of_model_counts_has_one_row_per_count_not_per_category_percent()
     assert len(rows) == frame.method.nunique()
     assert all(row.startswith(("| regression | 10 |", "| ours | 10 |")) for row in rows)
     assert all("–" not in row for row in rows)  # each row has both categories
+
+
+def test_a_report_from_records_shows_the_recorded_figures_it_finds_and_forgets_none(tmp_path):
+    from bench.report.figures import write_figures
+
+    recorded = {"r_azimuth_ours_car_1.png": "ours, car, 1% labels, seed 0."}
+    written, kept = write_figures(report_frame(), NO_CURVES, tmp_path, "r", None, recorded)
+    # written into a folder without the file: not shown, and still listed for the records
+    assert "r_azimuth_ours_car_1.png" not in written and kept == recorded
+    (tmp_path / "r_azimuth_ours_car_1.png").write_bytes(b"png")
+    written, kept = write_figures(report_frame(), NO_CURVES, tmp_path, "r", None, recorded)
+    assert written["r_azimuth_ours_car_1.png"] == recorded["r_azimuth_ours_car_1.png"]
+    assert kept == recorded

@@ -120,3 +120,12 @@ def test_the_runs_of_two_arms_never_share_a_name():
     assert "ours-car-1pct-augment=light-val_labels=full-select=last-s0" in names
     tuned = files.expand("tuning", None, {}, {"method": ["fixmatch"]})
     assert len({run_name(c) for c in tuned}) == len(tuned)
+
+
+def test_a_shipped_sweep_file_given_by_its_path_is_recorded_by_its_name(tmp_path):
+    # a record that names /home/someone/viewbench/sweeps/x.toml breaks every other checkout
+    assert files.portable_preset(str(paths.SWEEP_DIR / "smoke.toml")) == "smoke"
+    assert files.portable_preset("smoke") == "smoke"
+    own = tmp_path / "smoke.toml"  # a user's file of the same name is not the shipped one
+    own.write_text((paths.SWEEP_DIR / "smoke.toml").read_text())
+    assert files.portable_preset(str(own)) == str(own)
