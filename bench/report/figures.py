@@ -47,8 +47,9 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
         shown = {f: caption for f, caption in (recorded or {}).items() if (out / f).is_file()}
         return {**written, **shown}, dict(recorded or {})
     frame = frame[few_arms(frame)]
-    per_run = azimuth_figures(frame, store, out, name)
-    per_run.update(novel_view_figures(frame, store, out, name))
+    kept = {f: caption for f, caption in (recorded or {}).items() if (out / f).is_file()}
+    per_run = azimuth_figures(frame, store, out, name, kept)
+    per_run.update(novel_view_figures(frame, store, out, name, kept))
     return {**written, **per_run}, per_run
 
 
@@ -107,11 +108,11 @@ def curves_figure(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
         "runs.")}
 
 
-def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str, str]:
+def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str,
+                    kept: dict | None = None) -> dict[str, str]:
     """Predicted against true azimuth at 1% and 10% (at every count in a grid of model
     counts, whose percents differ by category), per arm and category, copied from the
-    artefacts of the lowest seed whose run the store holds (a sweep resumed from run
-    records has its first seeds' runs in another, perhaps deleted, store)."""
+    artefacts of the lowest seed (see _lowest_seed_figure for a store without it)."""
     written = {}
     column, _ = label_column(frame)
     for (method, arm, category, labels), rows in frame.groupby(
@@ -121,9 +122,11 @@ def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[st
             continue
         most_views = rows[rows.views == rows.views.max()]
         target = f"{name}_azimuth_{method}{_variant(method, arm)}_{category}_{labels:g}.png"
-        run = _first_copied(most_views, store, "azimuth_scatter.png", out / target)
+        run = _lowest_seed_figure(most_views, store, "azimuth_scatter.png", out / target, kept)
         if run is not None:
             written[target] = f"{arm}, {category}, {label_setting(run, column)}, seed {run.seed}."
+        elif target in (kept or {}):
+            written[target] = kept[target]
     return written
 
 
@@ -275,9 +278,14 @@ def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
                     "method without λ (mean and interval over its seeds)."}
 
 
-def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict[str, str]:
+# the sentence of a novel-view caption that a report redoes over the seeds it has
+IDENTITY_RATIO = "Identity ratio of this cell over seeds"
+
+
+def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str,
+                       kept: dict | None = None) -> dict[str, str]:
     """Per decoder arm and category, the novel views of one run (the label percent closest
-    to 10%, the most views per model, the lowest seed the store holds): 4 test inputs,
+    to 10%, the most views per model, the lowest seed, as azimuth_figures): 4 test inputs,
     each beside its 12 decoded views, captioned with the identity ratio of that run's
     cell."""
     written = {}
@@ -291,15 +299,18 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str) -> dict
         views = f"_{chosen.views}views" if several_views else ""
         target = (f"{name}_novel_views_{method}{_variant(method, arm)}_{category}_"
                   f"{chosen.labels:g}{views}.png")
-        run = _first_copied(cell_runs, store, "novel_views.png", out / target)
-        if run is not None:
-            cell = rows[(rows.labels == run.labels) & (rows.views == run.views)].identity_ratio
+        run = _lowest_seed_figure(cell_runs, store, "novel_views.png", out / target, kept)
+        ratios = cell_runs.identity_ratio  # of every seed the records hold, not the figure's
+        identity = f"{IDENTITY_RATIO}: {ratios.mean():.2f} (n = {len(ratios)})."
+        if run is None and target in (kept or {}):
+            written[target] = f"{kept[target].split(IDENTITY_RATIO)[0].rstrip()} {identity}"
+        elif run is not None:
             setting = label_setting(run, column) + (f", {run.views} views per model"
                                                    if several_views else "")
             written[target] = (
                 f"{arm}, {category}, {setting}, seed {run.seed}: each row is a test "
                 "input, then its embedding decoded every 30° of azimuth at 20° elevation. "
-                f"Identity ratio of this cell over seeds: {cell.mean():.2f} (n = {len(cell)}).")
+                f"{identity}")
     return written
 
 
@@ -346,12 +357,19 @@ def label_setting(run, column: str) -> str:
     return f"{run.labels:g}% labels"
 
 
-def _first_copied(runs: pd.DataFrame, store, artifact: str, target: Path):
-    """The run of lowest seed among ``runs`` whose ``artifact`` could be copied to
-    ``target``, or None if no run's could."""
-    for _, run in runs.sort_values("seed").iterrows():
+def _lowest_seed_figure(runs: pd.DataFrame, store, artifact: str, target: Path,
+                        kept: dict | None):
+    """The run whose ``artifact`` the store copied to ``target``: the run of lowest seed
+    among ``runs``. A sweep resumed from run records has its first seeds' runs in an
+    earlier, perhaps deleted, store: then the figure an earlier report made (``kept``:
+    file -> caption, in ``out`` already) stays, so that a report's figures do not change
+    seed, or vanish for an arm that stopped, with each new store; without one the lowest
+    seed the store holds. None: nothing copied."""
+    for position, (_, run) in enumerate(runs.sort_values("seed").iterrows()):
         if _copy_artifact(store, run.run_id, artifact, target):
             return run
+        if position == 0 and target.name in (kept or {}):
+            return None
     return None
 
 

@@ -154,6 +154,41 @@ def test_each_arm_gets_its_own_azimuth_and_novel_view_figures(tmp_path):
     assert "seed 0" in written["arms_azimuth_regression_augment_none_car_10.png"]
 
 
+class LaterSeedsStore(RunNamingStore):
+    """A store of a sweep resumed from run records: it holds seeds 1-2 of ours, no
+    regression run."""
+
+    def download_artifacts(self, run_id, artifact, folder):
+        if not run_id.startswith("ours") or run_id.endswith("0"):
+            raise OSError(f"no run {run_id}")
+        return super().download_artifacts(run_id, artifact, folder)
+
+
+def test_a_resumed_sweeps_report_keeps_the_figures_an_earlier_store_made(tmp_path):
+    from bench.report.figures import write_figures
+
+    frame = report_frame().assign(identity_ratio=lambda f: np.where(f.method == "ours", 0.6,
+                                                                    np.nan))
+    earlier, recorded = write_figures(frame, NO_CURVES, tmp_path, "r", RunNamingStore())
+    made = {f: (tmp_path / f).read_text() for f in recorded}
+    lost = "r_azimuth_ours_car_1.png"  # the earlier report lost one (or never made it)
+    del recorded[lost]
+    (tmp_path / lost).unlink()
+    views = "r_novel_views_ours_chair_10.png"  # made when the cell had one seed
+    recorded[views] = recorded[views].replace("(n = 3)", "(n = 1)")
+    written, kept = write_figures(frame, NO_CURVES, tmp_path, "r", LaterSeedsStore(),
+                                  recorded)
+    # regression's runs are all in the earlier store: its figures stay, seed 0
+    assert written["r_azimuth_regression_car_1.png"].endswith("seed 0.")
+    assert (tmp_path / "r_azimuth_regression_car_1.png").read_text() == "regression1.0car0"
+    # so do ours', whose seed 0 this store lacks; the lost one comes from seed 1
+    assert {f: (tmp_path / f).read_text() for f in recorded} == {
+        f: made[f] for f in recorded}
+    assert (tmp_path / lost).read_text() == "ours1.0car1" and "seed 1" in kept[lost]
+    assert set(kept) == set(made) and {f: earlier[f] for f in recorded} == {
+        f: written[f] for f in recorded}  # the identity ratio is of the seeds there are now
+
+
 def test_a_grid_of_model_counts_draws_every_count_and_captions_it_as_a_count(tmp_path):
     from bench.report.figures import azimuth_figures, novel_view_figures
 
