@@ -43,11 +43,10 @@ def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     written.update(contrast_figure(*contrasts, methods, out, name))
     written.update(selective_figure(frame, out, name))
     written.update(curves_figure(frame, curves, out, name))
-    if store is None:  # the records keep their list though ``out`` lacks some files
-        shown = {f: caption for f, caption in (recorded or {}).items() if (out / f).is_file()}
-        return {**written, **shown}, dict(recorded or {})
-    frame = frame[few_arms(frame)]
     kept = {f: caption for f, caption in (recorded or {}).items() if (out / f).is_file()}
+    if store is None:  # the records keep their list though ``out`` lacks some files
+        return {**written, **kept}, dict(recorded or {})
+    frame = frame[few_arms(frame)]
     per_run = azimuth_figures(frame, store, out, name, kept)
     per_run.update(novel_view_figures(frame, store, out, name, kept))
     return {**written, **per_run}, per_run
