@@ -112,7 +112,7 @@ def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str,
     """Predicted against true azimuth at 1% and 10% (at every count in a grid of model
     counts, whose percents differ by category), per arm and category, copied from the
     artefacts of the lowest seed (see _lowest_seed_figure for a store without it)."""
-    written = {}
+    written, kept = {}, kept or {}
     column, _ = label_column(frame)
     for (method, arm, category, labels), rows in frame.groupby(
             ["method", "arm", "category", "labels"]):
@@ -124,7 +124,7 @@ def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str,
         run = _lowest_seed_figure(most_views, store, "azimuth_scatter.png", out / target, kept)
         if run is not None:
             written[target] = f"{arm}, {category}, {label_setting(run, column)}, seed {run.seed}."
-        elif target in (kept or {}):
+        elif target in kept:
             written[target] = kept[target]
     return written
 
@@ -287,7 +287,7 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str,
     to 10%, the most views per model, the lowest seed, as azimuth_figures): 4 test inputs,
     each beside its 12 decoded views, captioned with the identity ratio of that run's
     cell."""
-    written = {}
+    written, kept = {}, kept or {}
     column, _ = label_column(frame)
     decoders = frame[frame.identity_ratio.notna()] if "identity_ratio" in frame else frame[:0]
     several_views = decoders.views.nunique() > 1 if len(decoders) else False
@@ -301,7 +301,7 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str,
         run = _lowest_seed_figure(cell_runs, store, "novel_views.png", out / target, kept)
         ratios = cell_runs.identity_ratio  # of every seed the records hold, not the figure's
         identity = f"{IDENTITY_RATIO}: {ratios.mean():.2f} (n = {len(ratios)})."
-        if run is None and target in (kept or {}):
+        if run is None and target in kept:
             written[target] = f"{kept[target].split(IDENTITY_RATIO)[0].rstrip()} {identity}"
         elif run is not None:
             setting = label_setting(run, column) + (f", {run.views} views per model"
@@ -357,7 +357,7 @@ def label_setting(run, column: str) -> str:
 
 
 def _lowest_seed_figure(runs: pd.DataFrame, store, artifact: str, target: Path,
-                        kept: dict | None):
+                        kept: dict):
     """The run whose ``artifact`` the store copied to ``target``: the run of lowest seed
     among ``runs``. A sweep resumed from run records has its first seeds' runs in an
     earlier, perhaps deleted, store: then the figure an earlier report made (``kept``:
@@ -367,7 +367,7 @@ def _lowest_seed_figure(runs: pd.DataFrame, store, artifact: str, target: Path,
     for position, (_, run) in enumerate(runs.sort_values("seed").iterrows()):
         if _copy_artifact(store, run.run_id, artifact, target):
             return run
-        if position == 0 and target.name in (kept or {}):
+        if position == 0 and target.name in kept:
             return None
     return None
 
