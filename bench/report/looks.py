@@ -51,12 +51,13 @@ def sweep_verdicts(records: records_.Records, seeds: int | None = None
     rows = _decide(runs, questions)
     first = {}  # contrast -> its row at the first look that decided it, and that look
     for look, look_seeds in enumerate(earlier, 1):
-        at_look = runs[runs.seed < look_seeds]
-        if len(at_look) == len(runs):  # this look saw every run: the rows above are its
-            break
-        for row in _decide(at_look, questions):
+        seen = runs[runs.seed < look_seeds]
+        saw_all = len(seen) == len(runs)  # then the rows above are this look's, named by it
+        for row in rows if saw_all else _decide(seen, questions):
             if is_decided(row[PRIMARY]["verdict"]):
                 first.setdefault(_contrast(row), (row, look))
+        if saw_all:
+            break
     for row in rows:
         if _contrast(row) in first:
             then, look = first[_contrast(row)]

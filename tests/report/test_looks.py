@@ -37,3 +37,11 @@ def test_without_a_look_that_decided_it_a_contrast_gets_the_verdict_of_every_run
         _, (row,) = sweep_verdicts(records)
         assert row[PRIMARY]["verdict"].startswith("undecided")
         assert row[PRIMARY]["n"] == 8 and "look" not in row[PRIMARY]
+
+
+def test_a_contrast_decided_at_the_look_that_saw_every_run_names_that_look():
+    records = _after(1)
+    records = dataclasses.replace(records, runs=records.runs[records.runs.seed < 5])
+    _, (row,) = sweep_verdicts(records)
+    assert row[PRIMARY]["verdict"] == "B ahead" and row[PRIMARY]["look"] == 1
+    assert "| 5 (look 1) |" in verdict_table([row])

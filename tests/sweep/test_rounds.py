@@ -149,7 +149,7 @@ def test_a_sweep_in_rounds_stops_decided_arms_resumes_and_reports_its_rounds(tmp
     assert "| 0.05 over 3 looks |" in made
     assert "## Rounds" in made and "equivalent within ±100" in made
     # each contrast: its pairs, the rounds they took, and why it got no more
-    assert "| 5 | 1 | equivalent within ±100 | decided |" in made
+    assert "| 5 | 1 | equivalent within ±100 | decided at look 1 |" in made
 
 
 def test_a_report_between_two_looks_says_its_verdicts_are_not_a_looks():
