@@ -2,10 +2,11 @@
 
 Loaded by `make test` and `make test-all` (``-p tests.time_budget``). When the session
 took longer than ``--time-budget`` seconds (default: $VIEWBENCH_TEST_BUDGET_S, else
-DEFAULT_BUDGET_S, the ten minutes `make test` must fit in), the run fails after the tests
-have run and says so under pytest's list of the slowest tests (``--durations``), so the
-next slow test is noticed when it is added. No test asserts a time: a loaded machine
-makes the whole suite slower, and this is the one place where that is judged.
+DEFAULT_BUDGET_S, the five minutes `make test` should fit in on an idle machine), it says
+so under pytest's list of the slowest tests (``--durations``), so the next slow test is
+noticed when it is added. It is a warning, never a failure: a busy machine makes a
+passing suite slower, and a passing suite must exit 0 (``--time-budget-strict`` makes it
+fail, for a developer who wants the old gate). No test asserts a time.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import time
 import pytest
 
 BUDGET_VARIABLE = "VIEWBENCH_TEST_BUDGET_S"
-DEFAULT_BUDGET_S = 600.0
+DEFAULT_BUDGET_S = 300.0
 _STARTED = pytest.StashKey[float]()
 _OVER = pytest.StashKey[str]()
 
@@ -25,7 +26,9 @@ def pytest_addoption(parser):
     parser.addoption("--time-budget", type=float, default=None, metavar="SECONDS",
                      help=f"fail the run when the session's wall time exceeds this "
                           f"(default: ${BUDGET_VARIABLE}, else {DEFAULT_BUDGET_S:.0f}; "
-                          f"0: no budget)")
+                          f"0: no budget); over it, a warning")
+    parser.addoption("--time-budget-strict", action="store_true",
+                     help="fail a run that took longer than its time budget")
 
 
 def budget(config) -> float:
@@ -52,9 +55,11 @@ def pytest_sessionfinish(session, exitstatus):
     wall = time.monotonic() - config.stash[_STARTED]
     if wall > limit:
         config.stash[_OVER] = (f"time budget: the suite took {wall:.0f} s, over its budget "
-                               f"of {limit:.0f} s on this machine (pytest lists the slowest "
-                               f"tests: make them cheaper, or mark them slow)")
-        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+                               f"of {limit:.0f} s on this machine (a busy machine is slower; "
+                               f"if it was idle, pytest lists the slowest tests: make them "
+                               f"cheaper, or mark them slow)")
+        if config.getoption("--time-budget-strict"):
+            session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):

@@ -144,6 +144,34 @@ def holm(p_values: list[float | None], alpha: float = ALPHA) -> list[float | Non
     return adjusted
 
 
+def holm_with_exclusive_pairs(first: list[float], second: list[float],
+                              alpha: float = ALPHA) -> tuple[list[float], list[float]]:
+    """Adjusted p-values of a family of 2K hypotheses that come in K pairs of which at most
+    one can be true (a contrast's "no difference" and "outside ±margin" nulls: a true
+    difference of 0 lies inside the margin): Holm's step-down with the i-th smallest p
+    multiplied not by the 2K - i + 1 hypotheses left but by the most of them that can be
+    true when the i - 1 before it are false, K less the pairs already rejected twice
+    (Shaffer's rule). Why rejecting where the adjusted p < alpha keeps the chance of any
+    false rejection at alpha: at the first true hypothesis rejected, every earlier one was
+    false, so the set T of true hypotheses fits the rejections so far and the multiplier
+    is at least |T|; that p is the smallest of T's, so the event lies within "the
+    smallest p of T is under alpha / |T|", of chance at most alpha (Bonferroni over T).
+    One family so covers both verdict words; its first step is alpha / K, as a family of
+    the K t-tests alone would have."""
+    count = len(first)
+    if len(second) != count:
+        raise ValueError("the two kinds of hypotheses come in pairs")
+    values = [float(p) for p in list(first) + list(second)]
+    rejected = [0] * count  # per pair: how many of its two come earlier in the order
+    twice, running, adjusted = 0, 0.0, [0.0] * (2 * count)
+    for index in sorted(range(2 * count), key=values.__getitem__):
+        running = max(running, min(1.0, values[index] * (count - twice)))
+        adjusted[index] = running
+        rejected[index % count] += 1
+        twice += rejected[index % count] == 2
+    return adjusted[:count], adjusted[count:]
+
+
 def tost_paired(a, b, margin: float) -> float | None:
     """The p-value of two one-sided paired t-tests that ``b - a`` lies inside
     (-margin, +margin), by statsmodels (None under T_MIN_N pairs). Small: equivalent."""
@@ -162,42 +190,31 @@ def seeds_needed(sd: float | None, delta: float, alpha: float, power: float = 0.
                  most: int = 10_000) -> int | None:
     """How many pairs a two-sided paired t-test at level ``alpha`` needs to find a true
     difference of ``delta`` with probability ``power``, given the paired differences'
-    standard deviation ``sd`` (statsmodels' TTestPower). None without a spread to plan
-    from; ``most`` stands for "more than that"."""
-    return _fewest_pairs(sd, delta, alpha, power, "two-sided", most)
+    standard deviation ``sd`` (the exact power of bench/report/power.py). None without a
+    spread to plan from; ``most`` stands for "more than that"."""
+    from bench.report.power import pairs_for_t
+
+    return _fewest_pairs(sd, delta, most, lambda effect: pairs_for_t(effect, alpha, power,
+                                                                     most))
 
 
 def pairs_for_equivalence(sd: float | None, margin: float, alpha: float,
                           power: float = 0.8, most: int = 10_000) -> int | None:
     """How many pairs the paired TOST at level ``alpha`` (each one-sided test at alpha)
     needs to show equivalence within ±``margin`` with probability ``power`` when the true
-    difference is 0. The two one-sided tests fail together rarely, so their joint power is
-    at least 2 P - 1, P the power of one of them (the usual bound; statsmodels' TTestPower
-    gives P): this asks P >= (1 + power) / 2, slightly more pairs than exactly needed."""
-    return _fewest_pairs(sd, margin, alpha, (1 + power) / 2, "larger", most)
+    difference is 0 (the exact power of the two tests together, bench/report/power.py)."""
+    from bench.report.power import pairs_for_tost
+
+    return _fewest_pairs(sd, margin, most, lambda effect: pairs_for_tost(effect, alpha,
+                                                                         power, most))
 
 
-def _fewest_pairs(sd, delta, alpha, power, alternative, most) -> int | None:
-    from statsmodels.stats.power import TTestPower
-
+def _fewest_pairs(sd, delta, most, pairs_at) -> int | None:
     if sd is None or not math.isfinite(sd) or delta <= 0:
         return None
     if sd == 0:
         return 2
-
-    def enough(n: int) -> bool:
-        # statsmodels' noncentral t gives NaN where the noncentrality is huge, which is
-        # where the power is 1 to machine precision
-        value = TTestPower().power(delta / sd, n, alpha, alternative=alternative)
-        return bool(math.isnan(value) or value >= power)
-
-    if not enough(most):
-        return most
-    low, high = 1, most  # the power grows with n: the smallest n that is enough
-    while high - low > 1:
-        middle = (low + high) // 2
-        low, high = (low, middle) if enough(middle) else (middle, high)
-    return max(2, high)
+    return pairs_at(delta / sd)
 
 
 def fmt_p(p: float | None, n: int, minimum: int = T_MIN_N, alpha: float | None = None) -> str:

@@ -6,17 +6,25 @@ contrast among those runs (the pairs of arms that differ in one thing), fixed by
 whatever part of it a report shows. Each contrast of Acc@30 (the primary metric) gets one
 of three words:
 
-- "B ahead" / "A ahead": Holm-adjusted paired t-test p < α over the family, and the 95%
+- "B ahead" / "A ahead": adjusted paired t-test p < α over the family, and the 95%
   interval that also covers the test models' sampling excludes 0;
-- "equivalent within ±m": Holm-adjusted two one-sided tests (TOST) p < α, and the 90%
-  interval with the test models inside ±m;
+- "equivalent within ±m": adjusted two one-sided tests (TOST) p < α, and the (1 - 2α')
+  interval with the test models inside ±m, α' the look's level α/looks (90% for a sweep
+  that looks once at α = 0.05; 97.5% for four looks);
 - "undecided": neither, always with the pairs that would detect a δ difference at 80%
-  power at level α/K, given the observed spread of the paired differences.
+  power at level α/K, given the observed spread of the paired differences (the exact
+  power of bench/report/power.py).
+
+One family covers both words: the t-test's and the TOST's null hypotheses of every
+planned contrast are adjusted together (stats.holm_with_exclusive_pairs, Shaffer's
+method: a contrast's two nulls cannot both be true), so the chance of any false word,
+"ahead" or "equivalent", over the whole family stays at α.
 
 A sweep run in rounds (bench sweep --until-decided) looks at its runs after every round:
 its questions then test each look at α/looks, the α of the question spent equally over
 the looks it may take, which keeps the chance of any false verdict over all looks at α;
 a contrast keeps the verdict of the first look that gave one (bench/report/looks.py).
+tests/sweep/test_error_rate.py checks that bound by simulation through this engine.
 
 No contrast of fewer than VERDICT_MIN_N pairs gets a verdict. MedErr is secondary and
 descriptive: its differences and unadjusted p are shown, never a verdict word.
@@ -259,8 +267,8 @@ def _with_cells(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 def decide(frame: pd.DataFrame, questions: list[Question], categories=None) -> list[dict]:
-    """Every question's contrasts with their verdicts: its planned contrasts are one Holm
-    family (two, counting the TOST p-values); the exploratory pairs come along unadjusted."""
+    """Every question's contrasts with their verdicts: its planned contrasts' t-tests and
+    TOSTs are one family; the exploratory pairs come along unadjusted."""
     frame = _with_cells(frame)
     rows = []
     for question in questions:
@@ -283,12 +291,16 @@ def decide(frame: pd.DataFrame, questions: list[Question], categories=None) -> l
             # comparing it with the same contrast on another dataset
             result["estimate"] = stats.sample_with_models(differences) or {
                 "n": result["n"], "mean": result["mean"], "sem": result["sem"]}
+        # every planned contrast is in the family, tested or not (p = 1 until it is); its
+        # t-test and TOST hypotheses are one family, so any false word is at the level
+        found = {key: [row[PRIMARY][key] for row in family] for key in ("p_t", "p_tost")}
+        padded = [[1.0 if p is None else p for p in found[key]] + [1.0] * (size - len(family))
+                  for key in ("p_t", "p_tost")]
+        adjusted = dict(zip(("p_t", "p_tost"),
+                            stats.holm_with_exclusive_pairs(*padded, question.level),
+                            strict=True))
         for key in ("p_t", "p_tost"):
-            # every planned contrast is in the family, tested or not (p = 1 until it is)
-            found = [row[PRIMARY][key] for row in family]
-            adjusted = stats.holm([1.0 if p is None else p for p in found]
-                                  + [1.0] * (size - len(family)), question.level)
-            for row, p, raw in zip(family, adjusted, found, strict=False):
+            for row, p, raw in zip(family, adjusted[key], found[key], strict=False):
                 row[PRIMARY][f"{key}_holm"] = None if raw is None else p
         for row in contrasts:
             row[PRIMARY]["verdict"] = verdict(row[PRIMARY], question, size)

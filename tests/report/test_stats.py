@@ -55,6 +55,27 @@ def test_holm_by_hand_keeps_order_and_skips_untested():
     assert stats.holm([]) == [] and stats.holm([None]) == [None]
 
 
+def test_one_family_of_t_and_tost_hypotheses_by_hand():
+    # pairs (t1, e1), (t2, e2): sorted t1 0.001, e1 0.002, t2 0.03, e2 0.5. Both of pair 1
+    # go first at K = 2, so after them at most one hypothesis can be true: t2 is x 1
+    t, e = stats.holm_with_exclusive_pairs([0.001, 0.03], [0.002, 0.5])
+    assert t == pytest.approx([0.002, 0.03]) and e == pytest.approx([0.004, 0.5])
+    # the same p spread over the pairs: no pair rejected twice before t2, which stays x 2
+    t, e = stats.holm_with_exclusive_pairs([0.001, 0.03], [0.5, 0.002])
+    assert t == pytest.approx([0.002, 0.06]) and e == pytest.approx([0.5, 0.004])
+    # one contrast: its two nulls cannot both be true, so neither is adjusted
+    assert stats.holm_with_exclusive_pairs([0.03], [0.04]) == ([0.03], [0.04])
+    # never below plain Holm over the t-tests alone at the first step, never above 2K x p
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        first, second = rng.uniform(0, 0.1, 6).tolist(), rng.uniform(0, 0.1, 6).tolist()
+        t, e = stats.holm_with_exclusive_pairs(first, second)
+        assert min(t + e) == pytest.approx(min(1.0, 6 * min(first + second)))
+        assert all(a <= min(1.0, 12 * p) + 1e-12 for a, p in zip(t + e, first + second))
+    with pytest.raises(ValueError, match="pairs"):
+        stats.holm_with_exclusive_pairs([0.1], [])
+
+
 def test_pairing_uses_the_seed_not_the_row_order():
     # The same per-seed gain of +1 listed in different orders: paired, it is exact.
     a = pd.DataFrame({"method": "regression", "seed": [0, 1, 2], "test_acc30": [10., 50., 90.]})
@@ -116,8 +137,10 @@ def test_holm_runs_over_the_planned_contrasts_and_the_rest_are_exploratory():
     exploratory = [r for r in rows if not r["planned"]]
     assert all(r["test_acc30"]["p_t_holm"] is None and r["test_acc30"]["verdict"] ==
                "exploratory" for r in exploratory)
-    family = [r["test_acc30"]["p_t"] for r in rows if r["planned"]]
-    assert [r["test_acc30"]["p_t_holm"] for r in rows if r["planned"]] == stats.holm(family)
+    family = [[r["test_acc30"][key] for r in rows if r["planned"]] for key in ("p_t", "p_tost")]
+    adjusted = stats.holm_with_exclusive_pairs(*family)
+    assert [r["test_acc30"]["p_t_holm"] for r in rows if r["planned"]] == adjusted[0]
+    assert [r["test_acc30"]["p_tost_holm"] for r in rows if r["planned"]] == adjusted[1]
     by_pair = {(r["a"], r["b"]): r["test_acc30"]["verdict"] for r in rows}
     assert by_pair[("regression [augment=light]", "ours [augment=light]")] == "B ahead"
     assert by_pair[("mean_teacher [augment=none]", "ours [augment=none]")] == "A ahead"
