@@ -9,6 +9,7 @@ questions (bench/report/verdicts.py) for those runs, and the figures.
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import pandas as pd
@@ -19,7 +20,7 @@ from bench.report import aggregate, contrast_tables, paper_check, plan, tables
 from bench.report import records as records_
 from bench.report.arms import label_column, with_arm_names
 from bench.report.figures import write_figures
-from bench.report.looks import sweep_verdicts
+from bench.report.looks import planned_look_seeds, sweep_verdicts
 from bench.report.verdicts import Question, shown
 
 DATA_FOLDER = records_.DATA
@@ -39,6 +40,7 @@ class View:
     invocation: str
     figures: dict = dataclasses.field(default_factory=dict)
     against: tuple | None = None  # (other sweep's name, paired rows)
+    replayed: dict | None = None  # a sweep in rounds: its rounds under the rule now
 
 
 def build_report(records: records_.Records, out: Path, where=None, name: str | None = None,
@@ -54,6 +56,7 @@ def build_report(records: records_.Records, out: Path, where=None, name: str | N
         raise ConfigError(f"no finished run of sweep {records.sweep!r} matches --where")
     categories = records_.dataset_categories(everything)
     questions, verdicts = sweep_verdicts(records)
+    replayed = mark_unasked(verdicts, records)
     selection = "".join(f" --where {key}={value}" for key, values in (where or {}).items()
                         for value in sorted(values))
     view = View(records, with_arm_names(frame), categories, questions, shown(verdicts, frame),
@@ -61,6 +64,7 @@ def build_report(records: records_.Records, out: Path, where=None, name: str | N
                               q.family) for q in questions}, name,
                 f"bench report {records.sweep}{selection}" + (f" --as {name}"
                                                                if name != records.sweep else ""))
+    view.replayed = replayed
     if against is not None:
         compared = contrast_tables.against_rows(frame, records_.by_dataset(records_.select_runs(
             against.runs, where or {})))
@@ -80,6 +84,32 @@ def build_report(records: records_.Records, out: Path, where=None, name: str | N
     return {"written": [str(path), *(str(out / f) for f in view.figures)],
             "tables": {"results": tables.summary_rows(frame), "verdicts": view.rows},
             "summary": short_summary(view, path)}
+
+
+def mark_unasked(rows: list[dict], records: records_.Records) -> dict | None:
+    """A sweep in rounds, its rounds taken again under the rule as it is now
+    (bench/sweep/rounds.py replay): each decided contrast whose deciding pairs include runs
+    that rule would not have asked for gets ``unasked`` in its Acc@30 result. Returns the
+    replay with the contrasts it decides, or None for a sweep not run in rounds."""
+    from bench.report.verdicts import PRIMARY, is_decided
+    from bench.sweep.rounds import replay
+
+    if not records.round_plan or records.runs.empty:
+        return None
+    found = replay(records)
+    seed_of = dict(zip(records.runs.cell, records.runs.seed, strict=True))
+    look_seeds = planned_look_seeds(records.round_plan, len(found["records"].rounds) + 8)
+    for row in rows:
+        result = row[PRIMARY]
+        if not row["planned"] or not is_decided(result["verdict"]):
+            continue
+        bound = look_seeds[result["look"] - 1] if result.get("look") else math.inf
+        result["unasked"] = any(c in found["unasked"] and seed_of[c] < bound
+                                for c in row["cells_a"] + row["cells_b"])
+    _, again = sweep_verdicts(found["records"], descriptive=False)
+    found["decided"] = sum(is_decided(r[PRIMARY]["verdict"]) for r in again if r["planned"])
+    found["planned"] = sum(r["planned"] for r in again)
+    return found
 
 
 def header(view: View) -> list[str]:
@@ -154,7 +184,30 @@ def rounds(view: View) -> list[str]:
             "\n".join(f"- {line}" for line in view.records.rounds) + "\n"
             if view.records.rounds else "No round has ended yet.\n",
             *plan.round_in_progress(view.records),
-            *([plan.rounds_table(view.records)] if view.records.round_plan else [])]
+            *([plan.rounds_table(view.records)] if view.records.round_plan else []),
+            *replay_lines(view)]
+
+
+def replay_lines(view: View) -> list[str]:
+    """What the rounds would have been under the rule as the code has it now."""
+    found = view.replayed
+    if found is None:
+        return []
+    marked = sum(bool(r["test_acc30"].get("unasked")) for r in view.rows if r["planned"])
+    lines = ["The same rounds taken again on these records under the rule as it is now "
+             "(`bench/sweep/rounds.py` replay: the exact power of `bench/report/power.py`, "
+             "one family for both verdict words): "
+             + "; ".join(found["records"].rounds) + f". It decides {found['decided']} of "
+             f"the {found['planned']} planned contrasts. "
+             f"{len(found['unasked'])} of the {len(view.records.runs)} runs are ones it "
+             "would not have asked for"
+             + (f"; {marked} verdicts shown rest on some of them, marked † in Verdicts. "
+                "They stay valid verdicts: the bound over the looks holds for any rule of "
+                "which arms go on, so a look with more runs than the rule asks for is still "
+                "a look at α/looks" if marked else "; no verdict shown rests on them")
+             + "." + (f" It would have run {len(found['short'])} arms further than the "
+                      "records go." if found["short"] else "") + "\n"]
+    return lines
 
 
 def results(view: View) -> list[str]:
@@ -182,15 +235,34 @@ VERDICT_TEXT = (
     "The planned contrasts: the pairs of arms of one category and label percent that "
     "differ in one thing (the method, or one setting such as the augmentation). Each has "
     "one word, on Acc@30 (`bench/report/verdicts.py`): **B ahead** / **A ahead** (B: the "
-    "first-named arm) when the paired t-test's p, Holm-adjusted over its question's family, "
-    "is under α and the 95% interval that also covers the sampling of the fixed test models "
-    "excludes 0; **equivalent within ±m** when the two one-sided tests (TOST, Holm over the "
-    "same family) give p < α and the 90% interval with the test models lies inside ±m; "
-    "otherwise **undecided**, with the pairs that would detect a difference of δ at 80% "
-    "power at level α/K (K: the family's size) given the observed spread. No verdict under "
-    "5 pairs. The interval with the test models adds the variance over test models of each "
+    "first-named arm) when the paired t-test's adjusted p is under α (α/looks for a sweep "
+    "in rounds) and the 95% interval that also covers the sampling of the fixed test models "
+    "excludes 0; **equivalent within ±m** when the two one-sided tests (TOST) give an "
+    "adjusted p under that level and the (1 − 2 × level) interval with the test models lies "
+    "inside ±m (90% for one look at α = 0.05); both words where both pass. The t-tests and "
+    "the TOSTs of a question's whole family are adjusted together (Holm's step-down with "
+    "Shaffer's count: a contrast's two nulls cannot both be true), so the chance of any "
+    "false word, either kind, is at most α. Otherwise **undecided**, with the pairs that "
+    "would detect a difference of δ at 80% power at level α/K (K: the family's size) given "
+    "the observed spread, or, where the pairs already would, the difference seen. No verdict "
+    "under 5 pairs. A contrast decided at an earlier look shows that look's difference and, "
+    "after it, that of all the pairs the records hold. "
+    "The interval with the test models adds the variance over test models of each "
     "model's seed-mean difference, over the number of models, to the squared standard "
     "error over seeds. MedErr is secondary and has no verdict words (Paired differences).\n")
+
+
+def collapsed(view: View) -> list[str]:
+    return _section("Collapsed runs", COLLAPSE_TEXT,
+                    tables.collapses_table(view.frame, view.categories))
+
+
+COLLAPSE_TEXT = (
+    f"A run has collapsed when its test Acc@30 is under {tables.COLLAPSE_BELOW:.1f}%, the "
+    "most a constant prediction can score when the test azimuths spread round the circle. "
+    "A collapse is a seed's whole result, so it moves a paired mean by its full size over "
+    "the pairs; the verdicts keep them (the engine's error-rate simulation, "
+    "tests/sweep/test_error_rate.py, holds α with collapses in every arm).\n")
 
 
 def across_categories(view: View) -> list[str]:
@@ -340,7 +412,7 @@ def figures(view: View) -> list[str]:
                               for f, caption in view.figures.items())]
 
 
-SECTIONS = (header, tuning, rounds, results, labelled, verdicts, across_categories,
+SECTIONS = (header, tuning, rounds, results, labelled, verdicts, collapsed, across_categories,
             against_paper, transfer, gaps, paired, spread, per_seed, diagnostics, against,
             compute, published, figures)
 

@@ -57,6 +57,23 @@ def pairs_cell(result: dict) -> str:
     return f"{result['n']} (look {result['look']})" if result.get("look") else str(result["n"])
 
 
+def verdict_words(result: dict) -> str:
+    """A contrast's verdict as a report prints it: both words where both tests passed, and
+    "provisional" on a word given between two planned looks (bench/report/plan.py)."""
+    word = result["verdict"] + (f", and {result['also']}" if result.get("also") else "")
+    return (word + (" (provisional: between two looks)" if result.get("provisional") else "")
+            + (" †" if result.get("unasked") else ""))
+
+
+def _all_pairs(result: dict) -> str:
+    """Beside a deciding look's difference: that of every pair the records hold."""
+    every = result.get("all_pairs")
+    if not every:
+        return ""
+    ci = f" {difference_interval(every['ci'])}" if every["ci"] else ""
+    return f"; all {every['n']} pairs: {every['mean']:+.1f}{ci}"
+
+
 def verdict_table(rows: list[dict]) -> str | None:
     """The planned contrasts alone, each with its question's verdict on Acc@30: the table
     a summary of the report quotes (``rows``: the verdict rows)."""
@@ -77,10 +94,10 @@ def verdict_table(rows: list[dict]) -> str | None:
         test = ([difference_interval(wider) if wider else "–"] if with_test else [])
         cells = [*([row["question"]] if several else []), f"{row['b']} − {row['a']}",
                  row["category"], value_label(row["labels"]), pairs_cell(result),
-                 _difference_cell(result), *test,
+                 _difference_cell(result) + _all_pairs(result), *test,
                  stats.fmt_p(result["p_t_holm"], result["n"], alpha=stats.ALPHA),
                  stats.fmt_p(result["p_tost_holm"], result["n"], alpha=stats.ALPHA),
-                 result["verdict"]]
+                 verdict_words(result)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -110,14 +110,15 @@ def summarise(rows: list[dict], questions: list[Question]) -> str:
         family = planned[0]["family"]
         text = (f"**{question.name}** (family of {family}): {len(decided)} of the "
                 f"{len(planned)} shown decided")
-        parts.append(text + "".join(f"<br>{line}" for line in ordering(decided)))
+        parts.append(text + "".join(f"<br>{line}" for line in ordering(decided,
+                                                                       question.margin)))
     return "<br>".join(parts) or "no planned contrast"
 
 
-def ordering(decided: list[dict]) -> list[str]:
+def ordering(decided: list[dict], margin: float) -> list[str]:
     """Per (category, labels) setting, what its decided contrasts say: each arm that is
     ahead, then the arms it is ahead of with the mean gap, the arm with most wins first;
-    then each pair found equivalent."""
+    then each pair found equivalent within ±margin."""
     wins, equal = {}, {}
     for row in decided:
         setting = f"{row['category']} {row['labels']:g}%"
@@ -128,7 +129,8 @@ def ordering(decided: list[dict]) -> list[str]:
                                                                               row["b"])
             wins[setting].setdefault(ahead, []).append(f"{behind} ({abs(mean):+.1f})")
         else:
-            equal.setdefault(setting, []).append(f"{row['b']} ≈ {row['a']} ({mean:+.1f})")
+            equal.setdefault(setting, []).append(
+                f"{row['b']} within ±{margin:g} of {row['a']} ({mean:+.1f})")
     lines = []
     for setting, by_arm in wins.items():
         most_first = sorted(by_arm.items(), key=lambda item: -len(item[1]))

@@ -15,6 +15,8 @@ of all the runs so far.
 
 from __future__ import annotations
 
+import copy
+import hashlib
 import re
 
 import pandas as pd
@@ -38,22 +40,23 @@ def looks_taken(records: records_.Records) -> int:
     return max(found, default=0)
 
 
-def sweep_verdicts(records: records_.Records, seeds: int | None = None
-                   ) -> tuple[list[Question], list[dict]]:
+def sweep_verdicts(records: records_.Records, seeds: int | None = None,
+                   descriptive: bool = True) -> tuple[list[Question], list[dict]]:
     """The sweep's questions and every contrast's row (bench/report/verdicts.py decide),
     each decided contrast with the verdict of the first look that decided it. ``seeds``:
     the verdicts of the look after that many seeds, of those seeds' runs and the looks
-    before it (what bench sweep acts on); None: of every run and every look taken."""
+    before it (what bench sweep acts on); None: of every run and every look taken.
+    ``descriptive``: as verdicts.paired_rows (False: Acc@30's decisions alone)."""
     questions = [Question(**q) for q in records.questions] or [Question()]
     runs = records.runs if seeds is None else records.runs[records.runs.seed < seeds]
     earlier = (planned_look_seeds(records.round_plan, looks_taken(records)) if seeds is None
                else [s for s in planned_look_seeds(records.round_plan, seeds) if s < seeds])
-    rows = _decide(runs, questions)
+    rows = _decide_once(runs, questions, descriptive)
     first = {}  # contrast -> its row at the first look that decided it, and that look
     for look, look_seeds in enumerate(earlier, 1):
         seen = runs[runs.seed < look_seeds]
         saw_all = len(seen) == len(runs)  # then the rows above are this look's, named by it
-        for row in rows if saw_all else _decide(seen, questions):
+        for row in rows if saw_all else _decide_once(seen, questions, descriptive):
             if is_decided(row[PRIMARY]["verdict"]):
                 first.setdefault(_contrast(row), (row, look))
         if saw_all:
@@ -61,14 +64,39 @@ def sweep_verdicts(records: records_.Records, seeds: int | None = None
     for row in rows:
         if _contrast(row) in first:
             then, look = first[_contrast(row)]
-            row.update({column: then[column] for column, _, _ in METRICS})
+            every = row[PRIMARY]  # all the pairs in the records, beside the deciding look's
+            row.update({column: then[column] for column, _, _ in METRICS if column in then})
             row[PRIMARY]["look"] = look
+            if every["n"] != row[PRIMARY]["n"]:
+                row[PRIMARY]["all_pairs"] = {k: every[k] for k in ("n", "mean", "ci", "p_t")}
+    if seeds is None and earlier and bool((runs.seed >= earlier[-1]).any()):
+        for row in rows:  # a round in progress: words of no planned look, which may change
+            if is_decided(row[PRIMARY]["verdict"]) and not row[PRIMARY].get("look"):
+                row[PRIMARY]["provisional"] = True
     return questions, rows
 
 
-def _decide(runs: pd.DataFrame, questions: list[Question]) -> list[dict]:
+_DECIDED: dict[str, list[dict]] = {}  # a look's rows, by what that look saw
+_DECIDED_KEPT = 16
+
+
+def _decide_once(seen: pd.DataFrame, questions: list[Question], descriptive: bool
+                 ) -> list[dict]:
+    """A look's rows, computed once: a sweep in rounds asks for every earlier look again
+    at each look (the rows depend on nothing but the runs the look saw, fingerprinted
+    whole, and the questions)."""
+    key = hashlib.sha1(repr((seen.to_csv(index=False), questions, descriptive)).encode()
+                       ).hexdigest()
+    if key not in _DECIDED:
+        if len(_DECIDED) >= _DECIDED_KEPT:
+            del _DECIDED[next(iter(_DECIDED))]
+        _DECIDED[key] = _decide(seen, questions, descriptive)
+    return copy.deepcopy(_DECIDED[key])
+
+
+def _decide(runs: pd.DataFrame, questions: list[Question], descriptive: bool) -> list[dict]:
     frame = records_.by_dataset(runs)
-    return decide(frame, questions, records_.dataset_categories(frame))
+    return decide(frame, questions, records_.dataset_categories(frame), descriptive)
 
 
 def _contrast(row: dict) -> tuple:

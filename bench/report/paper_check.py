@@ -2,12 +2,17 @@
 the paper also ran (regression, ours, Mean Teacher; Tables 1-2), set beside the paper's
 Acc@30 difference at the label percent the sweep file names as its counterpart
 (``paper_labels``). The paper gives one number per cell, with no interval, so only its
-sign (or, for an equivalence, its size against the margin) is compared."""
+sign (or, for an equivalence, its size against the margin) is compared. The paper ran each
+method once per cell, without this harness's arm settings (an augmentation, say): where a
+sweep has several contrasts of the same two methods in a category, the one whose arms are
+nearest the plain settings answers for the paper's number, and the others are variants the
+paper did not run, shown but not counted."""
 
 from __future__ import annotations
 
 import pandas as pd
 
+from bench.report.arms import ARM_AXES, PLAIN_VALUES
 from bench.report.paper_numbers import TABLE1, TABLE2
 from bench.report.verdicts import PRIMARY
 
@@ -39,6 +44,7 @@ def paper_rows(rows: list[dict], frame: pd.DataFrame, labels: float,
     methods of the paper, each with the paper's B − A at ``labels`` % and whether the
     verdict agrees. ``margins``: each question's equivalence margin."""
     method_of = dict(zip(frame.cell, frame.method, strict=True))
+    settings = frame.set_index("cell")
     out = []
     for row in rows:
         methods_a = {method_of[c] for c in row["cells_a"] if c in method_of}
@@ -56,10 +62,25 @@ def paper_rows(rows: list[dict], frame: pd.DataFrame, labels: float,
         out.append({"question": row["question"], "category": row["category"],
                     "b": row["b"], "a": row["a"], "mean": result["mean"],
                     "ci": result["ci"], "verdict": result["verdict"],
-                    "paper": paper_b - paper_a,
+                    "paper": paper_b - paper_a, "methods": (a, b),
+                    "unplain": _unplain(settings, row["cells_a"] + row["cells_b"]),
                     "agreement": agreement(result["verdict"], paper_b - paper_a,
                                            margins[row["question"]])})
+    answering = {}  # (question, category, methods) -> the row nearest the paper's settings
+    for row in sorted(out, key=lambda r: r["unplain"]):
+        answering.setdefault((row["question"], row["category"], row["methods"]), id(row))
+    for row in out:
+        row["counted"] = answering[(row["question"], row["category"], row["methods"])] \
+            == id(row)
     return out
+
+
+def _unplain(settings: pd.DataFrame, cells: list[str]) -> int:
+    """How many arm settings of these cells' runs are off their plain values."""
+    found = settings.loc[[c for c in cells if c in settings.index]]
+    return int(sum((found[axis].astype(str) != str(PLAIN_VALUES[axis])).sum()
+                   for axis in ARM_AXES if axis in PLAIN_VALUES and axis in found
+                   and axis != "lr"))
 
 
 def paper_table(found: list[dict], labels: float) -> str | None:
@@ -67,16 +88,22 @@ def paper_table(found: list[dict], labels: float) -> str | None:
         return None
     lines = [f"| B − A | Category | ΔAcc@30 here [95% CI] | Verdict here | "
              f"Paper's ΔAcc@30 at {labels:g}% | Agreement |", "|---|---|---:|---|---:|---|"]
+    found = sorted(found, key=lambda r: not r["counted"])
     for row in found:
         here = "–" if row["mean"] is None else f"{row['mean']:+.1f}" + (
             f" [{row['ci'][0]:+.1f}, {row['ci'][1]:+.1f}]" if row["ci"] else "")
         lines.append(f"| {row['b']} − {row['a']} | {row['category']} | {here} | "
-                     f"{row['verdict']} | {row['paper']:+.1f} | {row['agreement']} |")
+                     f"{row['verdict']} | {row['paper']:+.1f} | "
+                     + (f"{row['agreement']} |" if row["counted"] else
+                        "not counted: a variant the paper did not run |"))
     return "\n".join(lines) + "\n"
 
 
 def paper_summary(found: list[dict], labels: float) -> str:
-    """One clause for the index: how many contrasts agree with the paper, and which not."""
+    """One clause for the index: how many of the paper's distinct differences agree, and
+    which not."""
+    variants = [r for r in found if not r["counted"]]
+    found = [r for r in found if r["counted"]]
     if not found:
         return ""
     count = {word: sum(r["agreement"] == word for r in found) for word in (AGREES, DISAGREES,
@@ -85,7 +112,10 @@ def paper_summary(found: list[dict], labels: float) -> str:
                       f"{r['paper']:+.1f} in the paper" for r in found
                       if r["agreement"] == DISAGREES)
     return (f"against the paper's Tables 1-2 at {labels:g}%: {count[AGREES]} agree, "
-            f"{count[DISAGREES]} disagree, {count[OPEN]} undecided of {len(found)}{against}")
+            f"{count[DISAGREES]} disagree, {count[OPEN]} undecided of the {len(found)} "
+            f"distinct paper differences{against}"
+            + (f" ({len(variants)} contrasts of variants the paper did not run not counted)"
+               if variants else ""))
 
 
 def paper_section(preset: str, rows: list[dict], frame: pd.DataFrame,
@@ -104,5 +134,8 @@ def paper_section(preset: str, rows: list[dict], frame: pd.DataFrame,
             "names as its counterpart (`bench/report/paper_check.py`). The paper reports one "
             "number per cell, without an interval: a verdict agrees when it has the paper's "
             "sign (an equivalence, when the paper's difference lies within the margin). "
+            "Where two contrasts of this sweep compare the same two methods, the one nearest "
+            "the paper's plain settings is counted and the other is a variant the paper did "
+            "not run. "
             "Different data and networks: the sizes are not comparable, only the directions.\n",
             paper_table(paper_rows(rows, frame, labels, margins), labels))

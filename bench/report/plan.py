@@ -26,7 +26,7 @@ def plan_rows(records: records_.Records, max_seeds: int, seeds: int | None = Non
     """One row per planned contrast: the verdict so far, the observed paired SD and the
     pairs each verdict would need (None: no spread yet, under stats.T_MIN_N pairs).
     ``seeds``: as the look after that many seeds saw them (bench/report/looks.py)."""
-    questions, verdicts = sweep_verdicts(records, seeds)
+    questions, verdicts = sweep_verdicts(records, seeds, descriptive=False)
     rows = []
     for row in verdicts:
         if not row["planned"]:

@@ -12,6 +12,7 @@ with edges around each step integrate it to well under 1e-6, far tails included,
 vectorised call.
 """
 
+import functools
 import math
 
 import numpy as np
@@ -22,12 +23,25 @@ _TAIL = 1e-15  # the chi-squared mass left out at each end
 _STEP_WIDTHS = (-12.0, -3.0, 0.0, 3.0, 12.0)  # piece edges around a step, in 1 / critical
 
 
+@functools.cache
+def _sd_range(df: int) -> tuple[float, float]:
+    """The range of s = sqrt(chi2(df) / df) but for _TAIL at each end."""
+    return (math.sqrt(stats.chi2.ppf(_TAIL, df) / df),
+            math.sqrt(stats.chi2.isf(_TAIL, df) / df))
+
+
+@functools.cache
+def _critical(level: float, df: int) -> float:
+    """The t quantile a one-sided test at ``level`` rejects beyond."""
+    return float(stats.t.isf(level, df))
+
+
 def _over_sd(function, df: int, steps: tuple = (), critical: float = 1.0,
              top: float = math.inf) -> float:
     """E[function(s)] over s = sqrt(chi2(df) / df), ``function`` vectorised, stepping at
     each of ``steps`` (a width of about 1 / critical), zero above ``top``."""
-    low = math.sqrt(stats.chi2.ppf(_TAIL, df) / df)
-    high = min(top, math.sqrt(stats.chi2.isf(_TAIL, df) / df))
+    low, high = _sd_range(df)
+    high = min(top, high)
     if high <= low:
         return 0.0
     edges = {low, high} | {step + width / critical for step in steps
@@ -35,7 +49,9 @@ def _over_sd(function, df: int, steps: tuple = (), critical: float = 1.0,
     edges = np.array(sorted(e for e in edges if low <= e <= high))
     middle, half = (edges[1:] + edges[:-1]) / 2, (edges[1:] - edges[:-1]) / 2
     s = middle[:, None] + half[:, None] * _NODES[None, :]
-    density = stats.chi.pdf(s * math.sqrt(df), df) * math.sqrt(df)
+    x = s * math.sqrt(df)  # chi with df degrees of freedom, its density in closed form
+    density = np.exp((df - 1) * np.log(x) - x * x / 2 - (df / 2 - 1) * math.log(2)
+                     - special.gammaln(df / 2)) * math.sqrt(df)
     value = float(np.sum(half[:, None] * _WEIGHTS[None, :] * density * function(s)))
     return min(1.0, max(0.0, value))
 
@@ -49,12 +65,12 @@ def t_power(effect: float, n: int, level: float, alternative: str = "two-sided")
     df = n - 1
     shift = effect * math.sqrt(n)
     if alternative == "two-sided":
-        critical = stats.t.isf(level / 2, df)
+        critical = _critical(level / 2, df)
         return _over_sd(lambda s: special.ndtr(shift - critical * s)
                         + special.ndtr(-shift - critical * s), df,
                         (abs(shift) / critical,), critical)
     if alternative == "larger":
-        critical = stats.t.isf(level, df)
+        critical = _critical(level, df)
         return _over_sd(lambda s: special.ndtr(shift - critical * s), df,
                         (shift / critical,), critical)
     raise ValueError(f"alternative is 'two-sided' or 'larger', got {alternative!r}")
@@ -67,7 +83,7 @@ def tost_power(margin: float, n: int, level: float, true: float = 0.0) -> float:
     if n < 2:
         return math.nan
     df = n - 1
-    critical = stats.t.isf(level, df)
+    critical = _critical(level, df)
     upper, lower = (margin - true) * math.sqrt(n), (-margin - true) * math.sqrt(n)
     widest = (upper - lower) / (2 * critical)  # s above it: the region is empty
     return _over_sd(lambda s: np.maximum(0.0, special.ndtr(upper - critical * s)
@@ -78,20 +94,22 @@ def tost_power(margin: float, n: int, level: float, true: float = 0.0) -> float:
 def fewest_pairs(power_of, target: float, most: int, guess: int = 2) -> int:
     """The smallest n in [2, most] with power_of(n) >= target (the power grows with n);
     ``most`` when none is enough. The search gallops from ``guess``, then bisects, so a
-    good guess costs a few evaluations."""
-    if power_of(most) < target:
-        return most
+    good guess costs two or three evaluations."""
     guess, step = min(max(2, guess), most), 1
-    if power_of(guess) >= target:  # down: low ends not enough (1 stands for "not enough")
+    if power_of(guess) >= target:  # down: low is not enough (1 stands for "not enough")
         high = guess
         while high - step >= 2 and power_of(high - step) >= target:
             high, step = high - step, 2 * step
         low = high - step if high - step >= 2 else 1
-    else:  # up: high ends enough (most is)
+    else:  # up: high is enough, or the most pairs none of which is
         low = guess
-        while low + step < most and power_of(low + step) < target:
-            low, step = low + step, 2 * step
-        high = min(low + step, most)
+        while True:
+            high = min(low + step, most)
+            if power_of(high) >= target:
+                break
+            if high == most:
+                return most
+            low, step = high, 2 * step
     while high - low > 1:
         middle = (low + high) // 2
         low, high = (low, middle) if power_of(middle) >= target else (middle, high)

@@ -6,6 +6,7 @@ labels; comparing them seed by seed (paired) removes that share of the variance.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -34,10 +35,11 @@ def t_interval(values, level: float = LEVEL) -> tuple[float, float]:
     return float(values.mean() - half), float(values.mean() + half)
 
 
-def paired(a, b) -> dict:
+def paired(a, b, wilcoxon: bool = True) -> dict:
     """``b - a`` over matched seeds: mean, 95% t interval, paired t-test and Wilcoxon
     signed-rank p-values (None where n is too small for the test to say anything: under
-    T_MIN_N pairs for the interval and the t-test, under WILCOXON_MIN_N for Wilcoxon)."""
+    T_MIN_N pairs for the interval and the t-test, under WILCOXON_MIN_N for Wilcoxon;
+    None too without ``wilcoxon``, the slow part a look's decisions do not read)."""
     diff = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
     n = int(diff.size)
     result = {"n": n, "mean": float(diff.mean()) if n else None, "ci": None, "p_t": None,
@@ -50,7 +52,7 @@ def paired(a, b) -> dict:
             result["p_t"] = 1.0 if diff[0] == 0 else 0.0
         else:
             result["p_t"] = float(stats.ttest_rel(b, a).pvalue)
-    if n >= WILCOXON_MIN_N:
+    if wilcoxon and n >= WILCOXON_MIN_N:
         result["p_wilcoxon"] = (1.0 if np.all(diff == 0) else
                                 float(stats.wilcoxon(diff).pvalue))
     return result
@@ -186,6 +188,7 @@ def tost_paired(a, b, margin: float) -> float | None:
                               np.asarray(a, dtype=np.float64), -margin, margin)[0])
 
 
+@functools.lru_cache(maxsize=4096)  # a look asks twice per contrast: its verdict, its plan
 def seeds_needed(sd: float | None, delta: float, alpha: float, power: float = 0.8,
                  most: int = 10_000) -> int | None:
     """How many pairs a two-sided paired t-test at level ``alpha`` needs to find a true
@@ -198,6 +201,7 @@ def seeds_needed(sd: float | None, delta: float, alpha: float, power: float = 0.
                                                                      most))
 
 
+@functools.lru_cache(maxsize=4096)
 def pairs_for_equivalence(sd: float | None, margin: float, alpha: float,
                           power: float = 0.8, most: int = 10_000) -> int | None:
     """How many pairs the paired TOST at level ``alpha`` (each one-sided test at alpha)

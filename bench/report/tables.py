@@ -144,9 +144,10 @@ DIAGNOSTICS = ("identity_ratio", "pose_ratio")
 
 
 def _per_cell_table(rows: pd.DataFrame, categories, columns: dict[str, str],
-                    digits: int = 1) -> str:
+                    digits: int = 1, cell_text=None) -> str:
     """One line per method, category and setting (the axes that vary); ``columns`` maps a
-    frame column to its header, each shown as mean ± std (n) over seeds."""
+    frame column to its header, each shown as mean ± std (n) over seeds, or as
+    ``cell_text(runs, column)`` gives it."""
     axes = list(dict.fromkeys(["labels", *table_axes(rows)]))
     lines = ["| Method | Category | " + " | ".join(axis_header(a) for a in axes) + " | "
              + " | ".join(columns.values()) + " |",
@@ -159,10 +160,39 @@ def _per_cell_table(rows: pd.DataFrame, categories, columns: dict[str, str],
                 cell = _where(sub, setting, axes)
                 if cell.empty:
                     continue
-                values = " | ".join(_fmt(cell[c], digits) for c in columns)
+                values = " | ".join(_fmt(cell[c], digits) if cell_text is None
+                                    else cell_text(cell, c) for c in columns)
                 keys = " | ".join(value_label(setting[a]) for a in axes)
                 lines.append(f"| {method} | {category} | {keys} | {values} |")
     return "\n".join(lines) + "\n"
+
+
+# Acc@30 (%) under which a run has collapsed: the most a constant prediction can score
+# when the test azimuths spread round the circle (within 30° of one azimuth: 60° of 360°)
+COLLAPSE_BELOW = 100 / 6
+
+
+def collapses(values) -> tuple[int, int]:
+    """How many of the runs' test Acc@30 ``values`` are collapses, of how many."""
+    values = pd.Series(values).dropna()
+    return int((values < COLLAPSE_BELOW).sum()), int(len(values))
+
+
+def collapses_table(frame: pd.DataFrame, categories=None) -> str | None:
+    """Per arm, the runs that collapsed (test Acc@30 under COLLAPSE_BELOW) of all, with
+    the 95% Clopper-Pearson interval of its collapse rate."""
+    from statsmodels.stats.proportion import proportion_confint
+
+    def text(runs: pd.DataFrame, column: str) -> str:
+        count, total = collapses(runs[column])
+        low, high = proportion_confint(count, total, alpha=0.05, method="beta")
+        return f"{count} of {total} [{100 * low:.0f}, {100 * high:.0f}]"
+
+    rows = frame[frame.test_acc30.notna()]
+    if rows.empty:
+        return None
+    return _per_cell_table(rows, categories, {"test_acc30": "Collapsed runs [95% interval, %]"},
+                           cell_text=text)
 
 
 def diagnostics_table(frame: pd.DataFrame, categories=None) -> str | None:

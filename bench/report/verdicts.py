@@ -151,7 +151,8 @@ def _is_plain(arm: pd.DataFrame, axes: list[str]) -> bool:
 def model_differences(a: pd.DataFrame, b: pd.DataFrame) -> list[list[float]]:
     """Per shared seed, arm b's Acc@30 minus arm a's on each test model (the column
     test_acc30_by_model: model id -> Acc@30); empty where a run lacks it."""
-    if "test_acc30_by_model" not in a or "test_acc30_by_model" not in b:
+    if "test_acc30_by_model" not in a or "test_acc30_by_model" not in b \
+            or a["test_acc30_by_model"].isna().all():
         return []
     by_a, by_b = (_by_replicate(rows)["test_acc30_by_model"].first() for rows in (a, b))
     table = []
@@ -203,22 +204,24 @@ def planned_families(frame: pd.DataFrame, questions: list[Question]) -> dict[str
             for q in questions}
 
 
-def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
+def paired_rows(frame: pd.DataFrame, categories=None, descriptive: bool = True
+                ) -> list[dict]:
     """Seed-by-seed differences ``b - a`` between the arms of each (category, labels,
     views) group (the pairs of ``_pairs``), each with its tests but no verdict yet
     (``decide`` gives those). ``planned``: the pair differs in one thing; the others are
     exploratory, unadjusted and never a verdict. Each row names the cells of its two arms,
-    so a report that shows part of the runs can find the contrasts it shows."""
+    so a report that shows part of the runs can find the contrasts it shows. Without
+    ``descriptive``, Acc@30 alone and no Wilcoxon: what a look's decisions read."""
     rows = []
     for category, group, (name_a, a), (name_b, b), is_planned in arm_pairs(frame, categories):
         record = {"category": category,
                   **{k: group[k].iloc[0].item() for k in GROUP_AXES},
                   "a": name_a, "b": name_b, "planned": is_planned,
                   "cells_a": sorted(a.cell), "cells_b": sorted(b.cell)}
-        for column, _, _ in METRICS:
+        for column, _, _ in METRICS if descriptive else [(PRIMARY, None, None)]:
             values_a, values_b = _by_seed(a, column), _by_seed(b, column)
             seeds = values_a.index.intersection(values_b.index)
-            record[column] = {**stats.paired(values_a[seeds], values_b[seeds]),
+            record[column] = {**stats.paired(values_a[seeds], values_b[seeds], descriptive),
                               "planned": record["planned"], "verdict": "",
                               "p_t_holm": None}
             if column == PRIMARY:  # the seed pairs the equivalence test is about
@@ -234,22 +237,31 @@ def paired_rows(frame: pd.DataFrame, categories=None) -> list[dict]:
 
 def verdict(result: dict, question: Question, family: int, higher_is_better: bool = True
             ) -> str:
-    """One contrast's word under the rule of this module's docstring."""
+    """One contrast's word under the rule of this module's docstring. Where both tests pass,
+    the word is "ahead" and ``result["also"]`` says the equivalence too."""
     if not result.get("planned"):
         return "exploratory"
     n = result["n"]
     needed = pairs_to_decide(stats.seeds_needed(result.get("sd"), question.delta,
                                                 question.level / max(family, 1), POWER))
-    plan = (f" (needs ≈{needed} pairs for δ = {question.delta:g})" if needed is not None
-            else "")
+    if needed is None:
+        plan = ""
+    elif needed <= n:  # power enough for δ already: what is seen is a smaller difference
+        plan = (f" ({n} pairs would find δ = {question.delta:g}; the difference seen is "
+                f"{result['mean']:+.1f})")
+    else:
+        plan = f" (needs ≈{needed} pairs for δ = {question.delta:g})"
     if n < stats.VERDICT_MIN_N:
         return f"undecided: n < {stats.VERDICT_MIN_N}" + plan
+    p_eq, narrow = result.get("p_tost_holm"), result.get("ci_test_eq")
+    within = p_eq is not None and p_eq < question.level and not (
+        narrow and (narrow[0] <= -question.margin or narrow[1] >= question.margin))
     p, wide = result.get("p_t_holm"), result.get("ci_test")
     if p is not None and p < question.level and not (wide and wide[0] <= 0 <= wide[1]):
+        if within:
+            result["also"] = f"within ±{question.margin:g}"
         return "B ahead" if (result["mean"] > 0) == higher_is_better else "A ahead"
-    p_eq, narrow = result.get("p_tost_holm"), result.get("ci_test_eq")
-    if p_eq is not None and p_eq < question.level and not (
-            narrow and (narrow[0] <= -question.margin or narrow[1] >= question.margin)):
+    if within:
         return f"equivalent within ±{question.margin:g}"
     return "undecided" + plan
 
@@ -266,16 +278,18 @@ def _with_cells(frame: pd.DataFrame) -> pd.DataFrame:
     return frame.reset_index(drop=True).assign(cell=[f"row {i}" for i in range(len(frame))])
 
 
-def decide(frame: pd.DataFrame, questions: list[Question], categories=None) -> list[dict]:
+def decide(frame: pd.DataFrame, questions: list[Question], categories=None,
+           descriptive: bool = True) -> list[dict]:
     """Every question's contrasts with their verdicts: its planned contrasts' t-tests and
-    TOSTs are one family; the exploratory pairs come along unadjusted."""
+    TOSTs are one family; the exploratory pairs come along unadjusted. ``descriptive``:
+    as paired_rows."""
     frame = _with_cells(frame)
     rows = []
     for question in questions:
         runs = question.runs(frame)
         if runs.empty:
             continue
-        contrasts = paired_rows(runs, categories)
+        contrasts = paired_rows(runs, categories, descriptive)
         family = [row for row in contrasts if row["planned"]]
         size = max(len(family), question.family)
         for row in contrasts:

@@ -71,31 +71,91 @@ def look_at(records, seeds: int, max_seeds: int) -> list[dict]:
     return plan_rows(records, max_seeds, seeds)
 
 
+def take_rounds(arms: dict[str, str], seed_of: dict[str, int], first: int, step: int,
+                max_seeds: int, run_then_look, record=lambda log: None) -> list[str]:
+    """The rounds' loop over cells named by id (``arms``: cell id -> arm, ``seed_of``: cell
+    id -> seed): each round hands the cells of the arms still going, at the round's
+    seeds, to ``run_then_look(batch, seeds)``, which runs them and returns bench plan's
+    rows at that look (look_at); ``record`` gets the line per round after each. Returns
+    those lines. The sweep runs it on the store (run_in_rounds); the error-rate simulation
+    (tests/sweep/test_error_rate.py) on made-up runs."""
+    from bench.report.verdicts import is_decided
+
+    looks = planned_looks(first, step, max_seeds)
+    going, seeds, log = set(arms.values()), first, []
+    for look in range(1, looks + 1):
+        batch = [c for c, arm in arms.items() if arm in going and seed_of[c] < seeds]
+        rows = run_then_look(batch, seeds)
+        going = open_arms(rows, arms)
+        decided = sum(is_decided(r["verdict"]) for r in rows)
+        log.append(f"look {look} of {looks}, {seeds} seeds: {decided} of {len(rows)} "
+                   f"contrasts decided; {len(going)} arms go on")
+        record(log)
+        if not going or seeds >= max_seeds:
+            break
+        seeds = min(seeds + step, max_seeds)
+    return log
+
+
 def run_in_rounds(cells: list[RunConfig], store, executor, parallel: str, reuse: bool,
                   first: int, step: int, max_seeds: int) -> tuple[int, dict, list[str]]:
     """Run ``cells`` (every arm at every seed up to ``max_seeds``) in rounds; returns the
     cells run, each run cell's status and one line per round."""
     from bench.report.command import store_records
-    from bench.report.verdicts import is_decided
 
-    looks = planned_looks(first, step, max_seeds)
-    store.store.set_tag(store.parent, tracking.LOOKS_TAG, str(looks))
+    store.store.set_tag(store.parent, tracking.LOOKS_TAG,
+                        str(planned_looks(first, step, max_seeds)))
     store.store.set_tag(store.parent, tracking.ROUND_PLAN_TAG, json.dumps(
         {"first": first, "step": step, "max_seeds": max_seeds}))
-    arms = {cell_id(c): arm_of(c) for c in cells}
-    going, seeds, ran, status, log = set(arms.values()), first, 0, {}, []
-    for look in range(1, looks + 1):
-        batch = [c for c in cells if arms[cell_id(c)] in going and c.seed < seeds]
-        done, found = execute(batch, store, executor, parallel, reuse)
+    by_id = {cell_id(c): c for c in cells}
+    ran, status = 0, {}
+
+    def run_then_look(batch: list[str], seeds: int) -> list[dict]:
+        nonlocal ran, status
+        done, found = execute([by_id[c] for c in batch], store, executor, parallel, reuse)
         ran, status = ran + done, {**status, **found}
-        rows = look_at(store_records(store.store, store.experiment, store.sweep), seeds,
+        return look_at(store_records(store.store, store.experiment, store.sweep), seeds,
                        max_seeds)
-        going = open_arms(rows, arms)
-        decided = sum(is_decided(r["verdict"]) for r in rows)
-        log.append(f"look {look} of {looks}, {seeds} seeds: {decided} of {len(rows)} "
-                   f"contrasts decided; {len(going)} arms go on")
+
+    def record(log: list[str]) -> None:
         store.store.set_tag(store.parent, tracking.ROUNDS_TAG, "\n".join(log))
-        if not going or seeds >= max_seeds:
-            break
-        seeds = min(seeds + step, max_seeds)
+
+    log = take_rounds({c: arm_of(cfg) for c, cfg in by_id.items()},
+                      {c: cfg.seed for c, cfg in by_id.items()}, first, step, max_seeds,
+                      run_then_look, record)
     return ran, status, log
+
+
+# What makes a run's arm in run records: its settings but the seeds (as arm_of for configs)
+ARM_COLUMNS = ("dataset", "category", "labels", "views", "method", "lam", "lr", "augment",
+               "precision", "val_labels", "select", "options")
+
+
+def replay(records) -> dict:
+    """The rounds of a sweep in rounds taken again on its run records, under the rule as
+    the code has it now (take_rounds on the runs the records hold): the cells that rule
+    would have run, the runs it would not have asked for, and the arms it would have run
+    further than the records go. A rule that changed since the sweep ran (bench plan's
+    pairs, the family) may have stopped arms sooner or later than the sweep did."""
+    import dataclasses
+
+    plan = records.round_plan
+    runs = records.runs
+    arm = runs[list(ARM_COLUMNS)].astype(str).agg("|".join, axis=1)
+    arms = dict(zip(runs.cell, arm, strict=True))
+    asked: set[str] = set()
+    replayed = dataclasses.replace(records, runs=runs.iloc[:0])
+    short: set[str] = set()
+
+    def run_then_look(batch: list[str], seeds: int) -> list[dict]:
+        asked.update(batch)
+        replayed.runs = runs[runs.cell.isin(asked)]
+        going = {arms[c] for c in batch}
+        held = replayed.runs.groupby(arm[replayed.runs.index]).seed.nunique()
+        short.update(a for a in going if held.get(a, 0) < seeds)
+        return look_at(replayed, seeds, plan["max_seeds"])
+
+    replayed.rounds = take_rounds(arms, dict(zip(runs.cell, runs.seed, strict=True)),
+                                  plan["first"], plan["step"], plan["max_seeds"],
+                                  run_then_look)
+    return {"records": replayed, "unasked": set(runs.cell) - asked, "short": short}

@@ -60,6 +60,23 @@ def test_only_contrasts_of_two_published_methods_are_set_beside_the_paper():
     assert "ours − regression, car: A ahead here, +17.3 in the paper" in summary
 
 
+def test_each_paper_difference_counts_once_the_variant_it_did_not_run_is_named():
+    # ours and regression, each plain and augmented: two contrasts of ours - regression,
+    # one number in the paper. The plain one answers for it; the augmented one is shown
+    plain = _runs({"ours": [8.0, 9.0, 8.5, 9.5, 8.2, 8.8]}).assign(augment="none")
+    light = _runs({"ours": [-8.0, -9.0, -8.5, -9.5, -8.2, -8.8]}).assign(
+        augment="light", cell=lambda f: f.cell + "light")
+    frame = pd.concat([plain, light], ignore_index=True)
+    found = paper_rows(verdict_rows(frame, questions=[Question()]), frame, 1.0,
+                       {"planned": 3.0})
+    pairs = {(r["b"], r["a"]): r for r in found}
+    assert pairs[("ours [augment=none]", "regression [augment=none]")]["counted"]
+    assert not pairs[("ours [augment=light]", "regression [augment=light]")]["counted"]
+    summary = paper_summary(found, 1.0)
+    assert "1 agree, 0 disagree, 0 undecided of the 1 distinct paper differences" in summary
+    assert "1 contrasts of variants the paper did not run not counted" in summary
+
+
 def test_a_sweep_file_names_a_label_percent_the_paper_has(tmp_path):
     path = tmp_path / "mine.toml"
     grid = '[[grid]]\nmethod = ["ours"]\nlabels = [1]\ncategory = ["car"]\n'
@@ -77,9 +94,9 @@ def test_a_contrast_of_too_few_pairs_for_an_interval_still_gets_its_row():
     from bench.report.paper_check import paper_table
 
     found = [{"b": "ours", "a": "regression", "category": "car", "mean": 4.0, "ci": None,
-              "verdict": "undecided: n < 5", "paper": 17.3, "agreement": OPEN},
+              "verdict": "undecided: n < 5", "paper": 17.3, "agreement": OPEN, "counted": True},
              {"b": "ours", "a": "mean_teacher", "category": "car", "mean": None, "ci": None,
-              "verdict": "undecided: n < 5", "paper": 53.9, "agreement": OPEN}]
+              "verdict": "undecided: n < 5", "paper": 53.9, "agreement": OPEN, "counted": True}]
     body = paper_table(found, 1.0).splitlines()[2:]
     assert body == ["| ours − regression | car | +4.0 | undecided: n < 5 | +17.3 | "
                     "undecided here |",

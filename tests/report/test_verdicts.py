@@ -45,7 +45,8 @@ def test_each_verdict_word_comes_from_its_own_test():
     assert equal["p_tost"] == pytest.approx(expected)
     # the same data with a tight margin is not equivalent: undecided, with a plan
     tight = _word(_pair(gains), margin=0.05)
-    assert tight["verdict"].startswith("undecided (needs ≈")
+    # ... and its 8 pairs would have found δ: it says the difference it saw, not "needs"
+    assert tight["verdict"] == "undecided (8 pairs would find δ = 3; the difference seen is +0.0)"
     # a wide spread: undecided, and the pairs needed are statsmodels' for δ at α/K
     noisy = [12.0, -9.0, 4.0, -3.0, 8.0, -6.0]
     result = _word(_pair(noisy))
@@ -300,7 +301,7 @@ def test_the_index_orders_each_settings_arms_by_their_decided_contrasts():
                       row("car", "fixmatch", "mean_teacher", 4.0, "B ahead"),
                       row("car", "mean_teacher", "fixmatch", -2.5, "A ahead"),  # = fixmatch
                       row("car", "fixmatch", "regression", 1.0, "equivalent within ±3"),
-                      row("chair", "ours", "regression", -5.0, "A ahead")])
+                      row("chair", "ours", "regression", -5.0, "A ahead")], 3.0)
     assert lines == ["car 1%: fixmatch > mean_teacher (+4.0), mean_teacher (+2.5); "
-                     "ours > regression (+6.0); fixmatch ≈ regression (+1.0)",
+                     "ours > regression (+6.0); fixmatch within ±3 of regression (+1.0)",
                      "chair 1%: regression > ours (+5.0)"]
