@@ -2,7 +2,7 @@
 VENV := .venv
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-all lint perf compile-verdicts
+.PHONY: setup demo test test-all lint perf compile-verdicts reports
 
 setup: $(STAMP)
 
@@ -23,6 +23,12 @@ test: setup
 
 test-all: setup
 	$(PYTEST) --time-budget 1800
+
+# Every report with run records remade from its records alone, then the index.
+reports: setup
+	$(VENV)/bin/python -c "from pathlib import Path; from bench.cli import main; \
+	from bench.report.index import report_commands; \
+	[main(c) for c in report_commands(Path('reports'))]; main(['index'])"
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -26,10 +26,10 @@ class FixMatchOptions:
     tau: float = field(default=10.0, metadata={
         "help": "degrees within which the two weak views' predictions must agree for an "
                 "image to get a pseudo-label (chosen from 10, 20 and 40 on the validation "
-                "split: reports/fixmatch_tuning.md)"})
+                "split: reports/archive/fixmatch_tuning.md)"})
     weight: float = field(default=0.3, metadata={
         "help": "weight of the unlabelled loss (chosen from 0.3, 1 and 3 on a budgeted "
-                "validation set, car 1%: reports/tuning.md)"})
+                "validation set, car 1%: reports/archive/tuning.md)"})
     ratio: int = field(default=1, metadata={
         "help": "unlabelled images per labelled image in a step (FixMatch's mu)"})
     strong: str = perturbation_option(

@@ -30,13 +30,13 @@ from methods.torch_base import TorchMethod, ema_copy, ema_update
 class MeanTeacherOptions:
     consistency: float = field(default=1.0, metadata={
         "help": "weight of the consistency MSE once ramped up (tuned on validation: "
-                "reports/tuning.md)"})
+                "reports/archive/tuning.md)"})
     rampup_steps: int = field(default=500, metadata={
         "help": "steps over which the consistency weight ramps up, exp(-5(1-t)^2), and the "
                 "EMA uses ema_rampup"})
     ema_rampup: float = field(default=0.99, metadata={"help": "EMA alpha during the ramp-up"})
     ema: float = field(default=0.99, metadata={
-        "help": "EMA alpha after the ramp-up (tuned on validation: reports/mt_tuning.md)"})
+        "help": "EMA alpha after the ramp-up (tuned on validation: reports/archive/mt_tuning.md)"})
     noise: float = field(default=0.03, metadata={"help": "std of additive pixel noise"})
     jitter: float = field(default=0.1, metadata={"help": "max brightness / per-channel gain"})
     scale: float = field(default=0.05, metadata={"help": "max relative zoom in or out"})

@@ -60,7 +60,7 @@ class OursJaxOptions(OursOptions):
 
 class OursJax(JaxMethod):
     name = "ours_jax"
-    learning_rate = 3e-3  # as ours (reports/tuning.md)
+    learning_rate = 3e-3  # as ours (reports/archive/tuning.md)
     report_order = 21
     supports_unsupervised = True
     has_decoder = True

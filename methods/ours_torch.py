@@ -35,7 +35,7 @@ class OursTorchOptions(OursOptions):
 
 class Ours(TorchMethod):
     name = "ours"
-    learning_rate = 3e-3  # best of the tuning trials, on validation (reports/tuning.md)
+    learning_rate = 3e-3  # best of the tuning trials, on validation (reports/archive/tuning.md)
     report_order = 20
     supports_unsupervised = True
     has_decoder = True

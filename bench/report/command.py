@@ -6,6 +6,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import pandas as pd
+
 from bench import tracking
 from bench.errors import ConfigError, check_name
 from bench.paths import check_output_folder
@@ -51,7 +53,25 @@ def report_command(args) -> dict:
     records = records_.read(folder)  # the report is made from what a reader gets back
     result = build_report(records, out, where, name, store, other)
     records_.write(records, folder)
+    attach_to_sweep(store, experiment, args.sweep, result)
     return result
+
+
+def attach_to_sweep(store, experiment: str, sweep: str, result: dict) -> None:
+    """The report and its verdict table on the sweep's parent run in the store (under
+    reports/), so that the MLflow UI shows them beside the sweep's runs."""
+    parent = tracking.sweep_parent(store, experiment, sweep)
+    if parent is None:
+        return
+    report = Path(result["written"][0])
+    store.log_artifact(parent.info.run_id, str(report), "reports")
+    rows = [{"question": r["question"], "category": r["category"], "labels": r["labels"],
+             "b": r["b"], "a": r["a"], **{k: r["test_acc30"].get(k) for k in (
+                 "n", "mean", "p_t_holm", "p_tost_holm", "verdict")}}
+            for r in result["tables"]["verdicts"] if r["planned"]]
+    if rows:
+        store.log_table(parent.info.run_id, pd.DataFrame(rows),
+                        f"reports/{report.stem}_verdicts.json")
 
 
 

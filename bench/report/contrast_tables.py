@@ -17,6 +17,7 @@ from bench.report.arms import (
     _where,
     arm_axes,
     category_order,
+    labels_label,
     value_label,
 )
 from bench.report.tables import _fmt, difference_interval
@@ -35,7 +36,8 @@ def paired_table(rows: list[dict]) -> str | None:
              "|---|---|---|" + ("---|" if with_views else "") + "---:|" * 10]
     for row in rows:
         result, error = row[PRIMARY], row["test_mederr"]
-        cells = [f"{row['b']} − {row['a']}", row["category"], value_label(row["labels"]),
+        cells = [f"{row['b']} − {row['a']}", row["category"],
+                 labels_label(row["labels"], row.get("labelled_models")),
                  *([str(row["views"])] if with_views else []), pairs_cell(result)]
         if result["n"] == 0:
             lines.append("| " + " | ".join(cells + ["–"] * 9) + " |")
@@ -93,7 +95,8 @@ def verdict_table(rows: list[dict]) -> str | None:
         wider = result.get("ci_test")
         test = ([difference_interval(wider) if wider else "–"] if with_test else [])
         cells = [*([row["question"]] if several else []), f"{row['b']} − {row['a']}",
-                 row["category"], value_label(row["labels"]), pairs_cell(result),
+                 row["category"], labels_label(row["labels"], row.get("labelled_models")),
+                 pairs_cell(result),
                  _difference_cell(result) + _all_pairs(result), *test,
                  stats.fmt_p(result["p_t_holm"], result["n"], alpha=stats.ALPHA),
                  stats.fmt_p(result["p_tost_holm"], result["n"], alpha=stats.ALPHA),

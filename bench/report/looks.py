@@ -3,14 +3,14 @@ that decided it.
 
 A sweep in rounds (bench sweep --until-decided) looks after every round at α/looks. The
 bound that keeps the family-wise error at α (a false verdict at any look, summed over the
-looks) covers the rule "a verdict given at a look stands", the rule the simulation in
-tests/sweep/test_rounds.py checks. An arm shared with contrasts still open goes on getting
-seeds; those later pairs must not take back a verdict already given, or a contrast could
-be decided at one look and undecided at the next on the same question. So the rows of
-every planned look taken so far are computed on the seeds that look had, and the first
-decided row of each contrast replaces the row the later runs give (with ``look``, the
-look that decided it, in its Acc@30 result); contrasts no look has decided get the verdict
-of all the runs so far.
+looks) covers the rule "a verdict given at a look stands", the rule that
+tests/sweep/test_error_rate.py checks through the engine. An arm shared with contrasts
+still open goes on getting seeds; those later pairs must not take back a verdict already
+given, or a contrast could be decided at one look and undecided at the next on the same
+question. So the rows of every planned look taken so far are computed on the seeds that
+look had, and the first decided row of each contrast replaces the row the later runs give
+(with ``look``, the look that decided it, in its Acc@30 result, and the estimate of all
+the pairs beside it); contrasts no look has decided get the verdict of all the runs so far.
 """
 
 from __future__ import annotations

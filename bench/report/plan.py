@@ -39,6 +39,7 @@ def plan_rows(records: records_.Records, max_seeds: int, seeds: int | None = Non
             "labels": row["labels"], "views": row["views"], "a": row["a"], "b": row["b"],
             "cells_a": row["cells_a"], "cells_b": row["cells_b"], "n": result["n"],
             "mean": result["mean"], "sd": result["sd"], "verdict": result["verdict"],
+            "also": result.get("also"),
             "look": result.get("look"),
             "delta": question.delta, "margin": question.margin,
             "ahead_pairs": pairs_to_decide(stats.seeds_needed(result["sd"], question.delta,

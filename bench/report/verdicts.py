@@ -214,8 +214,11 @@ def paired_rows(frame: pd.DataFrame, categories=None, descriptive: bool = True
     ``descriptive``, Acc@30 alone and no Wilcoxon: what a look's decisions read."""
     rows = []
     for category, group, (name_a, a), (name_b, b), is_planned in arm_pairs(frame, categories):
+        models = group["labelled_models"].dropna().unique() \
+            if "labelled_models" in group else []
         record = {"category": category,
                   **{k: group[k].iloc[0].item() for k in GROUP_AXES},
+                  "labelled_models": float(models[0]) if len(models) == 1 else None,
                   "a": name_a, "b": name_b, "planned": is_planned,
                   "cells_a": sorted(a.cell), "cells_b": sorted(b.cell)}
         for column, _, _ in METRICS if descriptive else [(PRIMARY, None, None)]:

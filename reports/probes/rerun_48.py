@@ -1,7 +1,7 @@
 """Issue #48's cases, run as the issue ran them: each from an empty folder with a fresh
 store and an empty cache, `bench ... --profile smoke --threads 1`. Prints one JSON line per
 case: exit code, seconds, stderr lines, the last stderr line, and the files the case left
-in its folder beyond its inputs. A one-off probe (reports/bad_input_48.md); run it as
+in its folder beyond its inputs. A one-off probe (reports/archive/bad_input_48.md); run it as
 `.venv/bin/python reports/probes/rerun_48.py [NAME-PART ...]`.
 """
 

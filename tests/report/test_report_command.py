@@ -3,7 +3,9 @@ real MLflow server, and a report against another sweep."""
 
 import json
 import urllib.request
+from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from bench import tracking
@@ -37,6 +39,21 @@ def test_smoke_sweep_report_and_mlflow_server(tmp_path, store_env, capsys, monke
     capsys.readouterr()
     assert main(["report", "ci", "--out", str(tmp_path / "reports"), "--summary"]) == 0
     assert_markdown_tables(capsys.readouterr().out, results=3 * 2, verdicts=3 * 2)
+    # the report and its verdict table are on the sweep's parent run, read back by MLflow
+    import mlflow
+
+    client = mlflow.MlflowClient(env["MLFLOW_TRACKING_URI"])
+    parent = tracking.sweep_parent(client, client.get_experiment_by_name(
+        "viewbench").experiment_id, "ci")
+    files = {f.path for f in client.list_artifacts(parent.info.run_id, "reports")}
+    assert {"reports/ci.md", "reports/ci_verdicts.json"} <= files
+    report = client.download_artifacts(parent.info.run_id, "reports/ci.md", str(tmp_path))
+    assert Path(report).read_text() == text
+    logged = json.loads(Path(client.download_artifacts(
+        parent.info.run_id, "reports/ci_verdicts.json", str(tmp_path))).read_text())
+    table = pd.DataFrame(logged["data"], columns=logged["columns"])
+    assert len(table) == 3 * 2 and table.verdict.str.match(
+        r"(B ahead|A ahead|equivalent|undecided)").all()
     _check_mlflow_server(env, tmp_path)
 
 

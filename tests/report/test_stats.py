@@ -71,7 +71,8 @@ def test_one_family_of_t_and_tost_hypotheses_by_hand():
         first, second = rng.uniform(0, 0.1, 6).tolist(), rng.uniform(0, 0.1, 6).tolist()
         t, e = stats.holm_with_exclusive_pairs(first, second)
         assert min(t + e) == pytest.approx(min(1.0, 6 * min(first + second)))
-        assert all(a <= min(1.0, 12 * p) + 1e-12 for a, p in zip(t + e, first + second))
+        assert all(a <= min(1.0, 12 * p) + 1e-12 for a, p in zip(t + e, first + second,
+                                                                  strict=True))
     with pytest.raises(ValueError, match="pairs"):
         stats.holm_with_exclusive_pairs([0.1], [])
 

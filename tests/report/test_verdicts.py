@@ -180,21 +180,24 @@ def test_the_index_is_generated_from_records_and_the_legacy_list(tmp_path):
         '[[report]]\nfile = "old.md"\nquestion = "q?"\ncommands = "`bench sweep old`"\n'
         'most_pairs = 3\nold_headline = "ours ahead"\n')
     text = write_index(tmp_path).read_text()
-    assert "| [ci.md](ci.md) | Every torch and JAX method at smoke scale, for CI. |" in text
-    assert "**planned** (family of 1): 1 of the 1 shown decided<br>car 1%: ours > regression " \
-           "(+5.6) |" in text
+    assert "| [ci.md](ci.md) | every planned contrast of the sweep | 1 of 1 | 12 |" in text
+    assert "- car, 1% labels: ours > regression (+5.6)" in text  # what is known
+    assert "≈" not in text and len(text.encode()) < 10_000
+    archive = (tmp_path / "archive" / "README.md").read_text()
+    assert "| [old.md](../old.md) | q? | `bench sweep old` |" in archive
     assert "| old.md | ours ahead | no verdict: at most 3 pairs, under the 5 a verdict " \
-           "needs; every contrast is undecided |" in text
+           "needs; every contrast is undecided |" in archive
     # a legacy report made again from new runs leaves the list of the unregenerable and
     # keeps its old headline beside its verdicts now
     (tmp_path / "legacy.toml").write_text(
         '[[report]]\nfile = "ci.md"\nquestion = "q?"\ncommands = "`bench sweep ci`"\n'
         'most_pairs = 3\nold_headline = "regression ahead"\n')
-    text = write_index(tmp_path).read_text()
-    without = text.split("## Reports without run records")[1].split("## History")[0]
-    assert "ci.md" not in without
-    assert "| ci.md | regression ahead | regenerated from new runs (above): **planned** " \
-           "(family of 1): 1 of the 1 shown decided<br>car 1%: ours > regression (+5.6) |" in text
+    write_index(tmp_path)
+    archive = (tmp_path / "archive" / "README.md").read_text()
+    assert "[ci.md]" not in archive.split("## History")[0]
+    assert "| ci.md | regression ahead | regenerated from new runs: **planned** " \
+           "(family of 1): 1 of the 1 shown decided<br>car 1%: ours > regression (+5.6) |" \
+        in archive
 
 
 def test_a_report_is_made_without_importing_any_method(tmp_path):
@@ -226,6 +229,8 @@ def test_the_committed_index_is_the_generated_one(tmp_path):
         shutil.copytree(reports / "data", tmp_path / "data")
     shutil.copy(reports / "legacy.toml", tmp_path / "legacy.toml")
     assert write_index(tmp_path).read_text() == (reports / "README.md").read_text()
+    assert (tmp_path / "archive" / "README.md").read_text() == \
+        (reports / "archive" / "README.md").read_text()
 
 
 def test_runs_with_an_uncertainty_get_a_selective_prediction_table_and_figure(tmp_path):
@@ -305,3 +310,21 @@ def test_the_index_orders_each_settings_arms_by_their_decided_contrasts():
     assert lines == ["car 1%: fixmatch > mean_teacher (+4.0), mean_teacher (+2.5); "
                      "ours > regression (+6.0); fixmatch within ±3 of regression (+1.0)",
                      "chair 1%: regression > ours (+5.0)"]
+
+
+@pytest.mark.slow
+def test_every_committed_report_is_what_its_records_make(tmp_path):
+    import shutil
+
+    from bench.cli import main
+    from bench.report.index import report_commands
+    from tests.helpers import REPO
+
+    reports = REPO / "reports"
+    shutil.copytree(reports / "data", tmp_path / "data")
+    commands = report_commands(tmp_path)
+    assert len(commands) >= 10
+    for command in commands:
+        assert main(command) == 0, command
+        name = command[command.index("--as") + 1] if "--as" in command else command[1]
+        assert (tmp_path / f"{name}.md").read_text() == (reports / f"{name}.md").read_text()

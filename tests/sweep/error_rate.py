@@ -60,11 +60,13 @@ def made_up_runs(means: dict[str, float], sd: float, sequences: int, seed: int,
 def false_words(word: str, row: dict, means: dict[str, float], margin: float
                 ) -> tuple[bool, bool]:
     """Whether a contrast's verdict is a false "ahead" (no difference, or the other way)
-    and whether it is a false "equivalent" (a true difference at or beyond the margin)."""
+    and whether it is a false "equivalent" (a true difference at or beyond the margin),
+    the equivalence said alone or beside an "ahead" (the row's ``also``)."""
     truth = (means[row["cells_b"][0].split("|")[1]]
              - means[row["cells_a"][0].split("|")[1]])
     ahead = (word == "B ahead" and truth <= 0) or (word == "A ahead" and truth >= 0)
-    return ahead, word.startswith("equivalent") and abs(truth) >= margin
+    within = word.startswith("equivalent") or bool(row.get("also"))
+    return ahead, within and abs(truth) >= margin
 
 
 CHUNK = 20  # sequences per pass: each question filters every run, so not all at once
@@ -130,7 +132,8 @@ def _simulate(means, sd, sequences, seed, collapses, question):
     wrong = np.zeros((sequences, looks + 1, 2), bool)  # per look, and the report at the end
     kept, changed = {}, 0
     for look, rows in enumerate([*seen, [{**r, "verdict": r[PRIMARY]["verdict"],
-                                          "look": r[PRIMARY].get("look")} for r in final]]):
+                                          "look": r[PRIMARY].get("look"),
+                                          "also": r[PRIMARY].get("also")} for r in final]]):
         for row in rows:  # bench plan's rows carry the verdict at their top
             key = (row["category"], row["a"], row["b"])
             if key in kept:

@@ -57,6 +57,9 @@ def test_the_simulation_runs_the_sweeps_loop_and_knows_a_false_word():
     assert error_rate.false_words("B ahead", row, NULL, 10.0) == (True, False)
     far = {"cells_a": ["0|regression[none]|0"], "cells_b": ["0|fixmatch[light]|0"]}
     assert error_rate.false_words("equivalent within ±10", far, MIXED, 10.0) == (False, True)
+    # "ahead, and within ±10" at a true difference of the margin: the second word is false
+    assert error_rate.false_words("B ahead", {**far, "also": "within ±10"}, MIXED,
+                                  10.0) == (False, True)
 
 
 @pytest.mark.slow

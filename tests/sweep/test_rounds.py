@@ -1,6 +1,6 @@
-"""Seeds in rounds (bench sweep --until-decided): the looks keep the family-wise error at α
-(by simulation), only undecided arms go on, and a sweep in rounds runs, resumes and
-reports its rounds."""
+"""Seeds in rounds (bench sweep --until-decided): the plan's power at δ, only undecided arms
+go on, and a sweep in rounds runs, resumes and reports its rounds (the error rates of the
+rule, through the engine: tests/sweep/test_error_rate.py)."""
 
 import numpy as np
 import pytest
@@ -13,61 +13,6 @@ from tests.helpers import bench
 
 ALPHA, FIRST, STEP, MOST, FAMILY = 0.05, 5, 3, 14, 3
 SEQUENCES = 4000  # Monte Carlo error of a share near 0.05: about 0.0034
-
-
-def _holm(p: np.ndarray) -> np.ndarray:
-    """Holm-adjusted p-values of each row (a family), vectorised over the rows (checked
-    against the engine's own, statsmodels', in the test below)."""
-    order = np.argsort(p, axis=1)
-    ranked = np.take_along_axis(p, order, axis=1) * (p.shape[1] - np.arange(p.shape[1]))
-    ranked = np.minimum(np.maximum.accumulate(ranked, axis=1), 1.0)
-    adjusted = np.empty_like(ranked)
-    np.put_along_axis(adjusted, order, ranked, axis=1)
-    return adjusted
-
-
-def _sequential_claims(true_difference: float, margin: float, seed: int) -> np.ndarray:
-    """FAMILY paired contrasts looked at after every round as run_in_rounds does (Holm over
-    the whole family at α/looks, no verdict under 5 pairs; a decided contrast gets no more
-    seeds): per sequence, whether any "ahead" and whether any "equivalent" was claimed."""
-    looks = rounds.planned_looks(FIRST, STEP, MOST)
-    level = ALPHA / looks
-    rng = np.random.default_rng(seed)
-    differences = rng.normal(true_difference, 1.0, (SEQUENCES, FAMILY, MOST))
-    ahead = np.zeros(SEQUENCES, bool)
-    equivalent = np.zeros(SEQUENCES, bool)
-    decided = np.zeros((SEQUENCES, FAMILY), bool)
-    pairs = np.zeros((SEQUENCES, FAMILY), int)
-    for look in range(looks):
-        pairs = np.where(decided, pairs, min(FIRST + look * STEP, MOST))
-        mask = np.arange(MOST)[None, None, :] < pairs[..., None]
-        count = pairs.astype(float)
-        mean = np.where(mask, differences, 0).sum(-1) / count
-        sd = np.sqrt(np.where(mask, (differences - mean[..., None]) ** 2, 0).sum(-1)
-                     / (count - 1))
-        error = sd / np.sqrt(count)
-        p_t = 2 * scipy_stats.t.sf(np.abs(mean) / error, count - 1)
-        p_tost = np.maximum(scipy_stats.t.sf((mean + margin) / error, count - 1),
-                            scipy_stats.t.sf((margin - mean) / error, count - 1))
-        said_ahead, said_equivalent = _holm(p_t) < level, _holm(p_tost) < level
-        ahead |= said_ahead.any(axis=1)
-        equivalent |= said_equivalent.any(axis=1)
-        decided |= said_ahead | said_equivalent
-    return ahead, equivalent
-
-
-@pytest.mark.parametrize("seed", [0])
-def test_looking_after_every_round_keeps_the_family_wise_error_at_alpha(seed):
-    p = np.array([[0.01, 0.04, 0.03], [0.5, 0.001, 0.02]])
-    for row in range(len(p)):  # the vectorised Holm is the engine's
-        np.testing.assert_allclose(_holm(p)[row], stats.holm(list(p[row])))
-    # no difference at all: any "ahead" is false
-    ahead, _ = _sequential_claims(0.0, margin=0.5, seed=seed)
-    monte_carlo = np.sqrt(ALPHA * (1 - ALPHA) / SEQUENCES)
-    assert ahead.mean() <= ALPHA + 2 * monte_carlo
-    # a difference exactly at the margin: any "equivalent" is false
-    _, equivalent = _sequential_claims(0.5, margin=0.5, seed=seed + 1)
-    assert equivalent.mean() <= ALPHA + 2 * monte_carlo
 
 
 def test_the_power_at_delta_is_what_the_plan_promised():
