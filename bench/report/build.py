@@ -92,13 +92,15 @@ def mark_unasked(rows: list[dict], records: records_.Records) -> dict | None:
     that rule would not have asked for gets ``unasked`` in its Acc@30 result. Returns the
     replay with the contrasts it decides, or None for a sweep not run in rounds."""
     from bench.report.verdicts import PRIMARY, is_decided
-    from bench.sweep.rounds import replay
+    from bench.sweep.rounds import planned_looks, replay
 
-    if not records.round_plan or records.runs.empty:
+    plan = records.round_plan
+    if not plan or records.runs.empty:
         return None
     found = replay(records)
     seed_of = dict(zip(records.runs.cell, records.runs.seed, strict=True))
-    look_seeds = planned_look_seeds(records.round_plan, len(found["records"].rounds) + 8)
+    look_seeds = planned_look_seeds(plan, planned_looks(plan["first"], plan["step"],
+                                                        plan["max_seeds"]))
     for row in rows:
         result = row[PRIMARY]
         if not row["planned"] or not is_decided(result["verdict"]):

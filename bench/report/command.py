@@ -69,9 +69,11 @@ def attach_to_sweep(store, experiment: str, sweep: str, result: dict) -> None:
              "b": r["b"], "a": r["a"], **{k: r["test_acc30"].get(k) for k in (
                  "n", "mean", "p_t_holm", "p_tost_holm", "verdict")}}
             for r in result["tables"]["verdicts"] if r["planned"]]
-    if rows:
-        store.log_table(parent.info.run_id, pd.DataFrame(rows),
-                        f"reports/{report.stem}_verdicts.json")
+    if rows:  # a table as MLflow's log_table writes one, but replaced, never appended to
+        table = pd.DataFrame(rows)
+        store.log_dict(parent.info.run_id, {"columns": list(table.columns),
+                                            "data": table.values.tolist()},
+                       f"reports/{report.stem}_verdicts.json")
 
 
 

@@ -17,6 +17,7 @@ import pandas as pd
 
 from bench.report import records as records_
 from bench.report import stats
+from bench.report.arms import labels_label
 from bench.report.looks import looks_taken, planned_look_seeds, sweep_verdicts
 from bench.report.verdicts import POWER, PRIMARY, is_decided, pairs_to_decide
 
@@ -36,7 +37,8 @@ def plan_rows(records: records_.Records, max_seeds: int, seeds: int | None = Non
         level = question.level / max(row["family"], 1)
         rows.append({
             "question": row["question"], "category": row["category"],
-            "labels": row["labels"], "views": row["views"], "a": row["a"], "b": row["b"],
+            "labels": row["labels"], "labelled_models": row.get("labelled_models"),
+            "views": row["views"], "a": row["a"], "b": row["b"],
             "cells_a": row["cells_a"], "cells_b": row["cells_b"], "n": result["n"],
             "mean": result["mean"], "sd": result["sd"], "verdict": result["verdict"],
             "also": result.get("also"),
@@ -70,17 +72,21 @@ def cost(rows: list[dict], runs: pd.DataFrame) -> dict:
     return {"cells": sum(extra.values()), "core_hours": seconds / 3600}
 
 
+def _labels(row: dict) -> str:
+    return labels_label(row["labels"], row.get("labelled_models"))
+
+
 def plan_table(rows: list[dict], max_seeds: int) -> str:
     def pairs(value):
         return "?" if value is None else (f"> {max_seeds}" if value > max_seeds else str(value))
 
-    lines = ["| Question | Category | Labels % | B − A | n | Mean (Acc@30) | Paired SD | "
+    lines = ["| Question | Category | Labels | B − A | n | Mean (Acc@30) | Paired SD | "
              "Verdict now | Pairs for δ | Pairs for ±margin |",
              "|---|---|---:|---|---:|---:|---:|---|---:|---:|"]
     for row in rows:
         sd = "?" if row["sd"] is None else f"{row['sd']:.1f}"
         mean = "?" if row["mean"] is None else f"{row['mean']:+.1f}"
-        lines.append(f"| {row['question']} | {row['category']} | {row['labels']:g} | "
+        lines.append(f"| {row['question']} | {row['category']} | {_labels(row)} | "
                      f"{row['b']} − {row['a']} | {row['n']} | {mean} | {sd} | "
                      f"{row['verdict'].split(' (')[0]} | "
                      + ("– | – |" if is_decided(row["verdict"]) else
@@ -95,7 +101,7 @@ def rounds_table(records: records_.Records) -> str:
     most seeds)."""
     plan = records.round_plan
     first, step, most = plan["first"], plan["step"], plan["max_seeds"]
-    lines = ["| Question | Category | Labels % | B − A | Pairs | Rounds | Verdict | "
+    lines = ["| Question | Category | Labels | B − A | Pairs | Rounds | Verdict | "
              "Why no more seeds |", "|---|---|---:|---|---:|---:|---|---|"]
     for row in plan_rows(records, most):
         n = row["n"]
@@ -110,7 +116,7 @@ def rounds_table(records: records_.Records) -> str:
             why = f"needs ≈{row['target']} pairs, more than {most}: not worth more"
         else:
             why = f"going on: needs ≈{row['target']} pairs"
-        lines.append(f"| {row['question']} | {row['category']} | {row['labels']:g} | "
+        lines.append(f"| {row['question']} | {row['category']} | {_labels(row)} | "
                      f"{row['b']} − {row['a']} | {n} | "
                      f"{rounds if rounds else 'first round not done'} | "
                      f"{row['verdict'].split(' (')[0]} | {why} |")
@@ -123,13 +129,16 @@ def plan_text(records: records_.Records, max_seeds: int) -> tuple[str, dict]:
     open_rows = [r for r in rows if not is_decided(r["verdict"])]
     unknown = sum(r["sd"] is None for r in open_rows)
     beyond = sum(r["target"] is not None and not r["reachable"] for r in open_rows)
+    seen_smaller = sum(r["reachable"] and r["n"] >= r["target"] for r in open_rows)
     text = (f"# Plan for sweep `{records.sweep}`\n\n{len(rows)} planned contrasts, "
             f"{len(rows) - len(open_rows)} decided. The pairs each verdict would need (never under "
             f"{stats.VERDICT_MIN_N}, the fewest a verdict takes) at "
             f"{POWER:.0%} power, at level α/K (K: the question's family), from the paired "
             "SD seen so far:\n\n" + plan_table(rows, max_seeds) +
-            f"\nTo decide the {len(open_rows) - unknown - beyond} undecided contrasts that "
-            f"{max_seeds} seeds can decide: {total['cells']} more cells, about "
+            (f"\n{seen_smaller} undecided contrasts already have the pairs that would find δ: "
+             "the difference they show is smaller." if seen_smaller else "") +
+            f"\nTo decide the {len(open_rows) - unknown - beyond - seen_smaller} undecided "
+            f"contrasts that {max_seeds} seeds can decide: {total['cells']} more cells, about "
             f"{total['core_hours']:.1f} core-hours (each arm's median wall time per cell, "
             "one thread each)." +
             (f" {beyond} would need more than {max_seeds} seeds." if beyond else "") +

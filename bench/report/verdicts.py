@@ -11,9 +11,11 @@ of three words:
 - "equivalent within ±m": adjusted two one-sided tests (TOST) p < α, and the (1 - 2α')
   interval with the test models inside ±m, α' the look's level α/looks (90% for a sweep
   that looks once at α = 0.05; 97.5% for four looks);
-- "undecided": neither, always with the pairs that would detect a δ difference at 80%
-  power at level α/K, given the observed spread of the paired differences (the exact
-  power of bench/report/power.py).
+- "undecided": neither, with the pairs that would detect a δ difference at 80% power at
+  level α/K, given the observed spread of the paired differences (the exact power of
+  bench/report/power.py), or, where the pairs it has would already, the difference seen.
+
+Where both tests pass, the word is "ahead" and the result's ``also`` keeps "within ±m".
 
 One family covers both words: the t-test's and the TOST's null hypotheses of every
 planned contrast are adjusted together (stats.holm_with_exclusive_pairs, Shaffer's
