@@ -28,7 +28,7 @@ def test_a_run_over_its_time_budget_says_so_and_fails_only_when_strict(
     lines = [line for line in result.outlines if line.startswith("time budget:")]
     assert len(lines) == over
     if over:
-        assert "over its budget of 1 s on this machine" in over[0]
+        assert "over its budget of 1 s on this machine" in lines[0]
     assert "2 passed" in result.outlines[-1]  # every test ran and passed either way
     assert any("test_deliberately_slow" in line for line in result.outlines)  # durations
 

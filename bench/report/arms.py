@@ -19,11 +19,11 @@ GROUP_AXES = ("labels", "views")  # rows compared with each other share these
 def labels_label(labels: float, labelled_models=None) -> str:
     """A label setting as a reader names it: "5 labelled models" for a grid of
     labelled-model counts (its percent is whatever that count is of the split, never a
-    round number), else the label percent, "1%"."""
+    round number), else the label percent as the tables show it ("1")."""
     if labelled_models is not None and labelled_models == labelled_models \
             and round(labels, 1) != labels:
         return f"{int(labelled_models)} labelled models"
-    return f"{labels:g}%"
+    return value_label(labels)
 
 
 def label_column(frame: pd.DataFrame) -> tuple[str, str]:

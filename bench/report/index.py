@@ -124,7 +124,7 @@ def report_commands(out: Path) -> list[list[str]]:
 def setting_label(row: dict) -> str:
     """A contrast's setting as a reader names it: its category and labels_label."""
     label = labels_label(row["labels"], row.get("labelled_models"))
-    return f"{row['category']}, {label}" + (" labels" if label.endswith("%") else "")
+    return f"{row['category']}, {label}" + ("" if label.endswith("models") else "% labels")
 
 
 def known_lines(records: records_.Records, questions: list[Question],
@@ -153,6 +153,33 @@ _SWAPPED = {">": "<", "<": ">"}
 
 def _mark(word: str) -> str:
     return _MARKS.get(word, "~" if word.startswith("equivalent") else "?")
+
+
+def in_short(questions: list[Question], rows: list[dict], frame) -> list[str]:
+    """What a report found, its first lines: per question, how many of its contrasts shown
+    (``rows``) are decided and, per setting, the arms in the order the decided ones give,
+    as the front page has them, and the collapsed runs of ``frame``."""
+    from bench.report.tables import collapses
+
+    lines = ["**In short** (`>` ahead, `~` within the margin, `?` undecided, `·` not compared; "
+             "mean Acc@30 differences in points).\n"]
+    for question in questions:
+        planned = [r for r in rows if r["planned"] and r["question"] == question.name]
+        if not planned:
+            continue
+        decided = sum(is_decided(r[PRIMARY]["verdict"]) for r in planned)
+        lines.append(f"Question `{question.name}`: {decided} of the {len(planned)} planned "
+                     f"contrasts shown are decided (δ = {question.delta:g}, margin "
+                     f"±{question.margin:g}).")
+        by_setting: dict[str, list[dict]] = {}
+        for row in planned:
+            by_setting.setdefault(setting_label(row), []).append(row)
+        lines += [f"- {setting}: {chain(rows)}"
+                  for setting, rows in by_setting.items()
+                  if any(is_decided(r[PRIMARY]["verdict"]) for r in rows)]
+    count, total = collapses(frame.test_acc30)
+    lines.append(f"\n{count} of the {total} runs collapsed (Collapsed runs).\n")
+    return ["\n".join(lines) + "\n"]
 
 
 def chain(rows: list[dict]) -> str:

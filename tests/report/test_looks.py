@@ -3,10 +3,10 @@ the verdicts, in what bench sweep acts on and in the report's tables."""
 
 import dataclasses
 
+from bench.report import schedule
 from bench.report.contrast_tables import verdict_table
 from bench.report.looks import looks_taken, sweep_verdicts
 from bench.report.verdicts import PRIMARY
-from bench.sweep import rounds
 from tests.report_data import steady_then_noisy
 
 PLAN = {"first": 5, "step": 3, "max_seeds": 8}
@@ -27,9 +27,9 @@ def test_a_verdict_given_at_a_look_stands_when_later_seeds_would_undo_it():
     assert row["test_mederr"]["n"] == 5  # the whole row is the look's, not half of it
     assert "| 5 (look 1) |" in verdict_table([row])
     # the second look, as bench sweep takes it, keeps it decided: its arms need no seeds
-    (second,) = rounds.look_at(records, 8, 30)
+    (second,) = schedule.look_at(records, 8, 30)
     assert second["verdict"] == "B ahead" and second["look"] == 1
-    assert rounds.open_arms([second], {c: c for c in records.runs.cell}) == set()
+    assert schedule.open_arms([second], {c: c for c in records.runs.cell}) == set()
 
 
 def test_without_a_look_that_decided_it_a_contrast_gets_the_verdict_of_every_run():

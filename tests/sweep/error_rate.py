@@ -1,7 +1,7 @@
 """The verdict rule's error rates measured through the engine itself: made-up run records
 shaped like Table 2 (its arms, shared by the contrasts of a category; its question, 4
 looks and the futility cut) go through the rounds' loop as a sweep runs it
-(bench/sweep/rounds.py take_rounds, with look_at, bench plan's rows, the looks' carrying
+(bench/report/schedule.py take_rounds, with look_at, bench plan's rows, the looks' carrying
 and the verdicts), many sequences at once: each sequence is a category of its own, under
 a question of its own, so one decide() serves them all."""
 
@@ -15,9 +15,9 @@ import numpy as np
 import pandas as pd
 
 from bench.report import records as records_
+from bench.report import schedule
 from bench.report.looks import sweep_verdicts
 from bench.report.verdicts import PRIMARY, is_decided
-from bench.sweep import rounds
 from tests.helpers import REPO
 
 TEMPLATE = REPO / "reports" / "data" / "table2_decided" / "runs.csv"
@@ -104,7 +104,7 @@ def _share(happened: np.ndarray) -> tuple[float, float]:
 
 def _simulate(means, sd, sequences, seed, collapses, question):
     settings = {**QUESTION, **question}
-    looks = rounds.planned_looks(PLAN["first"], PLAN["step"], PLAN["max_seeds"])
+    looks = schedule.planned_looks(PLAN["first"], PLAN["step"], PLAN["max_seeds"])
     every = made_up_runs(means, sd, sequences, seed, collapses)
     records = records_.Records(
         "simulated", every.iloc[:0], pd.DataFrame(columns=["cell", "step", "val_acc30"]),
@@ -120,10 +120,10 @@ def _simulate(means, sd, sequences, seed, collapses, question):
         ran.update(batch)
         records.runs = every[every.cell.isin(ran)]
         arms_run.append(len({c.rsplit("|", 1)[0] for c in batch}))
-        seen.append(rounds.look_at(records, seeds, PLAN["max_seeds"]))
+        seen.append(schedule.look_at(records, seeds, PLAN["max_seeds"]))
         return seen[-1]
 
-    records.rounds = rounds.take_rounds(dict(zip(every.cell, every.cell.str.rsplit(
+    records.rounds = schedule.take_rounds(dict(zip(every.cell, every.cell.str.rsplit(
         "|", n=1).str[0], strict=True)), dict(zip(every.cell, every.seed, strict=True)),
         PLAN["first"], PLAN["step"], PLAN["max_seeds"], run_then_look)
     _, final = sweep_verdicts(records, descriptive=False)

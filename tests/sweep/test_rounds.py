@@ -7,7 +7,7 @@ import pytest
 from scipy import stats as scipy_stats
 
 from bench.errors import ConfigError
-from bench.report import stats
+from bench.report import schedule, stats
 from bench.sweep import rounds
 from tests.helpers import bench
 
@@ -16,7 +16,7 @@ SEQUENCES = 4000  # Monte Carlo error of a share near 0.05: about 0.0034
 
 
 def test_the_power_at_delta_is_what_the_plan_promised():
-    looks = rounds.planned_looks(FIRST, STEP, MOST)
+    looks = schedule.planned_looks(FIRST, STEP, MOST)
     sd, delta = 1.0, 1.2
     planned = stats.seeds_needed(sd, delta, ALPHA / looks / FAMILY)
     assert FIRST <= planned <= MOST
@@ -33,8 +33,8 @@ def test_only_arms_with_a_contrast_still_open_get_more_seeds():
              "cells_b": ["b0"]},
             {"verdict": "undecided", "reachable": True, "cells_a": ["a0"], "cells_b": ["c0"]},
             {"verdict": "undecided", "reachable": False, "cells_a": ["a0"], "cells_b": ["d0"]}]
-    assert rounds.open_arms(rows, arms) == {"A", "C"}
-    assert rounds.planned_looks(5, 5, 20) == 4 and rounds.planned_looks(5, 3, 14) == 4
+    assert schedule.open_arms(rows, arms) == {"A", "C"}
+    assert schedule.planned_looks(5, 5, 20) == 4 and schedule.planned_looks(5, 3, 14) == 4
     with pytest.raises(ConfigError, match="--until-decided needs 5 <= --seeds"):
         rounds.check_rounds(3, 5, 20)
     with pytest.raises(ConfigError, match="--round must be >= 1"):
@@ -49,12 +49,12 @@ def test_a_look_decides_on_its_own_rounds_seeds_not_on_later_ones_a_resume_finds
     # must not see them
     records = steady_then_noisy()
     arms = {cell: cell.rstrip("0123456789") for cell in records.runs.cell}
-    (at_first_look,) = rounds.look_at(records, 5, 30)
+    (at_first_look,) = schedule.look_at(records, 5, 30)
     assert at_first_look["n"] == 5 and at_first_look["verdict"] == "B ahead"
-    assert rounds.open_arms([at_first_look], arms) == set()
+    assert schedule.open_arms([at_first_look], arms) == set()
     (on_every_run,) = plan_rows(records, 30)
     assert on_every_run["n"] == 8 and on_every_run["verdict"].startswith("undecided")
-    assert rounds.open_arms([on_every_run], arms) == {"regression", "ours"}
+    assert schedule.open_arms([on_every_run], arms) == {"regression", "ours"}
 
 
 SWEEP = """
