@@ -125,7 +125,7 @@ def header(view: View) -> list[str]:
 
 def questions_lines(view: View) -> list[str]:
     lines = ["## Questions\n",
-             "Each verdict below belongs to one declared question of the sweep; its Holm "
+             "Each verdict below belongs to one declared question of the sweep; its "
              "family is every planned contrast of the question over the whole sweep, "
              "whatever part of it this report shows.\n",
              "| Question | What it asks | Runs | α | δ (Acc@30 points) | Equivalence margin | "

@@ -16,10 +16,16 @@ from bench.report.arms import (
     PLAIN_VALUES,
     arm_labels,
     label_column,
+    labels_label,
     sorted_values,
     varies,
 )
 from bench.run import plots
+
+
+def _labels(row: dict) -> str:
+    label = labels_label(row["labels"], row.get("labelled_models"))
+    return label if label.endswith("models") else f"{label}%"
 
 
 def write_figures(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: str,
@@ -196,7 +202,7 @@ def contrast_figure(rows: list[dict], deltas: dict, methods: dict, out: Path,
             at = f", look {result['look']}" if result.get("look") else ""
             ax.annotate(f"{shown} (n={result['n']}{at})", (1.01, y), xycoords=("axes fraction",
                         "data"), va="center", fontsize=8, color=VERDICT_COLOURS[kind])
-        ax.set_yticks(range(len(mine)), [f"B {r['b']} − A {r['a']}, {r['labels']:g}%"
+        ax.set_yticks(range(len(mine)), [f"B {r['b']} − A {r['a']}, {_labels(r)}"
                                         for r in mine], fontsize=8)
         ax.set_ylim(len(mine) - 0.5, -0.5)
         ax.set_title(category)
