@@ -41,7 +41,7 @@ def write_index(out: Path) -> Path:
         records = records_.read(folder.parent)
         questions, verdicts = sweep_verdicts(records)
         known += known_lines(records, questions, verdicts)
-        open_lines += undecided_line(records, verdicts)
+        open_lines += undecided_line(records, (questions, verdicts))
         for name, row, words in record_rows(records, out, questions, verdicts):
             listed.append(row)
             regenerated[name] = words
@@ -212,12 +212,13 @@ def chain(rows: list[dict]) -> str:
     return text + (f"; also {', '.join(others)}" if others else "")
 
 
-def undecided_line(records: records_.Records, verdicts: list[dict]) -> list[str]:
-    """A sweep's undecided planned contrasts and what bench plan says deciding them costs."""
+def undecided_line(records: records_.Records, decided: tuple) -> list[str]:
+    """A sweep's undecided planned contrasts and what bench plan says deciding them costs
+    (``decided``: its questions and verdict rows, sweep_verdicts')."""
     from bench.report.plan import cost, plan_rows
 
     most = (records.round_plan or {}).get("max_seeds", 20)
-    rows = plan_rows(records, most)
+    rows = plan_rows(records, most, decided=decided)
     undecided = [r for r in rows if not is_decided(r["verdict"])]
     if not undecided:
         return []

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import pickle
 import re
 
 import pandas as pd
@@ -85,7 +86,7 @@ def _decide_once(seen: pd.DataFrame, questions: list[Question], descriptive: boo
     """A look's rows, computed once: a sweep in rounds asks for every earlier look again
     at each look (the rows depend on nothing but the runs the look saw, fingerprinted
     whole, and the questions)."""
-    key = hashlib.sha1(repr((seen.to_csv(index=False), questions, descriptive)).encode()
+    key = hashlib.sha1(pickle.dumps((seen.reset_index(drop=True), questions, descriptive))
                        ).hexdigest()
     if key not in _DECIDED:
         if len(_DECIDED) >= _DECIDED_KEPT:

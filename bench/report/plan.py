@@ -22,12 +22,13 @@ from bench.report.looks import looks_taken, planned_look_seeds, sweep_verdicts
 from bench.report.verdicts import POWER, PRIMARY, is_decided, pairs_to_decide
 
 
-def plan_rows(records: records_.Records, max_seeds: int, seeds: int | None = None
-              ) -> list[dict]:
+def plan_rows(records: records_.Records, max_seeds: int, seeds: int | None = None,
+              decided: tuple | None = None) -> list[dict]:
     """One row per planned contrast: the verdict so far, the observed paired SD and the
     pairs each verdict would need (None: no spread yet, under stats.T_MIN_N pairs).
-    ``seeds``: as the look after that many seeds saw them (bench/report/looks.py)."""
-    questions, verdicts = sweep_verdicts(records, seeds, descriptive=False)
+    ``seeds``: as the look after that many seeds saw them (bench/report/looks.py);
+    ``decided``: sweep_verdicts' answer for every run, where the caller has it already."""
+    questions, verdicts = decided or sweep_verdicts(records, seeds, descriptive=False)
     rows = []
     for row in verdicts:
         if not row["planned"]:

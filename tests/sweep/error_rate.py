@@ -36,6 +36,24 @@ def arms_of_table2(category: str = "car") -> pd.DataFrame:
     return first.assign(arm=first.method + "[" + first.augment + "]").reset_index(drop=True)
 
 
+NULL = {arm: 0.0 for arm in arms_of_table2().arm}
+# Differences of 0 (the t-test's null true), of the margin 10 (the TOST's null true, at
+# its boundary) and of 5 (both nulls false, each rejected often, which lets the step-down
+# adjust the true nulls least): 4 contrasts of each true null and 5 of neither
+MIXED = {"regression[none]": 0.0, "regression[light]": 0.0, "mean_teacher[light]": 0.0,
+         "fixmatch[light]": 10.0, "fishermatch[light]": 10.0, "ours[light]": 5.0,
+         "ours[none]": 5.0}
+
+
+# Every contrast either 0 or the margin apart (6 and 7), with a spread small enough that
+# each is decided at the first look: the t-test's nulls true at 0, the TOST's at the margin
+# with its far side surely rejected, so each of the 7 is a false "equivalent" at nearly its
+# own level; no pair of nulls is both false, so the step-down never lowers the count
+EDGES = {"regression[none]": 0.0, "regression[light]": 0.0, "mean_teacher[light]": 0.0,
+         "fixmatch[light]": 10.0, "fishermatch[light]": 10.0, "ours[light]": 10.0,
+         "ours[none]": 10.0}
+
+
 def made_up_runs(means: dict[str, float], sd: float, sequences: int, seed: int,
                  collapses: float = 0.0) -> pd.DataFrame:
     """Every arm of every sequence at every seed up to the most: Acc@30 = 50 + the arm's
@@ -145,3 +163,56 @@ def _simulate(means, sd, sequences, seed, collapses, question):
                 wrong[int(row["category"][1:]), at] |= false_words(
                     row["verdict"], row, means, settings["margin"])
     return wrong, arms_run, changed
+
+
+BREAKS = ("none", "no-spending", "no-holm", "no-carry", "one-look", "equivalence-level")
+CONFIGS = {"null": (NULL, 8.0, "ahead"), "mixed": (MIXED, 3.0, "any"),
+           "edges": (EDGES, 2.0, "equivalent"), "collapses": (NULL, 8.0, "ahead")}
+
+
+def main(argv: list[str]) -> None:
+    """python -m tests.sweep.error_rate BREAK CONFIG SEQUENCES [SEED]: the error rates of
+    CONFIG with the engine broken as BREAK says (none: as it is), to show that the slow
+    tests of tests/sweep/test_error_rate.py fail on each break."""
+    import inspect
+    import json
+
+    from bench.report import looks, stats, verdicts
+    from tests.sweep import test_error_rate
+
+    broken, config, sequences = argv[0], argv[1], int(argv[2])
+    seed = int(argv[3]) if len(argv) > 3 else 50
+    question = {}
+    if broken == "no-spending":  # every look at α
+        verdicts.Question.level = property(lambda self: self.alpha)
+    elif broken == "no-holm":  # every p unadjusted
+        stats.holm_with_exclusive_pairs = lambda first, second, alpha=0.05: (
+            list(first), list(second))
+    elif broken == "no-carry":  # a later look's runs may take a verdict back
+        looks.planned_look_seeds = lambda plan, count: []
+    elif broken == "one-look":  # the question plans one look; the sweep takes four
+        question = {"looks": 1}
+    elif broken == "equivalence-level":  # the TOST at α, not the look's α/looks
+        source = inspect.getsource(verdicts.verdict).replace("p_eq < question.level",
+                                                             "p_eq < question.alpha")
+        exec(source, verdicts.__dict__)  # a deliberate break, run by hand only
+    elif broken != "none":
+        raise SystemExit(f"BREAK is one of {', '.join(BREAKS)}")
+    means, sd, kind = CONFIGS[config]
+    result = simulate(means, sd, sequences, seed, 0.075 if config == "collapses" else 0.0,
+                      **question)
+    try:
+        test_error_rate._keeps_its_promise(result, kind)
+        said = "the promise holds"
+    except AssertionError:
+        said = "the promise fails"
+    print(json.dumps({"break": broken, "config": config, "sequences": sequences,
+                      "seed": seed, "outcome": said, kind: result[kind],
+                      f"{kind} by look": result[f"{kind} by look"],
+                      "changed": result["changed"], "arms_run": result["arms_run"]}))
+
+
+if __name__ == "__main__":
+    import sys
+
+    main(sys.argv[1:])

@@ -9,22 +9,7 @@ import pytest
 from bench.report.stats import ALPHA
 from tests.sweep import error_rate
 
-NULL = {arm: 0.0 for arm in error_rate.arms_of_table2().arm}
-# Differences of 0 (the t-test's null true), of the margin 10 (the TOST's null true, at
-# its boundary) and of 5 (both nulls false, each rejected often, which lets the step-down
-# adjust the true nulls least): 4 contrasts of each true null and 5 of neither
-MIXED = {"regression[none]": 0.0, "regression[light]": 0.0, "mean_teacher[light]": 0.0,
-         "fixmatch[light]": 10.0, "fishermatch[light]": 10.0, "ours[light]": 5.0,
-         "ours[none]": 5.0}
-
-
-# Every contrast either 0 or the margin apart (6 and 7), with a spread small enough that
-# each is decided at the first look: the t-test's nulls true at 0, the TOST's at the margin
-# with its far side surely rejected, so each of the 7 is a false "equivalent" at nearly its
-# own level; no pair of nulls is both false, so the step-down never lowers the count
-EDGES = {"regression[none]": 0.0, "regression[light]": 0.0, "mean_teacher[light]": 0.0,
-         "fixmatch[light]": 10.0, "fishermatch[light]": 10.0, "ours[light]": 10.0,
-         "ours[none]": 10.0}
+NULL, MIXED, EDGES = error_rate.NULL, error_rate.MIXED, error_rate.EDGES
 LOOKS = 4
 
 
