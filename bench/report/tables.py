@@ -25,6 +25,7 @@ from bench.report.arms import (
     arm_axes,
     axis_header,
     category_order,
+    labels_label,
     method_order,
     replicate_name,
     setting_axes,
@@ -148,7 +149,8 @@ def _per_cell_table(rows: pd.DataFrame, categories, columns: dict[str, str],
     """One line per method, category and setting (the axes that vary); ``columns`` maps a
     frame column to its header, each shown as mean ± std (n) over seeds, or as
     ``cell_text(runs, column)`` gives it."""
-    axes = list(dict.fromkeys(["labels", *table_axes(rows)]))
+    axes = table_axes(rows)  # a grid of labelled-model counts reads as counts alone
+    axes = axes if "labelled_models" in axes else list(dict.fromkeys(["labels", *axes]))
     lines = ["| Method | Category | " + " | ".join(axis_header(a) for a in axes) + " | "
              + " | ".join(columns.values()) + " |",
              "|---|---|" + "---|" * len(axes) + "---:|" * len(columns)]
@@ -349,8 +351,12 @@ def per_seed_table(frame: pd.DataFrame, categories=None) -> str | None:
                 cells = [f"{acc[s]:.1f} / {err[s]:.1f}" if s in acc.index else "–"
                          for s in seeds]
                 views = [value_label(key["views"].item())] if with_views else []
-                lines.append("| " + " | ".join([name, category, value_label(key["labels"].item()),
-                                                *views, *cells]) + " |")
+                models = rows["labelled_models"].dropna().unique() \
+                    if "labelled_models" in rows else []
+                labels = labels_label(key["labels"].item(),
+                                      models[0] if len(models) == 1 else None)
+                lines.append("| " + " | ".join([name, category, labels, *views, *cells])
+                             + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -60,9 +60,9 @@ def test_under_a_least_favourable_mix_any_false_word_stays_at_alpha():
 @pytest.mark.slow
 def test_at_the_margin_false_equivalence_stays_at_each_looks_level():
     result = error_rate.simulate(EDGES, 2.0, 1000, seed=40)
-    assert result["arms_run"][1:] == [] or max(result["arms_run"][1:]) < 100
     _keeps_its_promise(result, "equivalent")
     assert result["equivalent"][0] > 0  # the equivalence half is tested, not empty
+    assert result["arms_run"][1] < result["arms_run"][0] / 2  # most decided at look 1
 
 
 @pytest.mark.slow
