@@ -322,6 +322,8 @@ def test_every_committed_report_is_what_its_records_make(tmp_path):
 
     reports = REPO / "reports"
     shutil.copytree(reports / "data", tmp_path / "data")
+    for figure in reports.glob("*.png"):  # the per-run figures a report names, if present
+        shutil.copy(figure, tmp_path)
     commands = report_commands(tmp_path)
     assert len(commands) >= 10
     for command in commands:
