@@ -126,7 +126,8 @@ def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str,
                 and column != "labelled_models"):
             continue
         most_views = rows[rows.views == rows.views.max()]
-        target = f"{name}_azimuth_{method}{_variant(method, arm)}_{category}_{labels:g}.png"
+        target = (f"{name}_azimuth_{method}{_variant(method, arm)}_{category}_"
+                  f"{_file_labels(rows)}.png")
         run = _lowest_seed_figure(most_views, store, "azimuth_scatter.png", out / target, kept)
         if run is not None:
             written[target] = f"{arm}, {category}, {label_setting(run, column)}, seed {run.seed}."
@@ -303,7 +304,7 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str,
         cell_runs = rows[(rows.labels == chosen.labels) & (rows.views == chosen.views)]
         views = f"_{chosen.views}views" if several_views else ""
         target = (f"{name}_novel_views_{method}{_variant(method, arm)}_{category}_"
-                  f"{chosen.labels:g}{views}.png")
+                  f"{_file_labels(cell_runs)}{views}.png")
         run = _lowest_seed_figure(cell_runs, store, "novel_views.png", out / target, kept)
         ratios = cell_runs.identity_ratio  # of every seed the records hold, not the figure's
         identity = f"{IDENTITY_RATIO}: {ratios.mean():.2f} (n = {len(ratios)})."
@@ -317,6 +318,14 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str,
                 "input, then its embedding decoded every 30° of azimuth at 20° elevation. "
                 f"{identity}")
     return written
+
+
+def _file_labels(rows: pd.DataFrame) -> str:
+    """The label setting of ``rows`` (one setting) as a file-name part, as labels_label
+    reads it: "5models" for a labelled-model count, else the percent ("10")."""
+    models = rows["labelled_models"].dropna().unique() if "labelled_models" in rows else []
+    label = labels_label(rows.labels.iloc[0], models[0] if len(models) == 1 else None)
+    return label.replace(" labelled models", "models")
 
 
 def _variant(method: str, arm: str) -> str:
