@@ -127,7 +127,7 @@ def azimuth_figures(frame: pd.DataFrame, store, out: Path, name: str,
             continue
         most_views = rows[rows.views == rows.views.max()]
         target = (f"{name}_azimuth_{method}{_variant(method, arm)}_{category}_"
-                  f"{_file_labels(rows)}.png")
+                  f"{_file_labels(rows, column)}.png")
         run = _lowest_seed_figure(most_views, store, "azimuth_scatter.png", out / target, kept)
         if run is not None:
             written[target] = f"{arm}, {category}, {label_setting(run, column)}, seed {run.seed}."
@@ -304,7 +304,7 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str,
         cell_runs = rows[(rows.labels == chosen.labels) & (rows.views == chosen.views)]
         views = f"_{chosen.views}views" if several_views else ""
         target = (f"{name}_novel_views_{method}{_variant(method, arm)}_{category}_"
-                  f"{_file_labels(cell_runs)}{views}.png")
+                  f"{_file_labels(cell_runs, column)}{views}.png")
         run = _lowest_seed_figure(cell_runs, store, "novel_views.png", out / target, kept)
         ratios = cell_runs.identity_ratio  # of every seed the records hold, not the figure's
         identity = f"{IDENTITY_RATIO}: {ratios.mean():.2f} (n = {len(ratios)})."
@@ -320,10 +320,13 @@ def novel_view_figures(frame: pd.DataFrame, store, out: Path, name: str,
     return written
 
 
-def _file_labels(rows: pd.DataFrame) -> str:
-    """The label setting of ``rows`` (one setting) as a file-name part, as labels_label
-    reads it: "5models" for a labelled-model count, else the percent ("10")."""
+def _file_labels(rows: pd.DataFrame, column: str) -> str:
+    """The label setting of ``rows`` (one setting) as a file-name part: "5models" in a grid
+    of labelled-model counts (``column``, label_column's) or where labels_label reads a
+    count, else the percent ("10")."""
     models = rows["labelled_models"].dropna().unique() if "labelled_models" in rows else []
+    if column == "labelled_models" and len(models) == 1:
+        return f"{int(models[0])}models"
     label = labels_label(rows.labels.iloc[0], models[0] if len(models) == 1 else None)
     return label.replace(" labelled models", "models")
 

@@ -199,11 +199,14 @@ def test_a_grid_of_model_counts_draws_every_count_and_captions_it_as_a_count(tmp
     frame["labels"] = frame.labels * frame.category.map({"car": 0.19, "chair": 0.11})
     azimuth = azimuth_figures(frame, RunNamingStore(), tmp_path, "counts")
     assert len(azimuth) == 2 * 2 * 2  # methods x categories x counts
-    assert azimuth["counts_azimuth_ours_chair_0.11.png"] == (
+    # ... and its files are named by the count, not by the percent
+    assert azimuth["counts_azimuth_ours_chair_5models.png"] == (
         "ours, chair, 5 labelled models (0.11%), seed 0.")
     novel = novel_view_figures(frame, RunNamingStore(), tmp_path, "counts")
     assert [caption.split(", seed")[0] for caption in novel.values()] == [
         "ours, car, 50 labelled models (1.9%)", "ours, chair, 50 labelled models (1.1%)"]
+    assert list(novel) == ["counts_novel_views_ours_car_50models.png",
+                           "counts_novel_views_ours_chair_50models.png"]
 
 
 class StoreWithoutSeedZero(RunNamingStore):
