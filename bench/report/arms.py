@@ -16,6 +16,13 @@ SETTING_AXES = ("labels", "views", "lam", "lr", "augment", "precision", "val_lab
 GROUP_AXES = ("labels", "views")  # rows compared with each other share these
 
 
+def labelled_count(rows: pd.DataFrame) -> float | None:
+    """The labelled-model count of ``rows`` (runs of one setting), None where the records
+    have none or the rows hold several."""
+    models = rows["labelled_models"].dropna().unique() if "labelled_models" in rows else []
+    return float(models[0]) if len(models) == 1 else None
+
+
 def labels_label(labels: float, labelled_models=None) -> str:
     """A label setting as a reader names it: "5 labelled models" for a grid of
     labelled-model counts (its percent is whatever that count is of the split, never a

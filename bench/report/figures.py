@@ -16,6 +16,7 @@ from bench.report.arms import (
     PLAIN_VALUES,
     arm_labels,
     label_column,
+    labelled_count,
     labels_label,
     sorted_values,
     varies,
@@ -324,11 +325,10 @@ def _file_labels(rows: pd.DataFrame, column: str) -> str:
     """The label setting of ``rows`` (one setting) as a file-name part: "5models" in a grid
     of labelled-model counts (``column``, label_column's) or where labels_label reads a
     count, else the percent ("10")."""
-    models = rows["labelled_models"].dropna().unique() if "labelled_models" in rows else []
-    if column == "labelled_models" and len(models) == 1:
-        return f"{int(models[0])}models"
-    label = labels_label(rows.labels.iloc[0], models[0] if len(models) == 1 else None)
-    return label.replace(" labelled models", "models")
+    count = labelled_count(rows)
+    if column == "labelled_models" and count is not None:
+        return f"{int(count)}models"
+    return labels_label(rows.labels.iloc[0], count).replace(" labelled models", "models")
 
 
 def _variant(method: str, arm: str) -> str:

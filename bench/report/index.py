@@ -134,17 +134,21 @@ def known_lines(records: records_.Records, questions: list[Question],
     lines = []
     for question in questions:
         planned = [r for r in verdicts if r["planned"] and r["question"] == question.name]
-        by_setting: dict[str, list[dict]] = {}
-        for row in planned:
-            by_setting.setdefault(setting_label(row), []).append(row)
-        steps = [f"- {setting}: {chain(rows)}"
-                 for setting, rows in by_setting.items()
-                 if any(is_decided(r[PRIMARY]["verdict"]) for r in rows)]
+        steps = setting_lines(planned)
         if steps:
             lines += [f"**`{records.sweep}`**, {question.name} (family of "
                       f"{planned[0]['family']}, δ = {question.delta:g}, m = "
                       f"{question.margin:g}):\n", *steps, ""]
     return lines
+
+
+def setting_lines(planned: list[dict]) -> list[str]:
+    """One line per setting of these planned contrasts with a decided one: its chain."""
+    by_setting: dict[str, list[dict]] = {}
+    for row in planned:
+        by_setting.setdefault(setting_label(row), []).append(row)
+    return [f"- {setting}: {chain(rows)}" for setting, rows in by_setting.items()
+            if any(is_decided(r[PRIMARY]["verdict"]) for r in rows)]
 
 
 _MARKS = {"B ahead": ">", "A ahead": "<"}  # B's mark against A in "B mark A"
@@ -171,12 +175,7 @@ def in_short(questions: list[Question], rows: list[dict], frame) -> list[str]:
         lines.append(f"Question `{question.name}`: {decided} of the {len(planned)} planned "
                      f"contrasts shown are decided (δ = {question.delta:g}, margin "
                      f"±{question.margin:g}).")
-        by_setting: dict[str, list[dict]] = {}
-        for row in planned:
-            by_setting.setdefault(setting_label(row), []).append(row)
-        lines += [f"- {setting}: {chain(rows)}"
-                  for setting, rows in by_setting.items()
-                  if any(is_decided(r[PRIMARY]["verdict"]) for r in rows)]
+        lines += setting_lines(planned)
     count, total = collapses(frame.test_acc30)
     lines.append(f"\n{count} of the {total} runs collapsed (Collapsed runs).\n")
     return ["\n".join(lines) + "\n"]

@@ -146,8 +146,8 @@ def holm(p_values: list[float | None], alpha: float = ALPHA) -> list[float | Non
     return adjusted
 
 
-def holm_with_exclusive_pairs(first: list[float], second: list[float],
-                              alpha: float = ALPHA) -> tuple[list[float], list[float]]:
+def holm_with_exclusive_pairs(first: list[float], second: list[float]
+                              ) -> tuple[list[float], list[float]]:
     """Adjusted p-values of a family of 2K hypotheses that come in K pairs of which at most
     one can be true (a contrast's "no difference" and "outside ±margin" nulls: a true
     difference of 0 lies inside the margin): Holm's step-down with the i-th smallest p

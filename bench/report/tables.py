@@ -25,6 +25,7 @@ from bench.report.arms import (
     arm_axes,
     axis_header,
     category_order,
+    labelled_count,
     labels_label,
     method_order,
     replicate_name,
@@ -351,10 +352,7 @@ def per_seed_table(frame: pd.DataFrame, categories=None) -> str | None:
                 cells = [f"{acc[s]:.1f} / {err[s]:.1f}" if s in acc.index else "–"
                          for s in seeds]
                 views = [value_label(key["views"].item())] if with_views else []
-                models = rows["labelled_models"].dropna().unique() \
-                    if "labelled_models" in rows else []
-                labels = labels_label(key["labels"].item(),
-                                      models[0] if len(models) == 1 else None)
+                labels = labels_label(key["labels"].item(), labelled_count(rows))
                 lines.append("| " + " | ".join([name, category, labels, *views, *cells])
                              + " |")
     return "\n".join(lines) + "\n"

@@ -51,6 +51,7 @@ from bench.report.arms import (
     _where,
     arm_axes,
     category_order,
+    labelled_count,
     value_label,
     with_arm_names,
 )
@@ -216,11 +217,9 @@ def paired_rows(frame: pd.DataFrame, categories=None, descriptive: bool = True
     ``descriptive``, Acc@30 alone and no Wilcoxon: what a look's decisions read."""
     rows = []
     for category, group, (name_a, a), (name_b, b), is_planned in arm_pairs(frame, categories):
-        models = group["labelled_models"].dropna().unique() \
-            if "labelled_models" in group else []
         record = {"category": category,
                   **{k: group[k].iloc[0].item() for k in GROUP_AXES},
-                  "labelled_models": float(models[0]) if len(models) == 1 else None,
+                  "labelled_models": labelled_count(group),
                   "a": name_a, "b": name_b, "planned": is_planned,
                   "cells_a": sorted(a.cell), "cells_b": sorted(b.cell)}
         for column, _, _ in METRICS if descriptive else [(PRIMARY, None, None)]:
@@ -316,7 +315,7 @@ def decide(frame: pd.DataFrame, questions: list[Question], categories=None,
         padded = [[1.0 if p is None else p for p in found[key]] + [1.0] * (size - len(family))
                   for key in ("p_t", "p_tost")]
         adjusted = dict(zip(("p_t", "p_tost"),
-                            stats.holm_with_exclusive_pairs(*padded, question.level),
+                            stats.holm_with_exclusive_pairs(*padded),
                             strict=True))
         for key in ("p_t", "p_tost"):
             for row, p, raw in zip(family, adjusted[key], found[key], strict=False):

@@ -186,7 +186,7 @@ def main(argv: list[str]) -> None:
     if broken == "no-spending":  # every look at α
         verdicts.Question.level = property(lambda self: self.alpha)
     elif broken == "no-holm":  # every p unadjusted
-        stats.holm_with_exclusive_pairs = lambda first, second, alpha=0.05: (
+        stats.holm_with_exclusive_pairs = lambda first, second: (
             list(first), list(second))
     elif broken == "no-carry":  # a later look's runs may take a verdict back
         looks.planned_look_seeds = lambda plan, count: []
