@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from bench.metrics import PRIMARY
 from bench.report.arms import method_order, replicates
 
 RESAMPLES = 4000
@@ -74,8 +75,8 @@ def aggregate_rows(frame: pd.DataFrame, setting: str) -> list[dict]:
         for arm in [a for a in arms if a != reference]:
             gains, duels, counts = [], [], []
             for _, category in runs.groupby("category", sort=False):
-                a = category[category.arm == arm].set_index(keys).test_acc30
-                b = category[category.arm == reference].set_index(keys).test_acc30
+                a = category[category.arm == arm].set_index(keys)[PRIMARY]
+                b = category[category.arm == reference].set_index(keys)[PRIMARY]
                 paired = a.index.intersection(b.index)
                 if min(len(a), len(b), len(paired)) < MIN_RUNS:
                     continue

@@ -57,12 +57,6 @@ def table_axes(frame: pd.DataFrame) -> list[str]:
 def axis_header(axis: str) -> str:
     return "Labelled models" if axis == "labelled_models" else axis.capitalize()
 
-METRICS = (("test_acc30", "Acc@30", True), ("test_mederr", "MedErr", False))
-
-def split_metrics(split: str) -> tuple:
-    """METRICS for the test split or ("val") for the restored best state on validation."""
-    return tuple((column.replace("test_", f"{split}_"), name, higher)
-                 for column, name, higher in METRICS)
 
 def method_order(methods) -> list[str]:
     """Baselines first, as the paper: each method's report_order in the registry."""

@@ -10,6 +10,7 @@ import pandas as pd
 
 from bench import tracking
 from bench.errors import ConfigError, check_name
+from bench.metrics import PRIMARY
 from bench.paths import check_output_folder
 from bench.report import records as records_
 from bench.report.build import DATA_FOLDER, build_report
@@ -66,7 +67,7 @@ def attach_to_sweep(store, experiment: str, sweep: str, result: dict) -> None:
     report = Path(result["written"][0])
     store.log_artifact(parent.info.run_id, str(report), "reports")
     rows = [{"question": r["question"], "category": r["category"], "labels": r["labels"],
-             "b": r["b"], "a": r["a"], **{k: r["test_acc30"].get(k) for k in (
+             "b": r["b"], "a": r["a"], **{k: r[PRIMARY].get(k) for k in (
                  "n", "mean", "p_t_holm", "p_tost_holm", "verdict")}}
             for r in result["tables"]["verdicts"] if r["planned"]]
     if rows:  # a table as MLflow's log_table writes one, but replaced, never appended to

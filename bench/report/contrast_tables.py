@@ -8,10 +8,10 @@ import math
 
 import pandas as pd
 
+from bench.metrics import ACC30_BY_MODEL, MEDERR, PRIMARY, RESULT
 from bench.report import stats
 from bench.report.arms import (
     GROUP_AXES,
-    METRICS,
     _arms,
     _settings,
     _where,
@@ -21,7 +21,7 @@ from bench.report.arms import (
     value_label,
 )
 from bench.report.tables import _fmt, difference_interval
-from bench.report.verdicts import PRIMARY, is_decided
+from bench.report.verdicts import is_decided
 
 
 def paired_table(rows: list[dict]) -> str | None:
@@ -35,7 +35,7 @@ def paired_table(rows: list[dict]) -> str | None:
              "p (Wilcoxon) | ΔMedErr [95% CI] | p (t) | p (Wilcoxon) |",
              "|---|---|---|" + ("---|" if with_views else "") + "---:|" * 10]
     for row in rows:
-        result, error = row[PRIMARY], row["test_mederr"]
+        result, error = row[PRIMARY], row[MEDERR.name]
         cells = [f"{row['b']} − {row['a']}", row["category"],
                  labels_label(row["labels"], row.get("labelled_models")),
                  *([str(row["views"])] if with_views else []), pairs_cell(result)]
@@ -154,8 +154,8 @@ def dataset_gap_table(frame: pd.DataFrame, categories=None) -> str | None:
     axes = arm_axes(rows)
     lines = ["| Arm | Category | Labels | Datasets (1, 2) | "
              + " | ".join(f"{name} 1 | {name} 2 | 2 − 1 [95% Welch CI] | p"
-                          for _, name, _ in METRICS) + " |",
-             "|---|---|---|---|" + "---:|---:|---:|---:|" * len(METRICS)]
+                          for name in (m.label for m in RESULT)) + " |",
+             "|---|---|---|---|" + "---:|---:|---:|---:|" * len(RESULT)]
     for base in dict.fromkeys(c.split("@")[0] for c in category_order(rows, categories)):
         in_base = rows[rows.base == base]
         for _, key in _settings(in_base, GROUP_AXES).iterrows():
@@ -164,7 +164,7 @@ def dataset_gap_table(frame: pd.DataFrame, categories=None) -> str | None:
                 first, *others = sorted(runs.on.unique())
                 for second in others:
                     cells = [arm, base, value_label(key["labels"]), f"{first}, {second}"]
-                    for column, _, _ in METRICS:
+                    for column in (m.name for m in RESULT):
                         one, two = (runs[runs.on == d] for d in (first, second))
                         gap = stats.welch(*(_arm_estimate(r, column) for r in (one, two)))
                         cells += [_fmt(one[column]), _fmt(two[column]),
@@ -177,8 +177,8 @@ def dataset_gap_table(frame: pd.DataFrame, categories=None) -> str | None:
 def _arm_estimate(runs: pd.DataFrame, column: str) -> dict:
     """An arm's mean on one dataset as stats.welch takes it: over seeds and test models
     for Acc@30 where every run has its per-model values, over seeds otherwise."""
-    if column == PRIMARY and "test_acc30_by_model" in runs:
-        by_model = list(runs.test_acc30_by_model)
+    if column == PRIMARY and ACC30_BY_MODEL in runs:
+        by_model = list(runs[ACC30_BY_MODEL])
         if all(isinstance(m, dict) for m in by_model) and len({tuple(sorted(m)) for m
                                                                 in by_model}) == 1:
             estimate = stats.sample_with_models([[m[k] for k in sorted(m)] for m in by_model])
@@ -221,7 +221,7 @@ def _transfers(first: str, verdict_1: str, second: str, verdict_2: str) -> str:
 
 
 
-def spread_rows(frame: pd.DataFrame, categories=None, column: str = "test_acc30") -> list:
+def spread_rows(frame: pd.DataFrame, categories=None, column: str = PRIMARY) -> list:
     """For each arm run on two or more label seeds, each with two or more seeds: how much
     of the spread of ``column`` comes from which models are labelled and how much from the
     initialisation and draw order (stats.variance_components, label seed as the factor).
@@ -269,7 +269,7 @@ def against_rows(frame: pd.DataFrame, other: pd.DataFrame) -> list[dict]:
     """The same cells (equal identity, so equal seed too) in two sweeps, e.g. before and
     after a change to a method: per arm, this sweep's runs minus the other's, paired by
     cell; Holm's adjustment runs over the arms of each metric."""
-    columns = [column for column, _, _ in METRICS]
+    columns = [m.name for m in RESULT]
     both = frame.merge(other[["cell", *columns]], on="cell", suffixes=("", "_other"))
     rows = []
     for category in category_order(both):
@@ -298,8 +298,8 @@ def against_table(rows: list[dict], name: str, other: str) -> str | None:
              "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for row in rows:
         cells = [row["arm"], row["category"], value_label(row["labels"]),
-                 str(row["test_acc30"]["n"])]
-        for column, _, _ in METRICS:
+                 str(row[PRIMARY]["n"])]
+        for column in (m.name for m in RESULT):
             result = row[column]
             cells += [_difference_cell(result), stats.fmt_p(result["p_t"], result["n"]),
                       stats.fmt_p(result["p_t_holm"], result["n"])]

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pandas as pd
 
+from bench.metrics import PRIMARY, RESULT, UNCERTAINTY_AUROC, VAL_ACC30, surest
 from bench.paths import write_atomically
 from bench.report.arms import (
     ARM_AXES,
-    METRICS,
     PLAIN_VALUES,
     arm_labels,
     label_column,
@@ -74,7 +74,7 @@ def labels_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
         max(4 * frame.category.nunique(), 6), height), squeeze=False, dpi=110)
     arms = list(pd.unique(frame.arm))  # one colour per arm in every panel
     for j, (category, rows) in enumerate(frame.groupby("category")):
-        for i, metric in enumerate(("test_acc30", "test_mederr")):
+        for i, metric in enumerate(m.name for m in RESULT):
             dodge = 0.2 if rows.arm.nunique() > 1 else False  # seaborn needs 2+ hues
             sns.pointplot(rows, x=column, y=metric, hue="arm", hue_order=arms,
                           errorbar="sd", dodge=dodge, ax=axes[i, j], native_scale=False)
@@ -102,7 +102,7 @@ def curves_figure(frame: pd.DataFrame, curves: pd.DataFrame, out: Path, name: st
     # panels from the most labels to the fewest, as the tables
     order = list(dict.fromkeys(label_facets(frame.sort_values(label_column(frame)[0],
                                                               ascending=False))))
-    grid = sns.relplot(curves, x="step", y="val_acc30", hue="arm", kind="line",
+    grid = sns.relplot(curves, x="step", y=VAL_ACC30, hue="arm", kind="line",
                        col="labels", row="category", errorbar="sd", height=3, aspect=1.5,
                        col_order=order, facet_kws=dict(margin_titles=True))
     grid.set_axis_labels("training step", "val Acc@30 (%)")
@@ -142,13 +142,13 @@ def selective_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str
     carry an uncertainty: one line per arm and label percent, one panel per category."""
     from bench import geometry
 
-    rows = frame[frame.get("test_uncertainty_auroc", pd.Series(index=frame.index,
-                                                                dtype=float)).notna()]
+    rows = frame[frame.get(UNCERTAINTY_AUROC.name, pd.Series(index=frame.index,
+                                                             dtype=float)).notna()]
     if rows.empty:
         return {}
     shares = [*geometry.SURE_SHARES, 100]
-    long = pd.concat([rows.assign(kept=share, acc30=rows[
-        f"test_acc30_surest{share}" if share < 100 else "test_acc30"]) for share in shares])
+    long = pd.concat([rows.assign(kept=share, acc30=rows[surest(RESULT[0], share)])
+                      for share in shares])
     long["arm, labels"] = long.arm + ", " + long["labels"].map("{:g}%".format)
     plt = plots.pyplot()
     import seaborn as sns
@@ -173,8 +173,6 @@ def contrast_figure(rows: list[dict], deltas: dict, methods: dict, out: Path,
     Acc@30 with its 95% interval (the one with the test models where the runs have it),
     the question's ±δ band and the verdict, one panel per category. ``deltas``: question
     name -> δ; ``methods``: arm name -> method."""
-    from bench.report.verdicts import PRIMARY
-
     chosen = [r for r in rows if r["planned"] and methods.get(r["a"]) == "regression"
               and r[PRIMARY]["ci"] is not None]
     if not chosen:
@@ -252,8 +250,8 @@ def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
     for j, (category, labels) in enumerate(panels):
         rows = frame[(frame.category == category) & (frame["labels"] == labels)]
         tuned = rows[rows.lam != ""].assign(x=lambda r: r.lam.map(values.index))
-        for i, (column, metric, _) in enumerate(METRICS):
-            ax = axes[i, j]
+        for i, metric in enumerate(RESULT):
+            ax, column = axes[i, j], metric.name
             for _, seed in tuned.sort_values("x").groupby("seed"):
                 ax.plot(seed.x, seed[column], color="0.7", lw=0.8, marker=".", ms=4)
             for x, at in tuned.groupby("x"):
@@ -272,7 +270,7 @@ def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
                           rotation=30)
             ax.tick_params(labelbottom=i == 1)  # the λ names once per column
             ax.set(title=f"{category}, {labels:g}% labels" if i == 0 else "",
-                   xlabel="λ" if i else "", ylabel=f"{metric} ({'%' if i == 0 else '°'})")
+                   xlabel="λ" if i else "", ylabel=f"{metric.label} ({metric.unit})")
             if i == 0 and j == 0 and ax.get_legend_handles_labels()[0]:
                 ax.legend(frameon=False, fontsize=8)
     fig.tight_layout()

@@ -10,12 +10,13 @@ import tomllib
 from pathlib import Path
 
 from bench.errors import ConfigError
+from bench.metrics import PRIMARY
 from bench.paths import write_atomically
 from bench.report import records as records_
 from bench.report import stats
 from bench.report.arms import labels_label
 from bench.report.looks import sweep_verdicts
-from bench.report.verdicts import PRIMARY, Question, is_decided, shown
+from bench.report.verdicts import Question, is_decided, shown
 
 LEGACY = "legacy.toml"
 ARCHIVE = "archive"
@@ -176,7 +177,7 @@ def in_short(questions: list[Question], rows: list[dict], frame) -> list[str]:
                      f"contrasts shown are decided (δ = {question.delta:g}, margin "
                      f"±{question.margin:g}).")
         lines += setting_lines(planned)
-    count, total = collapses(frame.test_acc30)
+    count, total = collapses(frame[PRIMARY])
     lines.append(f"\n{count} of the {total} runs collapsed (Collapsed runs).\n")
     return ["\n".join(lines) + "\n"]
 

@@ -22,8 +22,9 @@ import re
 
 import pandas as pd
 
+from bench.metrics import PRIMARY, RESULT
 from bench.report import records as records_
-from bench.report.verdicts import METRICS, PRIMARY, Question, decide, is_decided
+from bench.report.verdicts import Question, decide, is_decided
 
 LOOK_LINE = re.compile(r"look (\d+) of \d+")  # bench/sweep/rounds.py's line per look
 
@@ -66,7 +67,7 @@ def sweep_verdicts(records: records_.Records, seeds: int | None = None,
         if _contrast(row) in first:
             then, look = first[_contrast(row)]
             every = row[PRIMARY]  # all the pairs in the records, beside the deciding look's
-            row.update({column: then[column] for column, _, _ in METRICS if column in then})
+            row.update({m.name: then[m.name] for m in RESULT if m.name in then})
             row[PRIMARY]["look"] = look
             if every["n"] != row[PRIMARY]["n"]:
                 row[PRIMARY]["all_pairs"] = {k: every[k] for k in ("n", "mean", "ci", "p_t")}

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import pandas as pd
 
+from bench.metrics import PRIMARY
 from bench.report.arms import ARM_AXES, PLAIN_VALUES
 from bench.report.paper_numbers import TABLE1, TABLE2
-from bench.report.verdicts import PRIMARY
 
 AGREES, DISAGREES, OPEN = "agrees", "disagrees", "undecided here"
 

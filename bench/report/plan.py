@@ -15,11 +15,12 @@ import math
 
 import pandas as pd
 
+from bench.metrics import PRIMARY
 from bench.report import records as records_
 from bench.report import stats
 from bench.report.arms import labels_label
 from bench.report.looks import looks_taken, planned_look_seeds, sweep_verdicts
-from bench.report.verdicts import POWER, PRIMARY, is_decided, pairs_to_decide
+from bench.report.verdicts import POWER, is_decided, pairs_to_decide
 
 
 def plan_rows(records: records_.Records, max_seeds: int, seeds: int | None = None,

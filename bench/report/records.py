@@ -32,6 +32,23 @@ import pandas as pd
 from bench import geometry, tracking
 from bench.config import RunConfig
 from bench.errors import ConfigError
+from bench.metrics import (
+    ACC30,
+    ACC30_BY_MODEL,
+    ANGLE_COLUMNS,
+    AZIMUTH_BY_MODEL,
+    BEST_VAL_ACC30,
+    BEST_VAL_MEDERR,
+    BY_MODEL,
+    COLUMNS,
+    INTEGER_COLUMNS,
+    MEDERR,
+    RUN_NUMBERS,
+    SURE_COLUMNS,
+    TEXT_COLUMNS,
+    VAL_ACC30,
+    VAL_MEDERR,
+)
 from bench.paths import write_atomically
 from bench.report.arms import value_label
 
@@ -39,24 +56,6 @@ SCHEMA = 2  # meta.json's "schema": bump when a file's columns change meaning
 OLDER_SCHEMAS = {1: "code"}  # schema -> the runs.csv column it lacked (read as "")
 DATA = "data"  # records go to OUT/data/SWEEP/
 
-# Filled from each run's predictions.csv, not from its metrics.
-ANGLE_COLUMNS = ("test_azimuth_mederr", "test_elevation_mederr", "test_quarter_share",
-                 "test_acc30_mirror_y", "test_acc30_mirror_x")
-TEXT_COLUMNS = ("run_id", "cell", "reused_from", "method", "category", "lam", "augment",
-                "precision", "val_labels", "select", "options", "profile", "dataset",
-                "dataset_hash", "git_commit", "code", "stopped_by", "stopping_rule")
-# Only runs of a method with an uncertainty have them (bench.geometry.selective_summary).
-SURE_COLUMNS = (*(f"test_{metric}_surest{share}" for share in geometry.SURE_SHARES
-                  for metric in ("acc30", "mederr")), "test_uncertainty_auroc")
-INTEGER_COLUMNS = ("views", "label_seed", "seed", "start_time")
-COLUMNS = ["run_id", "cell", "reused_from", "method", "category", "labels", "views", "lam",
-           "lr", "augment", "precision", "val_labels", "select", "options", "label_seed", "seed",
-           "profile", "dataset", "dataset_hash", "git_commit", "code", "test_acc30", "test_mederr",
-           "val_acc30", "val_mederr", "wall_s",
-           "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
-           "test_acc30_folded", *ANGLE_COLUMNS, "steps", "lr_cuts", "stopped_by",
-           "stopping_rule", "start_time", "labelled_models", "val_images", *SURE_COLUMNS]
-BY_MODEL = {"test_acc30_by_model": "acc30", "test_azimuth_by_model": "azimuth_error"}
 
 
 @dataclasses.dataclass
@@ -102,12 +101,10 @@ def migrate(run) -> dict:
                        else int(params["seed"])),
         "dataset": tags.get("dataset", "?"), "dataset_hash": tags.get("dataset_hash", "?"),
         "git_commit": tags.get("git_commit", "?"), "code": tags.get(tracking.CODE_TAG, ""),
-        "test_acc30": metrics["test_acc30"], "test_mederr": metrics["test_mederr"],
-        "val_acc30": metrics.get("best_val_acc30", math.nan),
-        "val_mederr": metrics.get("best_val_mederr", math.nan),
-        **{key: metrics.get(key, math.nan) for key in (
-            "wall_s", "train_flops", "identity_ratio", "pose_ratio", "test_flip_share",
-            "test_acc30_folded", "steps", "labelled_models", "val_images", *SURE_COLUMNS)},
+        ACC30.name: metrics[ACC30.name], MEDERR.name: metrics[MEDERR.name],
+        VAL_ACC30: metrics.get(BEST_VAL_ACC30, math.nan),
+        VAL_MEDERR: metrics.get(BEST_VAL_MEDERR, math.nan),
+        **{key: metrics.get(key, math.nan) for key in (*RUN_NUMBERS, *SURE_COLUMNS)},
         **dict.fromkeys(ANGLE_COLUMNS, math.nan),  # from predictions.csv
         "lr_cuts": metrics.get("lr_cuts", 0.0),
         "stopped_by": tags.get("stopped_by", "?"), "stopping_rule": stopping_rule(params),
@@ -149,7 +146,7 @@ def from_store(store, experiment_id: str, sweep: str, none_ok: bool = False) -> 
     runs = tracking.search_all(store, [experiment_id], f"tags.`{tracking.SWEEP_TAG}` = "
                                f"'{sweep}' and attributes.status = 'FINISHED'")
     rows = [migrate(run) for run in runs if run.data.tags.get(tracking.KIND_TAG) != "sweep"
-            and "test_acc30" in run.data.metrics]
+            and ACC30.name in run.data.metrics]
     if not rows and not none_ok:
         raise ConfigError(f"no finished runs of sweep {sweep!r} in the tracking store")
     frame = pd.DataFrame(rows, columns=COLUMNS)
@@ -191,12 +188,12 @@ def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
         models = table.model_id.astype(str)
         # Acc@30 of each test model: the test split's own sampling error
         if "error_deg" in table:
-            frame.at[index, "test_acc30_by_model"] = (
+            frame.at[index, ACC30_BY_MODEL] = (
                 (table.error_deg <= geometry.ACC_THRESHOLD_DEG).groupby(models).mean()
                 * 100.0).to_dict()
         # each test model's mean azimuth error: a model turned round shows ~180°
         azimuth = pd.Series(geometry.azimuth_error(table.gt_azimuth, table.pred_azimuth))
-        frame.at[index, "test_azimuth_by_model"] = azimuth.groupby(models).mean().to_dict()
+        frame.at[index, AZIMUTH_BY_MODEL] = azimuth.groupby(models).mean().to_dict()
     return frame
 
 
@@ -206,13 +203,13 @@ def curves_from_store(store, frame: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for run in frame.itertuples():
         seen = set()
-        for metric in sorted(store.get_metric_history(run.run_id, "val_acc30"),
+        for metric in sorted(store.get_metric_history(run.run_id, VAL_ACC30),
                              key=lambda m: m.timestamp):
             if metric.step not in seen:
                 seen.add(metric.step)
                 rows.append({"cell": run.cell, "step": int(metric.step),
-                             "val_acc30": float(metric.value)})
-    return pd.DataFrame(rows, columns=["cell", "step", "val_acc30"])
+                             VAL_ACC30: float(metric.value)})
+    return pd.DataFrame(rows, columns=["cell", "step", VAL_ACC30])
 
 
 def legacy_preset(command: str, sweep: str) -> str:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 
+from bench.metrics import PRIMARY
 from bench.report import records as records_
 from bench.report.looks import planned_look_seeds, sweep_verdicts
 
@@ -16,7 +17,7 @@ def mark_unasked(rows: list[dict], records: records_.Records) -> dict | None:
     that rule would not have asked for gets ``unasked`` in its Acc@30 result. Returns the
     replay with the contrasts it decides, or None for a sweep not run in rounds."""
     from bench.report.schedule import planned_looks, replay
-    from bench.report.verdicts import PRIMARY, is_decided
+    from bench.report.verdicts import is_decided
 
     plan = records.round_plan
     if not plan or records.runs.empty:
@@ -44,7 +45,7 @@ def replay_lines(found: dict | None, rows: list[dict], records: records_.Records
     the verdict rows a report shows)."""
     if found is None:
         return []
-    marked = sum(bool(r["test_acc30"].get("unasked")) for r in rows if r["planned"])
+    marked = sum(bool(r[PRIMARY].get("unasked")) for r in rows if r["planned"])
     lines = ["The same rounds taken again on these records under the rule as it is now "
              "(`bench/report/schedule.py` replay: the exact power of `bench/report/power.py`, "
              "one family for both verdict words): "

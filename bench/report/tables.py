@@ -4,7 +4,7 @@ Tables follow the paper's layout: one row per (method, setting), two columns (Ac
 MedErr ↓) per category, each cell ``mean ± std [95% CI] (n)`` over seeds. An Acc@30 cell
 is bold only when the verdict engine (bench/report/verdicts.py) puts its method ahead of
 every other method in that setting. A runs frame has one row per finished run
-(bench.report.records.COLUMNS). Formatting only: every test and verdict comes in.
+(bench.metrics.COLUMNS). Formatting only: every test and verdict comes in.
 """
 
 from __future__ import annotations
@@ -14,6 +14,21 @@ import math
 import pandas as pd
 
 from bench import geometry
+from bench.metrics import (
+    ACC30,
+    ACC30_FOLDED,
+    ACC30_MIRROR_X,
+    ACC30_MIRROR_Y,
+    AZIMUTH_BY_MODEL,
+    AZIMUTH_MEDERR,
+    ELEVATION_MEDERR,
+    FLIP_SHARE,
+    MEDERR,
+    QUARTER_SHARE,
+    RESULT,
+    UNCERTAINTY_AUROC,
+    surest,
+)
 from bench.report import stats
 from bench.report.arms import (
     GROUP_AXES,
@@ -30,7 +45,6 @@ from bench.report.arms import (
     method_order,
     replicate_name,
     setting_axes,
-    split_metrics,
     table_axes,
     value_label,
     with_arm_names,
@@ -59,12 +73,13 @@ def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test",
     """The paper-layout table for the runs in ``frame`` (pure: golden-file tested), of the
     test split or, for a tuning sweep, of the validation split. ``contrasts``: the verdict
     rows (verdicts.shown) that decide the bold; none given, nothing is bold."""
-    metrics = split_metrics(split)
+    metrics = [(m.on(split), m.higher_is_better) for m in RESULT]
     axes = table_axes(frame)
     categories = category_order(frame, categories)
     methods = method_order(frame["method"].unique())
     header = ["Method", *[axis_header(a) for a in axes]]
-    header += [f"{c} {m}" for c in categories for m in ("Acc@30 ↑", "MedErr ↓")]
+    header += [f"{c} {m.label} {'↑' if m.higher_is_better else '↓'}" for c in categories
+               for m in RESULT]
     lines = ["| " + " | ".join(header) + " |",
              "|" + "|".join(["---"] * (1 + len(axes)) + ["---:"] * 2 * len(categories)) + "|"]
     keyed = {(row["category"], float(row["labels"]), int(row["views"]), row["a"], row["b"]):
@@ -74,7 +89,7 @@ def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test",
         group = _where(named, setting, axes)
         best = {(c, column): best_arm(group[group.category == c], column, higher, keyed)
                 if split == "test" and (group.category == c).any() else None
-                for c in categories for column, _, higher in metrics}
+                for c in categories for column, higher in metrics}
         for method in methods:
             rows = group[group.method == method]
             if rows.empty:
@@ -82,7 +97,7 @@ def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test",
             cells = [method, *[value_label(setting[a]) for a in axes]]
             for c in categories:
                 sub = rows[rows.category == c]
-                for column, _, _ in metrics:
+                for column, _ in metrics:
                     text = _fmt(sub[column], interval=True)
                     cells.append(f"**{text}**" if best[(c, column)] == method else text)
             lines.append("| " + " | ".join(cells) + " |")
@@ -95,7 +110,7 @@ def summary_rows(frame: pd.DataFrame) -> list[dict]:
     rows = []
     for keys, group in frame.groupby(["method", "category", *axes], sort=False):
         record = dict(zip(["method", "category", *axes], keys, strict=True))
-        for column in ("test_acc30", "test_mederr"):
+        for column in (m.name for m in RESULT):
             values = group[column]
             record[f"{column}_mean"] = float(values.mean())
             record[f"{column}_std"] = float(values.std(ddof=1)) if len(values) > 1 else 0.0
@@ -191,10 +206,10 @@ def collapses_table(frame: pd.DataFrame, categories=None) -> str | None:
         low, high = proportion_confint(count, total, alpha=0.05, method="beta")
         return f"{count} of {total} [{100 * low:.0f}, {100 * high:.0f}]"
 
-    rows = frame[frame.test_acc30.notna()]
+    rows = frame[frame[ACC30.name].notna()]
     if rows.empty:
         return None
-    return _per_cell_table(rows, categories, {"test_acc30": "Collapsed runs [95% interval, %]"},
+    return _per_cell_table(rows, categories, {ACC30.name: "Collapsed runs [95% interval, %]"},
                            cell_text=text)
 
 
@@ -237,16 +252,16 @@ def labelled_table(frame: pd.DataFrame, categories=None) -> str | None:
 def facing_table(frame: pd.DataFrame, categories=None, turned: float = 150.0) -> str | None:
     """Under full supervision, each test model's mean azimuth error per method and
     category, worst first; a model above ``turned`` degrees is flagged as turned round."""
-    if "test_azimuth_by_model" not in frame:
+    if AZIMUTH_BY_MODEL not in frame:
         return None
-    rows = frame[(frame.labels == 100) & frame.test_azimuth_by_model.notna()]
+    rows = frame[(frame.labels == 100) & frame[AZIMUTH_BY_MODEL].notna()]
     if rows.empty:
         return None
     lines = ["| Method | Category | Test model | Mean azimuth error (°) | Runs |",
              "|---|---|---|---:|---:|"]
     for category in category_order(rows, categories):
         for method, group in rows[rows.category == category].groupby("method", sort=False):
-            per_model = pd.DataFrame(list(group.test_azimuth_by_model)).mean()
+            per_model = pd.DataFrame(list(group[AZIMUTH_BY_MODEL])).mean()
             for model, error in per_model.sort_values(ascending=False).items():
                 flag = " **turned round?**" if error > turned else ""
                 lines.append(f"| {method} | {category} | {model}{flag} | {error:.1f} | "
@@ -258,14 +273,14 @@ def flips_table(frame: pd.DataFrame, categories=None) -> str | None:
     """Front/back symmetry per method, category and label percent: the share of test
     errors above 150°, Acc@30 with those flips forgiven, and the Acc@30 points that the
     flips cost (folded minus plain)."""
-    if "test_flip_share" not in frame:
+    if FLIP_SHARE.name not in frame:
         return None
-    rows = frame[frame.test_flip_share.notna()]
+    rows = frame[frame[FLIP_SHARE.name].notna()]
     if rows.empty:
         return None
-    rows = rows.assign(flip_cost=rows.test_acc30_folded - rows.test_acc30)
+    rows = rows.assign(flip_cost=rows[ACC30_FOLDED.name] - rows[ACC30.name])
     return _per_cell_table(rows, categories, {
-        "test_flip_share": "Errors > 150° (%)", "test_acc30_folded": "Acc@30, flips forgiven",
+        FLIP_SHARE.name: FLIP_SHARE.label, ACC30_FOLDED.name: ACC30_FOLDED.label,
         "flip_cost": "Acc@30 points lost to flips"})
 
 
@@ -273,46 +288,45 @@ def selective_table(frame: pd.DataFrame, categories=None) -> str | None:
     """For methods that rank their own test images by an uncertainty: Acc@30 and MedErr of
     the surest 25/50/75/100% of images, and the uncertainty's AUROC for errors above
     30° (bench.geometry.selective_summary)."""
-    if frame.get("test_uncertainty_auroc", pd.Series(dtype=float)).notna().sum() == 0:
+    auroc = UNCERTAINTY_AUROC.name
+    if frame.get(auroc, pd.Series(dtype=float)).notna().sum() == 0:
         return None
-    rows = frame[frame.test_uncertainty_auroc.notna()]
-    columns = {f"test_acc30_surest{share}": f"Acc@30, surest {share}%"
-               for share in geometry.SURE_SHARES}
-    columns["test_acc30"] = "Acc@30, all"
-    columns.update({f"test_mederr_surest{share}": f"MedErr, surest {share}%"
-                    for share in geometry.SURE_SHARES})
-    columns["test_mederr"] = "MedErr, all"
+    rows = frame[frame[auroc].notna()]
+    columns = {}
+    for metric in RESULT:
+        columns.update({surest(metric, share): f"{metric.label}, surest {share}%"
+                        for share in geometry.SURE_SHARES})
+        columns[metric.name] = f"{metric.label}, all"
     table = _per_cell_table(rows, categories, columns)
-    auroc = _per_cell_table(rows, categories, {"test_uncertainty_auroc": "AUROC"}, digits=3)
+    auroc = _per_cell_table(rows, categories, {auroc: UNCERTAINTY_AUROC.label},
+                            digits=UNCERTAINTY_AUROC.digits)
     return table + "\n" + auroc
 
 
 def angles_table(frame: pd.DataFrame, categories=None) -> str | None:
     """Per method, category and setting: which angle carries the error (the columns of
-    bench.report.ANGLE_COLUMNS)."""
-    if "test_azimuth_mederr" not in frame:
+    bench.metrics.ANGLE_COLUMNS)."""
+    if AZIMUTH_MEDERR.name not in frame:
         return None
-    rows = frame[frame.test_azimuth_mederr.notna()]
+    rows = frame[frame[AZIMUTH_MEDERR.name].notna()]
     if rows.empty:
         return None
     return _per_cell_table(rows, categories, {
-        "test_azimuth_mederr": "Azimuth MedErr (°)",
-        "test_elevation_mederr": "Elevation MedErr (°)",
-        "test_quarter_share": "Azimuth off by 60-120° (%)"})
+        m.name: m.label for m in (AZIMUTH_MEDERR, ELEVATION_MEDERR, QUARTER_SHARE)})
 
 
 def mirrors_table(frame: pd.DataFrame, categories=None) -> str | None:
     """Per method, category and setting: the Acc@30 points that forgiving each mirror
     fold of geometry.MIRRORS adds (forgiven minus plain)."""
-    if "test_acc30_mirror_y" not in frame:
+    if ACC30_MIRROR_Y.name not in frame:
         return None
-    rows = frame[frame.test_acc30_mirror_y.notna()]
+    rows = frame[frame[ACC30_MIRROR_Y.name].notna()]
     if rows.empty:
         return None
-    rows = rows.assign(mirror_y_gain=rows.test_acc30_mirror_y - rows.test_acc30,
-                       mirror_x_gain=rows.test_acc30_mirror_x - rows.test_acc30)
+    rows = rows.assign(mirror_y_gain=rows[ACC30_MIRROR_Y.name] - rows[ACC30.name],
+                       mirror_x_gain=rows[ACC30_MIRROR_X.name] - rows[ACC30.name])
     return _per_cell_table(rows, categories, {
-        "test_acc30": "Acc@30",
+        ACC30.name: ACC30.label,
         "mirror_y_gain": "+ points, a → 180° − a forgiven",
         "mirror_x_gain": "+ points, a → −a forgiven"})
 
@@ -348,7 +362,7 @@ def per_seed_table(frame: pd.DataFrame, categories=None) -> str | None:
         for _, key in _settings(in_category, GROUP_AXES).iterrows():
             group = _where(in_category, key, GROUP_AXES)
             for name, rows in _arms(group, axes):
-                acc, err = _by_seed(rows, "test_acc30"), _by_seed(rows, "test_mederr")
+                acc, err = _by_seed(rows, ACC30.name), _by_seed(rows, MEDERR.name)
                 cells = [f"{acc[s]:.1f} / {err[s]:.1f}" if s in acc.index else "–"
                          for s in seeds]
                 views = [value_label(key["views"].item())] if with_views else []

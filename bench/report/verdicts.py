@@ -39,10 +39,10 @@ import dataclasses
 import pandas as pd
 
 from bench.errors import ConfigError
+from bench.metrics import ACC30_BY_MODEL, PRIMARY, RESULT
 from bench.report import stats
 from bench.report.arms import (
     GROUP_AXES,
-    METRICS,
     PLAIN_VALUES,
     _arms,
     _by_replicate,
@@ -56,7 +56,6 @@ from bench.report.arms import (
     with_arm_names,
 )
 
-PRIMARY = "test_acc30"  # the metric that verdicts are about
 POWER = 0.8  # the power that "pairs needed" plans for
 MAX_ALL_PAIRS = 6  # above this many arms in a group: the first and the plain arm only
 
@@ -154,10 +153,10 @@ def _is_plain(arm: pd.DataFrame, axes: list[str]) -> bool:
 def model_differences(a: pd.DataFrame, b: pd.DataFrame) -> list[list[float]]:
     """Per shared seed, arm b's Acc@30 minus arm a's on each test model (the column
     test_acc30_by_model: model id -> Acc@30); empty where a run lacks it."""
-    if "test_acc30_by_model" not in a or "test_acc30_by_model" not in b \
-            or a["test_acc30_by_model"].isna().all():
+    if ACC30_BY_MODEL not in a or ACC30_BY_MODEL not in b \
+            or a[ACC30_BY_MODEL].isna().all():
         return []
-    by_a, by_b = (_by_replicate(rows)["test_acc30_by_model"].first() for rows in (a, b))
+    by_a, by_b = (_by_replicate(rows)[ACC30_BY_MODEL].first() for rows in (a, b))
     table = []
     for seed in by_a.index.intersection(by_b.index):
         model_a, model_b = by_a[seed], by_b[seed]
@@ -222,7 +221,7 @@ def paired_rows(frame: pd.DataFrame, categories=None, descriptive: bool = True
                   "labelled_models": labelled_count(group),
                   "a": name_a, "b": name_b, "planned": is_planned,
                   "cells_a": sorted(a.cell), "cells_b": sorted(b.cell)}
-        for column, _, _ in METRICS if descriptive else [(PRIMARY, None, None)]:
+        for column in [m.name for m in RESULT] if descriptive else [PRIMARY]:
             values_a, values_b = _by_seed(a, column), _by_seed(b, column)
             seeds = values_a.index.intersection(values_b.index)
             record[column] = {**stats.paired(values_a[seeds], values_b[seeds], descriptive),

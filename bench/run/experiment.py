@@ -14,6 +14,7 @@ from bench import geometry, signals, tracking
 from bench.config import RunConfig, validate
 from bench.data.spec import with_label_percent
 from bench.errors import failure
+from bench.metrics import VAL_ACC30, VAL_MEDERR
 from bench.run import loop, mlflow_run, plots
 from bench.run.mlflow_run import run_name
 from bench.run.novel_views import novel_view_rows
@@ -65,7 +66,7 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
             on_step=lambda step, losses: tracker.log_metrics(
                 {f"train_{k}": v for k, v in losses.items()}, step) if step % 10 == 0 else None,
             on_eval=lambda step, val, learning_rate: tracker.log_metrics(
-                {"val_acc30": val.acc30, "val_mederr": val.mederr, "lr": learning_rate}, step,
+                {VAL_ACC30: val.acc30, VAL_MEDERR: val.mederr, "lr": learning_rate}, step,
                 flush=True))
         signals.raise_if_asked()  # one that came in the last evaluation or after an early stop
         metrics = {**mlflow_run.summary_metrics(result),

@@ -29,6 +29,7 @@ from bench.data import spec as specs
 from bench.data import splits as splitting
 from bench.data.prepare import prepare_data
 from bench.errors import ConfigError
+from bench.metrics import VAL_ACC30, VAL_MEDERR
 from bench.registry import METHODS
 from bench.run.diagnostics import decoder_ratios
 from bench.run.evaluation import Evaluation, evaluate, fit_alignment
@@ -159,8 +160,8 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
         bar.update(1)
         if step % cfg.eval_every == 0 or step == cfg.max_steps:
             val = evaluate(method, splits.val, alignment_of(method, splits, cfg))
-            history.append({"step": step, "epoch": step / steps_per_epoch, "val_acc30": val.acc30,
-                            "val_mederr": val.mederr, "lr": rule.learning_rate, **losses})
+            history.append({"step": step, "epoch": step / steps_per_epoch, VAL_ACC30: val.acc30,
+                            VAL_MEDERR: val.mederr, "lr": rule.learning_rate, **losses})
             if on_eval:
                 on_eval(step, val, rule.learning_rate)
             bar.set_postfix(epoch=f"{step / steps_per_epoch:.1f}", loss=f"{losses['loss']:.4f}",

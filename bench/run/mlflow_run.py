@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.config import RunConfig
+from bench.metrics import ACC30, ACC30_FOLDED, BEST_VAL_ACC30, BEST_VAL_MEDERR, FLIP_SHARE, MEDERR
 from bench.tracking import TRACEBACK_FILE, _mlflow, client, experiment_id, git_commit, tracking_uri
 
 
@@ -157,10 +158,9 @@ def summary_metrics(result) -> dict[str, float]:
     # The restored best state's validation numbers get their own names: logged as val_*
     # they would add a second point at the last step of the validation curve.
     return {
-        "best_val_acc30": result.val.acc30, "best_val_mederr": result.val.mederr,
-        "test_acc30": result.test.acc30, "test_mederr": result.test.mederr,
-        "test_flip_share": result.test.flip_share,
-        "test_acc30_folded": result.test.acc30_folded,
+        BEST_VAL_ACC30: result.val.acc30, BEST_VAL_MEDERR: result.val.mederr,
+        ACC30.name: result.test.acc30, MEDERR.name: result.test.mederr,
+        FLIP_SHARE.name: result.test.flip_share, ACC30_FOLDED.name: result.test.acc30_folded,
         **{f"test_{name}": value for name, value in result.test.selective.items()},
         "wall_s": result.wall_s, "train_images_per_s": result.train_images_per_s,
         "flops_per_step": result.flops_per_step, "train_flops": result.train_flops,
