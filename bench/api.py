@@ -107,8 +107,8 @@ class NoOptions:
 
 
 class Method:
-    """Subclass this (or methods.torch_base.TorchMethod, methods.jax_base.JaxMethod) and
-    declare an entry point.
+    """Subclass this (or bench.sdk.torch_base.TorchMethod, bench.sdk.jax_base.JaxMethod;
+    a method imports all of these from bench.sdk) and declare an entry point.
 
     ``run`` is the resolved bench.config.RunConfig (shared settings: width, lr, device,
     threads, cache_dir); ``options`` an instance of ``Options``, the method's own

@@ -3,8 +3,9 @@ unlabelled loss and the rate of an exponential-moving-average (EMA) teacher.
 
 Both count optimiser steps (``Method.step``), not the share of the step budget, so a
 ramp-up lasts as long whatever the step cap and however early a validation plateau ends
-a run. The EMA copies themselves are framework code: ``methods.torch_base.ema_copy`` and
-``ema_update`` for torch, ``methods.jax_base.ema_copy`` and ``ema_update`` for flax.nnx.
+a run. The EMA copies themselves are framework code: ``bench.sdk.torch_base.ema_copy``
+and ``ema_update`` for torch, ``bench.sdk.jax_base.ema_copy`` and ``ema_update`` for
+flax.nnx.
 """
 
 from __future__ import annotations

@@ -64,7 +64,7 @@ def carried_folder(tag: str) -> Path:
     return Path(tag) if Path(tag).is_absolute() else REPO_ROOT / tag
 
 
-def _mlflow():
+def mlflow_module():
     os.environ.setdefault("MLFLOW_ENABLE_ASYNC_LOGGING", "false")
     # `bench report` and `bench synth` download artifacts: no progress bar per file.
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
@@ -217,7 +217,7 @@ def _check_driver(uri: str) -> None:
 
 def reading_client(uri: str):
     """An MlflowClient for a command that only reads ``uri`` (see existing_store)."""
-    return _mlflow().MlflowClient(tracking_uri=answering(existing_store(uri)))
+    return mlflow_module().MlflowClient(tracking_uri=answering(existing_store(uri)))
 
 
 SERVER_TIMEOUT_VARIABLE = "VIEWBENCH_SERVER_TIMEOUT"  # seconds a server has to answer
@@ -299,7 +299,7 @@ def is_local_store(uri: str) -> bool:
 def client(uri: str):
     """An MlflowClient on ``uri``; a new sqlite store is created under a file lock first,
     because several processes creating one at once corrupt it."""
-    mlflow = _mlflow()
+    mlflow = mlflow_module()
     if uri.startswith("sqlite:///"):
         db = Path(uri.removeprefix("sqlite:///"))
         db.parent.mkdir(parents=True, exist_ok=True)

@@ -69,7 +69,7 @@ def test_train_step(benchmark, record, recorded, default_splits, name, settings,
     eager = [row["seconds"] for row in recorded if row["name"] == eager_label]
     if settings == {"compile": "on"} and eager:  # the verdict --compile auto reads
         from bench.config import cache_dir, resolve
-        from methods import torch_compile
+        from bench.sdk import torch_compile
 
         torch_compile.save_verdict(cache_dir(resolve({})),
                                    torch_compile.verdict_key(name, method.device),

@@ -19,13 +19,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from bench.api import check_ranges
-from bench.augment import perturbation_option
-from bench.geometry import torch_look_at_rotation
-from bench.teacher import ema_rate
+from bench.sdk import check_ranges, ema_rate, perturbation_option, torch_look_at_rotation
+from bench.sdk import nets_torch as nets
+from bench.sdk.torch_base import TorchMethod, ema_copy, ema_update
 from methods import matrix_fisher as fisher
-from methods import nets_torch as nets
-from methods.torch_base import TorchMethod, ema_copy, ema_update
 
 
 @dataclass(frozen=True)

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from bench.augment import perturbation_option
-from methods import nets_torch as nets
-from methods.torch_base import TorchMethod
+from bench.sdk import check_ranges, perturbation_option
+from bench.sdk import nets_torch as nets
+from bench.sdk.torch_base import TorchMethod
 
 
 @dataclass(frozen=True)
@@ -36,8 +36,9 @@ class FixMatchOptions:
         "strong", "perturbation of the view trained on the pseudo-label")
 
     def __post_init__(self):
-        if not 0 < self.tau <= 180 or self.weight < 0 or self.ratio < 1:
-            raise ValueError("fixmatch needs 0 < tau <= 180, weight >= 0 and ratio >= 1")
+        check_ranges(self, {"tau": (lambda v: 0 < v <= 180, "in (0, 180] degrees"),
+                            "weight": (lambda v: 0 <= v < math.inf, "a finite number >= 0"),
+                            "ratio": (lambda v: v >= 1, "at least 1")})
 
 
 class FixMatch(TorchMethod):

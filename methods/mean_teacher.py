@@ -19,11 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from bench.api import check_ranges
-from bench.augment import Perturbation
-from bench.teacher import ema_rate, sigmoid_rampup
-from methods import nets_torch as nets
-from methods.torch_base import TorchMethod, ema_copy, ema_update
+from bench.sdk import Perturbation, check_ranges, ema_rate, sigmoid_rampup
+from bench.sdk import nets_torch as nets
+from bench.sdk.torch_base import TorchMethod, ema_copy, ema_update
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """Ours in JAX/Flax (flax.nnx + optax): the same model, loss and outputs as ours_torch.
 
 The model is one nnx module and the training step one jitted function over (model,
-optimizer, batch), as in Flax's own examples; methods/jax_base.py holds that plumbing.
+optimizer, batch), as in Flax's own examples; bench/sdk/jax_base.py holds that plumbing.
 Networks and initialisation mirror the PyTorch ones so that weights can be copied across
 (tests/test_parity.py). The perceptual loss is PyTorch-only: its VGG16 weights come as a
 PyTorch file, and this method never imports torch.
@@ -15,9 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
-from bench.errors import ConfigError
-from methods import nets_jax as nets
-from methods.jax_base import JaxMethod
+from bench.sdk import check_ranges
+from bench.sdk import nets_jax as nets
+from bench.sdk.jax_base import JaxMethod
 from methods.ours_options import OursOptions, recon_weight
 
 
@@ -53,9 +53,9 @@ class OursJaxOptions(OursOptions):
 
     def __post_init__(self):
         super().__post_init__()
-        if self.recon_loss not in nets.RECON_LOSSES:
-            raise ConfigError(f"ours_jax supports recon_loss {', '.join(nets.RECON_LOSSES)}; "
-                              f"the perceptual loss is PyTorch-only (use --method ours)")
+        check_ranges(self, {"recon_loss": (
+            lambda v: v in nets.RECON_LOSSES, f"one of {', '.join(nets.RECON_LOSSES)} (the "
+            "perceptual loss is PyTorch-only: use --method ours)")})
 
 
 class OursJax(JaxMethod):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from bench.errors import ConfigError
+from bench.sdk import ConfigError, check_ranges
 
 RECON_LOSSES = ("l2", "perceptual", "ssim")
 MAX_POINTS = 4096  # k far beyond the paper's 256: the embedding and decoder grow with it
@@ -34,11 +34,9 @@ class OursOptions:
 
     def __post_init__(self):
         paper_lambda(self.lam, 1, 1)
-        if not 1 <= self.points <= MAX_POINTS:
-            raise ConfigError(f"points must be in [1, {MAX_POINTS}], got {self.points}")
-        if self.recon_loss not in RECON_LOSSES:
-            raise ConfigError(f"recon_loss must be one of {', '.join(RECON_LOSSES)}, got "
-                              f"{self.recon_loss!r}")
+        check_ranges(self, {
+            "points": (lambda v: 1 <= v <= MAX_POINTS, f"in [1, {MAX_POINTS}]"),
+            "recon_loss": (lambda v: v in RECON_LOSSES, f"one of {', '.join(RECON_LOSSES)}")})
 
 
 def paper_lambda(lam: str, labelled: int, unlabelled: int) -> float:

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from methods import losses_torch
-from methods import nets_torch as nets
+from bench.sdk import losses_torch
+from bench.sdk import nets_torch as nets
+from bench.sdk.torch_base import TorchMethod
 from methods.ours_options import OursOptions, recon_weight
-from methods.torch_base import TorchMethod
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from methods import nets_torch as nets
-from methods.torch_base import TorchMethod
+from bench.sdk import nets_torch as nets
+from bench.sdk.torch_base import TorchMethod
 
 
 class Regression(TorchMethod):

@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 def make_method(name, splits, seed=0, **overrides):
     """A registered method built for ``splits`` on the smoke profile, and one batch."""
     from bench.registry import METHODS
-    from bench.testing import build
+    from bench.sdk.testing import build
 
     method, sampler = build(METHODS.load(name), splits, seed, **overrides)
     return method, sampler.next(0.5)

@@ -119,7 +119,7 @@ BAD_INPUTS = [
     (RUN + ["--val-labels", "0"], "--val-labels must be"),
     (RUN + ["--select", "first"], "--select must be"),
     (RUN + ["--label-seed", "-2"], "--label-seed"),
-    (RUN + ["--method", "fixmatch", "--set", "tau=0"], "0 < tau <= 180"),
+    (RUN + ["--method", "fixmatch", "--set", "tau=0"], "tau must be in (0, 180]"),
     (RUN + ["--method", "fixmatch", "--set", "strong=flip"], "strong must be one of weak, strong"),
     (["sweep", "smoke", "--label-seeds", "0"], "--label-seeds"),
     (["report", "x", "--where", "lr=1"], "--where takes SETTING=VALUE"),

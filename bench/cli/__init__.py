@@ -72,7 +72,7 @@ def cmd_ls(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from bench.data.render_command import render_dataset
+    from bench.cli.render import render_dataset
 
     render_dataset(args.dataset, args.category, args.workers, args.backend, args.force,
                    args.cache_dir, args.skip_bad_meshes, args.install)
@@ -122,7 +122,7 @@ def cmd_synth(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from bench.sweep.command import SweepRequest, sweep_command
+    from bench.cli.sweep import SweepRequest, sweep_command
     from bench.sweep.files import portable_preset
 
     preset = portable_preset(args.preset)
@@ -141,7 +141,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from bench.report.command import report_command
+    from bench.cli.report import report_command
 
     summary = report_command(args)
     if args.summary and not args.json:  # Markdown on stdout, the files written on stderr
@@ -153,7 +153,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_plan(args) -> int:
-    from bench.report.plan import plan_command
+    from bench.cli.report import plan_command
 
     summary = plan_command(args)
     emit(args, summary.pop("text"), summary)

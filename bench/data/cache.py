@@ -98,13 +98,13 @@ def _distinct_package_models(spec: DatasetSpec, category: str
 
 def draw_views(spec: DatasetSpec, category: str, count: int) -> tuple[np.ndarray, np.ndarray]:
     """Azimuth and elevation (count, views), uniform in the spec's ranges."""
-    rng = np.random.default_rng([spec.seed, _stable_int(category), 1])
+    rng = np.random.default_rng([spec.seed, stable_int(category), 1])
     azimuth = rng.uniform(*spec.azimuth, size=(count, spec.views)) % 360.0
     elevation = rng.uniform(*spec.elevation, size=(count, spec.views))
     return azimuth, elevation
 
 
-def _stable_int(text: str) -> int:
+def stable_int(text: str) -> int:
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bench.config import validation_images
-from bench.data.cache import RenderedCategory, _stable_int
+from bench.data.cache import RenderedCategory, stable_int
 from bench.data.spec import DatasetSpec, split_sizes
 from bench.errors import ConfigError
 
@@ -52,7 +52,7 @@ class Splits:
 
 
 def split_models(spec: DatasetSpec, category: str, names: list[str]) -> dict[str, list[str]]:
-    order = np.random.default_rng([spec.seed, _stable_int(category), 2]).permutation(len(names))
+    order = np.random.default_rng([spec.seed, stable_int(category), 2]).permutation(len(names))
     shuffled = [names[i] for i in order]
     n_train, n_val, _ = split_sizes(spec.split, len(names))
     return {"train": shuffled[:n_train], "val": shuffled[n_train:n_train + n_val],
@@ -79,7 +79,7 @@ def labelled_models(num_models: int, percent: float, label_seed: int, category: 
                     count: int = 0) -> np.ndarray:
     """Indices of labelled training models, ``count`` of them if given, else ``percent``
     of them; nested across percents and counts for one label seed."""
-    order = np.random.default_rng([label_seed, _stable_int(category), 3]).permutation(num_models)
+    order = np.random.default_rng([label_seed, stable_int(category), 3]).permutation(num_models)
     return np.sort(order[: min(count, num_models) or labelled_count(percent, num_models)])
 
 
@@ -88,7 +88,7 @@ def validation_models(num_models: int, images: int, views: int, label_seed: int,
     """Indices of the validation models kept as labelled for a budget of ``images``
     validation images: at least one model; nested across budgets for one label seed."""
     keep = min(num_models, max(1, int(round(images / views))))
-    order = np.random.default_rng([label_seed, _stable_int(category), 4]).permutation(num_models)
+    order = np.random.default_rng([label_seed, stable_int(category), 4]).permutation(num_models)
     return np.sort(order[:keep])
 
 

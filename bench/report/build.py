@@ -3,7 +3,7 @@
 The records come from the tracking store (and are written under ``reports/data/SWEEP/``)
 or, with ``--from``, from such a folder alone. A report is a list of sections (SECTIONS),
 each a function of one ``View``: the runs it shows, the verdicts of the sweep's declared
-questions (bench/report/verdicts.py) for those runs, and the figures.
+questions (bench/verdicts/rule.py) for those runs, and the figures.
 """
 
 from __future__ import annotations
@@ -15,13 +15,10 @@ import pandas as pd
 
 from bench.errors import ConfigError
 from bench.paths import sweep_name, write_atomically
-from bench.report import aggregate, contrast_tables, paper_check, plan, tables
+from bench.report import contrast_tables, tables
 from bench.report import records as records_
-from bench.report import replayed as replayed_
-from bench.report.arms import label_column, with_arm_names
 from bench.report.figures import write_figures
 from bench.report.index import in_short
-from bench.report.looks import sweep_verdicts
 from bench.report.texts import (
     ANGLES_TEXT,
     COLLAPSE_TEXT,
@@ -31,7 +28,11 @@ from bench.report.texts import (
     SELECTIVE_TEXT,
     VERDICT_TEXT,
 )
-from bench.report.verdicts import Question, shown
+from bench.verdicts import aggregate, paper_check, plan
+from bench.verdicts import replayed as replayed_
+from bench.verdicts.arms import by_dataset, label_column, with_arm_names
+from bench.verdicts.looks import sweep_verdicts
+from bench.verdicts.rule import Question, shown
 
 DATA_FOLDER = records_.DATA
 
@@ -60,11 +61,10 @@ def build_report(records: records_.Records, out: Path, where=None, name: str | N
     sweep's questions; ``store``: where the per-run figures come from (else the records
     name those already in ``out``). Returns the files, tables and the summary."""
     name = name or records.sweep
-    everything = records_.by_dataset(records.runs)
-    frame = records_.by_dataset(records_.select_runs(records.runs, where or {}))
+    frame = by_dataset(records_.select_runs(records.runs, where or {}))
     if frame.empty:
         raise ConfigError(f"no finished run of sweep {records.sweep!r} matches --where")
-    categories = records_.dataset_categories(everything)
+    categories = records.categories
     questions, verdicts = sweep_verdicts(records)
     replayed = replayed_.mark_unasked(verdicts, records)
     selection = "".join(f" --where {key}={value}" for key, values in (where or {}).items()
@@ -76,7 +76,7 @@ def build_report(records: records_.Records, out: Path, where=None, name: str | N
                                                                if name != records.sweep else ""))
     view.replayed = replayed
     if against is not None:
-        compared = contrast_tables.against_rows(frame, records_.by_dataset(records_.select_runs(
+        compared = contrast_tables.against_rows(frame, by_dataset(records_.select_runs(
             against.runs, where or {})))
         if not compared:
             raise ConfigError(f"sweeps {records.sweep!r} and {against.sweep!r} share no "
@@ -205,7 +205,7 @@ def across_categories(view: View) -> list[str]:
         "Across categories",
         "One answer beside the per-category verdicts: each arm against the reference arm "
         "(augmented regression where it ran) over every category of a dataset and setting "
-        "(`bench/report/aggregate.py`). The aggregate "
+        "(`bench/verdicts/aggregate.py`). The aggregate "
         "ΔAcc@30 is the mean over categories of the mean paired difference; P(improvement) is "
         "the mean over categories of the chance that a run of the arm beats a run of the "
         "reference (ties count half). The intervals are stratified bootstrap percentile "

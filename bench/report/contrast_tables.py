@@ -1,6 +1,6 @@
 """Markdown tables of contrasts: paired differences, verdicts, transfer between datasets,
 dataset gaps, paired spread and a comparison against another store. Formatting only:
-every test and verdict comes in from bench/report/verdicts.py and stats.py."""
+every test and verdict comes in from bench/verdicts/rule.py and stats.py."""
 
 from __future__ import annotations
 
@@ -9,19 +9,19 @@ import math
 import pandas as pd
 
 from bench.metrics import ACC30_BY_MODEL, MEDERR, PRIMARY, RESULT
-from bench.report import stats
-from bench.report.arms import (
+from bench.report.tables import difference_interval, fmt_values
+from bench.verdicts import stats
+from bench.verdicts.arms import (
     GROUP_AXES,
-    _arms,
-    _settings,
-    _where,
     arm_axes,
+    arm_groups,
     category_order,
     labels_label,
+    rows_at,
+    settings_in,
     value_label,
 )
-from bench.report.tables import _fmt, difference_interval
-from bench.report.verdicts import is_decided
+from bench.verdicts.rule import is_decided
 
 
 def paired_table(rows: list[dict]) -> str | None:
@@ -55,13 +55,13 @@ def paired_table(rows: list[dict]) -> str | None:
 
 def pairs_cell(result: dict) -> str:
     """The pairs a verdict is of, and the look that gave it where a later look's runs
-    could not take it back (bench/report/looks.py)."""
+    could not take it back (bench/verdicts/looks.py)."""
     return f"{result['n']} (look {result['look']})" if result.get("look") else str(result["n"])
 
 
 def verdict_words(result: dict) -> str:
     """A contrast's verdict as a report prints it: both words where both tests passed, and
-    "provisional" on a word given between two planned looks (bench/report/plan.py)."""
+    "provisional" on a word given between two planned looks (bench/verdicts/plan.py)."""
     word = result["verdict"] + (f", and {result['also']}" if result.get("also") else "")
     return (word + (" (provisional: between two looks)" if result.get("provisional") else "")
             + (" †" if result.get("unasked") else ""))
@@ -158,16 +158,16 @@ def dataset_gap_table(frame: pd.DataFrame, categories=None) -> str | None:
              "|---|---|---|---|" + "---:|---:|---:|---:|" * len(RESULT)]
     for base in dict.fromkeys(c.split("@")[0] for c in category_order(rows, categories)):
         in_base = rows[rows.base == base]
-        for _, key in _settings(in_base, GROUP_AXES).iterrows():
-            group = _where(in_base, key, GROUP_AXES)
-            for arm, runs in _arms(group, axes):  # each arm on every dataset
+        for _, key in settings_in(in_base, GROUP_AXES).iterrows():
+            group = rows_at(in_base, key, GROUP_AXES)
+            for arm, runs in arm_groups(group, axes):  # each arm on every dataset
                 first, *others = sorted(runs.on.unique())
                 for second in others:
                     cells = [arm, base, value_label(key["labels"]), f"{first}, {second}"]
                     for column in (m.name for m in RESULT):
                         one, two = (runs[runs.on == d] for d in (first, second))
                         gap = stats.welch(*(_arm_estimate(r, column) for r in (one, two)))
-                        cells += [_fmt(one[column]), _fmt(two[column]),
+                        cells += [fmt_values(one[column]), fmt_values(two[column]),
                                   *_welch_cells(gap, min(len(one), len(two)))]
                     lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -231,8 +231,8 @@ def spread_rows(frame: pd.DataFrame, categories=None, column: str = PRIMARY) -> 
     out = []
     for category in category_order(frame, categories):
         in_category = frame[frame.category == category]
-        for _, key in _settings(in_category, GROUP_AXES).iterrows():
-            for name, rows in _arms(_where(in_category, key, GROUP_AXES), arm_axes(frame)):
+        for _, key in settings_in(in_category, GROUP_AXES).iterrows():
+            for name, rows in arm_groups(rows_at(in_category, key, GROUP_AXES), arm_axes(frame)):
                 per_label = rows.groupby("label_seed")[column]
                 if per_label.ngroups < 2 or per_label.count().min() < 2:
                     continue
@@ -274,9 +274,9 @@ def against_rows(frame: pd.DataFrame, other: pd.DataFrame) -> list[dict]:
     rows = []
     for category in category_order(both):
         in_category = both[both.category == category]
-        for _, key in _settings(in_category, GROUP_AXES).iterrows():
-            group = _where(in_category, key, GROUP_AXES)
-            for name, arm in _arms(group, arm_axes(frame)):
+        for _, key in settings_in(in_category, GROUP_AXES).iterrows():
+            group = rows_at(in_category, key, GROUP_AXES)
+            for name, arm in arm_groups(group, arm_axes(frame)):
                 record = {"arm": name, "category": category,
                           **{k: group[k].iloc[0].item() for k in GROUP_AXES}}
                 for column in columns:

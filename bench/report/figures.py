@@ -11,7 +11,8 @@ import pandas as pd
 
 from bench.metrics import PRIMARY, RESULT, UNCERTAINTY_AUROC, VAL_ACC30, surest
 from bench.paths import write_atomically
-from bench.report.arms import (
+from bench.run import plots
+from bench.verdicts.arms import (
     ARM_AXES,
     PLAIN_VALUES,
     arm_labels,
@@ -21,7 +22,6 @@ from bench.report.arms import (
     sorted_values,
     varies,
 )
-from bench.run import plots
 
 
 def _labels(row: dict) -> str:
@@ -239,7 +239,7 @@ def lambda_figure(frame: pd.DataFrame, out: Path, name: str) -> dict[str, str]:
     seed's runs joined by a thin line (a seed fixes the labelled set, so the lines are the
     paired comparison), the mean and its 95% t interval in black, and each method without
     a λ (regression) as a dashed line with its interval shaded."""
-    from bench.report import stats
+    from bench.verdicts import stats
 
     plt = plots.pyplot()
     values = sorted_values(frame, "lam")

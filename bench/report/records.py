@@ -50,7 +50,7 @@ from bench.metrics import (
     VAL_MEDERR,
 )
 from bench.paths import write_atomically
-from bench.report.arms import value_label
+from bench.verdicts.arms import METHOD_RANK, value_label
 
 SCHEMA = 2  # meta.json's "schema": bump when a file's columns change meaning
 OLDER_SCHEMAS = {1: "code"}  # schema -> the runs.csv column it lacked (read as "")
@@ -74,6 +74,17 @@ class Records:
     rounds: list = dataclasses.field(default_factory=list)  # ... and a line per round run
     families: dict = dataclasses.field(default_factory=dict)  # question -> planned contrasts
     round_plan: dict = dataclasses.field(default_factory=dict)  # first, step, max_seeds
+    # What a report needs of the checkout, written when the records are made, so that a
+    # report from records reads nothing else: the categories in their dataset specs' order
+    # and the methods in report order (the registry's report_order).
+    categories: list = dataclasses.field(default_factory=list)
+    method_order: list = dataclasses.field(default_factory=list)
+
+    def __post_init__(self):
+        if self.method_order:  # records made before they carried it: the registry's order
+            rank = {name: i for i, name in enumerate(self.method_order)}
+            self.runs = self.runs.assign(**{METHOD_RANK: [
+                rank.get(name, len(rank)) for name in self.runs["method"]]})
 
 
 def migrate(run) -> dict:
@@ -152,6 +163,8 @@ def from_store(store, experiment_id: str, sweep: str, none_ok: bool = False) -> 
     frame = pd.DataFrame(rows, columns=COLUMNS)
     frame = frame.sort_values("start_time").drop_duplicates("cell", keep="last")
     frame = with_angle_errors(store, frame.assign(options=varying_options(frame)))
+    from bench.registry import METHODS
+
     parent = tracking.sweep_parent(store, experiment_id, sweep)
     tags = parent.data.tags if parent else {}
     command = tags.get(tracking.COMMAND_TAG, "?")
@@ -162,7 +175,9 @@ def from_store(store, experiment_id: str, sweep: str, none_ok: bool = False) -> 
                    families=json.loads(tags.get(tracking.FAMILIES_TAG, "{}")),
                    round_plan=json.loads(tags.get(tracking.ROUND_PLAN_TAG, "{}")),
                    rounds=[line for line in tags.get(tracking.ROUNDS_TAG, "").split("\n")
-                           if line])
+                           if line],
+                   categories=dataset_categories(frame),
+                   method_order=METHODS.ordered(set(frame.method)))
 
 
 def with_angle_errors(store, frame: pd.DataFrame) -> pd.DataFrame:
@@ -242,7 +257,8 @@ def write(records: Records, folder: Path) -> None:
             "commands": records.commands, "figures": records.figures,
             "questions": records.questions, "reports": records.reports,
             **({"rounds": records.rounds} if records.rounds else {}),
-            **({"round_plan": records.round_plan} if records.round_plan else {})}
+            **({"round_plan": records.round_plan} if records.round_plan else {}),
+            "categories": records.categories, "method_order": records.method_order}
     # in the order written: a report lists its figures in the order it made them
     write_atomically(folder / "meta.json",
                      lambda path: path.write_text(json.dumps(meta, indent=1) + "\n"))
@@ -279,7 +295,9 @@ def read(folder: Path) -> Records:
                  for q in meta.get("questions", [])]
     return Records(meta["sweep"], runs, curves, meta["commands"], meta["preset"],
                    meta.get("figures", {}), questions, meta.get("reports", {}),
-                   rounds=meta.get("rounds", []), round_plan=meta.get("round_plan", {}))
+                   rounds=meta.get("rounds", []), round_plan=meta.get("round_plan", {}),
+                   categories=meta.get("categories", []),
+                   method_order=meta.get("method_order", []))
 
 
 def carry(fresh: Records, older: Records, codes: set[str]) -> Records:
@@ -290,11 +308,16 @@ def carry(fresh: Records, older: Records, codes: set[str]) -> Records:
     runs = pd.concat([fresh.runs, kept], ignore_index=True) if len(fresh.runs) else kept
     curves = pd.concat([fresh.curves, older.curves[older.curves.cell.isin(kept.cell)]],
                        ignore_index=True)
-    commands = older.commands + [c for c in fresh.commands if c not in older.commands]
-    rounds = older.rounds + [line for line in fresh.rounds if line not in older.rounds]
+
+    def union(first, then):
+        return first + [item for item in then if item not in first]
+
     return dataclasses.replace(fresh, runs=runs.reset_index(drop=True), curves=curves,
-                               commands=commands, rounds=rounds,
-                               round_plan=fresh.round_plan or older.round_plan)
+                               commands=union(older.commands, fresh.commands),
+                               rounds=union(older.rounds, fresh.rounds),
+                               round_plan=fresh.round_plan or older.round_plan,
+                               categories=union(fresh.categories, older.categories),
+                               method_order=union(fresh.method_order, older.method_order))
 
 
 # The run settings `bench report --where` can select on.
@@ -328,15 +351,6 @@ def select_runs(frame: pd.DataFrame, where: dict[str, set[str]]) -> pd.DataFrame
     for key, allowed in where.items():
         frame = frame[frame[key].map(value_label).isin(allowed)]
     return frame
-
-
-def by_dataset(frame: pd.DataFrame) -> pd.DataFrame:
-    """Runs of several datasets in one report: each category is named with its dataset
-    (``aeroplane@real-aeroplane``), so that every table, contrast and figure keeps them
-    apart as it keeps categories apart."""
-    if frame["dataset"].nunique() < 2:
-        return frame
-    return frame.assign(category=frame["category"] + "@" + frame["dataset"])
 
 
 def dataset_categories(frame: pd.DataFrame) -> list[str]:

@@ -2,7 +2,7 @@
 
 Tables follow the paper's layout: one row per (method, setting), two columns (Acc@30 ↑,
 MedErr ↓) per category, each cell ``mean ± std [95% CI] (n)`` over seeds. An Acc@30 cell
-is bold only when the verdict engine (bench/report/verdicts.py) puts its method ahead of
+is bold only when the verdict engine (bench/verdicts/rule.py) puts its method ahead of
 every other method in that setting. A runs frame has one row per finished run
 (bench.metrics.COLUMNS). Formatting only: every test and verdict comes in.
 """
@@ -29,27 +29,27 @@ from bench.metrics import (
     UNCERTAINTY_AUROC,
     surest,
 )
-from bench.report import stats
-from bench.report.arms import (
+from bench.verdicts import stats
+from bench.verdicts.arms import (
     GROUP_AXES,
-    _arms,
-    _by_replicate,
-    _by_seed,
-    _settings,
-    _where,
     arm_axes,
+    arm_groups,
     axis_header,
+    by_replicate,
+    by_seed,
     category_order,
     labelled_count,
     labels_label,
     method_order,
     replicate_name,
+    rows_at,
     setting_axes,
+    settings_in,
     table_axes,
     value_label,
     with_arm_names,
 )
-from bench.report.verdicts import best_arm
+from bench.verdicts.rule import best_arm
 
 
 def difference_interval(interval) -> str:
@@ -57,7 +57,7 @@ def difference_interval(interval) -> str:
     return f"[{interval[0]:+.1f}, {interval[1]:+.1f}]"
 
 
-def _fmt(values: pd.Series, digits: int = 1, interval: bool = False) -> str:
+def fmt_values(values: pd.Series, digits: int = 1, interval: bool = False) -> str:
     if len(values) == 0:
         return "–"
     if len(values) == 1:  # one seed has no spread: a "± 0.0" would claim one
@@ -76,7 +76,7 @@ def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test",
     metrics = [(m.on(split), m.higher_is_better) for m in RESULT]
     axes = table_axes(frame)
     categories = category_order(frame, categories)
-    methods = method_order(frame["method"].unique())
+    methods = method_order(frame)
     header = ["Method", *[axis_header(a) for a in axes]]
     header += [f"{c} {m.label} {'↑' if m.higher_is_better else '↓'}" for c in categories
                for m in RESULT]
@@ -85,8 +85,8 @@ def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test",
     keyed = {(row["category"], float(row["labels"]), int(row["views"]), row["a"], row["b"]):
              row for row in contrasts or []}
     named = with_arm_names(frame)
-    for _, setting in _settings(named, axes).iterrows():
-        group = _where(named, setting, axes)
+    for _, setting in settings_in(named, axes).iterrows():
+        group = rows_at(named, setting, axes)
         best = {(c, column): best_arm(group[group.category == c], column, higher, keyed)
                 if split == "test" and (group.category == c).any() else None
                 for c in categories for column, higher in metrics}
@@ -98,7 +98,7 @@ def markdown_table(frame: pd.DataFrame, categories=None, split: str = "test",
             for c in categories:
                 sub = rows[rows.category == c]
                 for column, _ in metrics:
-                    text = _fmt(sub[column], interval=True)
+                    text = fmt_values(sub[column], interval=True)
                     cells.append(f"**{text}**" if best[(c, column)] == method else text)
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -121,7 +121,7 @@ def summary_rows(frame: pd.DataFrame) -> list[dict]:
         if "label_seed" in group:
             record["label_seeds"] = sorted(int(s) for s in group.label_seed)
         rows.append(record)
-    order = {m: i for i, m in enumerate(method_order(frame["method"].unique()))}
+    order = {m: i for i, m in enumerate(method_order(frame))}
     return sorted(rows, key=lambda r: (order[r["method"]], r["category"]))
 
 
@@ -131,7 +131,7 @@ def budget_table(frame: pd.DataFrame) -> str:
     lines = ["| Method | Trials | Label seeds | Seeds | Runs | Labelled validation images "
              "per run |", "|---|---:|---|---|---:|---:|"]
     named = with_arm_names(frame)
-    for method in method_order(frame["method"].unique()):
+    for method in method_order(frame):
         rows = named[named.method == method]
         images = rows.val_images.dropna()
         lines.append(f"| {method} | {rows.arm.nunique()} | "
@@ -147,7 +147,7 @@ def compute_table(frame: pd.DataFrame) -> str:
     lines = ["| Method | Runs | Median wall time (s) | Total wall time (min) | Median steps | "
              "Median training GFLOPs | Early-stopped | Hit step cap | Cut the learning rate |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for arm, rows in _arms(frame, arm_axes(frame)):
+    for arm, rows in arm_groups(frame, arm_axes(frame)):
         stopped = int((rows.stopped_by == "early_stopping").sum())
         capped = int((rows.stopped_by == "step_cap").sum())
         cut = int((rows.lr_cuts > 0).sum())
@@ -170,15 +170,15 @@ def _per_cell_table(rows: pd.DataFrame, categories, columns: dict[str, str],
     lines = ["| Method | Category | " + " | ".join(axis_header(a) for a in axes) + " | "
              + " | ".join(columns.values()) + " |",
              "|---|---|" + "---|" * len(axes) + "---:|" * len(columns)]
-    settings = _settings(rows, axes)
-    for method in method_order(rows["method"].unique()):
+    settings = settings_in(rows, axes)
+    for method in method_order(rows):
         for category in category_order(rows, categories):
             sub = rows[(rows.method == method) & (rows.category == category)]
             for _, setting in settings.iterrows():
-                cell = _where(sub, setting, axes)
+                cell = rows_at(sub, setting, axes)
                 if cell.empty:
                     continue
-                values = " | ".join(_fmt(cell[c], digits) if cell_text is None
+                values = " | ".join(fmt_values(cell[c], digits) if cell_text is None
                                     else cell_text(cell, c) for c in columns)
                 keys = " | ".join(value_label(setting[a]) for a in axes)
                 lines.append(f"| {method} | {category} | {keys} | {values} |")
@@ -332,7 +332,7 @@ def mirrors_table(frame: pd.DataFrame, categories=None) -> str | None:
 
 
 def published_table(preset: str) -> str | None:
-    from bench.report.paper_numbers import PUBLISHED
+    from bench.verdicts.paper_numbers import PUBLISHED
 
     if preset not in PUBLISHED:
         return None
@@ -353,16 +353,16 @@ def per_seed_table(frame: pd.DataFrame, categories=None) -> str | None:
     if frame.empty:
         return None
     axes, with_views = arm_axes(frame), frame["views"].nunique() > 1
-    seeds = sorted(_by_replicate(frame).groups)
+    seeds = sorted(by_replicate(frame).groups)
     lines = ["| Arm | Category | Labels | " + ("Views | " if with_views else "")
              + " | ".join(replicate_name(s) for s in seeds) + " |",
              "|---|---|---|" + ("---|" if with_views else "") + "---:|" * len(seeds)]
     for category in category_order(frame, categories):
         in_category = frame[frame.category == category]
-        for _, key in _settings(in_category, GROUP_AXES).iterrows():
-            group = _where(in_category, key, GROUP_AXES)
-            for name, rows in _arms(group, axes):
-                acc, err = _by_seed(rows, ACC30.name), _by_seed(rows, MEDERR.name)
+        for _, key in settings_in(in_category, GROUP_AXES).iterrows():
+            group = rows_at(in_category, key, GROUP_AXES)
+            for name, rows in arm_groups(group, axes):
+                acc, err = by_seed(rows, ACC30.name), by_seed(rows, MEDERR.name)
                 cells = [f"{acc[s]:.1f} / {err[s]:.1f}" if s in acc.index else "–"
                          for s in seeds]
                 views = [value_label(key["views"].item())] if with_views else []

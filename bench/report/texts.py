@@ -6,7 +6,7 @@ from bench.report.tables import COLLAPSE_BELOW
 VERDICT_TEXT = (
     "The planned contrasts: the pairs of arms of one category and label percent that "
     "differ in one thing (the method, or one setting such as the augmentation). Each has "
-    "one word, on Acc@30 (`bench/report/verdicts.py`): **B ahead** / **A ahead** (B: the "
+    "one word, on Acc@30 (`bench/verdicts/rule.py`): **B ahead** / **A ahead** (B: the "
     "first-named arm) when the paired t-test's adjusted p is under α (α/looks for a sweep "
     "in rounds) and the 95% interval that also covers the sampling of the fixed test models "
     "excludes 0; **equivalent within ±m** when the two one-sided tests (TOST) give an "

@@ -16,7 +16,14 @@ import numpy as np
 
 from bench.config import RunConfig
 from bench.metrics import ACC30, ACC30_FOLDED, BEST_VAL_ACC30, BEST_VAL_MEDERR, FLIP_SHARE, MEDERR
-from bench.tracking import TRACEBACK_FILE, _mlflow, client, experiment_id, git_commit, tracking_uri
+from bench.tracking import (
+    TRACEBACK_FILE,
+    client,
+    experiment_id,
+    git_commit,
+    mlflow_module,
+    tracking_uri,
+)
 
 
 def run_name(cfg: RunConfig) -> str:
@@ -48,7 +55,7 @@ def dataset_input(spec, category: str, splits):
     """The rendered dataset as an MLflow run input: name, spec hash, test images. MLflow
     keeps one record per name and digest, shared by every run, so it holds nothing that
     differs between runs (split_metrics does)."""
-    entities = _mlflow().entities
+    entities = mlflow_module().entities
     dataset = entities.Dataset(name=f"{spec.name}/{category}", digest=spec.digest()[:36],
                                source_type="local", source=json.dumps({"spec": spec.name}),
                                profile=json.dumps({"test": int(splits.test.num_images)}))
@@ -98,14 +105,14 @@ class RunTracker:
         self._pending: list = []
         # the method's resolved options, not only those set on the command line
         params = flatten({**cfg.to_dict(), "method_options": options or {}})
-        mlflow = _mlflow()
+        mlflow = mlflow_module()
         self.store.log_batch(self.run_id, params=[mlflow.entities.Param(k, v)
                                                   for k, v in params.items()])
         if inputs:
             log_inputs(self.store, self.run_id, list(inputs))
 
     def log_metrics(self, metrics: dict[str, float], step: int, flush: bool = False) -> None:
-        mlflow = _mlflow()
+        mlflow = mlflow_module()
         stamp = int(1000 * time.time())
         self._pending += [mlflow.entities.Metric(k, float(v), stamp, step)
                           for k, v in metrics.items()]

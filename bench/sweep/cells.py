@@ -51,8 +51,9 @@ def describe_cell(cfg: RunConfig) -> str:
 
 # Where a run's numbers cannot come from: what lists, reports, schedules or logs runs. The
 # code version a reused cell must match leaves these out.
-NOT_NUMERIC = ("bench/cli", "bench/report", "bench/sweep", "bench/testing.py",
-               "bench/tracking.py", "bench/run/mlflow_run.py")
+NOT_NUMERIC = ("bench/cli", "bench/verdicts", "bench/report", "bench/sweep",
+               "bench/sdk/testing.py", "bench/metrics.py", "bench/tracking.py",
+               "bench/run/mlflow_run.py")
 # The libraries whose versions change a run's numbers.
 NUMERIC_LIBRARIES = ("numpy", "torch", "jax", "jaxlib", "flax", "optax", "pyrender", "trimesh")
 

@@ -2,7 +2,7 @@
 resolved RunConfig each).
 
 A sweep file holds one or more ``[[grid]]`` tables and the ``[[question]]`` tables its
-report answers (bench/report/verdicts.py). A grid maps axes to values; every combination
+report answers (bench/verdicts/rule.py). A grid maps axes to values; every combination
 is one cell, crossed with its seeds. Special keys: ``seeds`` (seed count per label
 percent), ``defaults`` (settings a run flag replaces), the ``settings`` axis (tables of
 run settings set together) and ``trials`` (per method, its own list of settings, one cell
@@ -16,13 +16,13 @@ import dataclasses
 from itertools import product
 from pathlib import Path
 
-from bench.config import RunConfig, method_options, resolve
+from bench.config import RunConfig, method_option, method_options, resolve
 from bench.data.spec import with_label_percent
 from bench.errors import ConfigError
 from bench.paths import PRESETS, SWEEP_DIR
 from bench.registry import METHODS
-from bench.report.questions import paper_labels, read_sweep_file
 from bench.sweep.cells import cell_id
+from bench.verdicts.questions import declared_questions, paper_labels, read_sweep_file
 
 EVERY_CATEGORY = "*"  # a preset's category axis: every category of the cells' dataset
 # a grid's axes: any run setting, and its special keys
@@ -214,3 +214,23 @@ def _without_defaults(cell: RunConfig) -> RunConfig:
     return dataclasses.replace(cell, method_options=tuple(kept))
 
 
+def declared_families(preset: str) -> dict[str, int]:
+    """Each of the sweep file's questions' planned contrasts over the whole file, every
+    grid, arm and setting of it, whatever part of it a command runs (--category,
+    --methods, a first round): the family its verdicts are adjusted for from the start."""
+    import pandas as pd
+
+    from bench.report.records import varying_options
+    from bench.verdicts.arms import by_dataset
+    from bench.verdicts.rule import Question, planned_families
+
+    cells = own_options_only(expand(preset, 1, {}, {}, None))
+    frame = pd.DataFrame([{
+        "cell": cell_id(c), "method": c.method, "category": c.category,
+        "labels": float(c.labels), "views": c.views, "lam": str(method_option(c, "lam", "")),
+        "lr": c.lr, "augment": c.augment, "precision": c.precision,
+        "val_labels": c.val_labels, "select": c.select, "dataset": c.dataset,
+        "options": {k: v for k, v in c.method_options if k != "lam"},
+        "seed": c.seed, "label_seed": c.seed} for c in cells])
+    frame = by_dataset(frame.assign(options=varying_options(frame)))
+    return planned_families(frame, declared_questions(preset) or [Question()])

@@ -5,11 +5,11 @@ each round the verdict engine looks at the runs: an arm gets more seeds only whi
 its planned contrasts is undecided and could still be decided within ``max_seeds`` pairs
 (bench plan's pairs for a δ difference or for equivalence). The next round adds ``step``
 seeds to those arms, until none is left or ``max_seeds`` is reached. Each look tests at
-α/looks, the looks this plan allows (bench/report/verdicts.py), so looking after every
+α/looks, the looks this plan allows (bench/verdicts/rule.py), so looking after every
 round does not raise the chance of a false verdict above α. Rerunning the same command
 resumes: finished cells are skipped and the same looks give the same decisions, since a
 look sees only the seeds its round ran, never the later ones a stopped round left behind.
-The rule itself, on records alone, is bench/report/schedule.py; this module runs it on the
+The rule itself, on records alone, is bench/verdicts/schedule.py; this module runs it on the
 store.
 """
 
@@ -20,15 +20,15 @@ import json
 from bench import tracking
 from bench.config import RunConfig
 from bench.errors import ConfigError
-from bench.report.schedule import look_at, planned_looks, take_rounds
 from bench.sweep.cells import cell_id
 from bench.sweep.executors import execute
+from bench.verdicts.schedule import look_at, planned_looks, take_rounds
 
 
 def check_rounds(seeds: int | None, step: int, max_seeds: int) -> int:
     """The seeds of the first round (--seeds, else the fewest pairs a verdict takes), once
     the rounds' settings are checked."""
-    from bench.report.stats import VERDICT_MIN_N
+    from bench.verdicts.stats import VERDICT_MIN_N
 
     first = seeds or VERDICT_MIN_N
     if not VERDICT_MIN_N <= first <= max_seeds:
@@ -49,7 +49,7 @@ def run_in_rounds(cells: list[RunConfig], store, executor, parallel: str, reuse:
                   first: int, step: int, max_seeds: int) -> tuple[int, dict, list[str]]:
     """Run ``cells`` (every arm at every seed up to ``max_seeds``) in rounds; returns the
     cells run, each run cell's status and one line per round."""
-    from bench.report.command import store_records
+    from bench.report.stored import store_records
 
     store.store.set_tag(store.parent, tracking.LOOKS_TAG,
                         str(planned_looks(first, step, max_seeds)))

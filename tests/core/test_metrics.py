@@ -14,7 +14,8 @@ NAMES = DECLARED | {metrics.VAL_ACC30, metrics.VAL_MEDERR, metrics.BEST_VAL_ACC3
 def spelled_out(sources, names) -> list[str]:
     """Where a metric's name stands as a string literal or an attribute outside
     bench/metrics.py."""
-    pattern = re.compile(r"""["'.](%s)\b["']?""" % "|".join(sorted(names, key=len)[::-1]))
+    alternatives = "|".join(sorted(names, key=len, reverse=True))
+    pattern = re.compile(rf"""["'.]({alternatives})\b["']?""")
     found = []
     for path in sources:
         if path.name == "metrics.py" and path.parent.name == "bench":

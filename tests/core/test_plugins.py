@@ -13,8 +13,8 @@ from tests.helpers import REPO, bench
 TOY_METHOD = '''
 """A throwaway plugin: regression on the pair source images of the labelled set."""
 
-from methods import nets_torch as nets
-from methods.torch_base import TorchMethod
+from bench.sdk import nets_torch as nets
+from bench.sdk.torch_base import TorchMethod
 
 
 class Toy(TorchMethod):
@@ -116,7 +116,7 @@ def test_an_entry_point_named_unlike_its_class_is_refused_with_both_names(tmp_pa
 
 def test_check_method_refuses_a_class_registered_under_another_name(monkeypatch):
     from bench.registry import METHODS, Entry
-    from bench.testing import check_registered_name
+    from bench.sdk.testing import check_registered_name
     from methods.regression import Regression
 
     check_registered_name(Regression)
@@ -125,6 +125,15 @@ def test_check_method_refuses_a_class_registered_under_another_name(monkeypatch)
                         Entry("regression2", "methods.regression:Regression", ""))
     with pytest.raises(AssertionError, match="registered as 'regression2'.*'regression'"):
         check_registered_name(Regression)
+
+
+def test_check_method_refuses_a_class_that_is_not_registered():
+    from bench.sdk.testing import check_registered_name
+    from methods.regression import Regression
+
+    unregistered = type("Unregistered", (Regression,), {"name": "unregistered"})
+    with pytest.raises(AssertionError, match="test_plugins:Unregistered is not registered"):
+        check_registered_name(unregistered)
 
 
 @pytest.mark.slow
@@ -153,7 +162,7 @@ def test_a_plugin_module_without_a_method_or_with_a_syntax_error_is_a_clear_erro
 def test_the_core_imports_no_method():
     code = textwrap.dedent("""
         import sys
-        import bench.api, bench.run.loop, bench.sweep.command, bench.report, bench.run.experiment
+        import bench.api, bench.run.loop, bench.cli.sweep, bench.report, bench.run.experiment
         import bench.cli, bench.run.novel_views, bench.tracking, bench.registry
         from bench.registry import METHODS
         METHODS.names()  # listing reads entry points and docstrings, imports no method
@@ -184,3 +193,78 @@ def test_a_method_name_that_is_not_an_identifier_is_refused(name):
         registry.add(name, "toy_plugin:Toy", "")
     registry.add("toy_regression", "toy_plugin:Toy", "")
     assert registry.names() == ["toy_regression"]
+
+
+PI_MODEL = '''
+"""Π-model (Laine & Aila 2017): two perturbed views of an unlabelled image agree."""
+
+from dataclasses import dataclass, field
+
+import torch
+
+from bench.sdk import check_ranges, perturbation_option, sigmoid_rampup
+from bench.sdk import nets_torch as nets
+from bench.sdk.torch_base import TorchMethod
+
+
+@dataclass(frozen=True)
+class PiOptions:
+    weight: float = field(default=1.0, metadata={"help": "weight of the agreement loss"})
+    rampup: int = field(default=10, metadata={"help": "steps of the sigmoid ramp-up"})
+    view: str = perturbation_option("weak", "perturbation of both unlabelled views")
+
+    def __post_init__(self):
+        check_ranges(self, {"weight": (lambda v: v >= 0, "at least 0"),
+                            "rampup": (lambda v: v >= 1, "at least 1")})
+
+
+class PiModel(TorchMethod):
+    """Π-model: labelled regression plus the agreement of two perturbed views."""
+
+    name = "pi_model"
+    needs = ("unlabelled",)
+    Options = PiOptions
+    report_order = 12
+
+    def build(self, data):
+        return {"viewpoint": nets.ConvEncoder(data.image_size, self.run.width, 3)}
+
+    def losses(self, batch):
+        net = self.networks.viewpoint
+        supervised = nets.position_loss(net(self.tensor(batch.labelled.images)),
+                                        self.tensor(batch.labelled.positions))
+        clean = batch.unlabelled.clean
+        one, two = (nets.unit(net(self.tensor(self.perturb(clean, self.options.view))))
+                    for _ in range(2))
+        agreement = ((one - two) ** 2).sum(-1).mean()
+        weight = self.options.weight * sigmoid_rampup(self.step, self.options.rampup)
+        return {"loss": supervised + weight * agreement, "agreement": agreement.detach()}
+
+    def predict_positions(self, images):
+        return self.networks.viewpoint(images)
+'''
+
+
+def test_a_plugin_written_against_bench_sdk_alone_meets_the_contract(
+        tmp_path, monkeypatch, smoke_splits):
+    """A method that imports nothing of bench but bench.sdk (the page for method authors'
+    public package) registers by VIEWBENCH_PLUGINS and passes check_method."""
+    import ast
+    import importlib
+
+    from bench.registry import METHODS
+    from bench.sdk.testing import check_method
+
+    imported = {node.module for node in ast.walk(ast.parse(PI_MODEL))
+                if isinstance(node, ast.ImportFrom) and node.module.startswith("bench")}
+    assert imported == {"bench.sdk", "bench.sdk.torch_base"}
+    (tmp_path / "pi_plugin.py").write_text(PI_MODEL)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    METHODS.names()  # filled first; the plugin's entry is then undone with the dict
+    monkeypatch.setattr(METHODS, "_entries", dict(METHODS._entries))
+    METHODS._add_module("pi_plugin")
+    method_cls = importlib.import_module("pi_plugin").PiModel
+    losses = check_method(METHODS.load("pi_model"), smoke_splits)
+    assert METHODS.load("pi_model") is method_cls and losses["agreement"] >= 0
+    assert METHODS.ordered(["ours", "pi_model", "regression"]) == [
+        "regression", "pi_model", "ours"]

@@ -53,9 +53,9 @@ def test_a_run_that_loses_the_race_to_create_its_dataset_still_logs_it(new_store
     store = tracking.client(new_store)
     experiment = store.create_experiment("race")
     winner, loser = (store.create_run(experiment).info.run_id for _ in range(2))
-    dataset = tracking._mlflow().entities.DatasetInput(
-        tracking._mlflow().entities.Dataset(name="smoke/car", digest="d1", source_type="local",
-                                            source="{}"))
+    entities = tracking.mlflow_module().entities
+    dataset = entities.DatasetInput(entities.Dataset(name="smoke/car", digest="d1",
+                                                     source_type="local", source="{}"))
 
     class LosesOnce:
         lost = False

@@ -1,4 +1,4 @@
-"""Every registered method, checked the same way: bench.testing's contract, then learning."""
+"""Every registered method, checked the same way: bench.sdk.testing's contract, then learning."""
 
 import dataclasses
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bench.registry import METHODS
-from bench.testing import check_method
+from bench.sdk.testing import check_method
 from tests.helpers import make_method
 
 
@@ -69,8 +69,8 @@ def test_rampups_and_the_ema_warm_up():
 def test_ema_copy_is_left_alone_by_the_optimiser_and_follows_the_student_buffers():
     import torch
 
-    from methods.nets_torch import ConvEncoder
-    from methods.torch_base import ema_copy, ema_update
+    from bench.sdk.nets_torch import ConvEncoder
+    from bench.sdk.torch_base import ema_copy, ema_update
 
     torch.manual_seed(0)
     student = ConvEncoder(32, 2, 3)
@@ -167,7 +167,7 @@ class _DeadParameter:
     """A regression with a network the loss never reaches."""
 
     def build(self, data):
-        from methods import nets_torch as nets
+        from bench.sdk import nets_torch as nets
 
         return {**super().build(data), "unused": nets.ConvEncoder(data.image_size, 4, 3)}
 

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from bench.errors import ConfigError
-from methods import losses_torch
-from methods import nets_torch as nets
+from bench.sdk import losses_torch
+from bench.sdk import nets_torch as nets
 from tests.helpers import make_method
 
 

@@ -50,7 +50,7 @@ def make_pair(smoke_splits, double: bool, colour_offset: bool = True):
 def _torch_outputs(torch_method, images, codes, dtype):
     import torch
 
-    from methods.nets_torch import to_nchw
+    from bench.sdk.nets_torch import to_nchw
 
     x = to_nchw(images, "cpu").to(dtype)
     networks = torch_method.networks
@@ -82,7 +82,7 @@ def test_training_mode_loss_and_one_adam_step_agree_in_float64(smoke_splits):
     import jax
     import torch
 
-    from methods import nets_jax
+    from bench.sdk import nets_jax
     from methods.ours_jax import ours_losses
     from tests.methods.convert import copy_ours
 
@@ -140,7 +140,7 @@ def test_jax_and_torch_inits_share_distributions():
     import torch
     from flax import nnx
 
-    from methods import nets_jax, nets_torch
+    from bench.sdk import nets_jax, nets_torch
 
     torch.manual_seed(0)
     t_net = nets_torch.ConvEncoder(32, 8, 3)
@@ -159,7 +159,7 @@ def test_patch_convolution_equals_xla_convolution(stride, side):
     import jax.numpy as jnp
     from flax import nnx
 
-    from methods import nets_jax
+    from bench.sdk import nets_jax
 
     settings = dict(strides=stride, padding=nets_jax.PAD, use_bias=True)
     reference = nnx.Conv(4, 6, (3, 3), rngs=nnx.Rngs(0), **settings)
@@ -176,7 +176,7 @@ def test_ssim_losses_agree_and_do_not_forgive_a_shifted_image():
     import jax.numpy as jnp
     import torch
 
-    from methods import losses_torch, nets_jax
+    from bench.sdk import losses_torch, nets_jax
 
     rng = np.random.default_rng(0)
     target = rng.uniform(size=(4, 16, 16, 3)).astype(np.float32)  # NHWC, as JAX takes it

@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bench.testing import check_method
+from bench.sdk.testing import check_method
 
 
 def jax_ema_method():
@@ -18,9 +18,9 @@ def jax_ema_method():
     import jax.numpy as jnp
     from flax import nnx
 
+    from bench.sdk import nets_jax as nets
+    from bench.sdk.jax_base import JaxMethod, ema_copy, ema_update
     from bench.teacher import ema_rate, sigmoid_rampup
-    from methods import nets_jax as nets
-    from methods.jax_base import JaxMethod, ema_copy, ema_update
 
     @dataclasses.dataclass(frozen=True)
     class EmaOptions:
@@ -76,14 +76,19 @@ def flat(module, kind) -> list[np.ndarray]:
     return [np.array(v[...]) for _, v in nnx.to_flat_state(nnx.state(module, kind))]
 
 
-def test_a_jax_ema_teacher_plugin_meets_the_contract_and_its_teacher_follows(smoke_splits):
+def test_a_jax_ema_teacher_plugin_meets_the_contract_and_its_teacher_follows(smoke_splits,
+                                                                              monkeypatch):
     pytest.importorskip("flax")
     from flax import nnx
 
-    from bench.testing import build
-    from methods.jax_base import EmaParam
+    from bench.registry import METHODS, Entry
+    from bench.sdk.jax_base import EmaParam
+    from bench.sdk.testing import build
 
     method_cls = jax_ema_method()
+    METHODS.names()  # filled first, so that the entry below stays
+    monkeypatch.setitem(METHODS._entries, method_cls.name, Entry(
+        method_cls.name, f"{method_cls.__module__}:{method_cls.__qualname__}", ""))
     assert np.isfinite(check_method(method_cls, smoke_splits)["loss"])
     method, sampler = build(method_cls, smoke_splits)
     teacher, student = method.model["teacher"], method.model["student"]

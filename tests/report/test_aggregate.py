@@ -6,8 +6,8 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from bench.report import aggregate
-from bench.report.arms import label_column, with_arm_names
+from bench.verdicts import aggregate
+from bench.verdicts.arms import label_column, with_arm_names
 from tests.report_data import report_records
 
 

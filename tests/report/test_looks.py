@@ -3,10 +3,10 @@ the verdicts, in what bench sweep acts on and in the report's tables."""
 
 import dataclasses
 
-from bench.report import schedule
 from bench.report.contrast_tables import verdict_table
-from bench.report.looks import looks_taken, sweep_verdicts
-from bench.report.verdicts import PRIMARY
+from bench.verdicts import schedule
+from bench.verdicts.looks import looks_taken, sweep_verdicts
+from bench.verdicts.rule import PRIMARY
 from tests.report_data import steady_then_noisy
 
 PLAN = {"first": 5, "step": 3, "max_seeds": 8}

@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from bench.errors import ConfigError
-from bench.report.paper_check import (
+from bench.verdicts.paper_check import (
     AGREES,
     DISAGREES,
     OPEN,
@@ -14,8 +14,8 @@ from bench.report.paper_check import (
     paper_summary,
     published_acc30,
 )
-from bench.report.questions import paper_labels
-from bench.report.verdicts import Question, verdict_rows
+from bench.verdicts.questions import paper_labels
+from bench.verdicts.rule import Question, verdict_rows
 
 
 def test_the_published_numbers_are_the_papers():
@@ -91,7 +91,7 @@ def test_a_sweep_file_names_a_label_percent_the_paper_has(tmp_path):
 
 
 def test_a_contrast_of_too_few_pairs_for_an_interval_still_gets_its_row():
-    from bench.report.paper_check import paper_table
+    from bench.verdicts.paper_check import paper_table
 
     found = [{"b": "ours", "a": "regression", "category": "car", "mean": 4.0, "ci": None,
               "verdict": "undecided: n < 5", "paper": 17.3, "agreement": OPEN, "counted": True},

@@ -10,7 +10,8 @@ import pytest
 from scipy import stats as scipy_stats
 from statsmodels.stats.power import TTestPower
 
-from bench.report import records, stats
+from bench.report import records
+from bench.verdicts import stats
 from tests.report_data import report_records
 
 

@@ -1,4 +1,4 @@
-"""The exact power of bench/report/power.py: statsmodels' where statsmodels gives a number,
+"""The exact power of bench/verdicts/power.py: statsmodels' where statsmodels gives a number,
 a simulation of the tests where it gives NaN, and plans that are the fewest pairs enough."""
 
 import itertools
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from statsmodels.stats.power import TTestPower
 
-from bench.report import power, stats
+from bench.verdicts import power, stats
 
 # the levels the sweeps use: one look, four looks, a family of 39, both
 LEVELS = (0.05, 0.05 / 4, 0.05 / 39, 0.05 / 39 / 4)

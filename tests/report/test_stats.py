@@ -7,10 +7,10 @@ import pandas as pd
 import pytest
 from scipy import stats as scipy_stats
 
-from bench.report import stats
 from bench.report.contrast_tables import paired_table, transfer_table, verdict_table
 from bench.report.tables import markdown_table
-from bench.report.verdicts import verdict_rows
+from bench.verdicts import stats
+from bench.verdicts.rule import verdict_rows
 from tests.conftest import GOLDEN
 from tests.report_data import two_methods
 
@@ -286,7 +286,7 @@ def test_the_test_models_widen_an_interval_only_by_their_own_spread():
 
 
 def test_a_verdict_needs_the_gap_beyond_the_test_splits_noise_too():
-    from bench.report.verdicts import Question, verdict
+    from bench.verdicts.rule import Question, verdict
 
     ahead = {"planned": True, "p_t_holm": 0.01, "mean": 4.0, "n": 8, "sd": 2.0}
     assert verdict(ahead, Question(), family=3) == "B ahead"
@@ -322,8 +322,8 @@ def test_the_report_pairs_each_test_model_across_arms(tmp_path):
 
 
 def test_a_learning_rate_that_varies_is_an_arm_with_the_default_first():
-    from bench.report.arms import arm_labels
     from bench.report.tables import markdown_table
+    from bench.verdicts.arms import arm_labels
     from tests.report_data import report_frame
 
     frame = report_frame()

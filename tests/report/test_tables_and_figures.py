@@ -321,8 +321,9 @@ def test_a_report_can_cover_part_of_a_sweep():
 
 
 def test_a_report_over_two_datasets_keeps_their_categories_apart():
-    from bench.report.records import by_dataset, parse_where, select_runs
+    from bench.report.records import parse_where, select_runs
     from bench.report.tables import markdown_table
+    from bench.verdicts.arms import by_dataset
 
     one = report_frame().assign(dataset="default")
     assert by_dataset(one).equals(one)  # one dataset: the categories keep their names

@@ -10,9 +10,10 @@ import pytest
 from statsmodels.stats.power import TTestPower
 from statsmodels.stats.weightstats import ttost_paired
 
-from bench.report import records, stats
+from bench.report import records
 from bench.report.build import build_report
-from bench.report.verdicts import Question, decide, verdict_rows
+from bench.verdicts import stats
+from bench.verdicts.rule import Question, decide, verdict_rows
 from tests.report_data import report_records
 
 
@@ -116,7 +117,7 @@ def test_a_sweep_part_way_through_is_adjusted_for_its_declared_family():
 
 
 def test_the_declared_family_is_the_whole_sweep_files():
-    from bench.sweep.command import declared_families
+    from bench.sweep.files import declared_families
 
     # the realistic Table 2: 36 planned contrasts, as its committed report counts them
     assert declared_families("table2_realistic") == {"table2": 36}
@@ -253,7 +254,7 @@ def test_runs_with_an_uncertainty_get_a_selective_prediction_table_and_figure(tm
 
 def test_the_contrast_figure_shows_each_method_against_regression_with_its_verdict(tmp_path):
     from bench.report.figures import contrast_figure
-    from bench.report.verdicts import Question
+    from bench.verdicts.rule import Question
 
     frame = _pair([5.0, 6.0, 5.5, 5.2, 5.8, 6.1])
     rows = verdict_rows(frame)

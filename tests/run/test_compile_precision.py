@@ -21,7 +21,7 @@ def test_compile_and_fp32_leave_the_cell_identity_alone_and_bf16_changes_it():
 
 
 def test_compile_auto_follows_this_machines_verdict_and_says_why(smoke_splits, tmp_path):
-    from methods import torch_compile
+    from bench.sdk import torch_compile
 
     assert resolve({"profile": "smoke"}).compile == "off"
     assert resolve({}).compile == "auto"
@@ -53,7 +53,7 @@ def test_compile_auto_follows_this_machines_verdict_and_says_why(smoke_splits, t
 @pytest.mark.slow
 @pytest.mark.parametrize("name", TORCH_METHODS)
 def test_a_compiled_step_matches_the_eager_step(name, smoke_splits, tmp_path, monkeypatch):
-    from methods import torch_compile
+    from bench.sdk import torch_compile
 
     # as in a fresh process whose user named no kernel folder: whatever an earlier test of
     # this worker left in the variable (inductor writes its default back) is not the user's

@@ -1,7 +1,7 @@
 """The verdict rule's error rates measured through the engine itself: made-up run records
 shaped like Table 2 (its arms, shared by the contrasts of a category; its question, 4
 looks and the futility cut) go through the rounds' loop as a sweep runs it
-(bench/report/schedule.py take_rounds, with look_at, bench plan's rows, the looks' carrying
+(bench/verdicts/schedule.py take_rounds, with look_at, bench plan's rows, the looks' carrying
 and the verdicts), many sequences at once: each sequence is a category of its own, under
 a question of its own, so one decide() serves them all."""
 
@@ -15,9 +15,9 @@ import numpy as np
 import pandas as pd
 
 from bench.report import records as records_
-from bench.report import schedule
-from bench.report.looks import sweep_verdicts
-from bench.report.verdicts import PRIMARY, is_decided
+from bench.verdicts import schedule
+from bench.verdicts.looks import sweep_verdicts
+from bench.verdicts.rule import PRIMARY, is_decided
 from tests.helpers import REPO
 
 TEMPLATE = REPO / "reports" / "data" / "table2_decided" / "runs.csv"
@@ -177,7 +177,8 @@ def main(argv: list[str]) -> None:
     import inspect
     import json
 
-    from bench.report import looks, stats, verdicts
+    from bench.verdicts import looks, stats
+    from bench.verdicts import rule as verdicts
     from tests.sweep import test_error_rate
 
     broken, config, sequences = argv[0], argv[1], int(argv[2])

@@ -6,7 +6,7 @@ shaped like Table 2 keeps it at α within the Monte Carlo error. The full sizes 
 
 import pytest
 
-from bench.report.stats import ALPHA
+from bench.verdicts.stats import ALPHA
 from tests.sweep import error_rate
 
 NULL, MIXED, EDGES = error_rate.NULL, error_rate.MIXED, error_rate.EDGES

@@ -6,10 +6,10 @@ import pandas as pd
 import pytest
 
 from bench import tracking
+from bench.cli.sweep import SweepRequest, sweep_command
 from bench.errors import ConfigError
 from bench.report import records
-from bench.report.command import store_records
-from bench.sweep.command import SweepRequest, sweep_command
+from bench.report.stored import store_records
 
 
 def _sweep(uri, seeds, resume_from=None):

@@ -7,8 +7,8 @@ import pytest
 from scipy import stats as scipy_stats
 
 from bench.errors import ConfigError
-from bench.report import schedule, stats
 from bench.sweep import rounds
+from bench.verdicts import schedule, stats
 from tests.helpers import bench
 
 ALPHA, FIRST, STEP, MOST, FAMILY = 0.05, 5, 3, 14, 3
@@ -42,7 +42,7 @@ def test_only_arms_with_a_contrast_still_open_get_more_seeds():
 
 
 def test_a_look_decides_on_its_own_rounds_seeds_not_on_later_ones_a_resume_finds():
-    from bench.report.plan import plan_rows
+    from bench.verdicts.plan import plan_rows
     from tests.report_data import steady_then_noisy
 
     # the three later seeds stand for a round stopped midway, then resumed: the first look
@@ -100,7 +100,7 @@ def test_a_sweep_in_rounds_stops_decided_arms_resumes_and_reports_its_rounds(tmp
 def test_a_report_between_two_looks_says_its_verdicts_are_not_a_looks():
     import dataclasses
 
-    from bench.report.plan import round_in_progress
+    from bench.verdicts.plan import round_in_progress
     from tests.report_data import report_frame, report_records
 
     frame = report_frame()  # seeds 0-2

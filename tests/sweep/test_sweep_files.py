@@ -5,9 +5,9 @@ import pytest
 
 from bench import paths
 from bench.errors import ConfigError
-from bench.report import questions
 from bench.sweep import files
 from bench.sweep.cells import cell_id
+from bench.verdicts import questions
 from tests.helpers import bench
 
 USER_SWEEP = """

@@ -317,7 +317,7 @@ def test_a_sweep_sees_the_other_bench_commands_that_share_its_cores():
 
 def test_a_lambda_sweep_lists_lambda_by_size_and_pairs_each_with_regression():
     from bench.report.tables import markdown_table
-    from bench.report.verdicts import paired_rows
+    from bench.verdicts.rule import paired_rows
 
     frame = report_frame()
     frame = frame[(frame.category == "car") & (frame.labels == 10.0)]

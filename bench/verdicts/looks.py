@@ -23,8 +23,8 @@ import re
 import pandas as pd
 
 from bench.metrics import PRIMARY, RESULT
-from bench.report import records as records_
-from bench.report.verdicts import Question, decide, is_decided
+from bench.verdicts.arms import by_dataset
+from bench.verdicts.rule import Question, decide, is_decided
 
 LOOK_LINE = re.compile(r"look (\d+) of \d+")  # bench/sweep/rounds.py's line per look
 
@@ -36,29 +36,31 @@ def planned_look_seeds(plan: dict, count: int) -> list[int]:
     return [min(plan["first"] + k * plan["step"], plan["max_seeds"]) for k in range(count)]
 
 
-def looks_taken(records: records_.Records) -> int:
+def looks_taken(records) -> int:
     """How many looks the sweep has taken (its lines per round name each look)."""
     found = [int(m.group(1)) for line in records.rounds if (m := LOOK_LINE.match(line))]
     return max(found, default=0)
 
 
-def sweep_verdicts(records: records_.Records, seeds: int | None = None,
+def sweep_verdicts(records, seeds: int | None = None,
                    descriptive: bool = True) -> tuple[list[Question], list[dict]]:
-    """The sweep's questions and every contrast's row (bench/report/verdicts.py decide),
-    each decided contrast with the verdict of the first look that decided it. ``seeds``:
-    the verdicts of the look after that many seeds, of those seeds' runs and the looks
-    before it (what bench sweep acts on); None: of every run and every look taken.
-    ``descriptive``: as verdicts.paired_rows (False: Acc@30's decisions alone)."""
+    """The questions of ``records`` (a sweep's bench.report.records.Records) and every
+    contrast's row (bench/verdicts/rule.py decide), each decided contrast with the verdict
+    of the first look that decided it. ``seeds``: the verdicts of the look after that many
+    seeds, of those seeds' runs and the looks before it (what bench sweep acts on); None:
+    of every run and every look taken. ``descriptive``: as rule.paired_rows (False:
+    Acc@30's decisions alone)."""
     questions = [Question(**q) for q in records.questions] or [Question()]
     runs = records.runs if seeds is None else records.runs[records.runs.seed < seeds]
     earlier = (planned_look_seeds(records.round_plan, looks_taken(records)) if seeds is None
                else [s for s in planned_look_seeds(records.round_plan, seeds) if s < seeds])
-    rows = _decide_once(runs, questions, descriptive)
+    rows = _decide_once(runs, questions, records.categories, descriptive)
     first = {}  # contrast -> its row at the first look that decided it, and that look
     for look, look_seeds in enumerate(earlier, 1):
         seen = runs[runs.seed < look_seeds]
         saw_all = len(seen) == len(runs)  # then the rows above are this look's, named by it
-        for row in rows if saw_all else _decide_once(seen, questions, descriptive):
+        for row in rows if saw_all else _decide_once(seen, questions, records.categories,
+                                                          descriptive):
             if is_decided(row[PRIMARY]["verdict"]):
                 first.setdefault(_contrast(row), (row, look))
         if saw_all:
@@ -82,23 +84,24 @@ _DECIDED: dict[str, list[dict]] = {}  # a look's rows, by what that look saw
 _DECIDED_KEPT = 16
 
 
-def _decide_once(seen: pd.DataFrame, questions: list[Question], descriptive: bool
-                 ) -> list[dict]:
+def _decide_once(seen: pd.DataFrame, questions: list[Question], categories: list[str],
+                 descriptive: bool) -> list[dict]:
     """A look's rows, computed once: a sweep in rounds asks for every earlier look again
     at each look (the rows depend on nothing but the runs the look saw, fingerprinted
     whole, and the questions)."""
-    key = hashlib.sha1(pickle.dumps((seen.reset_index(drop=True), questions, descriptive))
+    key = hashlib.sha1(pickle.dumps((seen.reset_index(drop=True), questions, categories,
+                                       descriptive))
                        ).hexdigest()
     if key not in _DECIDED:
         if len(_DECIDED) >= _DECIDED_KEPT:
             del _DECIDED[next(iter(_DECIDED))]
-        _DECIDED[key] = _decide(seen, questions, descriptive)
+        _DECIDED[key] = _decide(seen, questions, categories, descriptive)
     return copy.deepcopy(_DECIDED[key])
 
 
-def _decide(runs: pd.DataFrame, questions: list[Question], descriptive: bool) -> list[dict]:
-    frame = records_.by_dataset(runs)
-    return decide(frame, questions, records_.dataset_categories(frame), descriptive)
+def _decide(runs: pd.DataFrame, questions: list[Question], categories: list[str],
+            descriptive: bool) -> list[dict]:
+    return decide(by_dataset(runs), questions, categories, descriptive)
 
 
 def _contrast(row: dict) -> tuple:

@@ -19,7 +19,7 @@ def planned_looks(first: int, step: int, max_seeds: int) -> int:
 def open_arms(rows: list[dict], arms: dict[str, str]) -> set[str]:
     """The arms (``arms``: cell id -> arm) of every contrast in ``rows`` (bench plan's) that
     is undecided and could still be decided within the most seeds."""
-    from bench.report.verdicts import is_decided
+    from bench.verdicts.rule import is_decided
 
     found = set()
     for row in rows:
@@ -32,8 +32,8 @@ def look_at(records, seeds: int, max_seeds: int) -> list[dict]:
     """bench plan's rows at the look after ``seeds`` seeds, of those seeds' runs alone (a
     sweep resumed from a round stopped midway holds some later seeds already, and they
     must not change what an earlier look decides), each contrast an earlier look decided
-    keeping that verdict (bench/report/looks.py)."""
-    from bench.report.plan import plan_rows
+    keeping that verdict (bench/verdicts/looks.py)."""
+    from bench.verdicts.plan import plan_rows
 
     return plan_rows(records, max_seeds, seeds)
 
@@ -46,7 +46,7 @@ def take_rounds(arms: dict[str, str], seed_of: dict[str, int], first: int, step:
     rows at that look (look_at); ``record`` gets the line per round after each. Returns
     those lines. The sweep runs it on the store (run_in_rounds); the error-rate simulation
     (tests/sweep/test_error_rate.py) on made-up runs."""
-    from bench.report.verdicts import is_decided
+    from bench.verdicts.rule import is_decided
 
     looks = planned_looks(first, step, max_seeds)
     going, seeds, log = set(arms.values()), first, []

@@ -22,8 +22,8 @@ import torch
 
 from bench.api import Batch, DataInfo, Method
 from bench.config import cache_dir
-from methods import nets_torch as nets
-from methods import torch_compile
+from bench.sdk import nets_torch as nets
+from bench.sdk import torch_compile
 
 
 def pick_device(requested: str) -> torch.device:

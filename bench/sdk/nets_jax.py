@@ -1,4 +1,4 @@
-"""flax.nnx building blocks that mirror methods/nets_torch.py layer for layer.
+"""flax.nnx building blocks that mirror bench/sdk/nets_torch.py layer for layer.
 
 Parity choices: NHWC activations; explicit (1, 1) padding (Flax "SAME" pads stride-2
 convolutions asymmetrically, PyTorch pads both sides); PyTorch's default uniform
@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from bench.geometry import jax_look_at_rotation
-from methods import ssim
+from bench.sdk import ssim
 
 BLOCKS = 5
 COLOUR_HIDDEN_PER_WIDTH = 8  # as in nets_torch
@@ -185,7 +185,7 @@ def l2(reconstruction, target):
 
 
 def ssim_loss(reconstruction, target):
-    """1 - mean SSIM with a 7x7 Gaussian window, as methods/losses_torch.py."""
+    """1 - mean SSIM with a 7x7 Gaussian window, as bench/sdk/losses_torch.py."""
     window = jnp.tile(jnp.asarray(ssim.gaussian_window())[:, :, None, None], (1, 1, 1, 3))
     pad = ssim.WINDOW // 2
 

@@ -21,12 +21,12 @@ from bench.config import RunConfig, method_option, method_options, validate
 from bench.errors import ConfigError, check_name, missing_extra
 from bench.paths import check_writable_folder, sweep_name
 from bench.registry import METHODS
-from bench.report.questions import declared_questions
 from bench.sweep.cells import cell_id, describe_cell
 from bench.sweep.claims import SweepStore
 from bench.sweep.executors import execute, local_workers
-from bench.sweep.files import expand, own_options_only
+from bench.sweep.files import declared_families, expand, own_options_only
 from bench.sweep.rounds import check_rounds, run_in_rounds
+from bench.verdicts.questions import declared_questions
 
 EXECUTORS = ("local", "ray")
 
@@ -148,33 +148,12 @@ def checked_cells(request: SweepRequest, overrides: dict) -> tuple:
     return first, cells
 
 
-def declared_families(preset: str) -> dict[str, int]:
-    """Each of the sweep file's questions' planned contrasts over the whole file, every
-    grid, arm and setting of it, whatever part of it a command runs (--category,
-    --methods, a first round): the family its verdicts are adjusted for from the start."""
-    import pandas as pd
-
-    from bench.report.records import by_dataset, varying_options
-    from bench.report.verdicts import Question, planned_families
-
-    cells = own_options_only(expand(preset, 1, {}, {}, None))
-    frame = pd.DataFrame([{
-        "cell": cell_id(c), "method": c.method, "category": c.category,
-        "labels": float(c.labels), "views": c.views, "lam": str(method_option(c, "lam", "")),
-        "lr": c.lr, "augment": c.augment, "precision": c.precision,
-        "val_labels": c.val_labels, "select": c.select, "dataset": c.dataset,
-        "options": {k: v for k, v in c.method_options if k != "lam"},
-        "seed": c.seed, "label_seed": c.seed} for c in cells])
-    frame = by_dataset(frame.assign(options=varying_options(frame)))
-    return planned_families(frame, declared_questions(preset) or [Question()])
-
-
 def carried_cells(folder: str | None, name: str, cells: list[RunConfig]):
     """From ``folder``, the committed run records of this sweep: the folder and each of
     ``cells`` they hold a finished run of at the cell's code version (None: no folder)."""
     if folder is None:
         return None
-    from bench.report.command import read_folder
+    from bench.report.stored import read_folder
     from bench.sweep.cells import code_version
 
     records = read_folder(Path(folder), name)

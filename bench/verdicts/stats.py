@@ -193,9 +193,9 @@ def seeds_needed(sd: float | None, delta: float, alpha: float, power: float = 0.
                  most: int = 10_000) -> int | None:
     """How many pairs a two-sided paired t-test at level ``alpha`` needs to find a true
     difference of ``delta`` with probability ``power``, given the paired differences'
-    standard deviation ``sd`` (the exact power of bench/report/power.py). None without a
+    standard deviation ``sd`` (the exact power of bench/verdicts/power.py). None without a
     spread to plan from; ``most`` stands for "more than that"."""
-    from bench.report.power import pairs_for_t
+    from bench.verdicts.power import pairs_for_t
 
     return _fewest_pairs(sd, delta, most, lambda effect: pairs_for_t(effect, alpha, power,
                                                                      most))
@@ -206,8 +206,8 @@ def pairs_for_equivalence(sd: float | None, margin: float, alpha: float,
                           power: float = 0.8, most: int = 10_000) -> int | None:
     """How many pairs the paired TOST at level ``alpha`` (each one-sided test at alpha)
     needs to show equivalence within ±``margin`` with probability ``power`` when the true
-    difference is 0 (the exact power of the two tests together, bench/report/power.py)."""
-    from bench.report.power import pairs_for_tost
+    difference is 0 (the exact power of the two tests together, bench/verdicts/power.py)."""
+    from bench.verdicts.power import pairs_for_tost
 
     return _fewest_pairs(sd, margin, most, lambda effect: pairs_for_tost(effect, alpha,
                                                                          power, most))

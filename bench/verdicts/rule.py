@@ -13,7 +13,7 @@ of three words:
   that looks once at α = 0.05; 97.5% for four looks);
 - "undecided": neither, with the pairs that would detect a δ difference at 80% power at
   level α/K, given the observed spread of the paired differences (the exact power of
-  bench/report/power.py), or, where the pairs it has would already, the difference seen.
+  bench/verdicts/power.py), or, where the pairs it has would already, the difference seen.
 
 Where both tests pass, the word is "ahead" and the result's ``also`` keeps "within ±m".
 
@@ -25,7 +25,7 @@ method: a contrast's two nulls cannot both be true), so the chance of any false 
 A sweep run in rounds (bench sweep --until-decided) looks at its runs after every round:
 its questions then test each look at α/looks, the α of the question spent equally over
 the looks it may take, which keeps the chance of any false verdict over all looks at α;
-a contrast keeps the verdict of the first look that gave one (bench/report/looks.py).
+a contrast keeps the verdict of the first look that gave one (bench/verdicts/looks.py).
 tests/sweep/test_error_rate.py checks that bound by simulation through this engine.
 
 No contrast of fewer than VERDICT_MIN_N pairs gets a verdict. MedErr is secondary and
@@ -40,18 +40,18 @@ import pandas as pd
 
 from bench.errors import ConfigError
 from bench.metrics import ACC30_BY_MODEL, PRIMARY, RESULT
-from bench.report import stats
-from bench.report.arms import (
+from bench.verdicts import stats
+from bench.verdicts.arms import (
     GROUP_AXES,
     PLAIN_VALUES,
-    _arms,
-    _by_replicate,
-    _by_seed,
-    _settings,
-    _where,
     arm_axes,
+    arm_groups,
+    by_replicate,
+    by_seed,
     category_order,
     labelled_count,
+    rows_at,
+    settings_in,
     value_label,
     with_arm_names,
 )
@@ -80,7 +80,7 @@ class Question:
         "help": "the equivalence margin in Acc@30 points: 'equivalent' means inside ±margin"})
     family: int = dataclasses.field(default=0, metadata={
         "help": "the planned contrasts of the whole sweep as its file declares it (every "
-                "arm and setting, counted when the sweep ran, bench/sweep/command.py); the "
+                "arm and setting, counted when the sweep ran, bench/sweep/files.py); the "
                 "Holm family is never smaller, whatever has run so far: a contrast not run "
                 "yet counts as p = 1. 0: the planned contrasts among the runs"})
     looks: int = dataclasses.field(default=1, metadata={
@@ -156,7 +156,7 @@ def model_differences(a: pd.DataFrame, b: pd.DataFrame) -> list[list[float]]:
     if ACC30_BY_MODEL not in a or ACC30_BY_MODEL not in b \
             or a[ACC30_BY_MODEL].isna().all():
         return []
-    by_a, by_b = (_by_replicate(rows)[ACC30_BY_MODEL].first() for rows in (a, b))
+    by_a, by_b = (by_replicate(rows)[ACC30_BY_MODEL].first() for rows in (a, b))
     table = []
     for seed in by_a.index.intersection(by_b.index):
         model_a, model_b = by_a[seed], by_b[seed]
@@ -193,9 +193,9 @@ def arm_pairs(frame: pd.DataFrame, categories=None):
     axes = arm_axes(frame)
     for category in category_order(frame, categories):
         in_category = frame[frame.category == category]
-        for _, key in _settings(in_category, GROUP_AXES).iterrows():
-            group = _where(in_category, key, GROUP_AXES)
-            for (name_a, a), (name_b, b) in _pairs(_arms(group, axes)):
+        for _, key in settings_in(in_category, GROUP_AXES).iterrows():
+            group = rows_at(in_category, key, GROUP_AXES)
+            for (name_a, a), (name_b, b) in _pairs(arm_groups(group, axes)):
                 yield category, group, (name_a, a), (name_b, b), planned(a, b, axes)
 
 
@@ -222,7 +222,7 @@ def paired_rows(frame: pd.DataFrame, categories=None, descriptive: bool = True
                   "a": name_a, "b": name_b, "planned": is_planned,
                   "cells_a": sorted(a.cell), "cells_b": sorted(b.cell)}
         for column in [m.name for m in RESULT] if descriptive else [PRIMARY]:
-            values_a, values_b = _by_seed(a, column), _by_seed(b, column)
+            values_a, values_b = by_seed(a, column), by_seed(b, column)
             seeds = values_a.index.intersection(values_b.index)
             record[column] = {**stats.paired(values_a[seeds], values_b[seeds], descriptive),
                               "planned": record["planned"], "verdict": "",

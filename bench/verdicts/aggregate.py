@@ -23,7 +23,7 @@ import pandas as pd
 from scipy import stats
 
 from bench.metrics import PRIMARY
-from bench.report.arms import method_order, replicates
+from bench.verdicts.arms import method_order, replicates
 
 RESAMPLES = 4000
 SEED = 0  # the bootstrap's: a report regenerates byte for byte
@@ -65,7 +65,7 @@ def aggregate_rows(frame: pd.DataFrame, setting: str) -> list[dict]:
     categories where both arms have MIN_RUNS runs; only where two or more categories do."""
     rows = []
     keys = replicates(frame)
-    order = {m: i for i, m in enumerate(method_order(frame.method.unique()))}
+    order = {m: i for i, m in enumerate(method_order(frame))}
     for (dataset, value), runs in frame.groupby(["dataset", setting]):
         reference = reference_arm(runs.arm)
         if reference is None:

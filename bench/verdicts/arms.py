@@ -58,11 +58,29 @@ def axis_header(axis: str) -> str:
     return "Labelled models" if axis == "labelled_models" else axis.capitalize()
 
 
-def method_order(methods) -> list[str]:
-    """Baselines first, as the paper: each method's report_order in the registry."""
+METHOD_RANK = "method_rank"  # a runs frame's column: its method's place in report order
+
+
+def method_order(frame: pd.DataFrame) -> list[str]:
+    """The methods of ``frame``, baselines first as in the paper: in the report order its
+    records carry (METHOD_RANK, from meta.json), else each method's report_order in the
+    registry (a frame made by hand)."""
+    methods = set(frame["method"])
+    if METHOD_RANK in frame:
+        rank = dict(zip(frame["method"], frame[METHOD_RANK], strict=True))
+        return sorted(methods, key=lambda name: (rank[name], name))
     from bench.registry import METHODS
 
-    return METHODS.ordered(set(methods))
+    return METHODS.ordered(methods)
+
+def by_dataset(frame: pd.DataFrame) -> pd.DataFrame:
+    """Runs of several datasets in one report: each category is named with its dataset
+    (``aeroplane@real-aeroplane``), so that every table, contrast and figure keeps them
+    apart as it keeps categories apart."""
+    if frame["dataset"].nunique() < 2:
+        return frame
+    return frame.assign(category=frame["category"] + "@" + frame["dataset"])
+
 
 def category_order(frame: pd.DataFrame, categories=None) -> list[str]:
     """The categories present, in the dataset spec's order when it is given."""
@@ -118,7 +136,7 @@ def sorted_values(frame: pd.DataFrame, axis: str) -> list:
     """The values ``axis`` takes among the runs that have it, in report order."""
     return sorted({v for v in frame[axis] if v != ""}, key=lambda v: _value_key(axis, v))
 
-def _settings(frame: pd.DataFrame, axes) -> pd.DataFrame:
+def settings_in(frame: pd.DataFrame, axes) -> pd.DataFrame:
     """The distinct values of ``axes`` in ``frame``, in report order (100% labels on top,
     each arm's plain setting first)."""
     distinct = frame[list(axes)].drop_duplicates()
@@ -126,7 +144,7 @@ def _settings(frame: pd.DataFrame, axes) -> pd.DataFrame:
         _value_key(a, distinct.iloc[i][a]) for a in axes))
     return distinct.iloc[order]
 
-def _where(frame: pd.DataFrame, setting: pd.Series, axes) -> pd.DataFrame:
+def rows_at(frame: pd.DataFrame, setting: pd.Series, axes) -> pd.DataFrame:
     """The rows of ``frame`` whose ``axes`` all equal those of ``setting``."""
     return frame[np.logical_and.reduce([frame[a] == setting[a] for a in axes])]
 
@@ -142,12 +160,12 @@ def replicate_name(key) -> str:
     label, seed = key
     return f"seed {seed}" if label == seed else f"labels {label}, seed {seed}"
 
-def _by_replicate(rows: pd.DataFrame):
+def by_replicate(rows: pd.DataFrame):
     keys = replicates(rows)
     return rows.groupby(keys if len(keys) > 1 else keys[0])
 
-def _by_seed(rows: pd.DataFrame, column: str) -> pd.Series:
-    return _by_replicate(rows)[column].mean()
+def by_seed(rows: pd.DataFrame, column: str) -> pd.Series:
+    return by_replicate(rows)[column].mean()
 
 # What makes two rows of one group different arms.
 ARM_AXES = ("lam", "lr", "augment", "precision", "val_labels", "select", "options")
@@ -182,10 +200,10 @@ def arm_labels(frame: pd.DataFrame) -> pd.Series:
         return pd.Series([], dtype=str)
     return frame.apply(label, axis=1)
 
-def _arms(group: pd.DataFrame, axes: list[str]) -> list[tuple[str, pd.DataFrame]]:
+def arm_groups(group: pd.DataFrame, axes: list[str]) -> list[tuple[str, pd.DataFrame]]:
     labelled = group.assign(arm=arm_labels(group))
     arms = []
-    for method in method_order(group["method"].unique()):
+    for method in method_order(group):
         rows = labelled[labelled.method == method]
         parts = [(values if isinstance(values, tuple) else (values,), sub)
                  for values, sub in rows.groupby(axes, sort=False)] if axes else [((), rows)]
@@ -201,7 +219,7 @@ def with_arm_names(frame: pd.DataFrame) -> pd.DataFrame:
     names = pd.Series("", index=frame.index, dtype=object)
     for category in frame.category.unique():
         in_category = frame[frame.category == category]
-        for _, key in _settings(in_category, GROUP_AXES).iterrows():
-            group = _where(in_category, key, GROUP_AXES)
+        for _, key in settings_in(in_category, GROUP_AXES).iterrows():
+            group = rows_at(in_category, key, GROUP_AXES)
             names[group.index] = arm_labels(group)
     return frame.assign(arm=names)

@@ -131,12 +131,15 @@ def check_text_options(method_cls: type, splits, **settings) -> None:
 
 
 def check_registered_name(method_cls: type) -> None:
-    """An entry point (or VIEWBENCH_PLUGINS module) that loads this class uses its name."""
-    from bench.registry import METHODS
+    """The class is registered (an entry point, or a VIEWBENCH_PLUGINS module), and under
+    its own name."""
+    from bench.registry import METHODS, PLUGINS_VARIABLE
 
     target = f"{method_cls.__module__}:{method_cls.__qualname__}"
-    others = [e.name for e in METHODS.entries()
-              if e.target == target and e.name != method_cls.name]
+    names = [e.name for e in METHODS.entries() if e.target == target]
+    assert names, (f"{target} is not registered: declare it as an entry point of group "
+                   f"viewbench.methods, or name its module in {PLUGINS_VARIABLE}")
+    others = [name for name in names if name != method_cls.name]
     assert not others, (f"registered as {others[0]!r}, but the class's name is "
                         f"{method_cls.name!r}: give both one name")
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 from bench.errors import ConfigError
 from bench.paths import sweep_file
-from bench.report.verdicts import Question
+from bench.verdicts.rule import Question
 
 # the top-level keys of a sweep file; paper_labels: the paper's label percent whose
-# Tables 1-2 the report sets its verdicts beside (bench/report/paper_check.py)
+# Tables 1-2 the report sets its verdicts beside (bench/verdicts/paper_check.py)
 SWEEP_KEYS = ("about", "grid", "question", "paper_labels")
 
 
@@ -49,7 +49,7 @@ def paper_labels(preset: str) -> float | None:
         return None
     if "paper_labels" not in data:
         return None
-    from bench.report.paper_numbers import TABLE1
+    from bench.verdicts.paper_numbers import TABLE1
 
     value, published = data["paper_labels"], sorted({labels for _, labels in TABLE1})
     if isinstance(value, bool) or value not in published:

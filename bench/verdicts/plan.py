@@ -16,18 +16,17 @@ import math
 import pandas as pd
 
 from bench.metrics import PRIMARY
-from bench.report import records as records_
-from bench.report import stats
-from bench.report.arms import labels_label
-from bench.report.looks import looks_taken, planned_look_seeds, sweep_verdicts
-from bench.report.verdicts import POWER, is_decided, pairs_to_decide
+from bench.verdicts import stats
+from bench.verdicts.arms import labels_label
+from bench.verdicts.looks import looks_taken, planned_look_seeds, sweep_verdicts
+from bench.verdicts.rule import POWER, is_decided, pairs_to_decide
 
 
-def plan_rows(records: records_.Records, max_seeds: int, seeds: int | None = None,
+def plan_rows(records, max_seeds: int, seeds: int | None = None,
               decided: tuple | None = None) -> list[dict]:
     """One row per planned contrast: the verdict so far, the observed paired SD and the
     pairs each verdict would need (None: no spread yet, under stats.T_MIN_N pairs).
-    ``seeds``: as the look after that many seeds saw them (bench/report/looks.py);
+    ``seeds``: as the look after that many seeds saw them (bench/verdicts/looks.py);
     ``decided``: sweep_verdicts' answer for every run, where the caller has it already."""
     questions, verdicts = decided or sweep_verdicts(records, seeds, descriptive=False)
     rows = []
@@ -97,7 +96,7 @@ def plan_table(rows: list[dict], max_seeds: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-def rounds_table(records: records_.Records) -> str:
+def rounds_table(records) -> str:
     """A sweep run in rounds: each planned contrast's pairs, the rounds they took and why
     it took no more (its round plan: the first round's seeds, the seeds a round adds, the
     most seeds)."""
@@ -125,7 +124,7 @@ def rounds_table(records: records_.Records) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plan_text(records: records_.Records, max_seeds: int) -> tuple[str, dict]:
+def plan_text(records, max_seeds: int) -> tuple[str, dict]:
     rows = plan_rows(records, max_seeds)
     total = cost(rows, records.runs)
     open_rows = [r for r in rows if not is_decided(r["verdict"])]
@@ -151,27 +150,6 @@ def plan_text(records: records_.Records, max_seeds: int) -> tuple[str, dict]:
                "extra_cells": total["cells"],
                "core_hours": None if math.isnan(total["core_hours"]) else total["core_hours"]}
     return text, summary
-
-
-def plan_command(args) -> dict:
-    """`bench plan`: the plan of one sweep, from the store or from run records (--from);
-    it writes nothing."""
-    from pathlib import Path
-
-    from bench.errors import ConfigError, check_name
-    from bench.report.command import open_store, read_folder, store_records
-
-    check_name("the sweep name", args.sweep)
-    if args.max_seeds < stats.VERDICT_MIN_N:
-        raise ConfigError(f"--max-seeds must be at least {stats.VERDICT_MIN_N}, the fewest "
-                          f"pairs a verdict takes; got {args.max_seeds}")
-    if args.from_records:
-        records = read_folder(Path(args.from_records), args.sweep)
-    else:
-        store, experiment, _ = open_store(args)
-        records = store_records(store, experiment, args.sweep)
-    text, summary = plan_text(records, args.max_seeds)
-    return {"text": text, **summary}
 
 
 def round_in_progress(records) -> list[str]:

@@ -1,5 +1,5 @@
 """A sweep in rounds against the rule as the code has it now: its rounds taken again on
-its records (bench/report/schedule.py replay), the verdicts that rest on runs that rule
+its records (bench/verdicts/schedule.py replay), the verdicts that rest on runs that rule
 would not have asked for, and the report's paragraph on it."""
 
 from __future__ import annotations
@@ -7,17 +7,16 @@ from __future__ import annotations
 import math
 
 from bench.metrics import PRIMARY
-from bench.report import records as records_
-from bench.report.looks import planned_look_seeds, sweep_verdicts
+from bench.verdicts.looks import planned_look_seeds, sweep_verdicts
 
 
-def mark_unasked(rows: list[dict], records: records_.Records) -> dict | None:
+def mark_unasked(rows: list[dict], records) -> dict | None:
     """A sweep in rounds, its rounds taken again under the rule as it is now
-    (bench/report/schedule.py replay): each decided contrast whose deciding pairs include runs
+    (bench/verdicts/schedule.py replay): each decided contrast whose deciding pairs include runs
     that rule would not have asked for gets ``unasked`` in its Acc@30 result. Returns the
     replay with the contrasts it decides, or None for a sweep not run in rounds."""
-    from bench.report.schedule import planned_looks, replay
-    from bench.report.verdicts import is_decided
+    from bench.verdicts.rule import is_decided
+    from bench.verdicts.schedule import planned_looks, replay
 
     plan = records.round_plan
     if not plan or records.runs.empty:
@@ -39,7 +38,7 @@ def mark_unasked(rows: list[dict], records: records_.Records) -> dict | None:
     return found
 
 
-def replay_lines(found: dict | None, rows: list[dict], records: records_.Records
+def replay_lines(found: dict | None, rows: list[dict], records
                  ) -> list[str]:
     """What the rounds would have been under the rule as the code has it now (``rows``:
     the verdict rows a report shows)."""
@@ -47,7 +46,7 @@ def replay_lines(found: dict | None, rows: list[dict], records: records_.Records
         return []
     marked = sum(bool(r[PRIMARY].get("unasked")) for r in rows if r["planned"])
     lines = ["The same rounds taken again on these records under the rule as it is now "
-             "(`bench/report/schedule.py` replay: the exact power of `bench/report/power.py`, "
+             "(`bench/verdicts/schedule.py` replay: the exact power of `bench/verdicts/power.py`, "
              "one family for both verdict words): "
              + "; ".join(found["records"].rounds) + f". It decides {found['decided']} of "
              f"the {found['planned']} planned contrasts. "

@@ -13,8 +13,8 @@ from __future__ import annotations
 import pandas as pd
 
 from bench.metrics import PRIMARY
-from bench.report.arms import ARM_AXES, PLAIN_VALUES
-from bench.report.paper_numbers import TABLE1, TABLE2
+from bench.verdicts.arms import ARM_AXES, PLAIN_VALUES
+from bench.verdicts.paper_numbers import TABLE1, TABLE2
 
 AGREES, DISAGREES, OPEN = "agrees", "disagrees", "undecided here"
 
@@ -122,7 +122,7 @@ def paper_section(preset: str, rows: list[dict], frame: pd.DataFrame,
                   questions: list) -> tuple[str, str, str | None] | None:
     """A report's section (title, text, table) for a sweep file that names its
     ``paper_labels``; None for one that does not."""
-    from bench.report.questions import paper_labels
+    from bench.verdicts.questions import paper_labels
 
     labels = paper_labels(preset)
     if labels is None:
@@ -131,7 +131,7 @@ def paper_section(preset: str, rows: list[dict], frame: pd.DataFrame,
     return (f"Against the paper (ShapeNet, {labels:g}% labels)",
             "Each planned contrast between two methods of the paper's Tables 1-2, beside the "
             f"paper's Acc@30 difference at {labels:g}% labels, the setting this sweep file "
-            "names as its counterpart (`bench/report/paper_check.py`). The paper reports one "
+            "names as its counterpart (`bench/verdicts/paper_check.py`). The paper reports one "
             "number per cell, without an interval: a verdict agrees when it has the paper's "
             "sign (an equivalence, when the paper's difference lies within the margin). "
             "Where two contrasts of this sweep compare the same two methods, the one nearest "

@@ -16,7 +16,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from bench.errors import ConfigError
-from methods import ssim
+from bench.sdk import ssim
 
 VGG_FILE = "vgg16-397923af.pth"  # torchvision's name for the ImageNet VGG16 weights
 # torchvision's VGG16 `features` up to relu2_2 (index 8), the layer Johnson et al. use
@@ -31,7 +31,7 @@ def l2(reconstruction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 
 def ssim_loss(reconstruction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """1 - mean SSIM, with a 7x7 Gaussian window per channel (methods/ssim.py)."""
+    """1 - mean SSIM, with a 7x7 Gaussian window per channel (bench/sdk/ssim.py)."""
     window = torch.from_numpy(ssim.gaussian_window()).expand(3, 1, ssim.WINDOW, ssim.WINDOW)
     window = window.contiguous().to(target)
 
