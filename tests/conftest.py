@@ -78,9 +78,9 @@ def smoke_car(smoke_spec, isolated_store):
 
 @pytest.fixture(scope="session")
 def smoke_splits(smoke_spec, smoke_car):
-    from bench.data.splits import make_splits
+    from bench.data.splits import LabelRequest, make_splits
 
-    return make_splits(smoke_spec, smoke_car, labels=50, label_seed=0, views=4)
+    return make_splits(smoke_spec, smoke_car, LabelRequest(50, views=4))
 
 
 GOLDEN = Path(__file__).parent / "golden"

@@ -16,7 +16,8 @@ from bench.paths import check_writable_folder
 
 @dataclass(frozen=True)
 class RunData:
-    cfg: RunConfig  # with views = 0 replaced by the views the dataset has
+    cfg: RunConfig  # with views = 0 replaced by the views the dataset has, and labels by
+    #                 the percent its labelled models are (splits.labelled.percent)
     spec: specs.DatasetSpec
     rendered: cache.RenderedCategory
     splits: splitting.Splits
@@ -27,11 +28,25 @@ def label_seed(cfg: RunConfig) -> int:
     return cfg.seed if cfg.label_seed < 0 else cfg.label_seed
 
 
-def prepare_data(cfg: RunConfig, quiet: bool = False) -> RunData:
+def label_request(cfg: RunConfig) -> splitting.LabelRequest:
+    """What the run's settings ask of its split."""
+    return splitting.LabelRequest(
+        labels=cfg.labels, views=cfg.views, label_seed=label_seed(cfg),
+        labelled_models=cfg.labelled_models, truncate_to_views=cfg.truncate_to_views,
+        val_labels=cfg.val_labels)
+
+
+def prepare_data(cfg: RunConfig, quiet: bool = False, before_render=None) -> RunData:
     """Check the run's settings against its dataset, render the category if the cache
-    lacks it, and split it; a ConfigError before anything is rendered where it can be."""
+    lacks it, and split it; a ConfigError before anything is rendered where it can be.
+    ``before_render``: called once the settings have passed, before the cache is touched
+    (the run checks its store there)."""
     spec = specs.load_spec(cfg.dataset)
     spec.check_category(cfg.category)
+    train = spec.training_models(cfg.category)
+    if cfg.labelled_models > train:
+        raise ConfigError(f"--labelled-models {cfg.labelled_models} exceeds the {train} "
+                          f"training models of {cfg.category} in dataset {spec.name}")
     if cfg.views > spec.views:
         raise ConfigError(f"--views {cfg.views} exceeds the {spec.views} views per model of "
                           f"dataset {spec.name}")
@@ -41,13 +56,15 @@ def prepare_data(cfg: RunConfig, quiet: bool = False) -> RunData:
     if cfg.batch_size > most:  # checked again below, once unreadable models are dropped
         raise ConfigError(f"--batch-size {cfg.batch_size} exceeds the {most} training images "
                           "of this run")
+    if before_render is not None:
+        before_render()
     root = cache_dir(cfg)
     check_writable_folder(root, "the cache")
     cache.render_category(spec, root, cfg.category, cfg.workers, quiet=quiet)
     rendered = cache.load_category(spec, root, cfg.category)
-    splits = splitting.make_splits(spec, rendered, cfg.labels, label_seed(cfg), cfg.views,
-                                   cfg.truncate_to_views, cfg.val_labels, cfg.labelled_models)
+    splits = splitting.make_splits(spec, rendered, label_request(cfg))
     if cfg.batch_size > splits.train.num_images:  # a batch drawn many times over: no use
         raise ConfigError(f"--batch-size {cfg.batch_size} exceeds the "
                           f"{splits.train.num_images} training images of this run")
-    return RunData(cfg, spec, rendered, splits)
+    return RunData(dataclasses.replace(cfg, labels=splits.labelled.percent), spec, rendered,
+                   splits)

@@ -97,7 +97,13 @@ def with_label_percent(cfg):
     if cfg.labelled_models > train:
         raise ConfigError(f"--labelled-models {cfg.labelled_models} exceeds the {train} "
                           f"training models of {cfg.category} in dataset {spec.name}")
-    return dataclasses.replace(cfg, labels=float(f"{100 * cfg.labelled_models / train:.4g}"))
+    return dataclasses.replace(cfg, labels=percent_of(cfg.labelled_models, train))
+
+
+def percent_of(count: int, training_models: int) -> float:
+    """The label percent a count of labelled models is, to four figures: what tables, run
+    names and cell identities show for --labelled-models (the split uses the count)."""
+    return float(f"{100 * count / training_models:.4g}")
 
 
 def spec_names() -> list[str]:

@@ -8,6 +8,7 @@ Labelled subsets are prefixes of one seeded permutation of the training models, 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ import numpy as np
 
 from bench.config import validation_images
 from bench.data.cache import RenderedCategory, stable_int
-from bench.data.spec import DatasetSpec, split_sizes
+from bench.data.spec import DatasetSpec, percent_of, split_sizes
 from bench.errors import ConfigError
 
 
@@ -39,16 +40,50 @@ class ViewSet:
         return int(self.images.shape[0] * self.images.shape[1])
 
 
+@dataclass(frozen=True)
+class LabelRequest:
+    """What one run asks of its split (bench/data/prepare.py makes it from the run's
+    settings): make_splits's one argument."""
+
+    labels: float = dataclasses.field(metadata={
+        "help": "--labels: the percent of training models that carry labels"})
+    views: int = dataclasses.field(metadata={"help": "views kept per training model"})
+    label_seed: int = dataclasses.field(default=0, metadata={
+        "help": "picks the labelled training (and budgeted validation) models"})
+    labelled_models: int = dataclasses.field(default=0, metadata={
+        "help": "--labelled-models: this many labelled models instead (0: the percent)"})
+    truncate_to_views: int = dataclasses.field(default=0, metadata={
+        "help": "keep as many training models as give the training set its size at this "
+                "many views per model (0: all)"})
+    val_labels: str = dataclasses.field(default="full", metadata={
+        "help": "labelled validation set: full, budget or a number of images"})
+
+
+@dataclass(frozen=True)
+class LabelledSet:
+    """The labelled training models of one run, resolved once, when its data is split:
+    which they are, how many, and what percent of the category's training models that is
+    (the percent asked, or the percent a --labelled-models count is)."""
+
+    indices: np.ndarray  # into the training split's models, sorted
+    percent: float
+
+    @property
+    def count(self) -> int:
+        return len(self.indices)
+
+
 @dataclass
 class Splits:
     train: ViewSet
-    labelled: np.ndarray  # indices into train's models that carry labels
+    labelled: LabelledSet
     val: ViewSet
     test: ViewSet
 
     @property
     def unlabelled(self) -> np.ndarray:
-        return np.setdiff1d(np.arange(self.train.num_models), self.labelled)
+        """Indices of the training models without labels."""
+        return np.setdiff1d(np.arange(self.train.num_models), self.labelled.indices)
 
 
 def split_models(spec: DatasetSpec, category: str, names: list[str]) -> dict[str, list[str]]:
@@ -69,18 +104,30 @@ def most_training_images(spec: DatasetSpec, category: str, views: int,
     return models * views
 
 
-def labelled_count(percent: float, num_models: int) -> int:
+def count_for_percent(percent: float, num_models: int) -> int:
+    """How many of ``num_models`` training models ``percent`` labels (at least one)."""
     if percent <= 0:
         return 0
     return min(num_models, max(1, int(round(percent / 100.0 * num_models))))
 
 
-def labelled_models(num_models: int, percent: float, label_seed: int, category: str,
-                    count: int = 0) -> np.ndarray:
-    """Indices of labelled training models, ``count`` of them if given, else ``percent``
-    of them; nested across percents and counts for one label seed."""
+def pick_labelled(num_models: int, count: int, label_seed: int, category: str) -> np.ndarray:
+    """Indices of ``count`` labelled training models: prefixes of one seeded permutation,
+    so nested across percents and counts for one label seed."""
     order = np.random.default_rng([label_seed, stable_int(category), 3]).permutation(num_models)
-    return np.sort(order[: min(count, num_models) or labelled_count(percent, num_models)])
+    return np.sort(order[:count])
+
+
+def labelled_set(request: LabelRequest, spec: DatasetSpec, category: str,
+                 num_models: int) -> LabelledSet:
+    """The run's labelled models, of the ``num_models`` its training split kept."""
+    if request.labelled_models:
+        count = min(request.labelled_models, num_models)
+        percent = percent_of(request.labelled_models, spec.training_models(category))
+    else:
+        count, percent = count_for_percent(request.labels, num_models), request.labels
+    return LabelledSet(pick_labelled(num_models, count, request.label_seed, category),
+                       percent)
 
 
 def validation_models(num_models: int, images: int, views: int, label_seed: int,
@@ -129,9 +176,7 @@ def may_write_manifest(path) -> bool:
     return paths.is_source_checkout()
 
 
-def make_splits(spec: DatasetSpec, rendered: RenderedCategory, labels: float, label_seed: int,
-                views: int, truncate_to_views: int = 0, val_labels: str = "full",
-                labelled_count: int = 0) -> Splits:
+def make_splits(spec: DatasetSpec, rendered: RenderedCategory, request: LabelRequest) -> Splits:
     """Splits for one run.
 
     ``views`` keeps the first V views of every training model. With
@@ -139,9 +184,10 @@ def make_splits(spec: DatasetSpec, rendered: RenderedCategory, labels: float, la
     training set the size it has with T views per model (the paper's multiview
     experiment, T = 2), so that every view count trains on the same number of images.
     ``val_labels`` keeps all validation models, or only those a label budget allows
-    (validation_images); the test split is always whole. ``labelled_count`` > 0 labels
-    that many training models instead of ``labels`` percent.
+    (validation_images); the test split is always whole. The labelled models are resolved
+    here, once (labelled_set).
     """
+    views, truncate_to_views = request.views, request.truncate_to_views
     total_views = rendered.images.shape[1]
     if views > total_views:
         raise ConfigError(f"--views {views} exceeds the {total_views} views rendered per model")
@@ -161,12 +207,11 @@ def make_splits(spec: DatasetSpec, rendered: RenderedCategory, labels: float, la
     if truncate_to_views:
         keep = math.floor(train.num_models * truncate_to_views / views)
         train = subset(train.model_names[:keep], views)
-    labelled = labelled_models(train.num_models, labels, label_seed, rendered.category,
-                               labelled_count)
+    labelled = labelled_set(request, spec, rendered.category, train.num_models)
     val = subset(split["val"], total_views)
-    budget = validation_images(val_labels, len(labelled) * views)
+    budget = validation_images(request.val_labels, labelled.count * views)
     if budget is not None:
-        kept = validation_models(val.num_models, budget, total_views, label_seed,
+        kept = validation_models(val.num_models, budget, total_views, request.label_seed,
                                  rendered.category)
         val = subset([val.model_names[i] for i in kept], total_views)
     return Splits(train, labelled, val, subset(split["test"], total_views))

@@ -15,19 +15,10 @@ import pandas as pd
 
 from bench.errors import ConfigError
 from bench.paths import sweep_name, write_atomically
-from bench.report import contrast_tables, tables
+from bench.report import contrast_tables, tables, texts
 from bench.report import records as records_
 from bench.report.figures import write_figures
 from bench.report.index import in_short
-from bench.report.texts import (
-    ANGLES_TEXT,
-    COLLAPSE_TEXT,
-    FACING_TEXT,
-    FLIPS_TEXT,
-    MIRRORS_TEXT,
-    SELECTIVE_TEXT,
-    VERDICT_TEXT,
-)
 from bench.verdicts import aggregate, paper_check, plan
 from bench.verdicts import replayed as replayed_
 from bench.verdicts.arms import by_dataset, label_column, with_arm_names
@@ -116,18 +107,13 @@ def header(view: View) -> list[str]:
         protocol_line(frame),
         f"- code commit(s): {', '.join(sorted(frame.git_commit.unique()))}; "
         f"{len(frame)} finished runs" + reused_note(frame),
-        "- cells: test-split `mean ± std [95% t interval] (n)` over seeds; Acc@30 in %, "
-        "MedErr in degrees (geodesic error of the look-at rotation)",
-        "- **bold** (Acc@30 only) = the verdict engine puts that method ahead of every other "
-        "method in its setting (Verdicts); no bold = not decided\n",
+        texts.CELLS_LINE, texts.BOLD_LINE,
         *questions_lines(view)]
 
 
 def questions_lines(view: View) -> list[str]:
-    lines = ["## Questions\n",
-             "Each verdict below belongs to one declared question of the sweep; its "
-             "family is every planned contrast of the question over the whole sweep, "
-             "whatever part of it this report shows.\n",
+    title, text = texts.QUESTIONS
+    lines = [f"## {title}\n", text,
              "| Question | What it asks | Runs | α | δ (Acc@30 points) | Equivalence margin | "
              "Family (contrasts) | Shown here |", "|---|---|---|---:|---:|---:|---:|---:|"]
     for q in view.questions:
@@ -147,12 +133,9 @@ def tuning(view: View) -> list[str]:
     table below it is for reference only."""
     if sweep_name(view.records.preset) not in TUNING_PRESETS:
         return []
-    return ["## Validation split (this decides the tuning)\n",
-            "The restored best state's validation numbers. Choose the setting from this "
-            "table only; the test table below is not used for the choice.\n",
-            tables.markdown_table(view.frame, view.categories, split="val"),
-            "The tuning budget of each method: its trials and the label seeds each ran on "
-            "(every method gets the same number of runs).\n",
+    title, text, budget = texts.TUNING
+    return [f"## {title}\n", text,
+            tables.markdown_table(view.frame, view.categories, split="val"), budget,
             tables.budget_table(view.frame)]
 
 
@@ -160,163 +143,100 @@ def rounds(view: View) -> list[str]:
     """A sweep run in rounds (bench sweep --until-decided): what each look decided."""
     if not view.records.rounds and not view.records.round_plan:
         return []
-    return ["## Rounds\n",
-            "The sweep added seeds in rounds (`bench/sweep/rounds.py`): after each, the verdict "
-            "engine looked at the runs, and only the arms with a contrast still undecided, "
-            "and decidable within the most seeds, got more. Each look tested at α/looks. A "
-            "contrast keeps the verdict of the first look that decided it (its pairs say "
-            "which look): the later seeds its arms got for other contrasts don't undo it.\n",
+    title, text, none_yet = texts.ROUNDS
+    return [f"## {title}\n", text,
             "\n".join(f"- {line}" for line in view.records.rounds) + "\n"
-            if view.records.rounds else "No round has ended yet.\n",
+            if view.records.rounds else none_yet,
             *plan.round_in_progress(view.records),
             *([plan.rounds_table(view.records)] if view.records.round_plan else []),
             *replayed_.replay_lines(view.replayed, view.rows, view.records)]
 
 
 def results(view: View) -> list[str]:
-    return ["## Results (test split)\n",
+    return [f"## {texts.RESULTS}\n",
             tables.markdown_table(view.frame, view.categories, contrasts=view.rows)]
 
 
-def _section(title: str, text: str, table: str | None) -> list[str]:
+def _section(words: tuple[str, str], table: str | None) -> list[str]:
+    """A section with a table, under its title and text (texts.py); none without one."""
+    title, text = words
     return [f"## {title}\n", text, table] if table else []
 
 
 def labelled(view: View) -> list[str]:
-    return _section("What the label percents mean",
-                    "A label percent is of the training models (every view of a labelled "
-                    "model is labelled). The labelled training models and the labelled "
-                    "validation images each setting gave, over its runs:\n",
-                    tables.labelled_table(view.frame, view.categories))
+    return _section(texts.LABELLED, tables.labelled_table(view.frame, view.categories))
 
 
 def verdicts(view: View) -> list[str]:
-    return _section("Verdicts", VERDICT_TEXT, contrast_tables.verdict_table(view.rows))
+    return _section(texts.VERDICTS, contrast_tables.verdict_table(view.rows))
 
 
 def collapsed(view: View) -> list[str]:
-    return _section("Collapsed runs", COLLAPSE_TEXT,
-                    tables.collapses_table(view.frame, view.categories))
+    return _section(texts.COLLAPSED, tables.collapses_table(view.frame, view.categories))
 
 
 def across_categories(view: View) -> list[str]:
     column, name = label_column(view.frame)
-    return _section(
-        "Across categories",
-        "One answer beside the per-category verdicts: each arm against the reference arm "
-        "(augmented regression where it ran) over every category of a dataset and setting "
-        "(`bench/verdicts/aggregate.py`). The aggregate "
-        "ΔAcc@30 is the mean over categories of the mean paired difference; P(improvement) is "
-        "the mean over categories of the chance that a run of the arm beats a run of the "
-        "reference (ties count half). The intervals are stratified bootstrap percentile "
-        "intervals (runs resampled within each category). Descriptive: no verdict words.\n",
-        aggregate.aggregate_table(view.frame, column, name))
+    return _section(texts.ACROSS_CATEGORIES, aggregate.aggregate_table(view.frame, column, name))
 
 
 def against_paper(view: View) -> list[str]:
     found = paper_check.paper_section(view.records.preset, view.rows, view.frame,
                                       view.questions)
-    return _section(*found) if found else []
+    return _section(found[:2], found[2]) if found else []
 
 
 def transfer(view: View) -> list[str]:
-    return _section(
-        "Does the ordering transfer between datasets?",
-        "Each planned contrast (Verdicts) of a category on one dataset beside the same "
-        "contrast on another: its difference, interval and verdict on each, and how far the "
-        "two differences are apart (Welch's t on the two estimates, each with a standard "
-        "error that covers its own test models, since the datasets' runs see different "
-        "models and are not paired). \"yes\": the same decided verdict on both; \"only on\": "
-        "decided on one; \"reversed\": ahead both ways.\n",
-        contrast_tables.transfer_table(view.rows))
+    return _section(texts.TRANSFER, contrast_tables.transfer_table(view.rows))
 
 
 def gaps(view: View) -> list[str]:
-    return _section(
-        "The same arm on each dataset",
-        "Each arm's test numbers on one dataset and on another, and the gap between them: "
-        "Welch's t (the datasets' runs see different models, so they are not paired), whose "
-        "Acc@30 standard errors cover each dataset's test models as well as its seeds. "
-        "Descriptive: unadjusted, no verdict. At 100% labels it says how much harder one "
-        "dataset is than the other.\n",
-        contrast_tables.dataset_gap_table(view.frame, view.categories))
+    return _section(texts.GAPS, contrast_tables.dataset_gap_table(view.frame, view.categories))
 
 
 def paired(view: View) -> list[str]:
-    return _section(
-        "Paired differences",
-        "B − A over the seeds both have (a seed fixes the labelled subset, so a pair saw the "
-        "same labels): mean difference, its 95% t interval and the paired t-test (neither "
-        "reported under 3 pairs), for planned contrasts the Holm-adjusted t and TOST p-values "
-        "and the verdict (see Verdicts; the other pairs are exploratory: unadjusted, no "
-        "verdict), and the Wilcoxon signed-rank test (not reported under 5 pairs). MedErr: "
-        "unadjusted and without verdict. Positive ΔAcc@30 and negative ΔMedErr favour B.\n",
-        contrast_tables.paired_table(view.rows))
+    return _section(texts.PAIRED, contrast_tables.paired_table(view.rows))
 
 
 def spread(view: View) -> list[str]:
-    return _section(
-        "Where the spread comes from",
-        "Arms run on crossed label seeds (which models are labelled, for training and for "
-        "validation) and seeds (initialisation and draw order): the standard deviation of "
-        "test Acc@30 (points) that each explains, from the two variance components of a "
-        "one-way random-effects model with the label seed as the factor (the ANOVA estimator "
-        "for unbalanced designs).\n", contrast_tables.spread_table(view.frame, view.categories))
+    return _section(texts.SPREAD, contrast_tables.spread_table(view.frame, view.categories))
 
 
 def per_seed(view: View) -> list[str]:
-    return _section("Per-seed values",
-                    "Test Acc@30 (%) / MedErr (°) of every run, by seed: the numbers every "
-                    "table above is computed from.\n",
-                    tables.per_seed_table(view.frame, view.categories))
+    return _section(texts.PER_SEED, tables.per_seed_table(view.frame, view.categories))
 
 
 def diagnostics(view: View) -> list[str]:
-    return (_section("Front/back flips", FLIPS_TEXT, tables.flips_table(view.frame,
-                                                                         view.categories))
-            + _section("Azimuth or elevation?", ANGLES_TEXT,
-                       tables.angles_table(view.frame, view.categories))
-            + _section("Mirror folds", MIRRORS_TEXT,
-                       tables.mirrors_table(view.frame, view.categories))
-            + _section("Selective prediction", SELECTIVE_TEXT,
-                       tables.selective_table(view.frame, view.categories))
-            + _section("Test models under full supervision", FACING_TEXT,
-                       tables.facing_table(view.frame, view.categories)))
+    frame, categories = view.frame, view.categories
+    return (_section(texts.FLIPS, tables.flips_table(frame, categories))
+            + _section(texts.ANGLES, tables.angles_table(frame, categories))
+            + _section(texts.MIRRORS, tables.mirrors_table(frame, categories))
+            + _section(texts.SELECTIVE, tables.selective_table(frame, categories))
+            + _section(texts.FACING, tables.facing_table(frame, categories)))
 
 
 def against(view: View) -> list[str]:
     if view.against is None:
         return []
     other, rows = view.against
-    return _section(f"Against `{other}`",
-                    f"The cells this sweep shares with sweep `{other}` (equal identity: the "
-                    "same config and seed, e.g. before and after a change to a method), "
-                    "paired cell by cell: this sweep's number minus the other's, the 95% t "
-                    "interval over the pairs, the paired t-test and Holm's adjustment over "
-                    "the arms.\n", contrast_tables.against_table(rows, view.records.sweep, other))
+    title, text = (part.format(other=other) for part in texts.AGAINST)
+    return _section((title, text), contrast_tables.against_table(rows, view.records.sweep,
+                                                                 other))
 
 
 def compute(view: View) -> list[str]:
-    return ["## Compute\n", tables.compute_table(view.frame)] + _section(
-        "Does the decoder generate conditionally?",
-        "On the validation split, at the best state: the reconstruction error of I' decoded "
-        "from f_e(I) at the predicted camera, divided by the error with the embedding of "
-        "another model's view (identity ratio) or at another view's camera (pose ratio). "
-        "About 1: that input is ignored.\n",
-        tables.diagnostics_table(view.frame, view.categories))
+    return [f"## {texts.COMPUTE}\n", tables.compute_table(view.frame)] + _section(
+        texts.DECODER, tables.diagnostics_table(view.frame, view.categories))
 
 
 def published(view: View) -> list[str]:
-    return _section("Published ShapeNet numbers (for reference only)",
-                    "From Mariotti & Bilen (2020). Different data (ShapeNet renders) and "
-                    "scale: not comparable in absolute terms with these procedural datasets.\n",
-                    tables.published_table(sweep_name(view.records.preset)))
+    return _section(texts.PUBLISHED, tables.published_table(sweep_name(view.records.preset)))
 
 
 def figures(view: View) -> list[str]:
     if not view.figures:
         return []
-    return ["## Figures\n", *(f"![{f}]({f})\n" + (f"\n{caption}\n" if caption else "")
+    return [f"## {texts.FIGURES}\n", *(f"![{f}]({f})\n" + (f"\n{caption}\n" if caption else "")
                               for f, caption in view.figures.items())]
 
 
@@ -351,21 +271,14 @@ def short_summary(view: View, path: Path) -> str:
     return "\n".join(parts)
 
 
-VALIDATION_WORDS = {"full": "the whole validation split",
-                    "budget": "as many labelled validation images as labelled training "
-                              "images (`--val-labels budget`)"}
-SELECTION_WORDS = {"best": "the checkpoint with the best validation Acc@30 is tested",
-                   "last": "no early stopping; the last state is tested (`--select last`)"}
-
-
 def protocol_line(frame: pd.DataFrame) -> str:
     """The validation set and the checkpoint selection of the runs, each value named."""
     def words(values, known, number):
         return "; ".join(known.get(v) or number.format(v) for v in sorted(values))
 
-    return ("- validation: " + words(frame["val_labels"].unique(), VALIDATION_WORDS,
+    return ("- validation: " + words(frame["val_labels"].unique(), texts.VALIDATION_WORDS,
                                      "{0} labelled validation images (`--val-labels {0}`)")
-            + "; selection: " + words(frame["select"].unique(), SELECTION_WORDS, "{}"))
+            + "; selection: " + words(frame["select"].unique(), texts.SELECTION_WORDS, "{}"))
 
 
 def reused_note(frame: pd.DataFrame) -> str:

@@ -58,3 +58,101 @@ FACING_TEXT = ("Each test model's mean absolute azimuth error (the short way rou
                "views and the runs at 100% labels, worst first: a model whose error is near "
                "180° is likely turned round against the others in the dataset (flagged above "
                "150°).\n")
+
+
+# Each section's title and the text under it, by section (build.py's SECTIONS).
+LABELLED = ("What the label percents mean",
+            "A label percent is of the training models (every view of a labelled model is "
+            "labelled). The labelled training models and the labelled validation images each "
+            "setting gave, over its runs:\n")
+VERDICTS = ("Verdicts", VERDICT_TEXT)
+COLLAPSED = ("Collapsed runs", COLLAPSE_TEXT)
+ACROSS_CATEGORIES = (
+    "Across categories",
+    "One answer beside the per-category verdicts: each arm against the reference arm "
+    "(augmented regression where it ran) over every category of a dataset and setting "
+    "(`bench/verdicts/aggregate.py`). The aggregate "
+    "ΔAcc@30 is the mean over categories of the mean paired difference; P(improvement) is "
+    "the mean over categories of the chance that a run of the arm beats a run of the "
+    "reference (ties count half). The intervals are stratified bootstrap percentile "
+    "intervals (runs resampled within each category). Descriptive: no verdict words.\n")
+TRANSFER = (
+    "Does the ordering transfer between datasets?",
+    "Each planned contrast (Verdicts) of a category on one dataset beside the same "
+    "contrast on another: its difference, interval and verdict on each, and how far the "
+    "two differences are apart (Welch's t on the two estimates, each with a standard "
+    "error that covers its own test models, since the datasets' runs see different "
+    "models and are not paired). \"yes\": the same decided verdict on both; \"only on\": "
+    "decided on one; \"reversed\": ahead both ways.\n")
+GAPS = (
+    "The same arm on each dataset",
+    "Each arm's test numbers on one dataset and on another, and the gap between them: "
+    "Welch's t (the datasets' runs see different models, so they are not paired), whose "
+    "Acc@30 standard errors cover each dataset's test models as well as its seeds. "
+    "Descriptive: unadjusted, no verdict. At 100% labels it says how much harder one "
+    "dataset is than the other.\n")
+PAIRED = (
+    "Paired differences",
+    "B − A over the seeds both have (a seed fixes the labelled subset, so a pair saw the "
+    "same labels): mean difference, its 95% t interval and the paired t-test (neither "
+    "reported under 3 pairs), for planned contrasts the Holm-adjusted t and TOST p-values "
+    "and the verdict (see Verdicts; the other pairs are exploratory: unadjusted, no "
+    "verdict), and the Wilcoxon signed-rank test (not reported under 5 pairs). MedErr: "
+    "unadjusted and without verdict. Positive ΔAcc@30 and negative ΔMedErr favour B.\n")
+SPREAD = (
+    "Where the spread comes from",
+    "Arms run on crossed label seeds (which models are labelled, for training and for "
+    "validation) and seeds (initialisation and draw order): the standard deviation of "
+    "test Acc@30 (points) that each explains, from the two variance components of a "
+    "one-way random-effects model with the label seed as the factor (the ANOVA estimator "
+    "for unbalanced designs).\n")
+PER_SEED = ("Per-seed values",
+            "Test Acc@30 (%) / MedErr (°) of every run, by seed: the numbers every table "
+            "above is computed from.\n")
+FLIPS = ("Front/back flips", FLIPS_TEXT)
+ANGLES = ("Azimuth or elevation?", ANGLES_TEXT)
+MIRRORS = ("Mirror folds", MIRRORS_TEXT)
+SELECTIVE = ("Selective prediction", SELECTIVE_TEXT)
+FACING = ("Test models under full supervision", FACING_TEXT)
+AGAINST = ("Against `{other}`",
+           "The cells this sweep shares with sweep `{other}` (equal identity: the same "
+           "config and seed, e.g. before and after a change to a method), paired cell by "
+           "cell: this sweep's number minus the other's, the 95% t interval over the pairs, "
+           "the paired t-test and Holm's adjustment over the arms.\n")
+DECODER = (
+    "Does the decoder generate conditionally?",
+    "On the validation split, at the best state: the reconstruction error of I' decoded "
+    "from f_e(I) at the predicted camera, divided by the error with the embedding of "
+    "another model's view (identity ratio) or at another view's camera (pose ratio). "
+    "About 1: that input is ignored.\n")
+PUBLISHED = ("Published ShapeNet numbers (for reference only)",
+             "From Mariotti & Bilen (2020). Different data (ShapeNet renders) and scale: not "
+             "comparable in absolute terms with these procedural datasets.\n")
+TUNING = ("Validation split (this decides the tuning)",
+          "The restored best state's validation numbers. Choose the setting from this table "
+          "only; the test table below is not used for the choice.\n",
+          "The tuning budget of each method: its trials and the label seeds each ran on "
+          "(every method gets the same number of runs).\n")
+ROUNDS = ("Rounds",
+          "The sweep added seeds in rounds (`bench/sweep/rounds.py`): after each, the verdict "
+          "engine looked at the runs, and only the arms with a contrast still undecided, and "
+          "decidable within the most seeds, got more. Each look tested at α/looks. A contrast "
+          "keeps the verdict of the first look that decided it (its pairs say which look): "
+          "the later seeds its arms got for other contrasts don't undo it.\n",
+          "No round has ended yet.\n")
+QUESTIONS = ("Questions",
+             "Each verdict below belongs to one declared question of the sweep; its family is "
+             "every planned contrast of the question over the whole sweep, whatever part of "
+             "it this report shows.\n")
+RESULTS = "Results (test split)"
+COMPUTE = "Compute"
+FIGURES = "Figures"
+CELLS_LINE = ("- cells: test-split `mean ± std [95% t interval] (n)` over seeds; Acc@30 in %, "
+              "MedErr in degrees (geodesic error of the look-at rotation)")
+BOLD_LINE = ("- **bold** (Acc@30 only) = the verdict engine puts that method ahead of every "
+             "other method in its setting (Verdicts); no bold = not decided\n")
+VALIDATION_WORDS = {"full": "the whole validation split",
+                    "budget": "as many labelled validation images as labelled training "
+                              "images (`--val-labels budget`)"}
+SELECTION_WORDS = {"best": "the checkpoint with the best validation Acc@30 is tested",
+                   "last": "no early stopping; the last state is tested (`--select last`)"}

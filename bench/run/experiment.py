@@ -11,8 +11,7 @@ import traceback
 from pathlib import Path
 
 from bench import geometry, signals, tracking
-from bench.config import RunConfig, validate
-from bench.data.spec import with_label_percent
+from bench.config import RunConfig
 from bench.errors import failure
 from bench.metrics import VAL_ACC30, VAL_MEDERR
 from bench.run import loop, mlflow_run, plots
@@ -45,10 +44,11 @@ def summary(result, options, run_id: str, uri: str, experiment_id: str) -> dict:
 def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: bool = True,
                    extra_tags: dict | None = None) -> dict:
     """Run one config; the MLflow run ends FINISHED, or FAILED with the reason, always."""
-    cfg = with_label_percent(cfg)
-    validate(cfg)  # bad input fails before the store is looked at, the store before rendering
-    tracking.check_writable_store(tracking.tracking_uri(cfg), cfg.experiment)
-    prepared = loop.prepare(cfg, render_quiet=not progress)  # bad input fails before MLflow
+    # bad input fails before the store is looked at, the store before rendering
+    prepared = loop.prepare(cfg, render_quiet=not progress, before_render=lambda: (
+        tracking.check_writable_store(tracking.tracking_uri(cfg), cfg.experiment)))
+    # as asked (views 0 stays 0 in its params and name), with the label percent resolved
+    cfg = dataclasses.replace(cfg, labels=prepared.splits.labelled.percent)
     tags = {"method": cfg.method, "framework": prepared.method_cls.framework,
             "dataset": prepared.spec.name, "dataset_hash": prepared.spec.digest(),
             "profile": cfg.profile, "category": cfg.category, **(extra_tags or {})}

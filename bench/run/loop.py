@@ -77,8 +77,9 @@ class RunResult:
         return self.flops_per_step * self.steps
 
 
-def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
-    """Validate everything and load the data; raises ConfigError before any training."""
+def prepare(cfg: RunConfig, render_quiet: bool = False, before_render=None) -> Prepared:
+    """Validate everything (once: here) and load the data; raises ConfigError before any
+    training. ``before_render``: as prepare_data's."""
     validate(cfg)
     method_cls = METHODS.load(cfg.method)
     options = method_options(method_cls.Options, cfg)
@@ -88,7 +89,7 @@ def prepare(cfg: RunConfig, render_quiet: bool = False) -> Prepared:
     if cfg.labels == 0 and not method_cls.supports_unsupervised:
         raise ConfigError(f"--labels 0 (unsupervised) is not supported by {cfg.method}; "
                           f"use a percentage in (0, 100]")
-    data = prepare_data(cfg, quiet=render_quiet)
+    data = prepare_data(cfg, quiet=render_quiet, before_render=before_render)
     return Prepared(data.cfg, method_cls, options, data.spec, data.rendered, data.splits)
 
 
@@ -108,7 +109,7 @@ def sees_a_gpu(framework: str) -> bool:
 
 def data_info(splits: splitting.Splits, seed: int) -> DataInfo:
     views, size = splits.train.images.shape[1:3]
-    return DataInfo(labelled_images=len(splits.labelled) * views,
+    return DataInfo(labelled_images=splits.labelled.count * views,
                     unlabelled_images=len(splits.unlabelled) * views, image_size=size, seed=seed)
 
 

@@ -157,7 +157,7 @@ def load_state(path) -> dict:
 def split_metrics(splits) -> dict[str, float]:
     """What this run's label percent and validation setting meant: labelled training
     models, training images and labelled validation images."""
-    return {"labelled_models": len(splits.labelled), "train_images": splits.train.num_images,
+    return {"labelled_models": splits.labelled.count, "train_images": splits.train.num_images,
             "val_images": splits.val.num_images}
 
 

@@ -42,8 +42,9 @@ class BatchSampler:
     def next(self, progress: float) -> Batch:
         train, rng, n = self.splits.train, self.rng, self.batch_size
         views = train.images.shape[1]
-        if len(self.splits.labelled):
-            models = self.splits.labelled[rng.integers(len(self.splits.labelled), size=n)]
+        labelled = self.splits.labelled.indices
+        if len(labelled):
+            models = labelled[rng.integers(len(labelled), size=n)]
             view = rng.integers(views, size=n)
             images = as_float(train.images[models, view])
             positions = train.positions[models, view].astype(np.float32)

@@ -32,7 +32,8 @@ def smoke_splits(labels: float = 50, seed: int = 0):
     smoke = spec.load_spec("smoke")
     cache.render_category(smoke, cache_dir(), "car", workers=1, quiet=True)
     rendered = cache.load_category(smoke, cache_dir(), "car")
-    return splits.make_splits(smoke, rendered, labels=labels, label_seed=seed, views=4)
+    return splits.make_splits(smoke, rendered, splits.LabelRequest(labels, views=4,
+                                                                label_seed=seed))
 
 
 def build(method_cls: type, splits, seed: int = 0, **settings):

@@ -28,25 +28,36 @@ def test_splits_are_fixed_by_the_dataset_seed(smoke_spec, smoke_car):
     assert splits.split_models(other, "car", smoke_car.model_names) != again
 
 
+def by_percent(models, percent, seed):
+    return splits.pick_labelled(models, splits.count_for_percent(percent, models), seed, "car")
+
+
 def test_labelled_subsets_are_nested():
     for seed in range(3):
         previous = set()
         for percent in (1, 5, 10, 25, 100):
-            labelled = set(splits.labelled_models(504, percent, seed, "car"))
+            labelled = set(by_percent(504, percent, seed))
             assert previous <= labelled
             previous = labelled
-        assert len(splits.labelled_models(504, 1, seed, "car")) == 5
-        assert len(splits.labelled_models(504, 100, seed, "car")) == 504
-    assert set(splits.labelled_models(504, 10, 0, "car")) != set(
-        splits.labelled_models(504, 10, 1, "car"))
+        assert len(by_percent(504, 1, seed)) == 5
+        assert len(by_percent(504, 100, seed)) == 504
+    assert set(by_percent(504, 10, 0)) != set(by_percent(504, 10, 1))
 
 
-def test_a_count_of_labelled_models_is_the_same_subset_as_the_percent_it_is():
+def test_a_count_of_labelled_models_is_the_same_subset_as_the_percent_it_is(smoke_spec):
     for seed in range(3):
-        five = splits.labelled_models(504, 1, seed, "car", count=5)
-        np.testing.assert_array_equal(five, splits.labelled_models(504, 1, seed, "car"))
-        assert set(five) <= set(splits.labelled_models(504, 1, seed, "car", count=12))
-        assert len(splits.labelled_models(504, 1, seed, "car", count=600)) == 504
+        five = splits.pick_labelled(504, 5, seed, "car")
+        np.testing.assert_array_equal(five, by_percent(504, 1, seed))
+        assert set(five) <= set(splits.pick_labelled(504, 12, seed, "car"))
+    train = smoke_spec.training_models("car")
+    asked = splits.labelled_set(splits.LabelRequest(10, 4, labelled_models=3), smoke_spec,
+                                "car", train)
+    assert (asked.count, asked.percent) == (3, float(f"{300 / train:.4g}"))
+    cut = splits.labelled_set(splits.LabelRequest(10, 4, labelled_models=3), smoke_spec,
+                              "car", 2)  # models the split could not read are not counted
+    assert cut.count == 2 and cut.percent == asked.percent
+    by_share = splits.labelled_set(splits.LabelRequest(50, 4), smoke_spec, "car", train)
+    assert (by_share.count, by_share.percent) == (splits.count_for_percent(50, train), 50)
 
 
 def test_a_spec_gives_a_category_a_count_of_its_own(tmp_path):
@@ -70,13 +81,14 @@ def test_a_spec_gives_a_category_a_count_of_its_own(tmp_path):
 def test_default_dataset_keeps_five_labelled_models_per_category_at_1_percent():
     spec = load_spec("default")
     train = round(spec.split[0] * spec.models_per_category)
-    assert splits.labelled_count(1, train) >= 5
+    assert splits.count_for_percent(1, train) >= 5
 
 
 def test_equal_training_size_across_view_counts(smoke_spec, smoke_car):
     sizes = {}
     for views in (2, 3, 4):
-        s = splits.make_splits(smoke_spec, smoke_car, 50, 0, views, truncate_to_views=2)
+        s = splits.make_splits(smoke_spec, smoke_car, splits.LabelRequest(
+            50, views, truncate_to_views=2))
         sizes[views] = s.train.num_images
         assert s.train.images.shape[1] == views
         assert s.val.images.shape[1] == s.test.images.shape[1] == 4  # evaluation unchanged

@@ -191,14 +191,14 @@ def test_the_label_seed_picks_the_labelled_and_validation_models_apart_from_the_
     full, budget = splits(seed=3, val_labels="full"), splits(seed=3)
     assert budget.val.num_images == splits(seed=3, val_labels="budget").val.num_images
     # smoke car: 1 labelled model x 4 views -> one validation model of 4 views
-    assert len(budget.labelled) == 1 and budget.val.num_images == 4 < full.val.num_images
+    assert budget.labelled.count == 1 and budget.val.num_images == 4 < full.val.num_images
     assert set(budget.val.model_names) <= set(full.val.model_names)
     assert budget.test.model_names == full.test.model_names  # the test split stays whole
     apart = splits(seed=0, label_seed=3, val_labels="budget")
-    np.testing.assert_array_equal(apart.labelled, budget.labelled)
+    np.testing.assert_array_equal(apart.labelled.indices, budget.labelled.indices)
     assert apart.val.model_names == budget.val.model_names
     other = [splits(seed=3, label_seed=s, val_labels="budget") for s in range(4)]
-    assert len({tuple(o.labelled) for o in other}) > 1
+    assert len({tuple(o.labelled.indices) for o in other}) > 1
     assert len({tuple(o.val.model_names) for o in other}) > 1
     assert splits(seed=3, val_labels="8").val.num_images == 8
 
