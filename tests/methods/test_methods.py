@@ -10,7 +10,13 @@ from bench.sdk.testing import check_method
 from tests.helpers import make_method
 
 
-@pytest.mark.parametrize("name", METHODS.names())
+# The contract builds a method five times; each build of ours_jax compiles its XLA step
+# anew (most of a minute in all), so make test leaves it to make test-all and CI.
+SLOW_TO_BUILD = {"ours_jax"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow)
+                                  if n in SLOW_TO_BUILD else n for n in METHODS.names()])
 def test_every_method_meets_the_contract(name, smoke_splits):
     losses = check_method(METHODS.load(name), smoke_splits)
     assert losses["loss"] > 0

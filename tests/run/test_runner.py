@@ -154,8 +154,10 @@ def test_semi_supervised_runs_are_never_aligned():
     assert result.aligned is False
 
 
-@pytest.mark.parametrize("method, absent", [("ours_jax", "torch"), ("ours", "jax"),
-                                            ("regression", "jax")])
+# the JAX run compiles its step from scratch in a fresh process: make test-all and CI run it
+@pytest.mark.parametrize("method, absent", [
+    pytest.param("ours_jax", "torch", marks=pytest.mark.slow), ("ours", "jax"),
+    ("regression", "jax")])
 def test_a_run_never_imports_the_other_framework(method, absent):
     import subprocess
     import sys
