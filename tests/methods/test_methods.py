@@ -9,7 +9,6 @@ from bench.registry import METHODS
 from bench.sdk.testing import check_method
 from tests.helpers import make_method
 
-
 # The contract builds a method five times; each build of ours_jax compiles its XLA step
 # anew (most of a minute in all), so make test leaves it to make test-all and CI.
 SLOW_TO_BUILD = {"ours_jax"}
