@@ -1,14 +1,16 @@
 """Where a sweep cell's seconds go: one run of each method at a sweep's settings, in a
-fresh process as a sweep worker runs it, its wall time split into parts.
+process of its own that has already run one smoke cell (as a sweep worker has, after its
+first cell), its wall time split into parts.
 
     python -m benchmarks.cell_profile table2_decided --category car \\
         --methods regression,mean_teacher,fixmatch,fishermatch,ours --parallel 2 \\
         --out reports/cell_profile.md
 
 Each part is the time spent in it less the time of the parts inside it, so the parts add
-up to the cell's wall time: start-up (the interpreter, imports, the config, until the run
-begins), preparing (settings, the dataset's cache and split), the store (creating the
-MLflow run, logging metrics and tags, ending it), training steps (the method's
+up to the cell's wall time. Start-up (the interpreter, the imports and the first cell's
+one-off work) is measured apart: `bench run` pays it once a run, a sweep worker once for
+all its cells. The parts: preparing (settings, the dataset's cache and split), the store
+(creating the MLflow run, logging metrics and tags, ending it), training steps (the method's
 ``train_step``), batches (drawing and perturbing them), FLOP counting, validation
 evaluations (the curve), state copies (the best state kept), the final scores (validation
 and test of the tested state, decoder diagnostics), artefacts (predictions, plots, the
@@ -32,9 +34,10 @@ import tempfile  # noqa: E402
 from concurrent.futures import ThreadPoolExecutor  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-PARTS = ("start-up", "preparing", "store", "training steps", "batches", "FLOP counting",
+PARTS = ("preparing", "store", "training steps", "batches", "FLOP counting",
          "validation evaluations", "state copies", "final scores", "artefacts", "rest")
 TRAINING = "training steps"
+PIPELINE = "batches"  # the training loop's inputs: drawn and perturbed for every step
 
 
 class Clock:
@@ -73,7 +76,7 @@ class Clock:
 
 def one_cell(sweep: str, method: str, category: str, augment: str | None) -> dict:
     """Run the sweep's first cell of ``method`` in ``category`` here, timed by part."""
-    from bench.config import RunConfig
+    from bench.config import RunConfig, resolve
     from bench.registry import METHODS
     from bench.run import experiment, loop, mlflow_run, sampling
     from bench.sweep.files import expand
@@ -83,8 +86,10 @@ def one_cell(sweep: str, method: str, category: str, augment: str | None) -> dic
              if augment is None or c.augment == augment]
     cfg: RunConfig = cells[0]
     method_cls = METHODS.load(method)
+    experiment.run_experiment(resolve({"method": method, "profile": "smoke", "threads": 1}),
+                              progress=False)
+    start_up = time.perf_counter() - STARTED
     clock = Clock()
-    clock.spent["start-up"] = time.perf_counter() - STARTED
     clock.wrap(loop, "prepare", "preparing")
     for attribute in ("__init__", "log_metrics", "set_tags", "end", "flush"):
         clock.wrap(mlflow_run.RunTracker, attribute, "store")
@@ -101,15 +106,25 @@ def one_cell(sweep: str, method: str, category: str, augment: str | None) -> dic
         result = experiment.run_experiment(cfg, progress=False)
     spent = clock.spent
     return {"method": method, "augment": cfg.augment, "steps": result["steps"],
-            "seconds": spent, "wall_s": sum(spent.values())}
+            "seconds": spent, "wall_s": sum(spent.values()), "start_up_s": start_up}
 
 
 def profile(sweep: str, methods: list[str], category: str, parallel: int) -> list[dict]:
-    """Each method's cell in a process of its own, ``parallel`` at a time, on a scratch
-    store (the cache is the usual one, rendered beforehand)."""
+    """Each method's cell in a process of its own, ``parallel`` at a time, each on a copy
+    of one scratch store made beforehand (a sweep's store exists before its cells run; the
+    cache is the usual one, rendered beforehand)."""
+    import shutil
+
+    from bench import tracking
+
+    scratch = tempfile.TemporaryDirectory()
+    template = Path(scratch.name) / "template.db"
+    tracking.client(f"sqlite:///{template}").search_experiments()  # its tables, once
+
     def run(method):
         name, _, augment = method.partition(":")
         with tempfile.TemporaryDirectory() as store:
+            shutil.copy(template, Path(store) / "mlflow.db")
             env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{store}/mlflow.db"}
             started = time.perf_counter()
             done = subprocess.run([sys.executable, "-m", "benchmarks.cell_profile", sweep,
@@ -120,24 +135,28 @@ def profile(sweep: str, methods: list[str], category: str, parallel: int) -> lis
         if done.returncode:
             raise RuntimeError(f"{method}: {done.stderr.strip().splitlines()[-1]}")
         row = json.loads(done.stdout.strip().splitlines()[-1])
-        # the interpreter's own start and exit, before and after the timed parts
-        row["seconds"]["start-up"] += wall - row["wall_s"]
-        row["wall_s"] = wall
+        row["start_up_s"] = wall - row["wall_s"]  # the interpreter's start and exit too
         return row
 
     with ThreadPoolExecutor(parallel) as pool:
-        return list(pool.map(run, methods))
+        rows = list(pool.map(run, methods))
+    scratch.cleanup()
+    return rows
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| Method | Steps | Wall (s) | " + " | ".join(PARTS) + " | Not training |",
-             "|---|---:|---:|" + "---:|" * (len(PARTS) + 1)]
+    """Seconds and shares of each cell's wall time; "not training" is every part but the
+    training steps and the batches they train on."""
+    lines = ["| Method | Steps | Cell wall (s) | " + " | ".join(PARTS)
+             + " | Not training | Start-up, once per process (s) |",
+             "|---|---:|---:|" + "---:|" * (len(PARTS) + 2)]
     for row in rows:
         wall, seconds = row["wall_s"], row["seconds"]
         cells = [f"{seconds[p]:.1f} ({100 * seconds[p] / wall:.0f}%)" for p in PARTS]
-        other = wall - seconds[TRAINING]
+        other = wall - seconds[TRAINING] - seconds[PIPELINE]
         lines.append(f"| {row['method']} [{row['augment']}] | {row['steps']} | {wall:.0f} | "
-                     + " | ".join(cells) + f" | **{100 * other / wall:.1f}%** |")
+                     + " | ".join(cells) + f" | **{100 * other / wall:.1f}%** | "
+                     f"{row['start_up_s']:.1f} |")
     return "\n".join(lines) + "\n"
 
 
