@@ -110,10 +110,12 @@ _WORKER: dict = {}
 
 
 def _init_worker(settings: RenderSettings) -> None:
+    """A pool worker's start. Only there is Ctrl-C ignored: it reaches the whole process
+    group, the parent stops the pool, and a worker's own KeyboardInterrupt would only print
+    its traceback; the main process must keep it (a render in-process is followed by
+    training that Ctrl-C ends)."""
     import signal
 
-    # Ctrl-C reaches the whole process group: the parent stops the pool, and a worker's
-    # own KeyboardInterrupt would only print its traceback
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER["renderer"] = Renderer(settings)
 
@@ -147,7 +149,7 @@ def render_models(settings: RenderSettings, tasks, workers: int = 1, progress=No
             progress.update(1)
 
     if workers <= 1:
-        _init_worker(settings)
+        _WORKER["renderer"] = Renderer(settings)
         try:
             for job in jobs:
                 collect(_render_task(job))

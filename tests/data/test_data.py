@@ -335,3 +335,16 @@ def test_an_installed_package_never_gets_a_manifest_written_into_it(tmp_path, mo
     monkeypatch.setattr(paths, "REPO_ROOT", tmp_path)  # as in site-packages: no pyproject
     assert not splits.may_write_manifest(shipped)
     assert splits.may_write_manifest(tmp_path / "mine.splits.json")  # a user's spec: yes
+
+
+def test_a_render_in_this_process_leaves_ctrl_c_working(smoke_spec, tmp_path):
+    """Only a pool worker ignores SIGINT: a render in bench's own process (--workers 1,
+    the smoke profile's) used to leave Ctrl-C ignored for the training after it."""
+    import signal
+
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        cache.render_category(smoke_spec, tmp_path, "octahedron", workers=1, quiet=True)
+        assert signal.getsignal(signal.SIGINT) is before
+    finally:
+        signal.signal(signal.SIGINT, before)
