@@ -52,6 +52,21 @@ def held() -> Iterator[None]:
         raise_if_asked()
 
 
+def hold():
+    """Hold a signal from now until the returned function is called, which raises one
+    that came meanwhile (unless told not to). For a store write whose clean-up starts
+    inside a ``try``: call it as the try's first statement, so a signal of the write, or of
+    the moment after it, is raised where the clean-up catches it."""
+    _HELD.append(True)
+
+    def release(raise_now: bool = True) -> None:
+        _HELD.pop()
+        if raise_now and not _HELD:
+            raise_if_asked()
+
+    return release
+
+
 def stop_on_signals(sigint: bool = True) -> None:
     """From now on SIGTERM (and SIGINT, unless ``sigint`` is False) stop this process,
     SIGINT even where the shell that started it in the background set it to be ignored."""

@@ -52,15 +52,19 @@ def run_experiment(cfg: RunConfig, parent_run_id: str | None = None, progress: b
     tags = {"method": cfg.method, "framework": prepared.method_cls.framework,
             "dataset": prepared.spec.name, "dataset_hash": prepared.spec.digest(),
             "profile": cfg.profile, "category": cfg.category, **(extra_tags or {})}
-    with signals.held():  # a run in the store has its params and, in the end, a status
+    release = signals.hold()  # a run in the store has its params and, in the end, a status
+    try:
         tracker = mlflow_run.RunTracker(cfg, tags, parent_run_id,
-                                      run_name=run_name(cfg),
-                                      options=dataclasses.asdict(prepared.options),
-                                      inputs=[mlflow_run.dataset_input(
-                                          prepared.spec, cfg.category, prepared.splits)])
+                                        run_name=run_name(cfg),
+                                        options=dataclasses.asdict(prepared.options),
+                                        inputs=[mlflow_run.dataset_input(
+                                            prepared.spec, cfg.category, prepared.splits)])
+    except BaseException:
+        release(raise_now=False)
+        raise
     started = time.perf_counter()
     try:
-        signals.raise_if_asked()  # one that came while the run was being created
+        release()  # a signal that came while the run was created ends it KILLED, below
         result = loop.train(
             prepared, progress=progress,
             on_step=lambda step, losses: tracker.log_metrics(

@@ -114,3 +114,32 @@ def test_sigterm_to_a_render_with_workers_is_one_line(store_env, started, tmp_pa
     assert process.returncode == 143, err
     assert err.strip().splitlines()[-1] == "bench: stopped by SIGTERM"
     assert "Traceback" not in err and "leaked" not in err, err
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("moment", ["creating the run", "just after creating it"])
+def test_a_signal_while_a_run_is_created_ends_it_killed(new_store, monkeypatch, signum,
+                                                        moment):
+    """A signal during run creation (held, so as not to cut a store write short) or at
+    the moment after it used to be raised before the clean-up that marks the run KILLED,
+    which left the run RUNNING for ever."""
+    from bench import signals
+    from bench.config import resolve
+    from bench.run import experiment, mlflow_run
+
+    monkeypatch.setattr(signals, "_ASKED", [])
+    created = mlflow_run.RunTracker.__init__
+
+    def signalled_while_created(self, *args, **kwargs):
+        if moment == "creating the run":
+            signals.handle(signum, None)  # as the handler would, mid-creation
+        created(self, *args, **kwargs)
+        if moment == "just after creating it":
+            signals.handle(signum, None)
+
+    monkeypatch.setattr(mlflow_run.RunTracker, "__init__", signalled_while_created)
+    cfg = resolve({"method": "regression", "profile": "smoke", "tracking_uri": new_store})
+    with pytest.raises(KeyboardInterrupt) as stopped:
+        experiment.run_experiment(cfg, progress=False)
+    assert (stopped.type is signals.Terminated) == (signum == signal.SIGTERM)
+    assert list(statuses(new_store).values()) == ["KILLED"]
