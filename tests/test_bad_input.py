@@ -1,6 +1,7 @@
 """Bad input anywhere: exit 2, one line naming the problem, nothing written anywhere."""
 
 import hashlib
+import os
 import shutil
 import sqlite3
 import zipfile
@@ -10,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from bench.cli import main
+from tests.helpers import bench
 
 RUN = ["run", "--profile", "smoke", "--quiet"]
 # A tetrahedron as OBJ text; VERTEX is the first vertex.
@@ -366,3 +368,24 @@ def test_a_store_another_process_keeps_locked_is_refused_before_rendering(
     err = capsys.readouterr().err
     assert "is locked by another process" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "cache").exists()
+
+
+@pytest.mark.parametrize("command", [
+    ["report", "fifo", "--from", "{records}", "--out", "{tmp}/out"],
+    ["index", "--out", "{tmp}/reports"],
+    ["sweep", "smoke", "--name", "fifo", "--resume-from", "{records}", "--seeds", "1"]],
+    ids=["report --from", "index", "sweep --resume-from"])
+def test_a_fifo_among_run_records_is_refused_not_waited_on(command, tmp_path, store_env):
+    """A named pipe where a records file should be used to block the read for ever."""
+    records = tmp_path / "reports" / "data" / "fifo"
+    records.mkdir(parents=True)
+    (records / "meta.json").write_text("{}")
+    os.mkfifo(records / "runs.csv")
+    (tmp_path / "reports" / "README.md").write_text("")
+    argv = [a.replace("{records}", str(records)).replace("{tmp}", str(tmp_path))
+            for a in command]
+    env = {**store_env, "VIEWBENCH_CACHE": str(tmp_path / "cache")}
+    done = bench(*argv, env=env, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        f"bench: error: {records / 'runs.csv'}: not a regular file, so not run records"]

@@ -55,6 +55,7 @@ from bench.verdicts.arms import METHOD_RANK, value_label
 SCHEMA = 2  # meta.json's "schema": bump when a file's columns change meaning
 OLDER_SCHEMAS = {1: "code"}  # schema -> the runs.csv column it lacked (read as "")
 DATA = "data"  # records go to OUT/data/SWEEP/
+RECORD_FILES = ("meta.json", "runs.csv", "by_model.csv", "curves.csv")
 
 
 
@@ -267,6 +268,9 @@ def write(records: Records, folder: Path) -> None:
 def read(folder: Path) -> Records:
     """Records written by ``write``; a clear error where the folder holds none."""
     folder = Path(folder)
+    for name in RECORD_FILES:  # a FIFO or a device would block the read below for ever
+        if (folder / name).exists() and not (folder / name).is_file():
+            raise ConfigError(f"{folder / name}: not a regular file, so not run records")
     try:
         meta = json.loads((folder / "meta.json").read_text())
         floats = [c for c in COLUMNS if c not in TEXT_COLUMNS + INTEGER_COLUMNS]
