@@ -389,3 +389,84 @@ def test_a_fifo_among_run_records_is_refused_not_waited_on(command, tmp_path, st
     assert done.returncode == 2, done.stderr
     assert done.stderr.strip().splitlines() == [
         f"bench: error: {records / 'runs.csv'}: not a regular file, so not run records"]
+
+
+def _rows(edit):
+    """A runs.csv edit: ``edit(frame)`` on the rows, written back as records.write would."""
+    def apply(folder):
+        import pandas as pd
+
+        path = folder / "runs.csv"
+        frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+        edit(frame)
+        frame.to_csv(path, index=False)
+    return apply
+
+
+def _meta(key, value):
+    def apply(folder):
+        import json
+
+        meta = json.loads((folder / "meta.json").read_text())
+        meta[key] = value
+        (folder / "meta.json").write_text(json.dumps(meta))
+    return apply
+
+
+def _twice(folder):
+    path = folder / "runs.csv"
+    header, *rows = path.read_text().splitlines()
+    path.write_text("\n".join([header, *rows, *rows]) + "\n")
+
+
+QUESTION = {"name": "q", "text": "", "where": [], "alpha": 7, "delta": 3.0, "margin": 3.0}
+CORRUPT_RECORDS = {  # the fuzz cases of ../shared/reliability/fuzz-cases.md they stand for
+    "an empty Acc@30 (350, 402, 502, 529)": (
+        _rows(lambda f: f.loc.__setitem__((0, "test_acc30"), "")),
+        "test_acc30 of cell"),
+    "an infinite MedErr (328, 403, 510)": (
+        _rows(lambda f: f.loc.__setitem__((0, "test_mederr"), "inf")),
+        "not in [0, 180]"),
+    "Acc@30 of 250 (338, 410)": (
+        _rows(lambda f: f.loc.__setitem__((0, "test_acc30"), "250")), "not in [0, 100]"),
+    "Acc@30 of -50 (338, 410)": (
+        _rows(lambda f: f.loc.__setitem__((0, "test_acc30"), "-50")), "not in [0, 100]"),
+    "every row twice (329, 404, 507)": (_twice, "each finished cell is one row"),
+    "labels of 1e308 (417)": (
+        _rows(lambda f: f.loc.__setitem__((0, "labels"), "1e308")), "a label percent"),
+    "views of -4 (418)": (_rows(lambda f: f.loc.__setitem__((0, "views"), "-4")),
+                          "not a view count"),
+    "commands as one string (409)": (_meta("commands", "bench sweep x"),
+                                     "commands is a str, not a list"),
+    "a question's alpha of 7 (414)": (_meta("questions", [QUESTION]),
+                                      "question 'q' has alpha 7, not in (0, 1)"),
+    "figures as a list (408)": (_meta("figures", []), "figures is a list, not a dict"),
+}
+READERS = {"report --from": ["report", "tuning_fishermatch", "--from", "{records}", "--out",
+                             "{tmp}/out"],
+           "plan --from": ["plan", "tuning_fishermatch", "--from", "{records}"],
+           "index": ["index", "--out", "{tmp}/reports"]}
+
+
+@pytest.mark.parametrize("reader", READERS)
+@pytest.mark.parametrize("corruption", CORRUPT_RECORDS)
+def test_corrupt_run_records_are_refused_by_every_reader(corruption, reader, tmp_path,
+                                                         capsys, monkeypatch):
+    """Records checked once, where they are read (bench/report/checked.py), for every
+    reader: one line, exit 2, nothing written and the records left as they were."""
+    from tests.helpers import REPO
+
+    records = tmp_path / "reports" / "data" / "tuning_fishermatch"
+    shutil.copytree(REPO / "reports" / "data" / "tuning_fishermatch", records)
+    (tmp_path / "reports" / "README.md").write_text("")
+    corrupt, message = CORRUPT_RECORDS[corruption]
+    corrupt(records)
+    monkeypatch.chdir(tmp_path)
+    before = snapshot(tmp_path)
+    argv = [a.replace("{records}", str(records)).replace("{tmp}", str(tmp_path))
+            for a in READERS[reader]]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert snapshot(tmp_path) == before

@@ -50,6 +50,7 @@ from bench.metrics import (
     VAL_MEDERR,
 )
 from bench.paths import write_atomically
+from bench.report import checked
 from bench.verdicts.arms import METHOD_RANK, value_label
 
 SCHEMA = 2  # meta.json's "schema": bump when a file's columns change meaning
@@ -291,6 +292,8 @@ def read(folder: Path) -> Records:
     elif meta.get("schema") != SCHEMA or list(runs.columns) != COLUMNS:
         raise ConfigError(f"{folder}: run records of another schema "
                           f"({meta.get('schema')!r}; this code reads {SCHEMA})")
+    checked.check_meta(meta, folder / "meta.json")
+    checked.check_runs(runs, folder / "runs.csv")
     for column, name in BY_MODEL.items():
         values = {cell: dict(zip(rows.model, rows[name], strict=True))
                   for cell, rows in long.dropna(subset=[name]).groupby("cell")}

@@ -1,0 +1,109 @@
+"""One check of a sweep's run records, for every reader of them (`report --from`, `plan
+--from`, `index`, `sweep --resume-from`): records.read checks the files, the columns and
+their types, this module the values. A value a finished run cannot have (an Acc@30 that
+is empty, infinite or outside 0-100, a duplicated cell, a label percent of 1e308, a
+question's α of 7) is refused with one line naming the file, instead of reaching a
+report as '+nan' or as a setting of its own.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+
+from bench import metrics
+from bench.errors import ConfigError
+from bench.geometry import SURE_SHARES
+
+# A measure's range, by its unit; a Metric's name on another split or over its surest
+# share has its unit
+RANGES = {"%": (0.0, 100.0), "°": (0.0, 180.0)}
+REQUIRED = (metrics.ACC30.name, metrics.MEDERR.name)  # every finished run has them
+SETTINGS = {  # column -> (which values may be there, what it must be)
+    "labels": (lambda v: v.between(0, 100), "a label percent in [0, 100]"),
+    "views": (lambda v: v >= 0, "a view count (0: every view the dataset has)"),
+    "lr": (lambda v: (v > 0) & (v < math.inf), "a positive, finite learning rate"),
+    "seed": (lambda v: v >= 0, "a seed >= 0"),
+    "label_seed": (lambda v: v >= 0, "a seed >= 0"),
+}
+
+
+def measured_ranges() -> dict[str, tuple[float, float]]:
+    """runs.csv column -> the range of the measure it holds."""
+    found = {}
+    for value in vars(metrics).values():
+        if isinstance(value, metrics.Metric) and value.unit in RANGES:
+            for name in (value.name, value.on("val"),
+                         *(metrics.surest(value, share) for share in SURE_SHARES)):
+                found[name] = RANGES[value.unit]
+    return {name: span for name, span in found.items() if name in metrics.COLUMNS}
+
+
+def check_runs(runs: pd.DataFrame, path) -> None:
+    """Finite values in range, unique run ids and cells, or a ConfigError naming ``path``
+    (runs.csv)."""
+    def refuse(column: str, rows: pd.DataFrame, wanted: str) -> None:
+        cell, value = rows.cell.iloc[0], rows[column].iloc[0]
+        raise ConfigError(f"{path}: {column} of cell {cell} is {value}, not {wanted} "
+                          f"({len(rows)} row(s) like it)")
+
+    for column in REQUIRED:
+        empty = runs[runs[column].isna()]
+        if len(empty):
+            refuse(column, empty, "a number: every finished run has one")
+    for column, (low, high) in measured_ranges().items():
+        values = runs[column]
+        outside = runs[values.notna() & ~values.between(low, high)]
+        if len(outside):
+            refuse(column, outside, f"in [{low:g}, {high:g}]")
+    for column, (allowed, wanted) in SETTINGS.items():
+        outside = runs[~allowed(pd.to_numeric(runs[column], errors="coerce"))]
+        if len(outside):
+            refuse(column, outside, wanted)
+    numbers = runs.select_dtypes("number")
+    infinite = numbers.columns[((numbers == math.inf) | (numbers == -math.inf)).any()]
+    if len(infinite):
+        column = infinite[0]
+        refuse(column, runs[runs[column].abs() == math.inf], "finite")
+    for column in ("run_id", "cell"):
+        twice = runs[runs[column].duplicated()]
+        if len(twice):
+            raise ConfigError(f"{path}: {column} {twice[column].iloc[0]} is on "
+                              f"{runs[column].eq(twice[column].iloc[0]).sum()} rows; each "
+                              "finished cell is one row")
+
+
+META_TYPES = {"sweep": str, "preset": str, "commands": list, "figures": dict,
+              "questions": list, "reports": dict, "rounds": list, "round_plan": dict,
+              "categories": list, "method_order": list}
+
+
+def check_meta(meta: dict, path) -> None:
+    """meta.json's fields of the types ``write`` gives them, and each question's α, δ and
+    margin in range, or a ConfigError naming ``path``."""
+    for key, kind in META_TYPES.items():
+        if key in meta and not isinstance(meta[key], kind):
+            raise ConfigError(f"{path}: {key} is a {type(meta[key]).__name__}, not a "
+                              f"{kind.__name__}")
+    for key in ("commands", "rounds", "categories", "method_order"):
+        if not all(isinstance(item, str) for item in meta.get(key, [])):
+            raise ConfigError(f"{path}: {key} is a list of strings")
+    if not all(isinstance(shown, dict) for shown in meta.get("figures", {}).values()):
+        raise ConfigError(f"{path}: figures maps a report to its {{file: caption}}")
+    names = []
+    for question in meta.get("questions", []):
+        if not isinstance(question, dict) or not isinstance(question.get("name"), str):
+            raise ConfigError(f"{path}: a question is a table with a name")
+        names.append(question["name"])
+        checks = {"alpha": (lambda v: 0 < v < 1, "in (0, 1)"),
+                  "delta": (lambda v: 0 < v < math.inf, "a positive number"),
+                  "margin": (lambda v: 0 < v < math.inf, "a positive number")}
+        for key, (ok, wanted) in checks.items():
+            value = question.get(key, 0.5 if key == "alpha" else 1.0)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not ok(value):
+                raise ConfigError(f"{path}: question {question['name']!r} has {key} "
+                                  f"{value!r}, not {wanted}")
+    if len(set(names)) < len(names):
+        raise ConfigError(f"{path}: two questions are named "
+                          f"{next(n for n in names if names.count(n) > 1)!r}")
