@@ -5,7 +5,8 @@ function on the path calls on the way, then comes back. A *stop* is a distinct f
 of the path or of those detours, its *files* are where the stops are, and *returns* are the
 detours (the functions a reader comes back from).
 
-    python scripts/walk.py [ROOT]   # ROOT: the checkout to walk (default: this one)
+    python scripts/walk.py [ROOT]             # ROOT: the checkout (default: this one)
+    python scripts/walk.py --imports [ROOT]   # and the imports inside its functions
 
 It runs `bench run --method regression --profile smoke` in this process, on a scratch
 store and the usual cache, and prints one line: stops, files, returns."""
@@ -65,8 +66,36 @@ def walk(root: Path) -> dict:
             "returns": len(detours), "depth": len(path)}
 
 
+def imports_in_functions(root: Path) -> tuple[int, int]:
+    """Import statements inside functions of bench/ and methods/, and how many of them
+    import bench or methods modules (lazy imports: a cycle or a slow import put off)."""
+    import ast
+
+    total = internal = 0
+    for path in [*sorted((root / "bench").rglob("*.py")),
+                 *sorted((root / "methods").rglob("*.py"))]:
+        seen = set()
+        for function in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(function, ast.FunctionDef | ast.AsyncFunctionDef):
+                continue
+            for node in ast.walk(function):
+                if isinstance(node, ast.Import | ast.ImportFrom) and id(node) not in seen:
+                    seen.add(id(node))
+                    total += 1
+                    name = (node.module if isinstance(node, ast.ImportFrom)
+                            else node.names[0].name) or ""
+                    internal += name.split(".")[0] in ("bench", "methods")
+    return total, internal
+
+
 if __name__ == "__main__":
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).resolve().parents[1])
-    found = walk(root.resolve())
-    print(f"{found['stops']} stops in {found['files']} files, {found['returns']} returns "
-          f"(the loss is {found['depth']} calls deep)")
+    arguments = [a for a in sys.argv[1:] if a != "--imports"]
+    root = Path(arguments[0] if arguments else Path(__file__).resolve().parents[1]).resolve()
+    if "--imports" in sys.argv:
+        total, internal = imports_in_functions(root)
+        print(f"{total} imports inside functions, {internal} of them of bench or methods "
+              "modules")
+    else:
+        found = walk(root)
+        print(f"{found['stops']} stops in {found['files']} files, {found['returns']} "
+              f"returns (the loss is {found['depth']} calls deep)")
