@@ -112,9 +112,13 @@ SYSTEM_FOLDERS = tuple(Path(p) for p in ("/bin", "/boot", "/dev", "/etc", "/lib"
                                          "/proc", "/sbin", "/sys", "/usr", "/var/lib"))
 
 
+PACKAGE_FOLDERS = ("bench", "methods", "datasets", "sweeps")  # code and shipped data
+
+
 def check_output_folder(folder: Path, what: str) -> None:
     """Refuse an output folder bench should not write into: the filesystem root, a system
-    folder, the installed package (site-packages), or one that cannot be written."""
+    folder, the installed package (site-packages), the package's own folders in a source
+    checkout, or one that cannot be written."""
     from bench.errors import ConfigError
 
     resolved = Path(folder).resolve()
@@ -123,4 +127,8 @@ def check_output_folder(folder: Path, what: str) -> None:
         raise ConfigError(f"{what} {folder}: not into the filesystem root or a system folder")
     if not is_source_checkout() and REPO_ROOT.resolve() in inside:
         raise ConfigError(f"{what} {folder}: not into the installed package ({REPO_ROOT})")
+    code = [REPO_ROOT.resolve() / name for name in PACKAGE_FOLDERS]
+    if any(folder_of_code in inside for folder_of_code in code):  # a checkout's, too
+        raise ConfigError(f"{what} {folder}: not into the package's own folders "
+                          f"({', '.join(f'{name}/' for name in PACKAGE_FOLDERS)})")
     check_writable_folder(folder, what)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from bench.cli import main
-from tests.helpers import bench
+from tests.helpers import REPO, bench
 
 RUN = ["run", "--profile", "smoke", "--quiet"]
 # A tetrahedron as OBJ text; VERTEX is the first vertex.
@@ -188,6 +188,10 @@ BAD_INPUTS = [
     (["report", "x", "--out", "/"], "not into the filesystem root or a system folder"),
     (["report", "x", "--out", "/usr/share/x"], "not into the filesystem root"),
     (["report", "x", "--out", "{tmp}/bad.csv"], "bad.csv is not a folder"),
+    # a source checkout's code and shipped data are not an output folder (fuzz item 11)
+    (["report", "x", "--out", str(REPO / "bench" / "reports")], "package's own folders"),
+    (["report", "x", "--out", str(REPO / "methods")], "package's own folders"),
+    (["index", "--out", str(REPO / "sweeps")], "package's own folders"),
     (["render", "--workers", "1", "--dataset", "{tmp}/utf16.toml"], "cannot read dataset spec"),
 ]
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from bench.errors import ConfigError
 from bench.metrics import PRIMARY
-from bench.paths import write_atomically
+from bench.paths import check_output_folder, write_atomically
 from bench.report import records as records_
 from bench.verdicts import stats
 from bench.verdicts.arms import by_dataset, labels_label
@@ -37,6 +37,7 @@ def write_index(out: Path) -> Path:
     from OUT/legacy.toml); returns the path of the first."""
     if not out.is_dir():
         raise ConfigError(f"no reports folder {out}")
+    check_output_folder(out, "--out")
     known, open_lines, listed, regenerated, figure = [], [], [], {}, (0, None)
     for folder in sorted((out / records_.DATA).glob("*/meta.json")):
         records = records_.read(folder.parent)
