@@ -68,20 +68,68 @@ def _grid(table: dict, path: Path) -> dict:
     for axis, values in table.items():
         if axis not in ("seeds", "defaults", "trials") and not isinstance(values, list):
             raise ConfigError(f"{path}: grid axis {axis} is an array, got {values!r}")
+    _check_axis_values(table, path)
     grid = dict(table)
     if "seeds" in grid:
-        try:
-            grid["seeds"] = {float(k): int(v) for k, v in grid["seeds"].items()}
-        except (AttributeError, TypeError, ValueError):
-            raise ConfigError(f"{path}: seeds maps a label percent (or, in a grid of "
-                              "labelled_models, a model count) to a seed count, e.g. "
-                              '{"1" = 10}') from None
+        grid["seeds"] = _seed_counts(table, path)
+    unknown_trials = set(table.get("trials", {})) - set(table["method"])
+    if unknown_trials:
+        raise ConfigError(f"{path}: trials for {', '.join(sorted(unknown_trials))}, which "
+                          "the grid's method axis does not list")
     if "method_options" in grid:
         grid["method_options"] = [_options(o, path) for o in grid["method_options"]]
     if "trials" in grid:
         grid["trials"] = {method: [_trial(t, path) for t in trials]
                           for method, trials in grid["trials"].items()}
     return grid
+
+
+MOST_SEEDS = 10_000  # a seed count a sweep file may ask for (more is a typo)
+
+
+def _check_axis_values(table: dict, path: Path) -> None:
+    """Each run-setting axis's values of the setting's type: numbers for a number (a
+    boolean or a string is not one), whole numbers for a count, and labelled-model
+    counts of at least one (0 would mean "use the percent")."""
+    kinds = {f.name: type(f.default) for f in dataclasses.fields(RunConfig)}
+    for axis, values in table.items():
+        kind = kinds.get(axis)
+        if kind not in (int, float) or not isinstance(values, list):
+            continue
+        for value in values:
+            if isinstance(value, bool) or not isinstance(value, int | float) \
+                    or (kind is int and not float(value).is_integer()):
+                raise ConfigError(f"{path}: grid axis {axis} takes "
+                                  f"{'whole numbers' if kind is int else 'numbers'}, got "
+                                  f"{value!r}")
+    if any(value < 1 for value in table.get("labelled_models", [])):
+        raise ConfigError(f"{path}: labelled_models are counts of at least 1 (a percent "
+                          "goes in labels)")
+
+
+def _seed_counts(table: dict, path: Path) -> dict[float, int]:
+    """The seeds table, keyed by the label values of the grid it names, each count a
+    whole number in [1, MOST_SEEDS]."""
+    axis = "labelled_models" if "labelled_models" in table else "labels"
+    usage = (f"{path}: seeds maps a value of the grid's {axis} to a seed count, e.g. "
+             '{"1" = 10}')
+    if not isinstance(table["seeds"], dict):
+        raise ConfigError(usage)
+    counts = {}
+    for key, count in table["seeds"].items():
+        try:
+            value = float(key)
+        except ValueError:
+            raise ConfigError(usage) from None
+        if value not in [float(v) for v in table[axis]]:
+            raise ConfigError(f"{path}: seeds names {axis} {key}, which the grid does not "
+                              f"list ({', '.join(map(str, table[axis]))})")
+        if isinstance(count, bool) or not isinstance(count, int) \
+                or not 1 <= count <= MOST_SEEDS:
+            raise ConfigError(f"{path}: seeds for {axis} {key} is a whole number of seeds "
+                              f"in [1, {MOST_SEEDS}], got {count!r}")
+        counts[value] = count
+    return counts
 
 
 def _options(table, path: Path) -> tuple:

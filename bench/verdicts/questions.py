@@ -32,7 +32,15 @@ def read_sweep_file(preset: str) -> tuple[Path, dict]:
 def declared_questions(preset: str) -> list[Question]:
     """The sweep file's declared questions; [] where it declares none."""
     path, data = read_sweep_file(preset)
-    return [Question.from_dict(q, str(path)) for q in data.get("question", [])]
+    questions = [Question.from_dict(q, str(path)) for q in data.get("question", [])]
+    names = [q.name for q in questions]
+    twice = sorted({name for name in names if names.count(name) > 1})
+    if twice:
+        raise ConfigError(f"{path}: two questions are named {twice[0]!r}; a verdict names "
+                          "its question")
+    if not isinstance(data.get("about", ""), str):
+        raise ConfigError(f"{path}: about is a string, got {data['about']!r}")
+    return questions
 
 
 def sweep_about(preset: str) -> str:

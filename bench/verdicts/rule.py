@@ -35,6 +35,7 @@ descriptive: its differences and unadjusted p are shown, never a verdict word.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import pandas as pd
 
@@ -113,11 +114,18 @@ class Question:
                                   or not isinstance(values[key], int | float)):
                 raise ConfigError(f"{source}: a question's {key} is a number, got "
                                   f"{values[key]!r}")
+        for key in ("name", "text"):
+            if key in values and not isinstance(values[key], str):
+                raise ConfigError(f"{source}: a question's {key} is a string, got "
+                                  f"{values[key]!r}")
         question = cls(**values)
-        if not 0 < question.alpha < 1 or question.delta <= 0 or question.margin <= 0 \
-                or question.looks != int(question.looks) or question.looks < 1:
-            raise ConfigError(f"{source}: question {question.name!r} needs 0 < alpha < 1, "
-                              "delta > 0, margin > 0 and a whole number of looks >= 1")
+        # written so that NaN fails too: every comparison with NaN is false
+        if not (0 < question.alpha < 1 and 0 < question.delta < math.inf
+                and 0 < question.margin < math.inf and question.looks == int(question.looks)
+                and question.looks >= 1):
+                raise ConfigError(f"{source}: question {question.name!r} needs 0 < alpha < 1, "
+                              "finite delta > 0 and margin > 0, and a whole number of "
+                              "looks >= 1")
         return question
 
     def runs(self, frame: pd.DataFrame) -> pd.DataFrame:
