@@ -14,3 +14,25 @@ def method_and_batch(method_name: str, splits=None, **settings):
         splits = loop.prepare(cfg, True).splits
     method = loop.build_method(cfg, splits)
     return method, loop.sampler_for(method, splits, cfg).next(0.5)
+
+
+def side_by_side(target, args: tuple, processes: int) -> int:
+    """Run ``target(*args, ready, start, counts)`` in ``processes`` spawned processes at
+    once: each builds and warms up, releases ``ready``, waits for ``start``, steps for a
+    fixed time and puts its count in ``counts``. The clock starts once every process is
+    built and warm; returns the counts' sum."""
+    import multiprocessing as mp
+
+    context = mp.get_context("spawn")
+    ready, start, counts = context.Semaphore(0), context.Event(), context.Queue()
+    workers = [context.Process(target=target, args=(*args, ready, start, counts))
+               for _ in range(processes)]
+    for worker in workers:
+        worker.start()
+    for _ in workers:
+        ready.acquire()
+    start.set()
+    total = sum(counts.get() for _ in workers)
+    for worker in workers:
+        worker.join()
+    return total

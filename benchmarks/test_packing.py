@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import subprocess
 import sys
 import time
 
 import pytest
-from stepping import method_and_batch
+from stepping import method_and_batch, side_by_side
 
 SECONDS = 20.0  # each process steps this long once all are built and warm
 
@@ -32,19 +31,7 @@ def _count_steps(method_name: str, ready, start, counts) -> None:
 
 def steps_per_second(method_name: str, processes: int) -> float:
     """Training steps per second of ``processes`` one-thread processes side by side."""
-    context = mp.get_context("spawn")
-    ready, start, counts = context.Semaphore(0), context.Event(), context.Queue()
-    workers = [context.Process(target=_count_steps, args=(method_name, ready, start, counts))
-               for _ in range(processes)]
-    for worker in workers:
-        worker.start()
-    for _ in workers:  # the clock starts once every process is built and warm
-        ready.acquire()
-    start.set()
-    total = sum(counts.get() for _ in workers)
-    for worker in workers:
-        worker.join()
-    return total / SECONDS
+    return side_by_side(_count_steps, (method_name,), processes) / SECONDS
 
 
 @pytest.mark.parametrize("processes", [1, 2], ids=["alone", "side-by-side"])

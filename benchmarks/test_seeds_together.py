@@ -4,10 +4,10 @@ steps per second of the whole machine, and the ratio."""
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import time
 
 import pytest
+from stepping import side_by_side
 
 SECONDS = 15.0  # each process steps this long once all are built and warm
 
@@ -37,20 +37,7 @@ def _count_steps(method_name: str, seeds: int, threads: int, ready, start, count
 def seed_steps_per_second(method_name: str, seeds: int, threads: int, processes: int) -> float:
     """Seed steps per second of ``processes`` processes side by side, each training
     ``seeds`` seeds at ``threads`` threads."""
-    context = mp.get_context("spawn")
-    ready, start, counts = context.Semaphore(0), context.Event(), context.Queue()
-    workers = [context.Process(target=_count_steps, args=(method_name, seeds, threads, ready,
-                                                          start, counts))
-               for _ in range(processes)]
-    for worker in workers:
-        worker.start()
-    for _ in workers:
-        ready.acquire()
-    start.set()
-    total = sum(counts.get() for _ in workers)
-    for worker in workers:
-        worker.join()
-    return total / SECONDS
+    return side_by_side(_count_steps, (method_name, seeds, threads), processes) / SECONDS
 
 
 # (seeds per process, threads per process, processes); the first is what sweeps do now
