@@ -66,32 +66,32 @@ SPEC_FILES = {
 SWEEP = ["sweep", "smoke", "--seeds", "1"]
 GRID = '[[grid]]\nmethod = ["regression"]\ncategory = ["car"]\nprofile = ["smoke"]\n'
 SWEEP_FILES = {  # fuzz item 11: a sweep file that would run something other than it says
-    "labels_true": (GRID + "labels = [true]\n", "grid axis labels takes numbers, got True"),
-    "labels_text": (GRID + 'labels = ["50"]\nseeds = {"50" = 1}\n',
+    "sweep_labels_true": (GRID + "labels = [true]\n", "grid axis labels takes numbers, got True"),
+    "sweep_labels_text": (GRID + 'labels = ["50"]\nseeds = {"50" = 1}\n',
                     "grid axis labels takes numbers, got '50'"),
-    "count_zero": (GRID + "labelled_models = [0]\n", "labelled_models are counts of at "
+    "sweep_count_zero": (GRID + "labelled_models = [0]\n", "labelled_models are counts of at "
                                                      "least 1"),
-    "count_half": (GRID + "labelled_models = [1.5]\n",
+    "sweep_count_half": (GRID + "labelled_models = [1.5]\n",
                    "grid axis labelled_models takes whole numbers, got 1.5"),
-    "seeds_fraction": (GRID + 'labels = [50]\nseeds = {"50" = 2.7}\n',
+    "sweep_seeds_fraction": (GRID + 'labels = [50]\nseeds = {"50" = 2.7}\n',
                        "is a whole number of seeds in [1, 10000], got 2.7"),
-    "seeds_true": (GRID + 'labels = [50]\nseeds = {"50" = true}\n',
+    "sweep_seeds_true": (GRID + 'labels = [50]\nseeds = {"50" = true}\n',
                    "is a whole number of seeds in [1, 10000], got True"),
-    "seeds_billion": (GRID + 'labels = [50]\nseeds = {"50" = 1000000000}\n',
+    "sweep_seeds_billion": (GRID + 'labels = [50]\nseeds = {"50" = 1000000000}\n',
                       "in [1, 10000], got 1000000000"),
-    "seeds_unlisted": (GRID + 'labels = [50]\nseeds = {"10" = 2}\n',
+    "sweep_seeds_unlisted": (GRID + 'labels = [50]\nseeds = {"10" = 2}\n',
                        "seeds names labels 10, which the grid does not list"),
-    "trials_unlisted": (GRID + 'labels = [50]\n[grid.trials]\nfixmatch = [{augment = '
+    "sweep_trials_unlisted": (GRID + 'labels = [50]\n[grid.trials]\nfixmatch = [{augment = '
                         '"light"}]\n', "trials for fixmatch, which the grid's method axis"),
-    "questions_twice": (GRID + 'labels = [50]\n[[question]]\nname = "q"\n[[question]]\n'
+    "sweep_questions_twice": (GRID + 'labels = [50]\n[[question]]\nname = "q"\n[[question]]\n'
                         'name = "q"\n', "two questions are named 'q'"),
-    "delta_nan": (GRID + 'labels = [50]\n[[question]]\nname = "q"\ndelta = nan\n',
+    "sweep_delta_nan": (GRID + 'labels = [50]\n[[question]]\nname = "q"\ndelta = nan\n',
                   "finite delta > 0"),
-    "margin_inf": (GRID + 'labels = [50]\n[[question]]\nname = "q"\nmargin = inf\n',
+    "sweep_margin_inf": (GRID + 'labels = [50]\n[[question]]\nname = "q"\nmargin = inf\n',
                    "finite delta > 0 and margin > 0"),
-    "name_number": (GRID + 'labels = [50]\n[[question]]\nname = 3\n',
+    "sweep_name_number": (GRID + 'labels = [50]\n[[question]]\nname = 3\n',
                     "a question's name is a string, got 3"),
-    "about_number": ("about = 3\n" + GRID + "labels = [50]\n", "about is a string"),
+    "sweep_about_number": ("about = 3\n" + GRID + "labels = [50]\n", "about is a string"),
 }
 BAD_INPUTS = [
     (RUN + ["--lr", "-1"], "--lr must be"),
@@ -252,6 +252,8 @@ def store_template(tmp_path_factory):
                                       'models_per_category = 6\n')
     (root / "elevation.csv").write_text("gt_azimuth,gt_elevation,pred_azimuth,pred_elevation\n"
                                         "0,120,0,90\n")
+    names = [*CONFIG_FILES, *SPEC_FILES, *SWEEP_FILES]
+    assert len(set(names)) == len(names), "two cases would write one file"
     for name, (text, _) in {**CONFIG_FILES, **SPEC_FILES, **SWEEP_FILES}.items():
         path = root / f"{name}.toml"
         path.write_bytes(text) if isinstance(text, bytes) else path.write_text(text)

@@ -63,7 +63,8 @@ def test_a_grid_of_labelled_model_counts_names_each_count_and_the_percent_it_is(
     assert len({cell_id(c) for c in cells}) == 3
     narrowed = files.expand(str(path), 1, {}, {"labelled_models": [7]})
     assert [c.labelled_models for c in narrowed] == [7]
-    path.write_text(path.read_text().replace("[2, 7]", "[15]"))
+    path.write_text(path.read_text().replace("[2, 7]", "[15]").replace(
+        'seeds = {"2" = 2, "7" = 1}', 'seeds = {"15" = 1}'))
     with pytest.raises(ConfigError, match="exceeds the 14 training models of car"):
         files.expand(str(path), 1, {}, {})
 
