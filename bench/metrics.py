@@ -30,9 +30,6 @@ class Metric:
         """The same measure on another split: test_acc30 -> val_acc30."""
         return self.name.replace("test_", f"{split}_", 1)
 
-    def fmt(self, value: float) -> str:
-        return f"{value:.{self.digits}f}"
-
 
 ACC30 = Metric("test_acc30", "Acc@30", "%", True, verdict=True)
 MEDERR = Metric("test_mederr", "MedErr", "°", False)
@@ -47,7 +44,6 @@ UNCERTAINTY_AUROC = Metric("test_uncertainty_auroc", "AUROC", "", True, 3)
 
 RESULT = (ACC30, MEDERR)  # what every result table shows; ACC30 is the verdict metric
 PRIMARY = ACC30.name
-VERDICT_METRICS = tuple(m for m in RESULT if m.verdict)
 
 # The validation curve (every evaluation) and the restored best state's validation numbers:
 # logged as val_* at the last step, the best state would add a point to the curve.

@@ -48,6 +48,5 @@ def test_a_metric_names_itself_on_another_split_and_over_its_surest_share():
     assert metrics.ACC30.on("val") == metrics.VAL_ACC30 == "val_acc30"
     assert metrics.surest(metrics.MEDERR, 25) == "test_mederr_surest25"
     assert metrics.surest(metrics.ACC30, 100) == metrics.PRIMARY
-    assert [m.name for m in metrics.VERDICT_METRICS] == [metrics.PRIMARY]
-    assert metrics.MEDERR.fmt(12.345) == "12.3" and metrics.UNCERTAINTY_AUROC.fmt(0.5) == "0.500"
+    assert [m.name for m in metrics.RESULT if m.verdict] == [metrics.PRIMARY]
     assert len(set(metrics.COLUMNS)) == len(metrics.COLUMNS)
