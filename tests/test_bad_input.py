@@ -468,6 +468,8 @@ CORRUPT_RECORDS = {  # the fuzz cases of ../shared/reliability/fuzz-cases.md the
     "Acc@30 of -50 (338, 410)": (
         _rows(lambda f: f.loc.__setitem__((0, "test_acc30"), "-50")), "not in [0, 100]"),
     "every row twice (329, 404, 507)": (_twice, "each finished cell is one row"),
+    "an infinite wall time": (_rows(lambda f: f.loc.__setitem__((0, "wall_s"), "inf")),
+                              "wall_s of cell"),
     "labels of 1e308 (417)": (
         _rows(lambda f: f.loc.__setitem__((0, "labels"), "1e308")), "a label percent"),
     "views of -4 (418)": (_rows(lambda f: f.loc.__setitem__((0, "views"), "-4")),

@@ -20,6 +20,8 @@ from bench.geometry import SURE_SHARES
 # share has its unit
 RANGES = {"%": (0.0, 100.0), "°": (0.0, 180.0)}
 REQUIRED = (metrics.ACC30.name, metrics.MEDERR.name)  # every finished run has them
+NEVER_INFINITE = ("wall_s", "train_flops", "steps", "lr_cuts", "labelled_models",
+                  "val_images")
 SETTINGS = {  # column -> (which values may be there, what it must be)
     "labels": (lambda v: v.between(0, 100), "a label percent in [0, 100]"),
     "views": (lambda v: v >= 0, "a view count (0: every view the dataset has)"),
@@ -41,8 +43,8 @@ def measured_ranges() -> dict[str, tuple[float, float]]:
 
 
 def check_runs(runs: pd.DataFrame, path) -> None:
-    """Finite values in range, unique run ids and cells, or a ConfigError naming ``path``
-    (runs.csv)."""
+    """Measures and settings in range, counts and times finite, unique run ids and cells,
+    or a ConfigError naming ``path`` (runs.csv)."""
     def refuse(column: str, rows: pd.DataFrame, wanted: str) -> None:
         cell, value = rows.cell.iloc[0], rows[column].iloc[0]
         raise ConfigError(f"{path}: {column} of cell {cell} is {value}, not {wanted} "
@@ -61,11 +63,10 @@ def check_runs(runs: pd.DataFrame, path) -> None:
         outside = runs[~allowed(pd.to_numeric(runs[column], errors="coerce"))]
         if len(outside):
             refuse(column, outside, wanted)
-    numbers = runs.select_dtypes("number")
-    infinite = numbers.columns[((numbers == math.inf) | (numbers == -math.inf)).any()]
-    if len(infinite):
-        column = infinite[0]
-        refuse(column, runs[runs[column].abs() == math.inf], "finite")
+    for column in NEVER_INFINITE:  # a decoder's error ratio may be: a zero error over one
+        infinite = runs[runs[column].abs() == math.inf]
+        if len(infinite):
+            refuse(column, infinite, "finite")
     for column in ("run_id", "cell"):
         twice = runs[runs[column].duplicated()]
         if len(twice):
