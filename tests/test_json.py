@@ -3,6 +3,8 @@
 import json
 import os
 
+import pytest
+
 from tests.helpers import bench
 
 
@@ -32,6 +34,7 @@ def test_ls_and_options_as_json():
                                                        "vgg_weights", "colour_offset"}
 
 
+@pytest.mark.slow  # a run, a sweep and a report, end to end through fresh processes
 def test_run_score_sweep_and_report_as_json(tmp_path, store_env, capfd, monkeypatch):
     env = store_env
     monkeypatch.setenv("MLFLOW_TRACKING_URI", env["MLFLOW_TRACKING_URI"])
