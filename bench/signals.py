@@ -43,13 +43,13 @@ def handle(signum, frame, wait: bool = False) -> None:
 def held() -> Iterator[None]:
     """A block that a signal does not interrupt: one that arrives meanwhile is raised when
     the block ends (if no outer hold is still on)."""
-    _HELD.append(True)
+    release = hold()
     try:
         yield
-    finally:
-        _HELD.pop()
-    if not _HELD:
-        raise_if_asked()
+    except BaseException:
+        release(raise_now=False)
+        raise
+    release()
 
 
 def hold():

@@ -43,10 +43,8 @@ def prepare_data(cfg: RunConfig, quiet: bool = False, before_render=None) -> Run
     (the run checks its store there)."""
     spec = specs.load_spec(cfg.dataset)
     spec.check_category(cfg.category)
-    train = spec.training_models(cfg.category)
-    if cfg.labelled_models > train:
-        raise ConfigError(f"--labelled-models {cfg.labelled_models} exceeds the {train} "
-                          f"training models of {cfg.category} in dataset {spec.name}")
+    if cfg.labelled_models:  # more than the category has: refused before rendering
+        specs.labelled_percent(spec, cfg.category, cfg.labelled_models)
     if cfg.views > spec.views:
         raise ConfigError(f"--views {cfg.views} exceeds the {spec.views} views per model of "
                           f"dataset {spec.name}")

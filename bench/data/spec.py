@@ -93,17 +93,19 @@ def with_label_percent(cfg):
         return cfg
     spec = load_spec(cfg.dataset)
     spec.check_category(cfg.category)
-    train = spec.training_models(cfg.category)
-    if cfg.labelled_models > train:
-        raise ConfigError(f"--labelled-models {cfg.labelled_models} exceeds the {train} "
-                          f"training models of {cfg.category} in dataset {spec.name}")
-    return dataclasses.replace(cfg, labels=percent_of(cfg.labelled_models, train))
+    return dataclasses.replace(cfg, labels=labelled_percent(spec, cfg.category,
+                                                            cfg.labelled_models))
 
 
-def percent_of(count: int, training_models: int) -> float:
-    """The label percent a count of labelled models is, to four figures: what tables, run
-    names and cell identities show for --labelled-models (the split uses the count)."""
-    return float(f"{100 * count / training_models:.4g}")
+def labelled_percent(spec, category: str, count: int) -> float:
+    """The label percent ``count`` labelled models are of the category's training models,
+    to four figures: what tables, run names and cell identities show for
+    --labelled-models (the split uses the count); a ConfigError where there are fewer."""
+    train = spec.training_models(category)
+    if count > train:
+        raise ConfigError(f"--labelled-models {count} exceeds the {train} training models "
+                          f"of {category} in dataset {spec.name}")
+    return float(f"{100 * count / train:.4g}")
 
 
 def spec_names() -> list[str]:

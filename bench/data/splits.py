@@ -17,7 +17,7 @@ import numpy as np
 
 from bench.config import validation_images
 from bench.data.cache import RenderedCategory, stable_int
-from bench.data.spec import DatasetSpec, percent_of, split_sizes
+from bench.data.spec import DatasetSpec, labelled_percent, split_sizes
 from bench.errors import ConfigError
 
 
@@ -123,7 +123,7 @@ def labelled_set(request: LabelRequest, spec: DatasetSpec, category: str,
     """The run's labelled models, of the ``num_models`` its training split kept."""
     if request.labelled_models:
         count = min(request.labelled_models, num_models)
-        percent = percent_of(request.labelled_models, spec.training_models(category))
+        percent = labelled_percent(spec, category, request.labelled_models)
     else:
         count, percent = count_for_percent(request.labels, num_models), request.labels
     return LabelledSet(pick_labelled(num_models, count, request.label_seed, category),
