@@ -8,13 +8,16 @@ report as '+nan' or as a setting of its own.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pandas as pd
 
 from bench import metrics
+from bench.config import RunConfig
 from bench.errors import ConfigError
 from bench.geometry import SURE_SHARES
+from bench.verdicts.rule import check_thresholds
 
 # A measure's range, by its unit; a Metric's name on another split or over its surest
 # share has its unit
@@ -22,13 +25,15 @@ RANGES = {"%": (0.0, 100.0), "°": (0.0, 180.0)}
 REQUIRED = (metrics.ACC30.name, metrics.MEDERR.name)  # every finished run has them
 NEVER_INFINITE = ("wall_s", "train_flops", "steps", "lr_cuts", "labelled_models",
                   "val_images")
-SETTINGS = {  # column -> (which values may be there, what it must be)
-    "labels": (lambda v: v.between(0, 100), "a label percent in [0, 100]"),
-    "views": (lambda v: v >= 0, "a view count (0: every view the dataset has)"),
-    "lr": (lambda v: (v > 0) & (v < math.inf), "a positive, finite learning rate"),
-    "seed": (lambda v: v >= 0, "a seed >= 0"),
-    "label_seed": (lambda v: v >= 0, "a seed >= 0"),
-}
+# column -> the run setting whose range (RunConfig's) its values keep, and what it must be;
+# a record's label seed is the resolved one, so it has a seed's range (no -1)
+SETTINGS = {"labels": ("labels", "a label percent in [0, 100]"),
+            "views": ("views", "a view count (0: every view the dataset has)"),
+            "lr": ("lr", "a positive, finite learning rate"),
+            "seed": ("seed", "a seed >= 0"),
+            "label_seed": ("seed", "a seed >= 0")}
+VALID = {f.name: f.metadata["valid"][0] for f in dataclasses.fields(RunConfig)
+         if f.metadata["valid"]}
 
 
 def measured_ranges() -> dict[str, tuple[float, float]]:
@@ -59,8 +64,9 @@ def check_runs(runs: pd.DataFrame, path) -> None:
         outside = runs[values.notna() & ~values.between(low, high)]
         if len(outside):
             refuse(column, outside, f"in [{low:g}, {high:g}]")
-    for column, (allowed, wanted) in SETTINGS.items():
-        outside = runs[~allowed(pd.to_numeric(runs[column], errors="coerce"))]
+    for column, (setting, wanted) in SETTINGS.items():
+        values = pd.to_numeric(runs[column], errors="coerce")
+        outside = runs[~values.map(lambda v, ok=VALID[setting]: bool(ok(v)))]
         if len(outside):
             refuse(column, outside, wanted)
     for column in NEVER_INFINITE:  # a decoder's error ratio may be: a zero error over one
@@ -97,14 +103,7 @@ def check_meta(meta: dict, path) -> None:
         if not isinstance(question, dict) or not isinstance(question.get("name"), str):
             raise ConfigError(f"{path}: a question is a table with a name")
         names.append(question["name"])
-        checks = {"alpha": (lambda v: 0 < v < 1, "in (0, 1)"),
-                  "delta": (lambda v: 0 < v < math.inf, "a positive number"),
-                  "margin": (lambda v: 0 < v < math.inf, "a positive number")}
-        for key, (ok, wanted) in checks.items():
-            value = question.get(key, 0.5 if key == "alpha" else 1.0)
-            if isinstance(value, bool) or not isinstance(value, int | float) or not ok(value):
-                raise ConfigError(f"{path}: question {question['name']!r} has {key} "
-                                  f"{value!r}, not {wanted}")
+        check_thresholds(question, str(path))
     if len(set(names)) < len(names):
         raise ConfigError(f"{path}: two questions are named "
                           f"{next(n for n in names if names.count(n) > 1)!r}")

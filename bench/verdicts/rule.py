@@ -109,24 +109,12 @@ class Question:
         values = {**entry, "where": tuple(
             (key, tuple(value_label(v) for v in (value if isinstance(value, list) else [value])))
             for key, value in where.items())}
-        for key in ("alpha", "delta", "margin", "looks"):
-            if key in values and (isinstance(values[key], bool)
-                                  or not isinstance(values[key], int | float)):
-                raise ConfigError(f"{source}: a question's {key} is a number, got "
-                                  f"{values[key]!r}")
         for key in ("name", "text"):
             if key in values and not isinstance(values[key], str):
                 raise ConfigError(f"{source}: a question's {key} is a string, got "
                                   f"{values[key]!r}")
-        question = cls(**values)
-        # written so that NaN fails too: every comparison with NaN is false
-        if not (0 < question.alpha < 1 and 0 < question.delta < math.inf
-                and 0 < question.margin < math.inf and question.looks == int(question.looks)
-                and question.looks >= 1):
-                raise ConfigError(f"{source}: question {question.name!r} needs 0 < alpha < 1, "
-                              "finite delta > 0 and margin > 0, and a whole number of "
-                              "looks >= 1")
-        return question
+        check_thresholds(values, source)
+        return cls(**values)
 
     def runs(self, frame: pd.DataFrame) -> pd.DataFrame:
         """The runs of ``frame`` this question covers."""
@@ -135,6 +123,31 @@ class Question:
                 raise ConfigError(f"question {self.name!r}: no run setting {key!r}")
             frame = frame[frame[key].map(value_label).isin(allowed)]
         return frame
+
+
+# A question's numbers and what each must be; written so that NaN fails too (every
+# comparison with NaN is false)
+THRESHOLDS = {"alpha": (lambda v: 0 < v < 1, "in (0, 1)"),
+              "delta": (lambda v: 0 < v < math.inf, "a finite number > 0"),
+              "margin": (lambda v: 0 < v < math.inf, "a finite number > 0"),
+              "looks": (lambda v: v >= 1 and v == int(v), "a whole number >= 1")}
+
+
+def check_thresholds(entry: dict, source: str) -> None:
+    """A question's α, δ, margin and looks (those ``entry`` sets), each a number in its
+    range, or a ConfigError naming ``source``: for a sweep file's [[question]] tables and
+    for the questions run records keep."""
+    name = entry.get("name", Question.name)
+    for key, (ok, wanted) in THRESHOLDS.items():
+        if key not in entry:
+            continue
+        value = entry[key]
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{source}: a question's {key} is a number, got {value!r}")
+        if not ok(value):
+            raise ConfigError(f"{source}: question {name!r} has {key} {value!r}, not "
+                              f"{wanted}; a question needs 0 < alpha < 1, finite delta > 0 "
+                              "and margin > 0, and a whole number of looks >= 1")
 
 
 def planned(a: pd.DataFrame, b: pd.DataFrame, axes: list[str]) -> bool:
