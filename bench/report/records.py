@@ -50,6 +50,7 @@ from bench.metrics import (
     VAL_MEDERR,
 )
 from bench.paths import write_atomically
+from bench.registry import METHODS
 from bench.report import checked
 from bench.verdicts.arms import METHOD_RANK, value_label
 
@@ -165,8 +166,6 @@ def from_store(store, experiment_id: str, sweep: str, none_ok: bool = False) -> 
     frame = pd.DataFrame(rows, columns=COLUMNS)
     frame = frame.sort_values("start_time").drop_duplicates("cell", keep="last")
     frame = with_angle_errors(store, frame.assign(options=varying_options(frame)))
-    from bench.registry import METHODS
-
     parent = tracking.sweep_parent(store, experiment_id, sweep)
     tags = parent.data.tags if parent else {}
     command = tags.get(tracking.COMMAND_TAG, "?")
