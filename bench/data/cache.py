@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import geometry
-from bench.data import packages, render, sources
+from bench.data import packages, realism, render, sources
 from bench.data.spec import DatasetSpec, split_sizes
 from bench.errors import ConfigError
 
@@ -59,7 +59,8 @@ def model_sources(spec: DatasetSpec, category: str
     why for each whose mesh cannot be loaded (found before anything is rendered;
     procedural models always load)."""
     if spec.source == "procedural":
-        return [(f"{category}-{i:05d}", ("procedural", category, i))
+        family = spec.realism.family(category)
+        return [(f"{category}-{i:05d}", ("procedural", family, i))
                 for i in range(spec.models(category))], {}
     if spec.source == "package":
         return _distinct_package_models(spec, category)
@@ -102,6 +103,22 @@ def draw_views(spec: DatasetSpec, category: str, count: int) -> tuple[np.ndarray
     azimuth = rng.uniform(*spec.azimuth, size=(count, spec.views)) % 360.0
     elevation = rng.uniform(*spec.elevation, size=(count, spec.views))
     return azimuth, elevation
+
+
+def _tasks(spec: DatasetSpec, category: str, models, keep, azimuth, elevation) -> list:
+    """One render task per kept model: its source, view angles, per-view scene draws
+    (None for a plain render) and material seed. Imported meshes get one more view each,
+    from their right side: one sheet of those shows at a glance whether every model faces
+    the same way (procedural ones do). Scenes and materials are drawn for every model, so
+    leaving one out changes no other model's."""
+    side = spec.source != "procedural"
+    words = [spec.seed, stable_int(category)]
+    scenes = realism.draw_scenes(spec.realism, words, (len(models), spec.views + side)) \
+        if spec.realism.scene_varies() else None
+    return [(models[i][1], np.r_[azimuth[i], SIDE_VIEW[0]] if side else azimuth[i],
+             np.r_[elevation[i], SIDE_VIEW[1]] if side else elevation[i],
+             None if scenes is None else realism.views_of(scenes, i), [*words, 3, i])
+            for i in keep]
 
 
 def stable_int(text: str) -> int:
@@ -179,12 +196,8 @@ def _render(spec: DatasetSpec, target: Path, category: str, workers: int, backen
         raise ConfigError(f"{category}: {len(keep)} renderable meshes of {len(models)} are too "
                           f"few for split {list(spec.split)} to give every split a model")
     backend = render.pick_backend(backend)
-    settings = render.RenderSettings(spec.image_size, spec.background, backend)
-    # Imported meshes get one more view each, from their right side: one sheet of those
-    # shows at a glance whether every model faces the same way (procedural ones do).
-    side = spec.source != "procedural"
-    tasks = [(models[i][1], np.r_[azimuth[i], SIDE_VIEW[0]] if side else azimuth[i],
-              np.r_[elevation[i], SIDE_VIEW[1]] if side else elevation[i]) for i in keep]
+    settings = render.RenderSettings(spec.image_size, spec.background, backend, spec.realism)
+    tasks = _tasks(spec, category, models, keep, azimuth, elevation)
     started = time.perf_counter()
     with tqdm(total=len(tasks), desc=f"render {category}", unit="model", disable=quiet,
               mininterval=1.0) as bar:
@@ -194,6 +207,7 @@ def _render(spec: DatasetSpec, target: Path, category: str, workers: int, backen
         raise CacheError(f"{category}: {len(errors)} meshes failed to render (first: "
                          f"{errors[min(errors)]})")
     stacked = np.stack(images)
+    side = spec.source != "procedural"  # _tasks added a side view to each
     side_views = stacked[:, -1] if side else None
     stacked = stacked[:, :-1] if side else stacked
     names = [models[i][0] for i in keep]

@@ -211,3 +211,9 @@ FAMILIES.add("car_symmetric", "bench.data.procedural:car_symmetric",
              "cars that are exactly front/back symmetric (degenerate-solution studies)")
 FAMILIES.add("octahedron", "bench.data.procedural:octahedron",
              "one octahedron with a colour per face (unsupervised toy experiment)")
+FAMILIES.add("car_varied", "bench.data.shapes:car_varied",
+             "cars of seven kinds: saloon, hatchback, estate, SUV, pickup, van, coupé")
+FAMILIES.add("chair_varied", "bench.data.shapes:chair_varied",
+             "seats of five kinds: side chairs, armchairs, stools, office chairs, benches")
+FAMILIES.add("aeroplane_varied", "bench.data.shapes:aeroplane_varied",
+             "aircraft of four kinds: airliners, light propeller aircraft, fighters, gliders")

@@ -10,8 +10,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bench.config import KIND_WORDS, is_kind
+from bench.data import realism as realism_knobs
 from bench.data.packages import PackageSource, check_axes
 from bench.data.procedural import FAMILIES
+from bench.data.realism import Realism
 from bench.errors import ConfigError, check_name
 from bench.paths import SPEC_DIR
 
@@ -45,6 +47,7 @@ class DatasetSpec:
     up: str = "z"
     packages: tuple[PackageSource, ...] = ()  # for source = "package": [[packages]] tables
     version: int = 1
+    realism: Realism = Realism()  # the [realism] table: bench/data/realism.py
     description: str = ""
     splits_file: str = ""  # set by load_spec for a spec outside datasets/; not a TOML key
 
@@ -55,6 +58,8 @@ class DatasetSpec:
         for key in ("packages", "category_models"):  # specs from before them keep their digest
             if not payload[key]:
                 payload.pop(key)
+        if self.realism.plain:
+            payload.pop("realism")
         payload["render_version"] = RENDER_VERSION
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
@@ -125,11 +130,14 @@ def load_spec(name_or_path: str, **overrides) -> DatasetSpec:
         raise ConfigError(f"cannot read dataset spec {path}: {err}") from None
     raw.setdefault("name", path.stem)
     raw.update({k: v for k, v in overrides.items() if v is not None})
-    unknown = set(raw) - set(SPEC_TYPES)
+    unknown = set(raw) - set(SPEC_TYPES) - {"realism"}
     if unknown:
         raise ConfigError(f"{path}: unknown spec keys {', '.join(sorted(unknown))}")
+    realism = raw.pop("realism", None)
     for key, value in raw.items():
         raw[key] = _typed(raw["name"], key, value)
+    if realism is not None:
+        raw["realism"] = _realism(raw["name"], realism, path)
     raw["category_models"] = tuple(sorted(raw.get("category_models", {}).items()))
     if raw.get("path") and not Path(raw["path"]).is_absolute():
         raw["path"] = str((path.parent / raw["path"]).resolve())
@@ -184,6 +192,17 @@ def _typed(spec_name: str, key: str, value, kind=None):
         items = f"{count} {_PLURALS[kind]}" if count else f"one or more {_PLURALS[kind]}"
         raise ConfigError(f"dataset {spec_name}: {key} takes a list of {items}, got {value!r}")
     return tuple(value)
+
+
+def _realism(spec_name: str, table, path: Path) -> Realism:
+    def fail(message):
+        raise ConfigError(f"dataset {spec_name}: {message}")
+
+    if isinstance(table, dict) and table.get("photos"):
+        photos = Path(str(table["photos"]))
+        table = {**table, "photos": str(photos if photos.is_absolute()
+                                        else (path.parent / photos).resolve())}
+    return realism_knobs.from_table(table, fail)
 
 
 def _package(spec_name: str, table: dict) -> PackageSource:
@@ -250,9 +269,12 @@ def validate_spec(spec: DatasetSpec) -> None:
 
 def check_source(spec: DatasetSpec, fail) -> None:
     """Where the spec's meshes come from exists and names its categories; ``fail`` raises."""
+    if spec.realism.shapes != "basic" and spec.source != "procedural":
+        fail(f"realism.shapes = {spec.realism.shapes!r} is for procedural sets; this one's "
+             f"source is {spec.source!r}")
     if spec.source == "procedural":
         for category in spec.categories:
-            FAMILIES.entry(category)
+            FAMILIES.entry(spec.realism.family(category))
     elif spec.source == "collection":
         if not spec.path:
             fail("a collection needs path = a folder or zip of meshes")
