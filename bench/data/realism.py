@@ -228,7 +228,8 @@ def dress(meshes, realism: Realism, rng: np.random.Generator):
                 part.visual = trimesh.visual.ColorVisuals(
                     part, face_colors=np.clip(colours, 0, 255).astype(np.uint8))
                 dressed.append(part)
-        meshes = dressed
+        # one mesh again: the renderer draws and lights each mesh on its own
+        meshes = [trimesh.util.concatenate(dressed)]
     plain = Realism()
     if (realism.metallic, realism.roughness) == (plain.metallic, plain.roughness):
         return meshes, None
