@@ -153,6 +153,13 @@ BAD_INPUTS = [
     (RUN + ["--method", "fixmatch", "--set", "tau=0"], "tau must be in (0, 180]"),
     (RUN + ["--method", "fixmatch", "--set", "strong=flip"], "strong must be one of weak, strong"),
     (["sweep", "smoke", "--label-seeds", "0"], "--label-seeds"),
+    # the rounds' flags: bounded, and refused where they mean nothing
+    (["sweep", "smoke", "--until-decided", "--seeds", "0"], "--seeds must be in [1, 10000]"),
+    (["sweep", "smoke", "--max-seeds", "-5"], "--max-seeds must be in [1, 10000]"),
+    (["sweep", "smoke", "--round", "0"], "--round must be in [1, 10000]"),
+    (["sweep", "smoke", "--seeds", "1000000000"], "--seeds must be in [1, 10000]"),
+    (["sweep", "smoke", "--max-seeds", "8"], "--max-seeds is for --until-decided's rounds"),
+    (["sweep", "smoke", "--until-decided", "--max-seeds", "1000000000"], "--max-seeds must"),
     (["report", "x", "--where", "lr=1"], "--where takes SETTING=VALUE"),
     (["report", "x", "--where", "labels"], "--where takes SETTING=VALUE"),
     (["report", "x", "--as", "../escape"], "--as must be 1-100 letters"),

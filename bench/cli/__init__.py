@@ -253,9 +253,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "--seeds (default 5) first, then --round more to each arm with a contrast "
                    "still undecided but decidable within --max-seeds, until none is left "
                    "(each look tests at α/looks; bench/sweep/rounds.py)")
-    p.add_argument("--max-seeds", type=int, default=20, metavar="N", help="with "
+    p.add_argument("--max-seeds", type=int, default=None, metavar="N", help="with "
                    "--until-decided: the most seeds an arm gets (default 20)")
-    p.add_argument("--round", type=int, default=5, metavar="K", help="with --until-decided: "
+    p.add_argument("--round", type=int, default=None, metavar="K", help="with --until-decided: "
                    "the seeds each round adds (default 5)")
     p.add_argument("--resume-from", metavar="DIR", help="this sweep's committed run records "
                    "(reports/data/NAME, written by bench report): the cells they hold at this "

@@ -49,8 +49,8 @@ class SweepRequest:
     dry_run: bool = False
     command: str = ""  # the command line, recorded on the sweep's parent run
     until_decided: bool = False  # add seeds in rounds (bench/sweep/rounds.py); seeds: the first
-    max_seeds: int = 20  # with until_decided: the most seeds an arm gets
-    round_seeds: int = 5  # with until_decided: the seeds each round adds
+    max_seeds: int | None = None  # with until_decided: the most seeds an arm gets (20)
+    round_seeds: int | None = None  # with until_decided: the seeds each round adds (5)
     resume_from: str | None = None  # the sweep's committed run records: cells to carry
 
 
@@ -69,6 +69,7 @@ def render_needed(cells: list[RunConfig]) -> None:
 def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     """Expand, check and run a sweep; returns the exit code and its summary (with the
     human text under "text")."""
+    request = with_round_defaults(request)
     first, cells = checked_cells(request, overrides)
     name = request.name or sweep_name(request.preset)
     carried = carried_cells(request.resume_from, name, cells)
@@ -112,6 +113,29 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     address = tracking.run_address(uri, store.experiment, store.parent)
     return (1 if failed else 0), summary(request, name, listed, ran, failed, log, address,
                                          store.parent)
+
+
+ROUND_DEFAULTS = {"max_seeds": 20, "round_seeds": 5}
+SEED_FLAGS = {"seeds": "--seeds", "label_seeds": "--label-seeds", "max_seeds": "--max-seeds",
+              "round_seeds": "--round"}
+
+
+def with_round_defaults(request: SweepRequest) -> SweepRequest:
+    """``request`` with its seed flags checked (whole counts in [1, MOST_SEEDS]; --round
+    and --max-seeds only with --until-decided, where they mean something) and the rounds'
+    defaults filled in."""
+    from bench.sweep.files import MOST_SEEDS
+
+    for field_name, flag in SEED_FLAGS.items():
+        value = getattr(request, field_name)
+        if value is not None and not 1 <= value <= MOST_SEEDS:
+            raise ConfigError(f"{flag} must be in [1, {MOST_SEEDS}], got {value}")
+    given = [SEED_FLAGS[f] for f in ROUND_DEFAULTS if getattr(request, f) is not None]
+    if given and not request.until_decided:
+        raise ConfigError(f"{' and '.join(given)} {'is' if len(given) == 1 else 'are'} for "
+                          f"--until-decided's rounds; without it a sweep runs --seeds per cell")
+    return dataclasses.replace(request, **{f: default for f, default in ROUND_DEFAULTS.items()
+                                           if getattr(request, f) is None})
 
 
 def checked_cells(request: SweepRequest, overrides: dict) -> tuple:

@@ -30,7 +30,7 @@ def check_rounds(seeds: int | None, step: int, max_seeds: int) -> int:
     the rounds' settings are checked."""
     from bench.verdicts.stats import VERDICT_MIN_N
 
-    first = seeds or VERDICT_MIN_N
+    first = VERDICT_MIN_N if seeds is None else seeds
     if not VERDICT_MIN_N <= first <= max_seeds:
         raise ConfigError(f"--until-decided needs {VERDICT_MIN_N} <= --seeds (the first "
                           f"round, default {VERDICT_MIN_N}) <= --max-seeds, got {first} and "
