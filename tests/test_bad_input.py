@@ -322,6 +322,20 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(argv, message, writt
     assert snapshot(written_store) == before  # store and cache untouched, nothing added
 
 
+@pytest.mark.parametrize("stem", ["it's", "a b", "caf\u00e9", ".hidden"])
+def test_a_sweep_file_whose_stem_cannot_name_a_sweep_is_refused(stem, written_store, capsys,
+                                                               monkeypatch):
+    monkeypatch.chdir(written_store)
+    odd = written_store / "odd"
+    odd.mkdir()
+    (odd / f"{stem}.toml").write_text((REPO / "sweeps" / "smoke.toml").read_text())
+    before = snapshot(written_store)
+    assert main(["sweep", str(odd / f"{stem}.toml"), "--seeds", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "a sweep's name (its file's stem, unless --name gives one)" in err, err
+    assert len(err.strip().splitlines()) == 1 and snapshot(written_store) == before
+
+
 def test_there_are_at_least_thirty_bad_inputs_over_eight_commands():
     assert len(BAD_INPUTS) >= 30
     assert {argv[0] for argv, _ in BAD_INPUTS} == {"run", "sweep", "render", "report", "score",

@@ -143,6 +143,9 @@ def checked_cells(request: SweepRequest, overrides: dict) -> tuple:
     checked (method options included) before anything runs."""
     if request.name is not None:
         check_name("--name", request.name)
+    else:  # the store names the sweep by its file's stem: checked before the store sees it
+        check_name("a sweep's name (its file's stem, unless --name gives one)",
+                   sweep_name(request.preset))
     for flag, values in (("--methods", request.methods), ("--labels-list", request.labels)):
         if any(not value for value in values):
             raise ConfigError(f"{flag} takes a comma-separated list with no empty entry, "
