@@ -92,6 +92,28 @@ SWEEP_FILES = {  # fuzz item 11: a sweep file that would run something other tha
     "sweep_name_number": (GRID + 'labels = [50]\n[[question]]\nname = 3\n',
                     "a question's name is a string, got 3"),
     "sweep_about_number": ("about = 3\n" + GRID + "labels = [50]\n", "about is a string"),
+    # fuzz item 13: a type the grid could not use, once a crash with exit 1
+    "sweep_method_number": (GRID.replace('["regression"]', "[1]") + "labels = [50]\n",
+                            "grid axis method takes method names, got [1]"),
+    "sweep_trials_empty": (GRID + "labels = [50]\n[grid.trials]\nregression = []\n",
+                           "each method's trials are a non-empty array of tables"),
+    "sweep_axis_empty": (GRID + "labels = [50]\naugment = []\n",
+                         "grid axis augment is a non-empty array, got []"),
+    "sweep_defaults_text": (GRID + 'labels = [50]\ndefaults = "x"\n',
+                            "a grid's defaults is a table, got 'x'"),
+    "sweep_settings_text": (GRID + 'labels = [50]\nsettings = ["x"]\n',
+                            "grid axis settings takes tables of run settings"),
+    "sweep_default_text": (GRID + 'labels = [50]\ndefaults = {max_steps = "abc"}\n',
+                           "max_steps takes whole numbers, got 'abc'"),
+    # fuzz item 5: what needs the dataset, checked from its spec before anything renders
+    "sweep_labels_zero": (GRID + "labels = [0]\n", "--labels 0 (unsupervised) is not "
+                                                   "supported by regression"),
+    "sweep_where_unknown": (GRID + 'labels = [50]\n[[question]]\nname = "q"\n'
+                            'where = {colour = ["red"]}\n', "no run setting 'colour'"),
+    "sweep_truncate_views": (GRID + "labels = [50]\ntruncate_to_views = [30]\n",
+                             "truncate_to_views must be in [1, views], got 30 with 4 views"),
+    "sweep_batch_huge": (GRID + "labels = [50]\nbatch_size = [999]\n",
+                         "--batch-size 999 exceeds the"),
 }
 BAD_INPUTS = [
     (RUN + ["--lr", "-1"], "--lr must be"),
@@ -500,6 +522,12 @@ CORRUPT_RECORDS = {  # the fuzz cases of ../shared/reliability/fuzz-cases.md the
     "a question's alpha of 7 (414)": (_meta("questions", [QUESTION]),
                                       "question 'q' has alpha 7, not in (0, 1)"),
     "figures as a list (408)": (_meta("figures", []), "figures is a list, not a dict"),
+    "HTML in a method name": (
+        _rows(lambda f: f.loc.__setitem__((0, "method"), "<img src=x onerror=alert(1)>")),
+        "method of cell"),
+    "a bar in a category": (_rows(lambda f: f.loc.__setitem__((0, "category"), "car|chair")),
+                            "a name without any of"),
+    "a script in the sweep's name": (_meta("sweep", "<script>x</script>"), "is no name"),
 }
 READERS = {"report --from": ["report", "tuning_fishermatch", "--from", "{records}", "--out",
                              "{tmp}/out"],

@@ -18,9 +18,12 @@ from pathlib import Path
 
 from bench import tracking
 from bench.config import RunConfig, method_option, method_options, validate
+from bench.data.prepare import checked_against
+from bench.data.spec import load_spec
 from bench.errors import ConfigError, check_name, missing_extra
 from bench.paths import check_writable_folder, sweep_name
 from bench.registry import METHODS
+from bench.run.loop import check_unsupervised
 from bench.sweep.cells import cell_id, describe_cell
 from bench.sweep.claims import SweepStore
 from bench.sweep.executors import execute, local_workers
@@ -71,6 +74,8 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     human text under "text")."""
     request = with_round_defaults(request)
     first, cells = checked_cells(request, overrides)
+    # its questions' families, over the whole file: a question's bad `where` fails here
+    families = declared_families(request.preset)
     name = request.name or sweep_name(request.preset)
     carried = carried_cells(request.resume_from, name, cells)
     listed = [{"cell": cell_id(c), "method": c.method, "category": c.category,
@@ -91,7 +96,7 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     render_needed(cells)
     store = SweepStore(uri, cells[0].experiment, name, request.preset, request.command)
     store.store.set_tag(store.parent, tracking.FAMILIES_TAG,
-                        json.dumps(declared_families(request.preset), sort_keys=True))
+                        json.dumps(families, sort_keys=True))
     if carried is not None:
         store.carry(*carried)
     log = []
@@ -169,9 +174,15 @@ def checked_cells(request: SweepRequest, overrides: dict) -> tuple:
         request.preset, request.max_seeds if request.until_decided else request.seeds, base,
         keep, request.label_seeds))
     local_workers(request.parallel, len(cells))  # a bad --parallel fails before anything
+    specs = {}
     for cfg in cells:
         validate(cfg)
-        method_options(METHODS.load(cfg.method).Options, cfg)
+        method = METHODS.load(cfg.method)
+        method_options(method.Options, cfg)
+        check_unsupervised(method, cfg)
+        if cfg.dataset not in specs:
+            specs[cfg.dataset] = load_spec(cfg.dataset)
+        checked_against(specs[cfg.dataset], cfg)  # what needs the dataset, from its spec
     return first, cells
 
 

@@ -36,24 +36,35 @@ def label_request(cfg: RunConfig) -> splitting.LabelRequest:
         val_labels=cfg.val_labels)
 
 
-def prepare_data(cfg: RunConfig, quiet: bool = False, before_render=None) -> RunData:
-    """Check the run's settings against its dataset, render the category if the cache
-    lacks it, and split it; a ConfigError before anything is rendered where it can be.
-    ``before_render``: called once the settings have passed, before the cache is touched
-    (the run checks its store there)."""
-    spec = specs.load_spec(cfg.dataset)
+def checked_against(spec: specs.DatasetSpec, cfg: RunConfig) -> RunConfig:
+    """``cfg`` with views = 0 resolved, once its settings are checked against what the spec
+    says its category holds (no render needed): a ConfigError where they ask for more.
+    A sweep checks every cell this way before it renders anything."""
     spec.check_category(cfg.category)
-    if cfg.labelled_models:  # more than the category has: refused before rendering
+    if cfg.labelled_models:
         specs.labelled_percent(spec, cfg.category, cfg.labelled_models)
     if cfg.views > spec.views:
         raise ConfigError(f"--views {cfg.views} exceeds the {spec.views} views per model of "
                           f"dataset {spec.name}")
     if cfg.views == 0:
         cfg = dataclasses.replace(cfg, views=spec.views)
+    if cfg.truncate_to_views and not 0 < cfg.truncate_to_views <= cfg.views:
+        raise ConfigError(f"truncate_to_views must be in [1, views], got "
+                          f"{cfg.truncate_to_views} with {cfg.views} views")
     most = splitting.most_training_images(spec, cfg.category, cfg.views, cfg.truncate_to_views)
-    if cfg.batch_size > most:  # checked again below, once unreadable models are dropped
+    if cfg.batch_size > most:  # checked again after the render, once unreadable models go
         raise ConfigError(f"--batch-size {cfg.batch_size} exceeds the {most} training images "
                           "of this run")
+    return cfg
+
+
+def prepare_data(cfg: RunConfig, quiet: bool = False, before_render=None) -> RunData:
+    """Check the run's settings against its dataset, render the category if the cache
+    lacks it, and split it; a ConfigError before anything is rendered where it can be.
+    ``before_render``: called once the settings have passed, before the cache is touched
+    (the run checks its store there)."""
+    spec = specs.load_spec(cfg.dataset)
+    cfg = checked_against(spec, cfg)
     if before_render is not None:
         before_render()
     root = cache_dir(cfg)

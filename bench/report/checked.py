@@ -73,6 +73,10 @@ def check_runs(runs: pd.DataFrame, path) -> None:
         infinite = runs[runs[column].abs() == math.inf]
         if len(infinite):
             refuse(column, infinite, "finite")
+    for column in NAME_COLUMNS:
+        marked = runs[runs[column].astype(str).map(has_markup)]
+        if len(marked):
+            refuse(column, marked, f"a name without any of {MARKUP!r}")
     for column in ("run_id", "cell"):
         twice = runs[runs[column].duplicated()]
         if len(twice):
@@ -81,6 +85,11 @@ def check_runs(runs: pd.DataFrame, path) -> None:
                               "finished cell is one row")
 
 
+# Settings and names a report places in tables, file names and commands as they are: a
+# character that opens HTML, splits a table row or closes a code span is no part of one.
+# (Free text, a stopping rule or a question's text, is escaped where it is shown.)
+NAME_COLUMNS = tuple(c for c in metrics.TEXT_COLUMNS if c != "stopping_rule")
+MARKUP = "<>|`\n\r"
 META_TYPES = {"sweep": str, "preset": str, "commands": list, "figures": dict,
               "questions": list, "reports": dict, "rounds": list, "round_plan": dict,
               "categories": list, "method_order": list}
@@ -96,6 +105,11 @@ def check_meta(meta: dict, path) -> None:
     for key in ("commands", "rounds", "categories", "method_order"):
         if not all(isinstance(item, str) for item in meta.get(key, [])):
             raise ConfigError(f"{path}: {key} is a list of strings")
+    names = [meta.get("sweep", ""), meta.get("preset", ""), *meta.get("categories", []),
+             *meta.get("method_order", []), *meta.get("reports", {})]
+    if any(has_markup(name) for name in names):
+        raise ConfigError(f"{path}: {next(n for n in names if has_markup(n))!r} is no name: "
+                          f"a sweep, report, category or method name has none of {MARKUP!r}")
     if not all(isinstance(shown, dict) for shown in meta.get("figures", {}).values()):
         raise ConfigError(f"{path}: figures maps a report to its {{file: caption}}")
     names = []
@@ -107,3 +121,7 @@ def check_meta(meta: dict, path) -> None:
     if len(set(names)) < len(names):
         raise ConfigError(f"{path}: two questions are named "
                           f"{next(n for n in names if names.count(n) > 1)!r}")
+
+
+def has_markup(text: str) -> bool:
+    return any(character in MARKUP for character in str(text))

@@ -13,6 +13,7 @@ from bench.errors import ConfigError
 from bench.metrics import PRIMARY
 from bench.paths import check_output_folder, write_atomically
 from bench.report import records as records_
+from bench.report.markdown import code, plain
 from bench.verdicts import stats
 from bench.verdicts.arms import by_dataset, labels_label
 from bench.verdicts.looks import sweep_verdicts
@@ -138,7 +139,7 @@ def known_lines(records: records_.Records, questions: list[Question],
         planned = [r for r in verdicts if r["planned"] and r["question"] == question.name]
         steps = setting_lines(planned)
         if steps:
-            lines += [f"**`{records.sweep}`**, {question.name} (family of "
+            lines += [f"**{code(records.sweep)}**, {plain(question.name)} (family of "
                       f"{planned[0]['family']}, δ = {question.delta:g}, m = "
                       f"{question.margin:g}):\n", *steps, ""]
     return lines
@@ -174,7 +175,7 @@ def in_short(questions: list[Question], rows: list[dict], frame) -> list[str]:
         if not planned:
             continue
         decided = sum(is_decided(r[PRIMARY]["verdict"]) for r in planned)
-        lines.append(f"Question `{question.name}`: {decided} of the {len(planned)} planned "
+        lines.append(f"Question {code(question.name)}: {decided} of the {len(planned)} planned "
                      f"contrasts shown are decided (δ = {question.delta:g}, margin "
                      f"±{question.margin:g}).")
         lines += setting_lines(planned)
@@ -258,7 +259,7 @@ def record_rows(records: records_.Records, out: Path, questions: list[Question],
             words += f"<br>{against}"
         planned = [r for r in rows_shown if r["planned"]]
         decided = sum(is_decided(r[PRIMARY]["verdict"]) for r in planned)
-        asked = "; ".join(q.text for q in questions)
+        asked = "; ".join(plain(q.text) for q in questions)
         rows.append((name, f"| [{name}.md]({name}.md) | {asked} | {decided} of "
                            f"{len(planned)} | {len(frame)} |", words))
     return rows
@@ -274,7 +275,7 @@ def summarise(rows: list[dict], questions: list[Question]) -> str:
             continue
         decided = [r for r in planned if is_decided(r[PRIMARY]["verdict"])]
         family = planned[0]["family"]
-        text = (f"**{question.name}** (family of {family}): {len(decided)} of the "
+        text = (f"**{plain(question.name)}** (family of {family}): {len(decided)} of the "
                 f"{len(planned)} shown decided")
         parts.append(text + "".join(f"<br>{line}" for line in ordering(decided,
                                                                        question.margin)))

@@ -86,11 +86,16 @@ def prepare(cfg: RunConfig, render_quiet: bool = False, before_render=None) -> P
     if cfg.device == "cuda" and not sees_a_gpu(method_cls.framework):
         raise ConfigError(f"--device cuda: {method_cls.framework} sees no CUDA device on this "
                           f"machine (use --device cpu, or auto)")
+    check_unsupervised(method_cls, cfg)
+    data = prepare_data(cfg, quiet=render_quiet, before_render=before_render)
+    return Prepared(data.cfg, method_cls, options, data.spec, data.rendered, data.splits)
+
+
+def check_unsupervised(method_cls, cfg: RunConfig) -> None:
+    """A ConfigError for --labels 0 with a method that needs labels."""
     if cfg.labels == 0 and not method_cls.supports_unsupervised:
         raise ConfigError(f"--labels 0 (unsupervised) is not supported by {cfg.method}; "
                           f"use a percentage in (0, 100]")
-    data = prepare_data(cfg, quiet=render_quiet, before_render=before_render)
-    return Prepared(data.cfg, method_cls, options, data.spec, data.rendered, data.splits)
 
 
 def sees_a_gpu(framework: str) -> bool:

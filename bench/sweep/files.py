@@ -66,9 +66,22 @@ def _grid(table: dict, path: Path) -> dict:
         if not isinstance(table.get(axis), list) or not table[axis]:
             raise ConfigError(f"{path}: every grid lists its {axis} (a non-empty array)")
     for axis, values in table.items():
-        if axis not in ("seeds", "defaults", "trials") and not isinstance(values, list):
-            raise ConfigError(f"{path}: grid axis {axis} is an array, got {values!r}")
+        if axis not in ("seeds", "defaults", "trials") and not (isinstance(values, list)
+                                                                 and values):
+            raise ConfigError(f"{path}: grid axis {axis} is a non-empty array, got {values!r}")
+    if not all(isinstance(m, str) for m in table["method"]):
+        raise ConfigError(f"{path}: grid axis method takes method names, got "
+                          f"{table['method']!r}")
+    if not all(isinstance(s, dict) for s in table.get(SETTINGS_AXIS, [])):
+        raise ConfigError(f"{path}: grid axis {SETTINGS_AXIS} takes tables of run settings, "
+                          f"got {table[SETTINGS_AXIS]!r}")
+    for key in ("defaults", "trials"):
+        if not isinstance(table.get(key, {}), dict):
+            raise ConfigError(f"{path}: a grid's {key} is a table, got {table[key]!r}")
+    if not all(isinstance(t, list) and t for t in table.get("trials", {}).values()):
+        raise ConfigError(f"{path}: each method's trials are a non-empty array of tables")
     _check_axis_values(table, path)
+    _check_axis_values({k: [v] for k, v in table.get("defaults", {}).items()}, path)
     grid = dict(table)
     if "seeds" in grid:
         grid["seeds"] = _seed_counts(table, path)

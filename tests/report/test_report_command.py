@@ -1,6 +1,7 @@
 """`bench report` end to end: a smoke sweep reported from the store and shown by a
 real MLflow server, and a report against another sweep."""
 
+import dataclasses
 import json
 import urllib.request
 from pathlib import Path
@@ -111,3 +112,42 @@ def test_a_report_against_another_sweep_pairs_the_same_cells(tmp_path, capfd, ne
     assert not (out / "b").exists()
     assert main([*args, "--against-tracking-uri", f"sqlite:///{tmp_path / 'no.db'}"]) == 2
     assert not (tmp_path / "no.db").exists()
+
+
+MARKUP = "</details><script>alert(1)</script> a | b `x` ``y``\nnext line"
+
+
+def test_markup_in_record_and_sweep_file_text_is_shown_as_text(tmp_path, capfd):
+    """A question's name, text and --where values, the sweep's commands and the runs'
+    stopping rules carry HTML, bars, backticks and a line break: the report, its
+    --summary and the index show them as text, and every table keeps its columns."""
+    from markdown_it import MarkdownIt
+
+    from bench.cli import main
+    from bench.report import records
+    from bench.verdicts.rule import Question
+    from tests.report_data import report_records
+
+    question = Question(name="q" + MARKUP, text=MARKUP, where=(("labels", ("10",)),))
+    made = report_records(questions=[dataclasses.asdict(question)])
+    made.runs["stopping_rule"] = MARKUP
+    made = records.Records(made.sweep, made.runs, made.curves, [f"bench sweep {MARKUP}"],
+                           made.preset, made.figures, made.questions)
+    folder = tmp_path / "reports" / "data" / "ci"
+    records.write(made, folder)
+    out = tmp_path / "reports"
+    assert main(["report", "ci", "--from", str(folder), "--out", str(out), "--summary"]) == 0
+    summary = capfd.readouterr().out
+    assert main(["index", "--out", str(out)]) == 0
+    parser = MarkdownIt("commonmark").enable("table")
+    for text in (summary, (out / "ci.md").read_text(), (out / "README.md").read_text()):
+        tokens = parser.parse(text)
+        inline = [child for token in tokens for child in token.children or []]
+        assert not [t for t in [*tokens, *inline] if t.type.startswith("html")]
+        html = parser.render(text)
+        assert "<script>" not in html
+        for table in html.split("<table>")[1:]:
+            body = table.split("</table>")[0]
+            widths = {row.count("<td") + row.count("<th") for row in body.split("<tr>")[1:]}
+            assert len(widths) == 1, widths  # no row split by a bar from the text
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in parser.render((out / "ci.md").read_text())
