@@ -528,6 +528,12 @@ CORRUPT_RECORDS = {  # the fuzz cases of ../shared/reliability/fuzz-cases.md the
     "a bar in a category": (_rows(lambda f: f.loc.__setitem__((0, "category"), "car|chair")),
                             "a name without any of"),
     "a script in the sweep's name": (_meta("sweep", "<script>x</script>"), "is no name"),
+    "a question without where (334, 407, 506, 530)": (
+        _meta("questions", [{**QUESTION, "alpha": 0.05, "where": None}]), "has where None"),
+    "a question's where of 5 (335)": (
+        _meta("questions", [{**QUESTION, "alpha": 0.05, "where": 5}]), "has where 5"),
+    "a round plan of words (443)": (_meta("round_plan", {"first": "x"}),
+                                    "round_plan is {'first': 'x'}"),
 }
 READERS = {"report --from": ["report", "tuning_fishermatch", "--from", "{records}", "--out",
                              "{tmp}/out"],
@@ -556,4 +562,29 @@ def test_corrupt_run_records_are_refused_by_every_reader(corruption, reader, tmp
     err = capsys.readouterr().err
     assert message in err, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert snapshot(tmp_path) == before
+
+
+LEGACY_FILES = {  # fuzz cases 523-526: the index's own inputs
+    "legacy.toml in UTF-16": (lambda r: (r / "legacy.toml").write_text(
+        '[[report]]\nfile = "x.md"\n', encoding="utf-16"), "not a UTF-8 list"),
+    "a [[report]] without its keys": (lambda r: (r / "legacy.toml").write_text(
+        '[[report]]\nfile = "x.md"\n'), "one lacks question, commands"),
+    "report = a string": (lambda r: (r / "legacy.toml").write_text('report = "x"\n'),
+                          "each [[report]] table has"),
+    "README.md a folder": (lambda r: (r / "README.md").mkdir(), "README.md is not a file"),
+}
+
+
+@pytest.mark.parametrize("case", LEGACY_FILES)
+def test_the_index_refuses_its_bad_inputs_before_writing(case, tmp_path, capsys):
+    reports = tmp_path / "reports"
+    reports.mkdir()
+    shutil.copy(REPO / "reports" / "legacy.toml", reports / "legacy.toml")
+    edit, message = LEGACY_FILES[case]
+    edit(reports)
+    before = snapshot(tmp_path)
+    assert main(["index", "--out", str(reports)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
     assert snapshot(tmp_path) == before

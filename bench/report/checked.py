@@ -90,6 +90,7 @@ def check_runs(runs: pd.DataFrame, path) -> None:
 # (Free text, a stopping rule or a question's text, is escaped where it is shown.)
 NAME_COLUMNS = tuple(c for c in metrics.TEXT_COLUMNS if c != "stopping_rule")
 MARKUP = "<>|`\n\r"
+ROUND_PLAN = ("first", "step", "max_seeds")  # a sweep in rounds: bench/sweep/rounds.py
 META_TYPES = {"sweep": str, "preset": str, "commands": list, "figures": dict,
               "questions": list, "reports": dict, "rounds": list, "round_plan": dict,
               "categories": list, "method_order": list}
@@ -118,6 +119,21 @@ def check_meta(meta: dict, path) -> None:
             raise ConfigError(f"{path}: a question is a table with a name")
         names.append(question["name"])
         check_thresholds(question, str(path))
+        where = question.get("where")
+        if not (isinstance(where, list) and all(
+                isinstance(pair, list) and len(pair) == 2 and isinstance(pair[0], str)
+                and isinstance(pair[1], list) for pair in where)):
+            raise ConfigError(f"{path}: question {question['name']!r} has where {where!r}, "
+                              f"not a list of [setting, [value, ...]] pairs")
+        if not isinstance(question.get("text", ""), str):
+            raise ConfigError(f"{path}: question {question['name']!r} has a text that is "
+                              f"not a string")
+    plan = meta.get("round_plan") or {}
+    if plan and not (set(plan) == set(ROUND_PLAN) and all(
+            isinstance(plan[k], int) and not isinstance(plan[k], bool) and plan[k] >= 1
+            for k in ROUND_PLAN)):
+        raise ConfigError(f"{path}: round_plan is {plan!r}, not whole numbers "
+                          f"{', '.join(ROUND_PLAN)} of at least 1")
     if len(set(names)) < len(names):
         raise ConfigError(f"{path}: two questions are named "
                           f"{next(n for n in names if names.count(n) > 1)!r}")

@@ -20,6 +20,7 @@ from bench.verdicts.looks import sweep_verdicts
 from bench.verdicts.rule import Question, is_decided, shown
 
 LEGACY = "legacy.toml"
+LEGACY_KEYS = ("file", "question", "commands", "most_pairs", "old_headline")
 ARCHIVE = "archive"
 INTRO = (
     "# Reports\n\n"
@@ -39,6 +40,10 @@ def write_index(out: Path) -> Path:
     if not out.is_dir():
         raise ConfigError(f"no reports folder {out}")
     check_output_folder(out, "--out")
+    for written in (out / "README.md", out / ARCHIVE / "README.md"):
+        if written.exists() and not written.is_file():
+            raise ConfigError(f"{written} is not a file; bench index writes it")
+    legacy_reports(out)  # checked before anything is written
     known, open_lines, listed, regenerated, figure = [], [], [], {}, (0, None)
     for folder in sorted((out / records_.DATA).glob("*/meta.json")):
         records = records_.read(folder.parent)
@@ -321,6 +326,13 @@ def legacy_reports(out: Path) -> list[dict]:
     if not path.is_file():
         return []
     try:
-        return tomllib.loads(path.read_text())["report"]
-    except (tomllib.TOMLDecodeError, KeyError) as error:
-        raise ConfigError(f"{path}: not a list of [[report]] tables ({error})") from None
+        reports = tomllib.loads(path.read_text(encoding="utf-8"))["report"]
+    except (tomllib.TOMLDecodeError, KeyError, UnicodeDecodeError) as error:
+        raise ConfigError(f"{path}: not a UTF-8 list of [[report]] tables "
+                          f"({type(error).__name__}: {error})") from None
+    for report in reports if isinstance(reports, list) else [reports]:
+        missing = [k for k in LEGACY_KEYS if not isinstance(report, dict) or k not in report]
+        if missing:
+            raise ConfigError(f"{path}: each [[report]] table has {', '.join(LEGACY_KEYS)}; "
+                              f"one lacks {', '.join(missing)}")
+    return reports
