@@ -14,7 +14,7 @@ from bench import __version__
 from bench.config import RunConfig
 from bench.errors import ConfigError, RegistryError, failure
 from bench.paths import PRESETS
-from bench.signals import Terminated, stop_on_signals
+from bench.signals import Terminated, held, stop_on_signals
 
 DEBUG_VARIABLE = "VIEWBENCH_DEBUG"  # set (not 0): as --debug
 
@@ -325,6 +325,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def entry() -> None:
+    """The `bench` command: main's exit status, as the process's. A stopped command leaves
+    with os._exit once its output is flushed: a Ctrl-C that bench had caught (its runs
+    ended KILLED, "bench: interrupted" printed, 130 returned) was seen, rarely, to end the
+    process by SIGINT all the same (status -2) in the interpreter's shutdown."""
+    code = main()
+    if code in (130, 143):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
@@ -338,6 +351,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.command in ("run", "sweep", "render", "report", "index"):
         stop_on_signals()
     try:
+        if args.command in ("run", "sweep", "render"):
+            # trimesh wraps its optional imports in `except BaseException`: a Ctrl-C there
+            # would be swallowed and leave it half-imported, so it waits for the import
+            with held():
+                import trimesh  # noqa: F401
         return args.func(args)
     except (ConfigError, RegistryError, FileNotFoundError) as err:
         print(f"bench: error: {err}", file=sys.stderr)

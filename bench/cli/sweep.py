@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from bench import tracking
+from bench import signals, tracking
 from bench.config import RunConfig, method_option, method_options, validate
 from bench.data.prepare import checked_against
 from bench.data.spec import load_spec
@@ -94,6 +94,9 @@ def sweep_command(request: SweepRequest, overrides: dict) -> tuple[int, dict]:
     cells = [dataclasses.replace(c, tracking_uri=uri, cache_dir=str(cache_dir(c)))
              for c in cells]
     render_needed(cells)
+    # one whose KeyboardInterrupt a library's `except BaseException` swallowed on the way
+    # (trimesh wraps its optional imports so)
+    signals.raise_if_asked()
     store = SweepStore(uri, cells[0].experiment, name, request.preset, request.command)
     store.store.set_tag(store.parent, tracking.FAMILIES_TAG,
                         json.dumps(families, sort_keys=True))

@@ -2,6 +2,8 @@
 cells never start, one line on stderr, exit 143 (SIGTERM) or 130 (SIGINT)."""
 
 import os
+import re
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -143,3 +145,59 @@ def test_a_signal_while_a_run_is_created_ends_it_killed(new_store, monkeypatch, 
         experiment.run_experiment(cfg, progress=False)
     assert (stopped.type is signals.Terminated) == (signum == signal.SIGTERM)
     assert list(statuses(new_store).values()) == ["KILLED"]
+
+
+# Seconds after start: during imports, the in-process render of an empty cache, the
+# store's creation, the run's creation, training, the last evaluation.
+RUN_MOMENTS = (0.3, 1.0, 2.0, 3.5, 5.0, 7.0, 10.0, 14.0)
+SWEEP_MOMENTS = (1.0, 3.0, 6.0, 10.0, 15.0)
+
+
+def _stopped_at(moment, signum, argv, started, empty_store_file, folder):
+    """Start ``argv`` with its own store and an empty cache, send ``signum`` ``moment``
+    seconds later; the exit status and the runs' statuses, or None where the command had
+    already ended (nothing to test at that moment)."""
+    folder.mkdir()
+    shutil.copyfile(empty_store_file, folder / "mlflow.db")
+    store = f"sqlite:///{folder / 'mlflow.db'}"
+    env = {**os.environ, "MLFLOW_TRACKING_URI": store, "VIEWBENCH_CACHE": str(folder / "c")}
+    process = started(argv, env)
+    time.sleep(moment)
+    if process.poll() is not None:
+        return None
+    process.send_signal(signum)
+    _, err = process.communicate(timeout=180)
+    found = statuses(store) if (folder / "mlflow.db").exists() else {}
+    return process.returncode, err, found
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command, moments", [
+    (["run", "--method", "regression", "--profile", "smoke", "--max-steps", "300",
+      "--quiet"], RUN_MOMENTS),
+    (["sweep", "smoke", "--seeds", "1", "--methods", "regression", "--parallel", "2",
+      "--max-steps", "300"], SWEEP_MOMENTS)], ids=["run", "sweep"])
+def test_a_signal_at_any_moment_ends_with_its_status_and_no_run_left_running(
+        command, moments, started, empty_store_file, tmp_path):
+    """SIGINT and SIGTERM in turn at a spread of moments from start-up to the end: exit
+    130 or 143, one line, and every run the command made KILLED, none RUNNING or FINISHED
+    after the signal."""
+    tested = 0
+    for index, moment in enumerate(moments):
+        signum, code = [(signal.SIGINT, 130), (signal.SIGTERM, 143)][index % 2]
+        outcome = _stopped_at(moment, signum, command, started, empty_store_file,
+                              tmp_path / f"m{index}")
+        if outcome is None:
+            continue
+        tested += 1
+        returncode, err, found = outcome
+        assert returncode == code, (moment, err)
+        # progress bars, then one line; the interpreter's own "Exception ignored in" (a
+        # KeyboardInterrupt raised inside a garbage-collection callback, e.g. JAX's) is
+        # Python's report of where the signal landed, not a crash of bench
+        ignored = r"Exception ignored in: .*?\n(KeyboardInterrupt|bench\.signals\.Terminated)"
+        assert "Traceback" not in re.sub(ignored, "", err, flags=re.S), (moment, err)
+        assert err.strip().splitlines()[-1] in ("bench: interrupted",
+                                                "bench: stopped by SIGTERM"), (moment, err)
+        assert set(found.values()) <= {"KILLED"}, (moment, found)
+    assert tested >= len(moments) - 2  # the command outlasts all but the latest moments
