@@ -4,6 +4,7 @@ the plan of a sweep, which writes nothing."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from bench import tracking
@@ -33,7 +34,10 @@ def report_command(args) -> dict:
         records = read_folder(Path(source), args.sweep)
         paper_labels(records.preset)  # a bad sweep-file setting stops before any writing
         result = build_report(records, out, where, name)
-        records_.write(records, Path(source))  # the figures it showed, if new
+        # the figures it showed, if new, go back with the records; records read from a
+        # folder that cannot be written (a read-only checkout) are left as they are
+        if os.access(source, os.W_OK):
+            records_.write(records, Path(source))
         return result
     store, experiment, uri = open_store(args)
     other = None

@@ -151,3 +151,35 @@ def test_markup_in_record_and_sweep_file_text_is_shown_as_text(tmp_path, capfd):
             widths = {row.count("<td") + row.count("<th") for row in body.split("<tr>")[1:]}
             assert len(widths) == 1, widths  # no row split by a bar from the text
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in parser.render((out / "ci.md").read_text())
+
+
+def test_records_read_from_a_folder_that_cannot_be_written_are_left_as_they_are(
+        tmp_path, monkeypatch):
+    """Fuzz case 423: --from a read-only folder wrote the report, then failed writing the
+    records back (exit 1); the report is made and the records are left untouched."""
+    import shutil
+
+    from bench.cli import main
+    from bench.cli import report as report_command
+    from tests.helpers import REPO
+
+    records = tmp_path / "ro" / "tuning_fishermatch"
+    shutil.copytree(REPO / "reports" / "data" / "tuning_fishermatch", records)
+    before = {p.name: p.read_bytes() for p in records.iterdir()}
+    real_access = report_command.os.access
+    monkeypatch.setattr(report_command.os, "access",
+                        lambda path, mode: False if Path(path) == records
+                        else real_access(path, mode))
+    real_write = report_command.records_.write
+
+    def read_only_write(made, folder):  # what a read-only mount does to a write
+        if Path(folder) == records:
+            raise OSError(30, "Read-only file system", str(folder))
+        return real_write(made, folder)
+
+    monkeypatch.setattr(report_command.records_, "write", read_only_write)
+    out = tmp_path / "out"
+    assert main(["report", "tuning_fishermatch", "--from", str(records), "--out",
+                 str(out)]) == 0
+    assert (out / "tuning_fishermatch.md").is_file()
+    assert {p.name: p.read_bytes() for p in records.iterdir()} == before
