@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import atexit
 import dataclasses
 import json
 import os
@@ -325,17 +326,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_STOPPED: list[int] = []  # the exit status of a command a signal stopped
+
+
 def entry() -> None:
-    """The `bench` command: main's exit status, as the process's. A stopped command leaves
-    with os._exit once its output is flushed: a Ctrl-C that bench had caught (its runs
-    ended KILLED, "bench: interrupted" printed, 130 returned) was seen, rarely, to end the
-    process by SIGINT all the same (status -2) in the interpreter's shutdown."""
+    """The `bench` command: main's exit status, as the process's. A Ctrl-C that bench had
+    caught (its runs ended KILLED, "bench: interrupted" printed, 130 returned) was seen,
+    rarely, to end the process by SIGINT all the same (status -2) at the interpreter's
+    shutdown; so a stopped command leaves by os._exit with its status, from the exit
+    handler registered first, which runs after every other (multiprocessing's included)."""
+    atexit.register(_leave_stopped)
     code = main()
     if code in (130, 143):
+        _STOPPED.append(code)
+    sys.exit(code)
+
+
+def _leave_stopped() -> None:
+    if _STOPPED:
         sys.stdout.flush()
         sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
+        os._exit(_STOPPED[0])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -74,7 +74,7 @@ def test_a_grid_of_labelled_model_counts_names_each_count_and_the_percent_it_is(
     ("about = 'x'\n", "at least one [[grid]]"),
     ("grids = 1\n", "unknown key(s) grids"),
     ("[[grid]]\nmethod = ['regression']\nlabels = [1]\ncategory = ['car']\nlr = 0.1\n",
-     "grid axis lr is an array"),
+     "grid axis lr is a non-empty array"),
     ("[[grid]]\nmethod = ['regression']\nlabels = [1]\ncategory = ['car']\n"
      "[[question]]\nname = 'q'\nalpha = 2.0\n", "0 < alpha < 1"),
     ("[[grid]]\nmethod = ['regression']\nlabels = [1]\ncategory = ['car']\n"
