@@ -43,6 +43,8 @@ POSITIVE = (lambda v: 0 < v < float("inf"), "a positive number")
 AT_LEAST_ONE = (lambda v: v >= 1, ">= 1")
 
 
+LR_SCHEDULES = ("constant", "cosine")
+
 VAL_LABELS_HELP = ("full (every validation model), budget (as many labelled validation "
                    "images as labelled training images, from validation models chosen by "
                    "the label seed) or a number of validation images")
@@ -120,6 +122,11 @@ class RunConfig:
                          valid=(lambda v: v >= 0, ">= 0"))
     lr_drop_factor: float = _opt(0.1, "what each cut multiplies the learning rate by",
                                  valid=(lambda v: 0 < v < 1, "in (0, 1)"))
+    lr_schedule: str = _opt("constant", "constant | cosine: the learning rate over the run; "
+                            "cosine falls from lr to 0 at max_steps (bench/run/learning_rate.py)",
+                            choices=LR_SCHEDULES, before="constant")
+    warmup_steps: int = _opt(0, "steps over which the learning rate first rises linearly "
+                             "from 0 to lr", valid=(lambda v: v >= 0, ">= 0"), before=0)
     device: str = _opt("auto", "auto | cpu | cuda: where the networks run",
                        choices=("auto", "cpu", "cuda"), identity=False)
     threads: int = _opt(0, "CPU threads for torch/XLA (0: the cores this process may use)",
@@ -348,6 +355,9 @@ def validate(cfg: RunConfig) -> None:
             raise ConfigError(f"{flag} must be one of {', '.join(choices)}, got {value!r}")
     validation_images(cfg.val_labels, 1)  # refuses a malformed --val-labels
     check_name("--experiment", cfg.experiment)
+    if cfg.warmup_steps >= cfg.max_steps:
+        raise ConfigError(f"--warmup-steps must be under --max-steps ({cfg.max_steps}), got "
+                          f"{cfg.warmup_steps}")
 
 
 def cache_dir(cfg: RunConfig | None = None) -> Path:

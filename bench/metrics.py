@@ -68,14 +68,15 @@ def surest(metric: Metric, share: int) -> str:
 SURE_COLUMNS = (*(surest(metric, share) for share in SURE_SHARES for metric in RESULT),
                 UNCERTAINTY_AUROC.name)
 TEXT_COLUMNS = ("run_id", "cell", "reused_from", "method", "category", "lam", "augment",
-                "precision", "val_labels", "select", "options", "profile", "dataset",
+                "precision", "val_labels", "select", "schedule", "options", "profile", "dataset",
                 "dataset_hash", "git_commit", "code", "stopped_by", "stopping_rule")
 INTEGER_COLUMNS = ("views", "label_seed", "seed", "start_time")
 # Logged by the run and copied into its record as they are.
 RUN_NUMBERS = ("wall_s", "train_flops", "identity_ratio", "pose_ratio", FLIP_SHARE.name,
                ACC30_FOLDED.name, "steps", "labelled_models", "val_images")
 COLUMNS = ["run_id", "cell", "reused_from", "method", "category", "labels", "views", "lam",
-           "lr", "augment", "precision", "val_labels", "select", "options", "label_seed", "seed",
+           "lr", "augment", "precision", "val_labels", "select", "schedule", "options",
+           "label_seed", "seed",
            "profile", "dataset", "dataset_hash", "git_commit", "code", ACC30.name, MEDERR.name,
            VAL_ACC30, VAL_MEDERR, "wall_s",
            "train_flops", "identity_ratio", "pose_ratio", FLIP_SHARE.name,

@@ -52,10 +52,13 @@ from bench.metrics import (
 from bench.paths import write_atomically
 from bench.registry import METHODS
 from bench.report import checked
+from bench.run.learning_rate import schedule_name
 from bench.verdicts.arms import METHOD_RANK, value_label
 
-SCHEMA = 2  # meta.json's "schema": bump when a file's columns change meaning
-OLDER_SCHEMAS = {1: "code"}  # schema -> the runs.csv column it lacked (read as "")
+SCHEMA = 3  # meta.json's "schema": bump when a file's columns change meaning
+# schema -> the runs.csv columns it lacked, and what they read as: a run from before the
+# learning-rate schedule had a constant one
+OLDER_SCHEMAS = {1: {"code": "", "schedule": "constant"}, 2: {"schedule": "constant"}}
 DATA = "data"  # records go to OUT/data/SWEEP/
 RECORD_FILES = ("meta.json", "runs.csv", "by_model.csv", "curves.csv")
 
@@ -107,6 +110,7 @@ def migrate(run) -> dict:
         "precision": params.get("precision", "fp32"),
         "val_labels": params.get("val_labels", "full"),
         "select": params.get("select", "best"),
+        "schedule": schedule_name(params),
         "options": {k.split(".", 1)[1]: v for k, v in params.items()
                     if k.startswith("method_options.") and k != "method_options.lam"},
         "seed": int(params["seed"]), "profile": params["profile"],
@@ -284,10 +288,11 @@ def read(folder: Path) -> Records:
     except (OSError, ValueError, KeyError, AttributeError) as error:
         raise ConfigError(f"{folder}: not a sweep's run records ({error.__class__.__name__}: "
                           f"{str(error).splitlines()[0] if str(error) else ''})") from None
-    lacked = OLDER_SCHEMAS.get(meta.get("schema"))
-    if lacked is not None and lacked not in runs and list(runs.columns) == [
-            c for c in COLUMNS if c != lacked]:
-        runs.insert(COLUMNS.index(lacked), lacked, "")
+    lacked = OLDER_SCHEMAS.get(meta.get("schema"), {})
+    if lacked and list(runs.columns) == [c for c in COLUMNS if c not in lacked]:
+        for column in COLUMNS:
+            if column in lacked:
+                runs.insert(COLUMNS.index(column), column, lacked[column])
     elif meta.get("schema") != SCHEMA or list(runs.columns) != COLUMNS:
         raise ConfigError(f"{folder}: run records of another schema "
                           f"({meta.get('schema')!r}; this code reads {SCHEMA})")

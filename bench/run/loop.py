@@ -33,6 +33,7 @@ from bench.metrics import VAL_ACC30, VAL_MEDERR
 from bench.registry import METHODS
 from bench.run.diagnostics import decoder_ratios
 from bench.run.evaluation import Evaluation, evaluate, fit_alignment
+from bench.run.learning_rate import lr_factor, scheduled
 from bench.run.sampling import BatchSampler
 from bench.run.stopping import CUT, STOP, StoppingRule
 from bench.signals import training_steps
@@ -156,6 +157,8 @@ def train(prepared: Prepared, on_eval=None, on_step=None, progress: bool = True)
     bar = tqdm(total=cfg.max_steps, desc=f"{cfg.method} {cfg.category} {cfg.labels:g}%",
                unit="step", disable=not progress, mininterval=1.0)
     for step in training_steps(cfg.max_steps):
+        if scheduled(cfg):
+            method.set_learning_rate(rule.learning_rate * lr_factor(cfg, step))
         batch = sampler.next((step - 1) / cfg.max_steps)
         tick = time.perf_counter()
         losses = method.train_step(batch)

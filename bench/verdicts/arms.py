@@ -168,12 +168,14 @@ def by_seed(rows: pd.DataFrame, column: str) -> pd.Series:
     return by_replicate(rows)[column].mean()
 
 # What makes two rows of one group different arms.
-ARM_AXES = ("lam", "lr", "augment", "precision", "val_labels", "select", "options")
+ARM_AXES = ("lam", "lr", "augment", "precision", "val_labels", "select", "schedule",
+            "options")
 
 # Each arm axis's value that a method runs at unless told otherwise: the arm the others of
 # its method are compared with when a group has too many arms for every pair.
 PLAIN_VALUES = {"lam": "auto", "lr": RunConfig.lr, "augment": "none", "precision": "fp32",
-                "val_labels": RunConfig.val_labels, "select": RunConfig.select}
+                "val_labels": RunConfig.val_labels, "select": RunConfig.select,
+                "schedule": RunConfig.lr_schedule}
 
 def _arm_sort_key(values: tuple, axes: list[str]) -> tuple:
     # Unperturbed first, so that a group's first arm is its plain baseline.
