@@ -45,3 +45,17 @@ def finished_children(uri, name):
     runs = store.search_runs([exp.experiment_id], f"tags.`{tracking.SWEEP_TAG}` = '{name}'",
                              max_results=1000)
     return [r for r in runs if r.data.tags.get("kind") != "sweep"]
+
+
+def learning_rates_set(monkeypatch, method_cls) -> list[float]:
+    """The learning rates the runner sets on ``method_cls``'s instances, in order (they
+    still reach the optimiser)."""
+    rates = []
+    original = method_cls.set_learning_rate
+
+    def spy(self, rate):
+        rates.append(rate)
+        original(self, rate)
+
+    monkeypatch.setattr(method_cls, "set_learning_rate", spy)
+    return rates

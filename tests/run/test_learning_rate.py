@@ -8,6 +8,7 @@ import pytest
 from bench.config import resolve
 from bench.run import learning_rate, loop
 from bench.sweep.cells import cell_id
+from tests.helpers import learning_rates_set
 
 
 def _cfg(**overrides):
@@ -30,14 +31,7 @@ def test_cosine_falls_from_the_rate_to_zero_after_a_linear_warm_up():
 def test_the_runner_sets_the_scheduled_rate_on_the_method_each_step(monkeypatch):
     cfg = _cfg(max_steps=20, lr=0.01, lr_schedule="cosine", warmup_steps=4, select="last")
     prepared = loop.prepare(cfg, True)
-    rates = []
-    original = prepared.method_cls.set_learning_rate
-
-    def spy(self, rate):
-        rates.append(rate)
-        original(self, rate)
-
-    monkeypatch.setattr(prepared.method_cls, "set_learning_rate", spy)
+    rates = learning_rates_set(monkeypatch, prepared.method_cls)
     loop.train(prepared, progress=False)
     expected = [0.01 * learning_rate.lr_factor(cfg, step) for step in range(1, 21)]
     assert rates == pytest.approx(expected)

@@ -7,7 +7,7 @@ import pytest
 
 from bench.config import resolve
 from bench.run import evaluation, loop
-from tests.helpers import bench
+from tests.helpers import bench, learning_rates_set
 
 
 def smoke_cfg(**overrides):
@@ -68,14 +68,7 @@ def test_plateaus_cut_the_learning_rate_then_stop(monkeypatch, lr_drops):
     prepared = loop.prepare(smoke_cfg(method="regression", max_steps=200, eval_every=1,
                                         patience=1, lr_drops=lr_drops, lr_drop_factor=0.5,
                                         lr=0.01), True)
-    cuts = []
-    original = prepared.method_cls.set_learning_rate
-
-    def spy(self, learning_rate):
-        cuts.append(learning_rate)
-        original(self, learning_rate)
-
-    monkeypatch.setattr(prepared.method_cls, "set_learning_rate", spy)
+    cuts = learning_rates_set(monkeypatch, prepared.method_cls)
     result = loop.train(prepared, progress=False)
     assert result.stopped_by == "early_stopping"  # patience 1 on a tiny val split
     assert cuts == pytest.approx([0.01 * 0.5**k for k in range(1, lr_drops + 1)])
