@@ -41,7 +41,8 @@ def group_id(cfg: RunConfig) -> str:
 def describe_cell(cfg: RunConfig) -> str:
     options = ",".join(f"{k}={v}" for k, v in cfg.method_options) or "-"
     protocol = [f"{k}={getattr(cfg, k)}" for k in ("label_seed", "val_labels", "select",
-                                                  "labelled_models")
+                                                  "labelled_models", "lr_schedule",
+                                                  "warmup_steps")
                 if getattr(cfg, k) != ADDED_WITH_DEFAULT[k]]
     if cfg.dataset != RunConfig.dataset:
         protocol.append(f"dataset={cfg.dataset}")
