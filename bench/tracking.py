@@ -10,6 +10,7 @@ import contextlib
 import fcntl
 import functools
 import json
+import math
 import os
 import sqlite3
 import subprocess
@@ -254,6 +255,10 @@ def answering(uri: str) -> str:
     except ValueError:
         raise ConfigError(f"{uri} answers, but not as an MLflow tracking server (its API "
                           "sent something that is not JSON)") from None
+    # every later call of MLflow's client to the server gets the same deadline, and one
+    # retry: its own defaults wait 120 s a request and retry 7 times, backing off
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", str(max(1, math.ceil(timeout))))
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "1")
     return uri
 
 
@@ -289,6 +294,21 @@ def _fetch(url: str, timeout: float, uri: str) -> bytes:
         reason = f"not HTTP ({type(err).__name__})"
     raise ConfigError(f"the tracking server at {uri} does not answer within {timeout:g} s "
                       f"({reason}); start it, or raise ${SERVER_TIMEOUT_VARIABLE}")
+
+
+# How MLflow's client says that a server stopped answering within its deadline, or at all.
+_UNANSWERED = ("Max retries exceeded", "Read timed out", "Connection refused")
+
+
+def stopped_answering(err: Exception) -> str | None:
+    """One line for a store call that failed because the tracking server stopped
+    answering (after it passed the checks of :func:`answering`), else None."""
+    text = str(err)
+    if type(err).__name__ != "MlflowException" or not any(m in text for m in _UNANSWERED):
+        return None
+    address = text.split(" failed with exception")[0].removeprefix("API request to ")
+    return (f"the tracking server stopped answering within "
+            f"{os.environ.get('MLFLOW_HTTP_REQUEST_TIMEOUT', '?')} s ({address})")
 
 
 def is_local_store(uri: str) -> bool:

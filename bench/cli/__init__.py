@@ -378,6 +378,11 @@ def main(argv: list[str] | None = None) -> int:
         print("bench: interrupted", file=sys.stderr)
         return 130
     except Exception as err:  # a crash: one line and where, the traceback with --debug
+        from bench.tracking import stopped_answering
+
+        if (line := stopped_answering(err)) is not None:
+            print(f"bench: error: {line}", file=sys.stderr)
+            return 2
         if debug:
             traceback.print_exc()
         print(f"bench: failed: {failure(err)}"

@@ -1,6 +1,7 @@
 """What a researcher sees in MLflow: experiment kind, source tags, dataset input, groups."""
 
 import json
+import os
 import re
 
 import pytest
@@ -131,6 +132,16 @@ def _serve(mode: str):
             if self.path != "/health" and mode == "health_only":
                 time.sleep(30)
                 return
+            if mode == "api_hangs":  # passes the checks, then never answers again
+                if self.path == "/health" or "experiments/search" in self.path:
+                    body = b"OK" if self.path == "/health" else b'{"experiments": []}'
+                    self.send_response(200)
+                    self.send_header("Content-Length", str(len(body)))
+                    self.end_headers()
+                    self.wfile.write(body)
+                    return
+                time.sleep(30)
+                return
             body = b"OK" if self.path == "/health" else b"<html>not an API</html>"
             self.send_response(200)
             self.send_header("Content-Length", str(len(body)))
@@ -174,3 +185,26 @@ def test_a_store_given_by_a_relative_sqlite_path_keeps_its_artifacts_beside_it(
     store = tracking.client("sqlite:///mlflow.db")
     experiment = tracking.experiment_id(store, "relative", "sqlite:///mlflow.db")
     assert store.get_experiment(experiment).artifact_location == (tmp_path / "artifacts").as_uri()
+
+
+def test_a_server_that_stops_answering_after_the_checks_ends_the_command_within_a_deadline(
+        tmp_path, capfd):
+    """Fuzz cases 107-108: every later call of the store is held to the same deadline (and
+    one retry), so `report` ends with one line and exit 2 instead of hanging."""
+    import time
+
+    server, uri = _serve("api_hangs")
+    env = {**os.environ, tracking.SERVER_TIMEOUT_VARIABLE: "1"}
+    env.pop("MLFLOW_HTTP_REQUEST_TIMEOUT", None)
+    started = time.monotonic()
+    try:
+        out = bench("report", "x", "--tracking-uri", uri, "--out", tmp_path / "r", env=env,
+                    timeout=120)
+    finally:
+        server.shutdown()
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.strip().splitlines() == [
+        f"bench: error: the tracking server stopped answering within 1 s ({uri}/api/2.0/"
+        f"mlflow/experiments/get-by-name)"]
+    assert time.monotonic() - started < 60
+    assert not (tmp_path / "r").exists()
