@@ -117,6 +117,10 @@ SWEEP_FILES = {  # fuzz item 11: a sweep file that would run something other tha
 }
 BAD_INPUTS = [
     (RUN + ["--lr", "-1"], "--lr must be"),
+    (RUN + ["--truncate-to-views", "7"], "truncate_to_views must be in [1, views], got 7 "
+                                         "with 4 views"),  # fuzz case 103: before rendering
+    (RUN + ["--warmup-steps", "5000"], "--warmup-steps must be under --max-steps"),
+    (RUN + ["--lr-schedule", "step"], "--lr-schedule must be one of constant, cosine"),
     (RUN + ["--lr", "0"], "--lr must be"),
     (RUN + ["--batch-size", "0"], "--batch-size"),
     (RUN + ["--width", "0"], "--width"),
