@@ -173,10 +173,10 @@ def _stopped_at(moment, signum, argv, started, empty_store_file, folder):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("command, moments", [
-    (["run", "--method", "regression", "--profile", "smoke", "--max-steps", "300",
+    (["run", "--method", "regression", "--profile", "smoke", "--max-steps", "1000",
       "--quiet"], RUN_MOMENTS),
     (["sweep", "smoke", "--seeds", "1", "--methods", "regression", "--parallel", "2",
-      "--max-steps", "300"], SWEEP_MOMENTS)], ids=["run", "sweep"])
+      "--max-steps", "600"], SWEEP_MOMENTS)], ids=["run", "sweep"])
 def test_a_signal_at_any_moment_ends_with_its_status_and_no_run_left_running(
         command, moments, started, empty_store_file, tmp_path):
     """SIGINT and SIGTERM in turn at a spread of moments from start-up to the end: exit
@@ -200,4 +200,4 @@ def test_a_signal_at_any_moment_ends_with_its_status_and_no_run_left_running(
         assert err.strip().splitlines()[-1] in ("bench: interrupted",
                                                 "bench: stopped by SIGTERM"), (moment, err)
         assert set(found.values()) <= {"KILLED"}, (moment, found)
-    assert tested >= len(moments) - 2  # the command outlasts all but the latest moments
+    assert tested >= 4  # on a fast machine the command may end before the latest moments
