@@ -32,4 +32,5 @@ def test_each_cell_is_set_beside_the_papers_regression_and_judged_by_the_toleran
     assert full["within"] and full["sd"] == pytest.approx(2 ** 1.5)
     assert scarce["gap"] == pytest.approx(58.0 - 45.1) and not scarce["within"]
     text = _script().markdown(rows, 8.0, "records/")
-    assert "`hard`, constant learning rate: 1 of 2 cells within ±8" in text and "| car | 1 | 26 | 2 | 58.0 ± 2.8 |" in text
+    assert "`hard`, constant learning rate: 1 of 2 cells within ±8" in text
+    assert "| car | 1 | 26 | 2 | 58.0 ± 2.8 |" in text
