@@ -496,6 +496,17 @@ def _meta(key, value):
     return apply
 
 
+def _table(name, column, value):
+    def apply(folder):
+        import pandas as pd
+
+        path = folder / name
+        frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+        frame.loc[0, column] = value
+        frame.to_csv(path, index=False)
+    return apply
+
+
 def _twice(folder):
     path = folder / "runs.csv"
     header, *rows = path.read_text().splitlines()
@@ -538,6 +549,10 @@ CORRUPT_RECORDS = {  # the fuzz cases of ../shared/reliability/fuzz-cases.md the
         _meta("questions", [{**QUESTION, "alpha": 0.05, "where": 5}]), "has where 5"),
     "a round plan of words (443)": (_meta("round_plan", {"first": "x"}),
                                     "round_plan is {'first': 'x'}"),
+    "a curve step that is a word (415)": (_table("curves.csv", "step", "x"),
+                                          "curves.csv: step of cell"),
+    "a model's error that is infinite": (_table("by_model.csv", "azimuth_error", "inf"),
+                                         "by_model.csv: azimuth_error of cell"),
 }
 READERS = {"report --from": ["report", "tuning_fishermatch", "--from", "{records}", "--out",
                              "{tmp}/out"],

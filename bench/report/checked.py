@@ -141,3 +141,15 @@ def check_meta(meta: dict, path) -> None:
 
 def has_markup(text: str) -> bool:
     return any(character in MARKUP for character in str(text))
+
+
+def check_numbers(table: pd.DataFrame, columns: tuple, path) -> None:
+    """``columns`` of a records table (curves.csv, by_model.csv) numbers, finite where
+    given, or a ConfigError naming ``path``: a word there once crashed a report half
+    written."""
+    for column in columns:
+        values = pd.to_numeric(table[column], errors="coerce")
+        bad = table[(values.isna() & table[column].notna()) | values.abs().eq(math.inf)]
+        if len(bad):
+            raise ConfigError(f"{path}: {column} of cell {bad.cell.iloc[0]} is "
+                              f"{bad[column].iloc[0]!r}, not a finite number")

@@ -298,6 +298,10 @@ def read(folder: Path) -> Records:
                           f"({meta.get('schema')!r}; this code reads {SCHEMA})")
     checked.check_meta(meta, folder / "meta.json")
     checked.check_runs(runs, folder / "runs.csv")
+    checked.check_numbers(curves, tuple(c for c in curves.columns if c != "cell"),
+                          folder / "curves.csv")
+    checked.check_numbers(long, tuple(c for c in long.columns if c not in ("cell", "model")),
+                          folder / "by_model.csv")
     for column, name in BY_MODEL.items():
         values = {cell: dict(zip(rows.model, rows[name], strict=True))
                   for cell, rows in long.dropna(subset=[name]).groupby("cell")}
