@@ -7,6 +7,7 @@ import atexit
 import dataclasses
 import json
 import os
+import signal
 import sys
 import traceback
 from pathlib import Path
@@ -337,6 +338,9 @@ def entry() -> None:
     handler registered first, which runs after every other (multiprocessing's included)."""
     atexit.register(_leave_stopped)
     code = main()
+    # the command's work is done: a signal in the interpreter's shutdown changes nothing
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     if code in (130, 143):
         _STOPPED.append(code)
     sys.exit(code)

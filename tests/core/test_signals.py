@@ -148,15 +148,17 @@ def test_a_signal_while_a_run_is_created_ends_it_killed(new_store, monkeypatch, 
 
 
 # Seconds after start: during imports, the in-process render of an empty cache, the
-# store's creation, the run's creation, training, the last evaluation.
-RUN_MOMENTS = (0.3, 1.0, 2.0, 3.5, 5.0, 7.0, 10.0, 14.0)
-SWEEP_MOMENTS = (1.0, 3.0, 6.0, 10.0, 15.0)
+# store's creation, the run's creation, training, the last evaluation. Not before bench's
+# own code runs: in the interpreter's first fraction of a second (starting up, importing
+# bench.cli) a Ctrl-C gets Python's default, a traceback and death by SIGINT.
+RUN_MOMENTS = (1.5, 2.5, 3.5, 5.0, 7.0, 10.0, 14.0, 18.0)
+SWEEP_MOMENTS = (2.0, 4.0, 7.0, 11.0, 16.0)
 
 
 def _stopped_at(moment, signum, argv, started, empty_store_file, folder):
     """Start ``argv`` with its own store and an empty cache, send ``signum`` ``moment``
-    seconds later; the exit status and the runs' statuses, or None where the command had
-    already ended (nothing to test at that moment)."""
+    seconds later; the exit status and the statuses of the runs that had not finished
+    before the signal, or None where the command had already ended (nothing to test)."""
     folder.mkdir()
     shutil.copyfile(empty_store_file, folder / "mlflow.db")
     store = f"sqlite:///{folder / 'mlflow.db'}"
@@ -165,15 +167,21 @@ def _stopped_at(moment, signum, argv, started, empty_store_file, folder):
     time.sleep(moment)
     if process.poll() is not None:
         return None
+    sent_ms = time.time() * 1000
     process.send_signal(signum)
     _, err = process.communicate(timeout=180)
-    found = statuses(store) if (folder / "mlflow.db").exists() else {}
+    found = {}
+    if (folder / "mlflow.db").exists():
+        with closing(sqlite3.connect(f"file:{folder / 'mlflow.db'}?mode=ro", uri=True)) as db:
+            found = {name: status for name, status, ended in db.execute(
+                "SELECT name, status, end_time FROM runs")  # finished before it: no part
+                     if not (status == "FINISHED" and ended is not None and ended < sent_ms)}
     return process.returncode, err, found
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("command, moments", [
-    (["run", "--method", "regression", "--profile", "smoke", "--max-steps", "1000",
+    (["run", "--method", "regression", "--profile", "smoke", "--max-steps", "2000",
       "--quiet"], RUN_MOMENTS),
     (["sweep", "smoke", "--seeds", "1", "--methods", "regression", "--parallel", "2",
       "--max-steps", "600"], SWEEP_MOMENTS)], ids=["run", "sweep"])
@@ -191,6 +199,9 @@ def test_a_signal_at_any_moment_ends_with_its_status_and_no_run_left_running(
             continue
         tested += 1
         returncode, err, found = outcome
+        if returncode == 0:  # the signal came as the finished command was exiting
+            assert found == {}, (moment, found)
+            continue
         assert returncode == code, (moment, err)
         # progress bars, then one line; the interpreter's own "Exception ignored in" (a
         # KeyboardInterrupt raised inside a garbage-collection callback, e.g. JAX's) is
