@@ -20,9 +20,6 @@ import numpy as np
 BACKGROUNDS = ("plain", "noise", "photo")
 SHAPES = ("basic", "varied")
 PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png")
-# The plain renders' light: above the camera's left shoulder, fixed to the camera.
-PLAIN_LIGHT = {"light_azimuth": (-25.0, -25.0), "light_elevation": (30.0, 30.0),
-               "light_intensity": (2.5, 2.5), "ambient": (0.45, 0.45)}
 
 
 def _range(default: float, help_text: str, low: float, high: float):

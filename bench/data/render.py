@@ -90,14 +90,9 @@ class Renderer:
         light_node = scene.add(light)
         out = []
         for azimuth, elevation in zip(azimuths, elevations, strict=True):
-            position = geometry.camera_position(azimuth, elevation)
-            pose = np.eye(4)
-            pose[:3, :3] = geometry.look_at_rotation(position)
-            pose[:3, 3] = CAMERA_DISTANCE * position
-            scene.set_pose(camera_node, pose)
             # The light comes from above the camera's left shoulder, fixed to the camera.
-            light_pose = pose.copy()
-            light_pose[:3, :3] = pose[:3, :3] @ LIGHT_IN_CAMERA
+            pose, light_pose = _poses(azimuth, elevation, CAMERA_DISTANCE, LIGHT_IN_CAMERA)
+            scene.set_pose(camera_node, pose)
             scene.set_pose(light_node, light_pose)
             colour, _ = self._renderer.render(scene)
             out.append(_downsample(colour[..., :3]))
@@ -126,15 +121,12 @@ class Renderer:
         side = self.settings.image_size * SUPERSAMPLE
         out = []
         for view, (azimuth, elevation) in enumerate(zip(azimuths, elevations, strict=True)):
-            position = geometry.camera_position(azimuth, elevation)
-            pose = np.eye(4)
-            pose[:3, :3] = geometry.look_at_rotation(position)
-            pose[:3, 3] = CAMERA_DISTANCE * scenes["distance"][view] * position
+            pose, light_pose = _poses(
+                azimuth, elevation, CAMERA_DISTANCE * scenes["distance"][view],
+                geometry.rotation_from_angles(scenes["light_azimuth"][view],
+                                              scenes["light_elevation"][view]))
             camera.yfov = 2 * knobs.half_fov(scenes["focal"][view])
             scene.set_pose(camera_node, pose)
-            light_pose = pose.copy()
-            light_pose[:3, :3] = pose[:3, :3] @ geometry.rotation_from_angles(
-                scenes["light_azimuth"][view], scenes["light_elevation"][view])
             scene.set_pose(light_node, light_pose)
             light_node.light.intensity = float(scenes["light_intensity"][view])
             light_node.light.color = scenes["light_colour"][view]
@@ -153,6 +145,18 @@ class Renderer:
 
     def close(self) -> None:
         self._renderer.delete()
+
+
+def _poses(azimuth, elevation, distance, light_in_camera) -> tuple[np.ndarray, np.ndarray]:
+    """The camera's pose looking at the origin from ``distance`` at (azimuth, elevation),
+    and the pose of a light turned by ``light_in_camera`` in the camera's frame."""
+    position = geometry.camera_position(azimuth, elevation)
+    pose = np.eye(4)
+    pose[:3, :3] = geometry.look_at_rotation(position)
+    pose[:3, 3] = distance * position
+    light_pose = pose.copy()
+    light_pose[:3, :3] = pose[:3, :3] @ light_in_camera
+    return pose, light_pose
 
 
 def _shifted(layer: np.ndarray, shift) -> np.ndarray:
