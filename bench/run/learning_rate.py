@@ -25,8 +25,14 @@ def lr_factor(cfg: RunConfig, step: int) -> float:
 
 
 def schedule_name(params: dict) -> str:
-    """The schedule as run records name it, from a run's parameters: constant, cosine, or
-    either with its warm-up ("cosine+warmup200"); a run from before schedules, constant."""
+    """The schedule as run records name it, from a run's parameters: constant, or a decay
+    with the step count it decays over (it is part of the schedule: "cosine/2000"),
+    either with its warm-up ("cosine+warmup200/2000"); a run from before schedules,
+    constant."""
     name = params.get("lr_schedule", "constant")
     warmup = int(params.get("warmup_steps", 0))
-    return f"{name}+warmup{warmup}" if warmup else name
+    if warmup:
+        name = f"{name}+warmup{warmup}"
+    if params.get("lr_schedule", "constant") != "constant":
+        name = f"{name}/{int(params['max_steps'])}"
+    return name

@@ -191,7 +191,11 @@ class LocalPool:
         pool = ProcessPoolExecutor(self.workers, mp_context=context, initializer=_init_worker)
         futures = []
         try:
-            futures = [pool.submit(_run_in_worker, job, self.threads) for job in jobs]
+            # Workers are spawned by submit: a signal raised between a worker's start and
+            # the parent's writing of its start-up data leaves the worker reading a closed
+            # pipe, which it reports with a traceback. So the signal waits for the spawns.
+            with signals.held():
+                futures = [pool.submit(_run_in_worker, job, self.threads) for job in jobs]
             for future in as_completed(futures):
                 yield future.result()
         except BaseException:

@@ -46,10 +46,13 @@ def test_a_constant_schedule_leaves_a_cells_identity_as_it_was():
     assert cell_id(_cfg(warmup_steps=5)) != cell_id(plain)
 
 
-@pytest.mark.parametrize("params, name", [({}, "constant"),
-                                          ({"lr_schedule": "cosine"}, "cosine"),
-                                          ({"lr_schedule": "cosine", "warmup_steps": "200"},
-                                           "cosine+warmup200")])
+@pytest.mark.parametrize("params, name", [
+    ({}, "constant"), ({"lr_schedule": "constant", "max_steps": "3000"}, "constant"),
+    ({"lr_schedule": "cosine", "max_steps": "2000"}, "cosine/2000"),
+    ({"lr_schedule": "constant", "warmup_steps": "200", "max_steps": "3000"},
+     "constant+warmup200"),
+    ({"lr_schedule": "cosine", "warmup_steps": "200", "max_steps": "1500"},
+     "cosine+warmup200/1500")])
 def test_records_name_the_schedule_and_older_runs_had_a_constant_one(params, name):
     assert learning_rate.schedule_name(params) == name
 
