@@ -220,6 +220,7 @@ BAD_INPUTS = [
     (["synth", "--run", "x", "--out", "{tmp}/grid.txt"], "--out must be an image file"),
     (["synth", "--run", "x", "--out", "{tmp}"], "--out must be an image file"),
     (["score", "{tmp}/elevation.csv"], "'gt_elevation' must be in [-90, 90], got 120"),
+    (["score", "{tmp}/underscore.csv"], "column 'gt_azimuth' is not a number: '1_0'"),
     (RUN + ["--set", "recon_loss=perceptual", "--set", "vgg_weights={tmp}/bad.csv"],
      "is not a torch weights file"),
     (RUN + ["--set", "recon_loss=perceptual", "--set", "vgg_weights={tmp}/other.zip"],
@@ -285,6 +286,8 @@ def store_template(tmp_path_factory):
                                       'models_per_category = 6\n')
     (root / "elevation.csv").write_text("gt_azimuth,gt_elevation,pred_azimuth,pred_elevation\n"
                                         "0,120,0,90\n")
+    (root / "underscore.csv").write_text("gt_azimuth,gt_elevation,pred_azimuth,"
+                                         "pred_elevation\n1_0,5,1_2,6\n")
     names = [*CONFIG_FILES, *SPEC_FILES, *SWEEP_FILES]
     assert len(set(names)) == len(names), "two cases would write one file"
     for name, (text, _) in {**CONFIG_FILES, **SPEC_FILES, **SWEEP_FILES}.items():

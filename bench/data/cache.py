@@ -60,7 +60,10 @@ def model_sources(spec: DatasetSpec, category: str
     procedural models always load)."""
     if spec.source == "procedural":
         family = spec.realism.family(category)
-        return [(f"{category}-{i:05d}", ("procedural", family, i))
+        # a narrowed list of kinds travels with each model (all of them, the default,
+        # keeps the sources as they were)
+        kinds = spec.realism.kinds_of(category)
+        return [(f"{category}-{i:05d}", ("procedural", family, i, *([kinds] if kinds else [])))
                 for i in range(spec.models(category))], {}
     if spec.source == "package":
         return _distinct_package_models(spec, category)

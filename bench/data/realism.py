@@ -19,6 +19,11 @@ import numpy as np
 
 BACKGROUNDS = ("plain", "noise", "photo")
 SHAPES = ("basic", "varied")
+# The kinds of each category's varied shapes (bench/data/shapes.py), in the order its
+# models draw from
+VARIED_KINDS = {"car": ("saloon", "hatchback", "estate", "suv", "pickup", "van", "coupe"),
+                "chair": ("side", "armchair", "stool", "office", "bench"),
+                "aeroplane": ("airliner", "propeller", "fighter", "glider")}
 PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png")
 
 
@@ -37,6 +42,10 @@ class Realism:
     shapes: str = field(default="basic", metadata={
         "help": "'basic': one family per category; 'varied': sub-families per category "
                 "(bench/data/shapes.py)", "choices": SHAPES, "kind": "str"})
+    kinds: tuple = field(default=(), metadata={
+        "help": "with shapes = 'varied', the kinds the models are drawn from, e.g. "
+                "[\"side\", \"armchair\", \"office\"]; a category none of whose kinds is "
+                "listed draws from all of its own", "kind": "names"})
     background: str = field(default="plain", metadata={
         "help": "'plain': the spec's background colour; 'noise': procedural colour fields "
                 "and clutter; 'photo': random crops of the photographs under `photos`",
@@ -75,6 +84,11 @@ class Realism:
         """The procedural family that makes ``category``'s models."""
         return category if self.shapes == "basic" else f"{category}_varied"
 
+    def kinds_of(self, category: str) -> tuple:
+        """The kinds ``category``'s varied models are drawn from, where ``kinds`` narrows
+        them; () where it leaves them all."""
+        return tuple(k for k in VARIED_KINDS.get(category, ()) if k in self.kinds)
+
     def scene_varies(self) -> bool:
         """Whether any per-view draw differs from the plain renders'."""
         plain = Realism()
@@ -103,6 +117,10 @@ def from_table(table, fail) -> Realism:
                     and all(is_kind("float", v, finite=True) for v in value)):
                 fail(f"realism.{name} takes [low, high], two finite numbers, got {value!r}")
             value = (float(value[0]), float(value[1]))
+        elif meta["kind"] == "names":
+            if not (isinstance(value, list) and value and all(isinstance(v, str) for v in value)):
+                fail(f"realism.{name} takes a list of kind names, got {value!r}")
+            value = tuple(value)
         elif not is_kind(meta["kind"], value, finite=True):
             word = "a string" if meta["kind"] == "str" else "a finite number"
             fail(f"realism.{name} takes {word}, got {value!r}")
@@ -128,6 +146,12 @@ def check(realism: Realism, fail) -> None:
         if not low <= pair[0] <= pair[1] <= high:
             shown = list(value) if isinstance(value, tuple) else value
             fail(f"realism.{name} must lie in [{low}, {high}], got {shown}")
+    known = [kind for kinds in VARIED_KINDS.values() for kind in kinds]
+    unknown = [kind for kind in realism.kinds if kind not in known]
+    if unknown:
+        fail(f"realism.kinds has {unknown[0]!r}, not a kind; the kinds are {', '.join(known)}")
+    if realism.kinds and realism.shapes != "varied":
+        fail("realism.kinds is for shapes = 'varied'")
     extent = largest_extent(realism)
     if extent > 1.0:
         fail(f"the object can leave the image: at distance {realism.distance[0]}, focal "

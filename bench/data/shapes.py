@@ -3,7 +3,8 @@
 ``realism.shapes = "varied"`` makes a category's models here instead of procedural.py's
 one family each. A model id picks its kind (a saloon or a van, a stool or a bench) and
 that kind's proportions, so the categories hold shapes as unlike one another as a real
-collection's. The object frame is procedural.py's: +z up, +y the front.
+collection's; ``realism.kinds`` narrows the kinds a category draws from. The object
+frame is procedural.py's: +z up, +y the front.
 """
 
 from __future__ import annotations
@@ -12,10 +13,9 @@ import numpy as np
 import trimesh
 
 from bench.data.procedural import DARK_GLASS, TYRE, _box, _colour, _cylinder, _merge, _paint, _rng
+from bench.data.realism import VARIED_KINDS
 
-CAR_KINDS = ("saloon", "hatchback", "estate", "suv", "pickup", "van", "coupe")
-CHAIR_KINDS = ("side", "armchair", "stool", "office", "bench")
-AEROPLANE_KINDS = ("airliner", "propeller", "fighter", "glider")
+CAR_KINDS, CHAIR_KINDS, AEROPLANE_KINDS = (VARIED_KINDS[c] for c in ("car", "chair", "aeroplane"))
 
 
 def _prism(y_bottom, y_top, width, z0, z1, colour, width_top=None) -> trimesh.Trimesh:
@@ -50,9 +50,9 @@ _CAR = {
 }
 
 
-def car_varied(model_id: int) -> trimesh.Trimesh:
+def car_varied(model_id: int, kinds: tuple = CAR_KINDS) -> trimesh.Trimesh:
     rng = _rng(model_id, "car_varied")
-    kind = CAR_KINDS[int(rng.integers(len(CAR_KINDS)))]
+    kind = kinds[int(rng.integers(len(kinds)))]
     length, width, body_h, ground, start, end, cabin_h, rake, wheel_r = (
         rng.uniform(*r) for r in _CAR[kind])
     paint = _colour(rng)
@@ -94,9 +94,9 @@ def car_varied(model_id: int) -> trimesh.Trimesh:
 
 # --- chairs -----------------------------------------------------------------------------
 
-def chair_varied(model_id: int) -> trimesh.Trimesh:
+def chair_varied(model_id: int, kinds: tuple = CHAIR_KINDS) -> trimesh.Trimesh:
     rng = _rng(model_id, "chair_varied")
-    kind = CHAIR_KINDS[int(rng.integers(len(CHAIR_KINDS)))]
+    kind = kinds[int(rng.integers(len(kinds)))]
     frame, cushion = _colour(rng), _colour(rng)
     seat_w = rng.uniform(2.4, 3.6) if kind == "bench" else rng.uniform(0.8, 1.2)
     seat_d = rng.uniform(0.7, 1.1)
@@ -195,9 +195,9 @@ _PLANE = {
 }
 
 
-def aeroplane_varied(model_id: int) -> trimesh.Trimesh:
+def aeroplane_varied(model_id: int, kinds: tuple = AEROPLANE_KINDS) -> trimesh.Trimesh:
     rng = _rng(model_id, "aeroplane_varied")
-    kind = AEROPLANE_KINDS[int(rng.integers(len(AEROPLANE_KINDS)))]
+    kind = kinds[int(rng.integers(len(kinds)))]
     length, radius, span, chord, sweep, dihedral, taper = (rng.uniform(*r)
                                                            for r in _PLANE[kind])
     hull, trim = _colour(rng), _colour(rng)

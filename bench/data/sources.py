@@ -3,7 +3,7 @@
 A *source* is a small picklable tuple naming one model, so that worker processes can
 load it themselves:
 
-* ``("procedural", family, model_id)``
+* ``("procedural", family, model_id)``, or with the kinds a varied family draws from
 * ``("file", path, up)`` -- any format trimesh reads
 * ``("zip", zip_path, member, up)`` -- the same inside a zip archive
 * ``("package", path, up, front)`` -- a file a Debian package installed (packages.py)
@@ -45,8 +45,8 @@ class UnreadableMesh(Exception):
 def load_meshes(source: tuple) -> list[trimesh.Trimesh]:
     kind = source[0]
     if kind == "procedural":
-        _, family, model_id = source
-        return [FAMILIES.load(family)(int(model_id))]
+        _, family, model_id, *kinds = source  # kinds: varied shapes' narrowed list
+        return [FAMILIES.load(family)(int(model_id), *kinds)]
     try:
         if kind == "package":
             _, path, up, front = source

@@ -60,6 +60,8 @@ class DatasetSpec:
                 payload.pop(key)
         if self.realism.plain:
             payload.pop("realism")
+        elif not self.realism.kinds:  # sets from before the kinds knob keep their digest
+            payload["realism"].pop("kinds")
         payload["render_version"] = RENDER_VERSION
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 

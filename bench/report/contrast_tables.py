@@ -9,6 +9,7 @@ import math
 import pandas as pd
 
 from bench.metrics import ACC30_BY_MODEL, MEDERR, PRIMARY, RESULT
+from bench.report.markdown import plain
 from bench.report.tables import difference_interval, fmt_values
 from bench.verdicts import stats
 from bench.verdicts.arms import (
@@ -94,7 +95,7 @@ def verdict_table(rows: list[dict]) -> str | None:
         result = row[PRIMARY]
         wider = result.get("ci_test")
         test = ([difference_interval(wider) if wider else "–"] if with_test else [])
-        cells = [*([row["question"]] if several else []), f"{row['b']} − {row['a']}",
+        cells = [*([plain(row["question"])] if several else []), f"{row['b']} − {row['a']}",
                  row["category"], labels_label(row["labels"], row.get("labelled_models")),
                  pairs_cell(result),
                  _difference_cell(result) + _all_pairs(result), *test,

@@ -35,6 +35,38 @@ def test_varied_families_are_deterministic_and_hold_every_kind(family, kinds):
     assert len(sizes) >= 3  # kinds differ in their parts, not only in proportions
 
 
+def test_kinds_narrow_a_categorys_models_to_the_listed_ones(tmp_path):
+    """realism.kinds: the chairs drawn only from the listed kinds; other categories, with
+    none of their kinds listed, keep all of theirs; a spec without it keeps its sources."""
+    (tmp_path / "narrow.toml").write_text(
+        'categories = ["chair", "car"]\nmodels_per_category = 40\nviews = 3\n[realism]\n'
+        'shapes = "varied"\nkinds = ["side", "armchair", "office"]\n')
+    (tmp_path / "wide.toml").write_text(
+        'categories = ["chair"]\nmodels_per_category = 40\nviews = 3\n[realism]\n'
+        'shapes = "varied"\n')
+    narrow, wide = (load_spec(str(tmp_path / f"{n}.toml")) for n in ("narrow", "wide"))
+    assert narrow.realism.kinds_of("chair") == ("side", "armchair", "office")
+    assert narrow.realism.kinds_of("car") == ()  # all of its own
+    sources = cache.model_sources(narrow, "chair")[0]
+    assert all(source[3] == ("side", "armchair", "office") for _, source in sources)
+    assert all(len(source) == 3 for _, source in cache.model_sources(wide, "chair")[0])
+    assert all(len(source) == 3 for _, source in cache.model_sources(narrow, "car")[0])
+    from bench.data import shapes
+
+    # the first draw picks the kind, so both specs' models share every later draw: a
+    # model of a listed kind in both is the same mesh
+    names = realism.VARIED_KINDS["chair"]
+    drawn = [int(np.random.default_rng([i, sum(map(ord, "chair_varied"))]).integers(3))
+             for i in range(40)]
+    wide_drawn = [names[int(np.random.default_rng([i, sum(map(ord, "chair_varied"))])
+                            .integers(len(names)))] for i in range(40)]
+    assert {("side", "armchair", "office")[k] for k in drawn} == {"side", "armchair", "office"}
+    same = next(i for i in range(40) if wide_drawn[i] == ("side", "armchair", "office")[drawn[i]])
+    assert np.array_equal(shapes.chair_varied(same, ("side", "armchair", "office")).vertices,
+                          shapes.chair_varied(same).vertices)
+    assert narrow.digest() != wide.digest()
+
+
 def test_a_spec_without_knobs_keeps_its_digest(tmp_path):
     specs = []
     for folder, extra in (("a", ""), ("b", "[realism]\n"), ("c", '[realism]\nshapes = "varied"\n')):
@@ -100,6 +132,9 @@ def test_a_photo_background_crops_the_photographs(tmp_path):
     ('background = "photo"\nphotos = "/nonexistent"\nphoto_package = "mate-backgrounds"',
      "install them with: apt-get install -y mate-backgrounds"),
     ('photos = "/tmp"', "are for background = 'photo'"),
+    ('shapes = "varied"\nkinds = ["side", "sofa"]', "realism.kinds has 'sofa', not a kind"),
+    ('kinds = ["side"]', "realism.kinds is for shapes = 'varied'"),
+    ('shapes = "varied"\nkinds = []', "realism.kinds takes a list of kind names"),
 ])
 def test_a_bad_knob_is_refused_with_one_line_before_anything_is_written(tmp_path, table,
                                                                         message):

@@ -118,7 +118,7 @@ MARKUP = "</details><script>alert(1)</script> a | b `x` ``y``\nnext line"
 
 
 def test_markup_in_record_and_sweep_file_text_is_shown_as_text(tmp_path, capfd):
-    """A question's name, text and --where values, the sweep's commands and the runs'
+    """Questions' names, texts and --where values, the sweep's commands and the runs'
     stopping rules carry HTML, bars, backticks and a line break: the report, its
     --summary and the index show them as text, and every table keeps its columns."""
     from markdown_it import MarkdownIt
@@ -128,8 +128,10 @@ def test_markup_in_record_and_sweep_file_text_is_shown_as_text(tmp_path, capfd):
     from bench.verdicts.rule import Question
     from tests.report_data import report_records
 
-    question = Question(name="q" + MARKUP, text=MARKUP, where=(("labels", ("10",)),))
-    made = report_records(questions=[dataclasses.asdict(question)])
+    # two questions: the verdict table then names each row's question
+    questions = [Question(name=name + MARKUP, text=MARKUP, where=(("labels", ("10",)),))
+                 for name in ("q", "r")]
+    made = report_records(questions=[dataclasses.asdict(q) for q in questions])
     made.runs["stopping_rule"] = MARKUP
     made = records.Records(made.sweep, made.runs, made.curves, [f"bench sweep {MARKUP}"],
                            made.preset, made.figures, made.questions)
