@@ -84,6 +84,20 @@ def parse(text: str) -> list[Case]:
     return cases
 
 
+def named_in_tests(root: Path = REPO / "tests") -> dict[int, set[str]]:
+    """Case number -> the test files that name it ("fuzz case 415", "(350, 402)",
+    "cases 906-912") in their comments, keys or docstrings."""
+    named: dict[int, set[str]] = {}
+    for path in root.rglob("*.py"):
+        for line in path.read_text().splitlines():
+            if not re.search(r"fuzz|cases? \d{3}|\(\d{3}", line):
+                continue
+            for low, high in re.findall(r"(?<![\d.])(\d{3})(?:-(\d{3}))?(?![\d.])", line):
+                for number in range(int(low), int(high or low) + 1):
+                    named.setdefault(number, set()).add(str(path.relative_to(REPO)))
+    return named
+
+
 def _snapshot(folder: Path) -> dict[str, tuple[int, int]]:
     return {str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns)
             for p in folder.rglob("*") if p.is_file()}
@@ -127,12 +141,14 @@ def main(argv: list[str]) -> int:
         wanted = {int(n) for n in args.only.split(",")}
         cases = [c for c in cases if c.number in wanted]
     outcomes = {"refused": 0, "ran": 0, "BROKEN": 0, "needs the harness": 0}
+    named = named_in_tests()
     with tempfile.TemporaryDirectory(prefix="replay-") as root:
         for case in cases:
             if case.needs:
                 outcomes["needs the harness"] += 1
+                tests = ", ".join(sorted(named.get(case.number, ()))) or "no test names it"
                 print(f"case {case.number} [{case.kind}] {case.title}: not replayed, needs "
-                      f"{case.needs}")
+                      f"{case.needs}; tested in {tests}")
                 continue
             result = replay(case, Path(root))
             outcomes[result["outcome"]] += 1

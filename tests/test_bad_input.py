@@ -251,7 +251,8 @@ BAD_INPUTS = [
     (["report", "x", "--out", "/"], "not into the filesystem root or a system folder"),
     (["report", "x", "--out", "/usr/share/x"], "not into the filesystem root"),
     (["report", "x", "--out", "{tmp}/bad.csv"], "bad.csv is not a folder"),
-    # a source checkout's code and shipped data are not an output folder (fuzz item 11)
+    # a source checkout's code and shipped data are not an output folder (fuzz item 11:
+    # cases 121, 429)
     (["report", "x", "--out", str(REPO / "bench" / "reports")], "package's own folders"),
     (["report", "x", "--out", str(REPO / "methods")], "package's own folders"),
     (["index", "--out", str(REPO / "sweeps")], "package's own folders"),
@@ -462,7 +463,8 @@ def test_a_store_another_process_keeps_locked_is_refused_before_rendering(
     ["sweep", "smoke", "--name", "fifo", "--resume-from", "{records}", "--seeds", "1"]],
     ids=["report --from", "index", "sweep --resume-from"])
 def test_a_fifo_among_run_records_is_refused_not_waited_on(command, tmp_path, store_env):
-    """A named pipe where a records file should be used to block the read for ever."""
+    """A named pipe where a records file should be used to block the read for ever (fuzz
+    cases 340, 411 and 531)."""
     records = tmp_path / "reports" / "data" / "fifo"
     records.mkdir(parents=True)
     (records / "meta.json").write_text("{}")
@@ -536,14 +538,14 @@ CORRUPT_RECORDS = {  # the fuzz cases of ../shared/reliability/fuzz-cases.md the
     "views of -4 (418)": (_rows(lambda f: f.loc.__setitem__((0, "views"), "-4")),
                           "not a view count"),
     "commands as one string (409)": (_meta("commands", "bench sweep x"),
-                                     "commands is a str, not a list"),
+                                     "commands is 'bench sweep x', not a list"),
     "a question's alpha of 7 (414)": (_meta("questions", [QUESTION]),
                                       "question 'q' has alpha 7, not in (0, 1)"),
-    "figures as a list (408)": (_meta("figures", []), "figures is a list, not a dict"),
-    "HTML in a method name": (
+    "figures as a list (408)": (_meta("figures", []), "figures is [], not a table"),
+    "HTML in a method name (431)": (
         _rows(lambda f: f.loc.__setitem__((0, "method"), "<img src=x onerror=alert(1)>")),
         "method of cell"),
-    "a bar in a category": (_rows(lambda f: f.loc.__setitem__((0, "category"), "car|chair")),
+    "a bar in a category (433)": (_rows(lambda f: f.loc.__setitem__((0, "category"), "car|chair")),
                             "a name without any of"),
     "a script in the sweep's name": (_meta("sweep", "<script>x</script>"), "is no name"),
     "a question without where (334, 407, 506, 530)": (
@@ -552,6 +554,12 @@ CORRUPT_RECORDS = {  # the fuzz cases of ../shared/reliability/fuzz-cases.md the
         _meta("questions", [{**QUESTION, "alpha": 0.05, "where": 5}]), "has where 5"),
     "a round plan of words (443)": (_meta("round_plan", {"first": "x"}),
                                     "round_plan is {'first': 'x'}"),
+    "questions as a table (412)": (_meta("questions", {}), "questions is {}, not a list"),
+    "rounds of 5 (413)": (_meta("rounds", 5), "rounds is 5, not a list"),
+    "a question's delta that is a word (511)": (
+        _meta("questions", [{**QUESTION, "alpha": 0.05, "delta": "big"}]),
+        "a question's delta is a number, got 'big'"),
+    "reports as a list (533)": (_meta("reports", []), "reports is [], not a table"),
     "a curve step that is a word (415)": (_table("curves.csv", "step", "x"),
                                           "curves.csv: step of cell"),
     "a model's error that is infinite": (_table("by_model.csv", "azimuth_error", "inf"),
@@ -588,13 +596,13 @@ def test_corrupt_run_records_are_refused_by_every_reader(corruption, reader, tmp
 
 
 LEGACY_FILES = {  # fuzz cases 523-526: the index's own inputs
-    "legacy.toml in UTF-16": (lambda r: (r / "legacy.toml").write_text(
+    "legacy.toml in UTF-16 (523)": (lambda r: (r / "legacy.toml").write_text(
         '[[report]]\nfile = "x.md"\n', encoding="utf-16"), "not a UTF-8 list"),
-    "a [[report]] without its keys": (lambda r: (r / "legacy.toml").write_text(
+    "a [[report]] without its keys (524)": (lambda r: (r / "legacy.toml").write_text(
         '[[report]]\nfile = "x.md"\n'), "one lacks question, commands"),
-    "report = a string": (lambda r: (r / "legacy.toml").write_text('report = "x"\n'),
+    "report = a string (525)": (lambda r: (r / "legacy.toml").write_text('report = "x"\n'),
                           "each [[report]] table has"),
-    "README.md a folder": (lambda r: (r / "README.md").mkdir(), "README.md is not a file"),
+    "README.md a folder (526)": (lambda r: (r / "README.md").mkdir(), "README.md is not a file"),
 }
 
 

@@ -96,13 +96,16 @@ META_TYPES = {"sweep": str, "preset": str, "commands": list, "figures": dict,
               "categories": list, "method_order": list}
 
 
+TYPE_WORDS = {list: "list", dict: "table", str: "string", int: "whole number",
+              float: "number"}
+
+
 def check_meta(meta: dict, path) -> None:
     """meta.json's fields of the types ``write`` gives them, and each question's α, δ and
     margin in range, or a ConfigError naming ``path``."""
     for key, kind in META_TYPES.items():
         if key in meta and not isinstance(meta[key], kind):
-            raise ConfigError(f"{path}: {key} is a {type(meta[key]).__name__}, not a "
-                              f"{kind.__name__}")
+            raise ConfigError(f"{path}: {key} is {meta[key]!r}, not a {TYPE_WORDS[kind]}")
     for key in ("commands", "rounds", "categories", "method_order"):
         if not all(isinstance(item, str) for item in meta.get(key, [])):
             raise ConfigError(f"{path}: {key} is a list of strings")

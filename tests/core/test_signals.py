@@ -189,7 +189,7 @@ def test_a_signal_at_any_moment_ends_with_its_status_and_no_run_left_running(
         command, moments, started, empty_store_file, tmp_path):
     """SIGINT and SIGTERM in turn at a spread of moments from start-up to the end: exit
     130 or 143, one line, and every run the command made KILLED, none RUNNING or FINISHED
-    after the signal."""
+    after the signal (fuzz cases 112, 116, 122, 902, 906-912, 924, 927-930)."""
     tested = 0
     for index, moment in enumerate(moments):
         signum, code = [(signal.SIGINT, 130), (signal.SIGTERM, 143)][index % 2]
