@@ -34,3 +34,16 @@ def test_each_cell_is_set_beside_the_papers_regression_and_judged_by_the_toleran
     text = _script().markdown(rows, 8.0, "records/")
     assert "`hard`, constant learning rate: 1 of 2 cells within ±8" in text
     assert "| car | 1 | 26 | 2 | 58.0 ± 2.8 |" in text
+
+
+def test_a_decay_is_headed_with_its_length_whichever_records_named_it():
+    """Records from before a decay was named with its length say "cosine"; later ones
+    "cosine/3000": one block, headed with the steps."""
+    runs = pd.DataFrame([
+        dict(method="regression", augment="none", dataset="hard", category="car",
+             labels=100.0, labelled_models=2573, test_acc30=acc, schedule=name, steps=3000.0)
+        for acc, name in ((80.0, "cosine"), (84.0, "cosine/3000"))])
+    rows = _script().calibration_rows(runs, tolerance=8.0)
+    assert list(rows.schedule) == ["cosine/3000"] and rows.n.iloc[0] == 2
+    text = _script().markdown(rows, 8.0, "`records/`")
+    assert "`hard`, a cosine decay over 3000 steps: 1 of 1 cells within ±8" in text
