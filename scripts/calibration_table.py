@@ -2,8 +2,9 @@
 
 Reads the calibration sweeps' records (reports/data/calibration/ and
 reports/data/calibration_kinds/, written by `bench report NAME`) and writes
-reports/calibration_paper.md: for each candidate set, category and label percent, plain regression's test Acc@30 over seeds beside the
-paper's regression at that percent, and whether it lies within the tolerance.
+reports/calibration_paper.md: for each candidate set, category and label percent, plain
+regression's test Acc@30 over seeds beside the paper's regression at that percent, and
+whether it lies within the tolerance.
 
     python scripts/calibration_table.py [--records DIR ...] [--out FILE] [--tolerance 8]
 """
