@@ -121,8 +121,14 @@ def existing_store(uri: str) -> str:
 
 
 def _read_only(path: Path):
-    """A connection to the sqlite file ``path`` that can neither write nor create it."""
-    return contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True))
+    """A connection to the sqlite file ``path`` that can neither write nor create it. A
+    file in WAL mode (its header's version bytes are 2) is read as it lies: opened
+    read-only, sqlite would still create its -wal and -shm files beside another
+    application's database before bench has seen whether it is a store at all."""
+    with open(path, "rb") as file:
+        wal = file.read(20)[18:20] == b"\x02\x02"
+    flags = "mode=ro&immutable=1" if wal else "mode=ro"
+    return contextlib.closing(sqlite3.connect(f"{path.resolve().as_uri()}?{flags}", uri=True))
 
 
 @functools.cache

@@ -316,6 +316,13 @@ def store_template(tmp_path_factory):
     with closing(sqlite3.connect(root / "other.db")) as db:  # a sqlite file, not MLflow's
         db.execute("CREATE TABLE notes (text)")
         db.commit()
+    # fuzz case 105: another application's database in WAL mode with an experiments and a
+    # runs table (its -wal and -shm files go when it is closed; the header keeps the mode)
+    with closing(sqlite3.connect(root / "wal.db")) as db:
+        db.execute("PRAGMA journal_mode=WAL")
+        db.execute("CREATE TABLE experiments (name)")
+        db.execute("CREATE TABLE runs (name)")
+        db.commit()
     (root / "garbage.db").write_bytes(bytes(range(256)) * 20)
     shutil.copy(root / "store" / "mlflow.db", root / "store" / "old.db")
     with closing(sqlite3.connect(root / "store" / "old.db")) as db:  # an older schema
@@ -377,6 +384,7 @@ def test_there_are_at_least_thirty_bad_inputs_over_eight_commands():
 BAD_PLACES = [
     ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/other.db", "is not an MLflow store"),
     ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/garbage.db", "is not an MLflow store"),
+    ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/wal.db", "has no alembic_version table"),
     ("MLFLOW_TRACKING_URI", "sqlite:///{tmp}/bad.csv", "is not an MLflow store"),
     ("MLFLOW_TRACKING_URI", "sqlite:///", "names no file"),
     ("MLFLOW_TRACKING_URI", "sqlite:////", "names no file"),
@@ -404,7 +412,7 @@ def test_a_store_or_cache_a_run_cannot_use_is_refused_before_anything_is_rendere
         command, setting, value, message, store_template, tmp_path, capsys, monkeypatch):
     folder = tmp_path / "places"
     folder.mkdir()
-    for name in ("other.db", "garbage.db", "bad.csv"):
+    for name in ("other.db", "wal.db", "garbage.db", "bad.csv"):
         shutil.copy(store_template / name, folder / name)
     shutil.copytree(store_template / "store", folder / "deleted")
     with closing(sqlite3.connect(folder / "deleted" / "mlflow.db")) as db:
@@ -425,7 +433,7 @@ def test_a_store_or_cache_a_run_cannot_use_is_refused_before_anything_is_rendere
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert snapshot(folder) == before and not (folder / "cache").exists()
     assert sorted(p.name for p in folder.iterdir()) == ["bad.csv", "deleted", "garbage.db",
-                                                       "old", "other.db"]
+                                                       "old", "other.db", "wal.db"]
 
 
 def test_a_report_never_goes_into_the_installed_package(tmp_path, monkeypatch):
