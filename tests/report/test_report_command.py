@@ -120,7 +120,8 @@ MARKUP = "</details><script>alert(1)</script> a | b `x` ``y``\nnext line"
 def test_markup_in_record_and_sweep_file_text_is_shown_as_text(tmp_path, capfd):
     """Questions' names, texts and --where values, the sweep's commands and the runs'
     stopping rules carry HTML, bars, backticks and a line break: the report, its
-    --summary and the index show them as text, and every table keeps its columns."""
+    --summary and the index show them as text, and every table keeps its columns (fuzz
+    cases 285 and 432)."""
     from markdown_it import MarkdownIt
 
     from bench.cli import main
