@@ -11,7 +11,7 @@ from bench.config import RunConfig
 
 # What a table row varies besides the method (those that vary in the frame are shown).
 SETTING_AXES = ("labels", "views", "lam", "lr", "augment", "precision", "val_labels",
-                "select", "options")
+                "select", "schedule", "options")
 
 GROUP_AXES = ("labels", "views")  # rows compared with each other share these
 

@@ -389,6 +389,27 @@ def test_a_grid_of_model_counts_has_one_row_per_count_not_per_category_percent()
     assert all("–" not in row for row in rows)  # each row has both categories
 
 
+def test_two_schedules_of_one_method_are_two_rows_not_one_pooled():
+    """A sweep of learning-rate schedules: each is a row of its own (the calibration
+    report once pooled a constant rate's seeds with a cosine decay's in one cell)."""
+    from bench.report.tables import markdown_table
+
+    frame = report_frame()
+    frame = frame[frame.labels == 10].copy()
+    frame["schedule"] = np.where(frame.seed % 2 == 0, "constant", "cosine/2000")
+    lines = markdown_table(frame).strip().splitlines()
+    assert lines[0].startswith("| Method | Schedule | car Acc@30")
+    rows = lines[2:]
+    assert len(rows) == 2 * frame.method.nunique()
+    assert sorted(row.split(" | ")[1] for row in rows if row.startswith("| regression")) \
+        == ["constant", "cosine/2000"]
+    seeds = frame[(frame.method == "regression") & (frame.category == "car")].seed
+    counts = {row.split(" | ")[1]: row.split(" | ")[2].rsplit("(", 1)[1].rstrip(")")
+              for row in rows if row.startswith("| regression")}
+    assert counts == {"constant": str((seeds % 2 == 0).sum()),
+                      "cosine/2000": str((seeds % 2 == 1).sum())}
+
+
 def test_a_report_from_records_shows_the_recorded_figures_it_finds_and_forgets_none(tmp_path):
     from bench.report.figures import write_figures
 
