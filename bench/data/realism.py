@@ -43,7 +43,8 @@ class Realism:
         "help": "'basic': one family per category; 'varied': sub-families per category "
                 "(bench/data/shapes.py)", "choices": SHAPES, "kind": "str"})
     kinds: tuple = field(default=(), metadata={
-        "help": "with shapes = 'varied', the kinds the models are drawn from, e.g. "
+        "help": "with shapes = 'varied', the kinds the models are drawn from, uniformly "
+                "over the list (a kind listed twice comes twice as often), e.g. "
                 "[\"side\", \"armchair\", \"office\"]; a category none of whose kinds is "
                 "listed draws from all of its own", "kind": "names"})
     background: str = field(default="plain", metadata={
@@ -85,9 +86,10 @@ class Realism:
         return category if self.shapes == "basic" else f"{category}_varied"
 
     def kinds_of(self, category: str) -> tuple:
-        """The kinds ``category``'s varied models are drawn from, where ``kinds`` narrows
-        them; () where it leaves them all."""
-        return tuple(k for k in VARIED_KINDS.get(category, ()) if k in self.kinds)
+        """The kinds ``category``'s varied models are drawn from, uniformly, as ``kinds``
+        lists them (a kind listed twice is drawn twice as often); () where it lists none of
+        the category's, which leaves them all."""
+        return tuple(k for k in self.kinds if k in VARIED_KINDS.get(category, ()))
 
     def scene_varies(self) -> bool:
         """Whether any per-view draw differs from the plain renders'."""

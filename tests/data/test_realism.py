@@ -47,6 +47,8 @@ def test_kinds_narrow_a_categorys_models_to_the_listed_ones(tmp_path):
     narrow, wide = (load_spec(str(tmp_path / f"{n}.toml")) for n in ("narrow", "wide"))
     assert narrow.realism.kinds_of("chair") == ("side", "armchair", "office")
     assert narrow.realism.kinds_of("car") == ()  # all of its own
+    weighted = realism.Realism(shapes="varied", kinds=("side", "stool", "side", "van"))
+    assert weighted.kinds_of("chair") == ("side", "stool", "side")  # side twice as often
     sources = cache.model_sources(narrow, "chair")[0]
     assert all(source[3] == ("side", "armchair", "office") for _, source in sources)
     assert all(len(source) == 3 for _, source in cache.model_sources(wide, "chair")[0])
