@@ -626,3 +626,26 @@ def test_the_index_refuses_its_bad_inputs_before_writing(case, tmp_path, capsys)
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1, err
     assert snapshot(tmp_path) == before
+
+
+def test_the_index_refuses_a_reports_folder_on_a_read_only_mount(tmp_path, capsys):
+    """Fuzz case 527: on a read-only file system the index failed with exit 1 as it wrote
+    its temporary file. It needs a mount, which root in a container may make; where mounts
+    are not allowed there is nothing to test."""
+    import subprocess
+
+    mount = tmp_path / "ro"
+    mount.mkdir()
+    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount)],
+                          capture_output=True)
+    if made.returncode != 0:
+        pytest.skip("no mounts here")
+    try:
+        (mount / "reports").mkdir()
+        shutil.copy(REPO / "reports" / "legacy.toml", mount / "reports" / "legacy.toml")
+        subprocess.run(["mount", "-o", "remount,ro", str(mount)], check=True)
+        assert main(["index", "--out", str(mount / "reports")]) == 2
+        err = capsys.readouterr().err
+        assert "is not writable" in err and len(err.strip().splitlines()) == 1, err
+    finally:
+        subprocess.run(["umount", str(mount)], check=True)
