@@ -107,6 +107,38 @@ def test_the_first_signal_stops_held_ones_wait_and_later_ones_never_cut_the_clea
         signals.raise_if_asked()
 
 
+def test_a_signal_while_the_pool_spawns_its_workers_waits_until_each_has_its_job(
+        monkeypatch):
+    """CI saw a worker report EOFError with a traceback: SIGTERM landed between its start
+    and the parent's writing of its start-up data. The pool's submissions, which spawn
+    the workers, finish first; then the signal stops the sweep and the workers."""
+    import concurrent.futures
+
+    from bench import signals
+    from bench.sweep.executors import LocalPool
+
+    submitted, stopped = [], []
+
+    class Pool:  # the executor's surface LocalPool uses; a signal comes with the first job
+        def __init__(self, *args, **kwargs):
+            self._processes = {}
+
+        def submit(self, function, job, threads):
+            if not submitted:
+                signals.handle(signal.SIGTERM, None)
+            submitted.append(job)
+            return concurrent.futures.Future()
+
+        def shutdown(self, wait=True, cancel_futures=False):
+            stopped.append(cancel_futures)
+
+    monkeypatch.setattr(signals, "_ASKED", [])
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", Pool)
+    with pytest.raises(signals.Terminated):
+        list(LocalPool(2, 1).run(["a", "b", "c"]))
+    assert submitted == ["a", "b", "c"] and stopped == [True]
+
+
 def test_sigterm_to_a_render_with_workers_is_one_line(store_env, started, tmp_path):
     env = {**store_env, "VIEWBENCH_CACHE": str(tmp_path / "cache")}
     process = started(["render", "--dataset", "default", "--workers", "2"], env)
