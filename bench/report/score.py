@@ -19,8 +19,10 @@ def _column(rows, name, header_row=1) -> np.ndarray:
     values = []
     for line, row in enumerate(rows, start=header_row + 1):
         raw = row.get(name)
-        try:  # Python's float() also reads "1_0" as 10, which no CSV writer means
-            value = float(raw) if "_" not in str(raw) else float("")
+        try:
+            if "_" in str(raw):  # float() reads "1_0" as 10, which no CSV writer means
+                raise ValueError(raw)
+            value = float(raw)
         except (TypeError, ValueError):
             raise ConfigError(f"row {line}: column {name!r} is not a number: {raw!r}") from None
         if not math.isfinite(value):
