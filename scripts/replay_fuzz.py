@@ -2,11 +2,9 @@
 need nothing but their command, their input files and the fixture's sweep file: each in
 a fresh folder with an empty cache and store, as the fuzz ran them. A case keeps the
 promise when it exits 2 with one line on stderr (one per command of a ";" chain) and
-writes nothing, or when a chain of
-commands ends with exit 0 (valid input that now works; read its line). Cases that need
-the fuzz harness (its instrumented plugin, fake servers, signals, mutated records) are
-listed with what they need; the test suite covers their findings
-(tests/test_bad_input.py, tests/core/test_signals.py).
+writes nothing, or when a chain of commands ends with exit 0 (valid input that now
+works; read its line). Cases that need the fuzz harness (its instrumented plugin, fake
+servers, signals, mutated records) are listed with the test files that name them.
 
     python scripts/replay_fuzz.py [FUZZ_CASES.md] [--only N,N,...]
 """

@@ -553,8 +553,9 @@ CORRUPT_RECORDS = {  # the fuzz cases of ../shared/reliability/fuzz-cases.md the
     "HTML in a method name (431)": (
         _rows(lambda f: f.loc.__setitem__((0, "method"), "<img src=x onerror=alert(1)>")),
         "method of cell"),
-    "a bar in a category (433)": (_rows(lambda f: f.loc.__setitem__((0, "category"), "car|chair")),
-                            "a name without any of"),
+    "a bar in a category (433)": (
+        _rows(lambda f: f.loc.__setitem__((0, "category"), "car|chair")),
+        "a name without any of"),
     "a script in the sweep's name": (_meta("sweep", "<script>x</script>"), "is no name"),
     "a question without where (334, 407, 506, 530)": (
         _meta("questions", [{**QUESTION, "alpha": 0.05, "where": None}]), "has where None"),

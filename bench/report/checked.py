@@ -47,13 +47,19 @@ def measured_ranges() -> dict[str, tuple[float, float]]:
     return {name: span for name, span in found.items() if name in metrics.COLUMNS}
 
 
+def _refuse(path, column: str, rows: pd.DataFrame, wanted: str) -> None:
+    """The one-line error for ``rows`` of a records table whose ``column`` is not
+    ``wanted``, naming the first of them."""
+    cell, value = rows.cell.iloc[0], rows[column].iloc[0]
+    raise ConfigError(f"{path}: {column} of cell {cell} is {value}, not {wanted} "
+                      f"({len(rows)} row(s) like it)")
+
+
 def check_runs(runs: pd.DataFrame, path) -> None:
     """Measures and settings in range, counts and times finite, unique run ids and cells,
     or a ConfigError naming ``path`` (runs.csv)."""
     def refuse(column: str, rows: pd.DataFrame, wanted: str) -> None:
-        cell, value = rows.cell.iloc[0], rows[column].iloc[0]
-        raise ConfigError(f"{path}: {column} of cell {cell} is {value}, not {wanted} "
-                          f"({len(rows)} row(s) like it)")
+        _refuse(path, column, rows, wanted)
 
     for column in REQUIRED:
         empty = runs[runs[column].isna()]
@@ -154,5 +160,4 @@ def check_numbers(table: pd.DataFrame, columns: tuple, path) -> None:
         values = pd.to_numeric(table[column], errors="coerce")
         bad = table[(values.isna() & table[column].notna()) | values.abs().eq(math.inf)]
         if len(bad):
-            raise ConfigError(f"{path}: {column} of cell {bad.cell.iloc[0]} is "
-                              f"{bad[column].iloc[0]!r}, not a finite number")
+            _refuse(path, column, bad, "a finite number")

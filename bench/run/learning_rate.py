@@ -29,10 +29,7 @@ def schedule_name(params: dict) -> str:
     with the step count it decays over (it is part of the schedule: "cosine/2000"),
     either with its warm-up ("cosine+warmup200/2000"); a run from before schedules,
     constant."""
-    name = params.get("lr_schedule", "constant")
+    schedule = params.get("lr_schedule", "constant")
     warmup = int(params.get("warmup_steps", 0))
-    if warmup:
-        name = f"{name}+warmup{warmup}"
-    if params.get("lr_schedule", "constant") != "constant":
-        name = f"{name}/{int(params['max_steps'])}"
-    return name
+    name = f"{schedule}+warmup{warmup}" if warmup else schedule
+    return name if schedule == "constant" else f"{name}/{int(params['max_steps'])}"

@@ -54,17 +54,16 @@ def test_kinds_narrow_a_categorys_models_to_the_listed_ones(tmp_path):
     assert all(len(source) == 3 for _, source in cache.model_sources(wide, "chair")[0])
     assert all(len(source) == 3 for _, source in cache.model_sources(narrow, "car")[0])
     from bench.data import shapes
+    from bench.data.procedural import _rng
 
     # the first draw picks the kind, so both specs' models share every later draw: a
     # model of a listed kind in both is the same mesh
-    names = realism.VARIED_KINDS["chair"]
-    drawn = [int(np.random.default_rng([i, sum(map(ord, "chair_varied"))]).integers(3))
-             for i in range(40)]
-    wide_drawn = [names[int(np.random.default_rng([i, sum(map(ord, "chair_varied"))])
-                            .integers(len(names)))] for i in range(40)]
-    assert {("side", "armchair", "office")[k] for k in drawn} == {"side", "armchair", "office"}
-    same = next(i for i in range(40) if wide_drawn[i] == ("side", "armchair", "office")[drawn[i]])
-    assert np.array_equal(shapes.chair_varied(same, ("side", "armchair", "office")).vertices,
+    listed, every = ("side", "armchair", "office"), realism.VARIED_KINDS["chair"]
+    narrow_kind = [listed[int(_rng(i, "chair_varied").integers(3))] for i in range(40)]
+    wide_kind = [every[int(_rng(i, "chair_varied").integers(len(every)))] for i in range(40)]
+    assert set(narrow_kind) == set(listed)
+    same = next(i for i in range(40) if wide_kind[i] == narrow_kind[i])
+    assert np.array_equal(shapes.chair_varied(same, listed).vertices,
                           shapes.chair_varied(same).vertices)
     assert narrow.digest() != wide.digest()
 
