@@ -24,6 +24,10 @@ SHAPES = ("basic", "varied")
 VARIED_KINDS = {"car": ("saloon", "hatchback", "estate", "suv", "pickup", "van", "coupe"),
                 "chair": ("side", "armchair", "stool", "office", "bench"),
                 "aeroplane": ("airliner", "propeller", "fighter", "glider")}
+# Kinds whose front and back look alike (a shuttle with a cab at each end, a tandem-wing
+# aeroplane), so their azimuth is known only up to a half turn. A category draws them only
+# where ``realism.kinds`` lists them: sets that list none keep the models they had.
+LISTED_ONLY_KINDS = {"car": ("shuttle",), "aeroplane": ("tandem",)}
 PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png")
 
 
@@ -46,7 +50,8 @@ class Realism:
         "help": "with shapes = 'varied', the kinds the models are drawn from, uniformly "
                 "over the list (a kind listed twice comes twice as often), e.g. "
                 "[\"side\", \"armchair\", \"office\"]; a category none of whose kinds is "
-                "listed draws from all of its own", "kind": "names"})
+                "listed draws from all of its own except the half-turn-symmetric "
+                "'shuttle' and 'tandem', drawn only where listed", "kind": "names"})
     background: str = field(default="plain", metadata={
         "help": "'plain': the spec's background colour; 'noise': procedural colour fields "
                 "and clutter; 'photo': random crops of the photographs under `photos`",
@@ -89,7 +94,8 @@ class Realism:
         """The kinds ``category``'s varied models are drawn from, uniformly, as ``kinds``
         lists them (a kind listed twice is drawn twice as often); () where it lists none of
         the category's, which leaves them all."""
-        return tuple(k for k in self.kinds if k in VARIED_KINDS.get(category, ()))
+        own = VARIED_KINDS.get(category, ()) + LISTED_ONLY_KINDS.get(category, ())
+        return tuple(k for k in self.kinds if k in own)
 
     def scene_varies(self) -> bool:
         """Whether any per-view draw differs from the plain renders'."""
@@ -148,7 +154,8 @@ def check(realism: Realism, fail) -> None:
         if not low <= pair[0] <= pair[1] <= high:
             shown = list(value) if isinstance(value, tuple) else value
             fail(f"realism.{name} must lie in [{low}, {high}], got {shown}")
-    known = [kind for kinds in VARIED_KINDS.values() for kind in kinds]
+    known = [kind for table in (VARIED_KINDS, LISTED_ONLY_KINDS) for kinds in table.values()
+             for kind in kinds]
     unknown = [kind for kind in realism.kinds if kind not in known]
     if unknown:
         fail(f"realism.kinds has {unknown[0]!r}, not a kind; the kinds are {', '.join(known)}")

@@ -28,6 +28,18 @@ def _prism(y_bottom, y_top, width, z0, z1, colour, width_top=None) -> trimesh.Tr
     return _paint(trimesh.convex.convex_hull(np.array(points)), colour)
 
 
+def _draw_kind(family: str, model_id: int, kinds: tuple) -> tuple[np.random.Generator, str]:
+    """A model's stream and its kind, the stream's first draw, so that narrowing the kinds
+    changes no later draw of a model that keeps its kind."""
+    rng = _rng(model_id, family)
+    return rng, kinds[int(rng.integers(len(kinds)))]
+
+
+def kind_of(family: str, model_id: int, kinds: tuple) -> str:
+    """The kind ``family`` makes model ``model_id`` of, drawing from ``kinds``."""
+    return _draw_kind(family, model_id, kinds)[1]
+
+
 # --- cars -------------------------------------------------------------------------------
 
 # kind: (length, width, body height, ground, cabin start and end as fractions of the
@@ -51,8 +63,9 @@ _CAR = {
 
 
 def car_varied(model_id: int, kinds: tuple = CAR_KINDS) -> trimesh.Trimesh:
-    rng = _rng(model_id, "car_varied")
-    kind = kinds[int(rng.integers(len(kinds)))]
+    rng, kind = _draw_kind("car_varied", model_id, kinds)
+    if kind == "shuttle":
+        return _shuttle(rng)
     length, width, body_h, ground, start, end, cabin_h, rake, wheel_r = (
         rng.uniform(*r) for r in _CAR[kind])
     paint = _colour(rng)
@@ -92,11 +105,35 @@ def car_varied(model_id: int, kinds: tuple = CAR_KINDS) -> trimesh.Trimesh:
     return _merge(parts)
 
 
+def _shuttle(rng) -> trimesh.Trimesh:
+    """A people mover with a cab at each end: the same screens, lamps and grille front and
+    back, and the axles placed alike, so a half turn about the vertical maps it onto
+    itself."""
+    length, width = rng.uniform(4.4, 5.4), rng.uniform(1.8, 2.0)
+    body_h, ground = rng.uniform(0.6, 0.8), rng.uniform(0.3, 0.38)
+    cabin_h, rake, wheel_r = rng.uniform(0.8, 1.1), rng.uniform(0.2, 0.4), rng.uniform(0.3, 0.36)
+    paint, lamp = _colour(rng), (250, 220, 150)
+    top, end = ground + body_h, length / 2 - 0.1
+    parts = [_box((width, length, body_h), (0, 0, ground + body_h / 2), paint),
+             _prism((-end, end), (-end + rake, end - rake), width * 0.92, top, top + cabin_h,
+                    DARK_GLASS, width * 0.85),
+             _box((width * 0.86, (end - rake) * 2, 0.05), (0, 0, top + cabin_h + 0.02), paint)]
+    axle = length / 2 - wheel_r - rng.uniform(0.3, 0.5)
+    for y in (axle, -axle):
+        for x in (width / 2, -width / 2):
+            parts.append(_cylinder(wheel_r, 0.26, (x, y, wheel_r), "x", TYRE))
+    for y in (length / 2 + 0.02, -length / 2 - 0.02):
+        for x in (width * 0.36, -width * 0.36):
+            parts.append(_box((0.32, 0.05, 0.14), (x, y, ground + body_h * 0.72), lamp))
+        parts.append(_box((width * 0.5, 0.05, body_h * 0.35),
+                          (0, y, ground + body_h * 0.4), (35, 35, 35)))
+    return _merge(parts)
+
+
 # --- chairs -----------------------------------------------------------------------------
 
 def chair_varied(model_id: int, kinds: tuple = CHAIR_KINDS) -> trimesh.Trimesh:
-    rng = _rng(model_id, "chair_varied")
-    kind = kinds[int(rng.integers(len(kinds)))]
+    rng, kind = _draw_kind("chair_varied", model_id, kinds)
     frame, cushion = _colour(rng), _colour(rng)
     seat_w = rng.uniform(2.4, 3.6) if kind == "bench" else rng.uniform(0.8, 1.2)
     seat_d = rng.uniform(0.7, 1.1)
@@ -196,8 +233,9 @@ _PLANE = {
 
 
 def aeroplane_varied(model_id: int, kinds: tuple = AEROPLANE_KINDS) -> trimesh.Trimesh:
-    rng = _rng(model_id, "aeroplane_varied")
-    kind = kinds[int(rng.integers(len(kinds)))]
+    rng, kind = _draw_kind("aeroplane_varied", model_id, kinds)
+    if kind == "tandem":
+        return _tandem(rng)
     length, radius, span, chord, sweep, dihedral, taper = (rng.uniform(*r)
                                                            for r in _PLANE[kind])
     hull, trim = _colour(rng), _colour(rng)
@@ -235,6 +273,29 @@ def aeroplane_varied(model_id: int, kinds: tuple = AEROPLANE_KINDS) -> trimesh.T
             parts.append(_cylinder(0.18, 0.1, (x * radius * 2, wing_y, -radius - 0.5), "x",
                                    TYRE, 10))
     parts += _tail(rng, kind, length, radius, trim)
+    return _merge(parts)
+
+
+def _tandem(rng) -> trimesh.Trimesh:
+    """A tandem-wing aircraft alike at both ends: one fuselage with the same cone at each
+    end, two equal straight wings placed alike fore and aft and a fin amidships, so a half
+    turn about the vertical maps it onto itself."""
+    length, radius = rng.uniform(4.0, 5.5), rng.uniform(0.28, 0.4)
+    span, chord, dihedral = rng.uniform(4.0, 6.0), rng.uniform(0.6, 0.9), rng.uniform(0, 6)
+    hull, trim = _colour(rng), _colour(rng)
+    parts = [_cylinder(radius, length, (0, 0, 0), "y", hull),
+             _box((radius * 1.1, length * 0.2, radius * 0.5), (0, 0, radius * 0.75),
+                  DARK_GLASS),
+             _box((0.08, length * 0.25, rng.uniform(0.7, 1.2)), (0, 0, radius * 1.2), trim)]
+    for turn in (-np.pi / 2, np.pi / 2):
+        cone = trimesh.creation.cone(radius=radius, height=radius * 2.0, sections=16)
+        cone.apply_transform(trimesh.transformations.rotation_matrix(turn, [1, 0, 0]))
+        cone.apply_translation((0, length / 2 * (1 if turn < 0 else -1), 0))
+        parts.append(_paint(cone, hull))
+    for y in (length * 0.3, -length * 0.3):
+        for side in (1, -1):
+            parts.append(_wing(side, span / 2, chord, chord, 0.0, dihedral,
+                               (0, y, -radius * 0.3), trim))
     return _merge(parts)
 
 

@@ -28,8 +28,7 @@ def test_varied_families_are_deterministic_and_hold_every_kind(family, kinds):
     category = family.removesuffix("_varied")
     names = {"car": shapes.CAR_KINDS, "chair": shapes.CHAIR_KINDS,
              "aeroplane": shapes.AEROPLANE_KINDS}[category]
-    drawn = {names[int(np.random.default_rng([i, sum(map(ord, family))]).integers(len(names)))]
-             for i in range(60)}
+    drawn = {shapes.kind_of(family, i, names) for i in range(60)}
     assert len(names) == kinds and drawn == set(names)
     sizes = {len(make(i).faces) for i in range(12)}
     assert len(sizes) >= 3  # kinds differ in their parts, not only in proportions
@@ -54,18 +53,45 @@ def test_kinds_narrow_a_categorys_models_to_the_listed_ones(tmp_path):
     assert all(len(source) == 3 for _, source in cache.model_sources(wide, "chair")[0])
     assert all(len(source) == 3 for _, source in cache.model_sources(narrow, "car")[0])
     from bench.data import shapes
-    from bench.data.procedural import _rng
 
     # the first draw picks the kind, so both specs' models share every later draw: a
     # model of a listed kind in both is the same mesh
     listed, every = ("side", "armchair", "office"), realism.VARIED_KINDS["chair"]
-    narrow_kind = [listed[int(_rng(i, "chair_varied").integers(3))] for i in range(40)]
-    wide_kind = [every[int(_rng(i, "chair_varied").integers(len(every)))] for i in range(40)]
+    narrow_kind = [shapes.kind_of("chair_varied", i, listed) for i in range(40)]
+    wide_kind = [shapes.kind_of("chair_varied", i, every) for i in range(40)]
     assert set(narrow_kind) == set(listed)
     same = next(i for i in range(40) if wide_kind[i] == narrow_kind[i])
     assert np.array_equal(shapes.chair_varied(same, listed).vertices,
                           shapes.chair_varied(same).vertices)
     assert narrow.digest() != wide.digest()
+
+
+def _coloured_points(mesh) -> set:
+    """Each face corner with its face's colour, rounded: the shape and paint, whichever
+    way a flat part happens to be split into triangles."""
+    corners = np.round(mesh.triangles, 4).reshape(-1, 3).tolist()
+    colours = np.repeat(mesh.visual.face_colors[:, :3], 3, axis=0).tolist()
+    return {(*corner, *colour) for corner, colour in zip(corners, colours, strict=True)}
+
+
+@pytest.mark.parametrize("family, kind", [("car_varied", "shuttle"),
+                                          ("aeroplane_varied", "tandem")])
+def test_a_listed_only_kind_is_alike_after_a_half_turn_and_drawn_only_where_listed(family,
+                                                                                     kind):
+    make = FAMILIES.load(family)
+    half_turn = np.diag([-1.0, -1.0, 1.0, 1.0])  # about the vertical, through the centre
+    for model_id in range(3):
+        mesh = make(model_id, (kind,))
+        turned = mesh.copy()
+        turned.apply_transform(half_turn)
+        assert _coloured_points(turned) == _coloured_points(mesh)
+    other = make(0, realism.VARIED_KINDS[family.removesuffix("_varied")][:1])
+    turned = other.copy()
+    turned.apply_transform(half_turn)
+    assert _coloured_points(turned) != _coloured_points(other)  # the test can tell
+    category = family.removesuffix("_varied")
+    assert kind not in realism.VARIED_KINDS[category]  # unlisted sets keep their models
+    assert realism.Realism(shapes="varied", kinds=(kind, "side")).kinds_of(category) == (kind,)
 
 
 def test_a_spec_without_knobs_keeps_its_digest(tmp_path):
@@ -170,3 +196,33 @@ def test_the_keep_in_view_bound_is_the_projected_sphere():
         np.tan(np.arcsin(1 / 2.6)) / np.tan(np.arcsin(1 / 2.6) * 1.08))
     nearer = realism.Realism(distance=(0.8, 1.0))
     assert realism.largest_extent(nearer) > 1.0
+
+
+def _kind_sheet_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "kind_sheet.py"
+    module_spec = importlib.util.spec_from_file_location("kind_sheet", path)
+    module = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(module)
+    return module
+
+
+def test_the_kind_sheet_shows_one_model_of_each_listed_kind_and_refuses_an_unrendered_set(
+        tmp_path, capsys):
+    from bench.data import shapes
+
+    (tmp_path / "kinds.toml").write_text(
+        'categories = ["car"]\nmodels_per_category = 30\nviews = 3\n[realism]\n'
+        'shapes = "varied"\nkinds = ["van", "shuttle", "van"]\n')
+    script, spec = _kind_sheet_script(), load_spec(str(tmp_path / "kinds.toml"))
+    rows = script.first_of_each_kind(spec, "car")
+    assert [kind for _, kind in rows] == ["van", "shuttle"]
+    assert all(shapes.kind_of("car_varied", i, ("van", "shuttle", "van")) == kind
+               for i, kind in rows)
+    code = script.main(["--dataset", str(tmp_path / "kinds.toml"),
+                        "--cache-dir", str(tmp_path / "cache")])
+    error = capsys.readouterr().err
+    assert code == 2 and "is not rendered" in error and len(error.strip().splitlines()) == 1
+    assert not (tmp_path / "cache").exists() and not list(tmp_path.glob("*.png"))
