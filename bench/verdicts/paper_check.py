@@ -15,6 +15,7 @@ import pandas as pd
 from bench.metrics import PRIMARY
 from bench.verdicts.arms import ARM_AXES, PLAIN_VALUES
 from bench.verdicts.paper_numbers import TABLE1, TABLE2
+from bench.verdicts.questions import SAME_LABELS
 
 AGREES, DISAGREES, OPEN = "agrees", "disagrees", "undecided here"
 
@@ -38,11 +39,12 @@ def agreement(verdict: str, paper_difference: float, margin: float) -> str:
     return OPEN
 
 
-def paper_rows(rows: list[dict], frame: pd.DataFrame, labels: float,
+def paper_rows(rows: list[dict], frame: pd.DataFrame, labels: float | str,
                margins: dict[str, float]) -> list[dict]:
     """The planned contrasts of ``rows`` (verdict rows of the runs in ``frame``) between two
-    methods of the paper, each with the paper's B − A at ``labels`` % and whether the
-    verdict agrees. ``margins``: each question's equivalence margin."""
+    methods of the paper, each with the paper's B − A at ``labels`` % (at the row's own
+    percent for SAME_LABELS) and whether the verdict agrees. ``margins``: each question's
+    equivalence margin."""
     method_of = dict(zip(frame.cell, frame.method, strict=True))
     settings = frame.set_index("cell")
     out = []
@@ -55,24 +57,31 @@ def paper_rows(rows: list[dict], frame: pd.DataFrame, labels: float,
         (a,), (b,) = methods_a, methods_b
         # a category named with its dataset ("car@paper-counts") is the paper's category
         category = row["category"].split("@")[0]
-        paper_a, paper_b = (published_acc30(m, labels, category) for m in (a, b))
+        at = float(row["labels"]) if labels == SAME_LABELS else labels
+        paper_a, paper_b = (published_acc30(m, at, category) for m in (a, b))
         if paper_a is None or paper_b is None:
             continue
         result = row[PRIMARY]
-        out.append({"question": row["question"], "category": row["category"],
+        out.append({"question": row["question"], "category": row["category"], "labels": at,
                     "b": row["b"], "a": row["a"], "mean": result["mean"],
                     "ci": result["ci"], "verdict": result["verdict"],
                     "paper": paper_b - paper_a, "methods": (a, b),
                     "unplain": _unplain(settings, row["cells_a"] + row["cells_b"]),
                     "agreement": agreement(result["verdict"], paper_b - paper_a,
                                            margins[row["question"]])})
-    answering = {}  # (question, category, methods) -> the row nearest the paper's settings
+    def paper_cell(row):  # one number of the paper's
+        return row["question"], row["category"], row["labels"], row["methods"]
+
+    answering = {}  # paper_cell -> the row nearest the paper's settings
     for row in sorted(out, key=lambda r: r["unplain"]):
-        answering.setdefault((row["question"], row["category"], row["methods"]), id(row))
+        answering.setdefault(paper_cell(row), id(row))
     for row in out:
-        row["counted"] = answering[(row["question"], row["category"], row["methods"])] \
-            == id(row)
+        row["counted"] = answering[paper_cell(row)] == id(row)
     return out
+
+
+def _at(labels: float | str) -> str:
+    return "at each contrast's label percent" if labels == SAME_LABELS else f"at {labels:g}%"
 
 
 def _unplain(settings: pd.DataFrame, cells: list[str]) -> int:
@@ -86,13 +95,16 @@ def _unplain(settings: pd.DataFrame, cells: list[str]) -> int:
 def paper_table(found: list[dict], labels: float) -> str | None:
     if not found:
         return None
-    lines = [f"| B − A | Category | ΔAcc@30 here [95% CI] | Verdict here | "
-             f"Paper's ΔAcc@30 at {labels:g}% | Agreement |", "|---|---|---:|---|---:|---|"]
+    same = labels == SAME_LABELS
+    lines = [f"| B − A | Category | {'Labels (%) | ' if same else ''}ΔAcc@30 here [95% CI] | "
+             f"Verdict here | Paper's ΔAcc@30{'' if same else f' at {labels:g}%'} | "
+             f"Agreement |", f"|---|---|{'---:|' if same else ''}---:|---|---:|---|"]
     found = sorted(found, key=lambda r: not r["counted"])
     for row in found:
         here = "–" if row["mean"] is None else f"{row['mean']:+.1f}" + (
             f" [{row['ci'][0]:+.1f}, {row['ci'][1]:+.1f}]" if row["ci"] else "")
-        lines.append(f"| {row['b']} − {row['a']} | {row['category']} | {here} | "
+        lines.append(f"| {row['b']} − {row['a']} | {row['category']} | "
+                     + (f"{row['labels']:g} | " if same else "") + f"{here} | "
                      f"{row['verdict']} | {row['paper']:+.1f} | "
                      + (f"{row['agreement']} |" if row["counted"] else
                         "not counted: a variant the paper did not run |"))
@@ -108,10 +120,12 @@ def paper_summary(found: list[dict], labels: float) -> str:
         return ""
     count = {word: sum(r["agreement"] == word for r in found) for word in (AGREES, DISAGREES,
                                                                            OPEN)}
-    against = "".join(f"; {r['b']} − {r['a']}, {r['category']}: {r['verdict']} here, "
+    against = "".join(f"; {r['b']} − {r['a']}, {r['category']}"
+                      + (f" {r['labels']:g}%" if labels == SAME_LABELS else "")
+                      + f": {r['verdict']} here, "
                       f"{r['paper']:+.1f} in the paper" for r in found
                       if r["agreement"] == DISAGREES)
-    return (f"against the paper's Tables 1-2 at {labels:g}%: {count[AGREES]} agree, "
+    return (f"against the paper's Tables 1-2 {_at(labels)}: {count[AGREES]} agree, "
             f"{count[DISAGREES]} disagree, {count[OPEN]} undecided of the {len(found)} "
             f"distinct paper differences{against}"
             + (f" ({len(variants)} contrasts of variants the paper did not run not counted)"
@@ -128,11 +142,15 @@ def paper_section(preset: str, rows: list[dict], frame: pd.DataFrame,
     if labels is None:
         return None
     margins = {q.name: q.margin for q in questions}
-    return (f"Against the paper (ShapeNet, {labels:g}% labels)",
+    where = ("at the same label percent: this sweep file's set has the paper's model counts"
+             if labels == SAME_LABELS else
+             f"at {labels:g}% labels, the setting this sweep file names as its counterpart")
+    return ("Against the paper (ShapeNet, "
+            + ("the same label percents)" if labels == SAME_LABELS else f"{labels:g}% labels)"),
             "Each planned contrast between two methods of the paper's Tables 1-2, beside the "
-            f"paper's Acc@30 difference at {labels:g}% labels, the setting this sweep file "
-            "names as its counterpart (`bench/verdicts/paper_check.py`). The paper reports one "
-            "number per cell, without an interval: a verdict agrees when it has the paper's "
+            f"paper's Acc@30 difference {where} (`bench/verdicts/paper_check.py`). The paper "
+            "reports one number per cell, without an interval: a verdict agrees when it has "
+            "the paper's "
             "sign (an equivalence, when the paper's difference lies within the margin). "
             "Where two contrasts of this sweep compare the same two methods, the one nearest "
             "the paper's plain settings is counted and the other is a variant the paper did "

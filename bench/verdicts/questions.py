@@ -13,6 +13,8 @@ from bench.verdicts.rule import Question
 # the top-level keys of a sweep file; paper_labels: the paper's label percent whose
 # Tables 1-2 the report sets its verdicts beside (bench/verdicts/paper_check.py)
 SWEEP_KEYS = ("about", "grid", "question", "paper_labels")
+# paper_labels = "same": each contrast beside the paper at its own label percent
+SAME_LABELS = "same"
 
 
 def read_sweep_file(preset: str) -> tuple[Path, dict]:
@@ -48,9 +50,10 @@ def sweep_about(preset: str) -> str:
     return str(read_sweep_file(preset)[1].get("about", ""))
 
 
-def paper_labels(preset: str) -> float | None:
-    """The paper's label percent the sweep file sets its verdicts beside; None where it
-    names none or the file is gone."""
+def paper_labels(preset: str) -> float | str | None:
+    """The paper's label percent the sweep file sets its verdicts beside: a percent, or
+    SAME_LABELS (each contrast beside the paper's number at its own percent, for a set at
+    the paper's model counts); None where it names none or the file is gone."""
     try:
         path, data = read_sweep_file(preset)
     except ConfigError:
@@ -60,7 +63,10 @@ def paper_labels(preset: str) -> float | None:
     from bench.verdicts.paper_numbers import TABLE1
 
     value, published = data["paper_labels"], sorted({labels for _, labels in TABLE1})
+    if value == SAME_LABELS:
+        return SAME_LABELS
     if isinstance(value, bool) or value not in published:
         raise ConfigError(f"{path}: paper_labels is one of the paper's label percents "
-                          f"({', '.join(map(str, published))}), got {value!r}")
+                          f"({', '.join(map(str, published))}) or {SAME_LABELS!r}, "
+                          f"got {value!r}")
     return float(value)

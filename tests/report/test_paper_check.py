@@ -77,6 +77,29 @@ def test_each_paper_difference_counts_once_the_variant_it_did_not_run_is_named()
     assert "1 contrasts of variants the paper did not run not counted" in summary
 
 
+def test_same_labels_sets_each_contrast_beside_the_paper_at_its_own_percent():
+    from bench.verdicts.paper_check import paper_table
+    from bench.verdicts.questions import SAME_LABELS
+
+    one = _runs({"ours": [8.0, 9.0, 8.5, 9.5, 8.2, 8.8]})
+    ten = _runs({"ours": [-8.0, -9.0, -8.5, -9.5, -8.2, -8.8]}).assign(
+        labels=10.0, cell=lambda f: f.cell + "ten")
+    frame = pd.concat([one, ten], ignore_index=True)
+    found = paper_rows(verdict_rows(frame, questions=[Question()]), frame, SAME_LABELS,
+                       {"planned": 3.0})
+    by_labels = {r["labels"]: r for r in found}
+    assert by_labels[1.0]["paper"] == pytest.approx(62.4 - 45.1)  # Table 1, car 1%
+    assert by_labels[10.0]["paper"] == pytest.approx(
+        published_acc30("ours", 10, "car") - published_acc30("regression", 10, "car"))
+    assert all(r["counted"] for r in found)  # two paper numbers, not one and a variant
+    summary = paper_summary(found, SAME_LABELS)
+    assert summary.startswith("against the paper's Tables 1-2 at each contrast's label "
+                              "percent: 1 agree, 1 disagree, 0 undecided of the 2 distinct")
+    assert "ours − regression, car 10%: A ahead here" in summary
+    header, _, *body = paper_table(found, SAME_LABELS).splitlines()
+    assert "Labels (%)" in header and {line.split(" | ")[2] for line in body} == {"1", "10"}
+
+
 def test_a_sweep_file_names_a_label_percent_the_paper_has(tmp_path):
     path = tmp_path / "mine.toml"
     grid = '[[grid]]\nmethod = ["ours"]\nlabels = [1]\ncategory = ["car"]\n'
@@ -84,7 +107,9 @@ def test_a_sweep_file_names_a_label_percent_the_paper_has(tmp_path):
     assert paper_labels(str(path)) is None
     path.write_text("paper_labels = 1\n" + grid)
     assert paper_labels(str(path)) == 1.0
-    for value in ("3", "true", '"1"'):
+    path.write_text('paper_labels = "same"\n' + grid)
+    assert paper_labels(str(path)) == "same"
+    for value in ("3", "true", '"1"', '"Same"'):
         path.write_text(f"paper_labels = {value}\n" + grid)
         with pytest.raises(ConfigError, match="paper_labels is one of the paper's"):
             paper_labels(str(path))
