@@ -76,8 +76,9 @@ def chosen(rows: pd.DataFrame) -> tuple[str, str] | None:
 
 def short(rows: pd.DataFrame, tolerance: float) -> list[str]:
     pick = chosen(rows)
-    lines = ["## In short\n", "| Set | Learning rate | Cells within ±%g | Cells run | Chosen |"
-             % tolerance, "|---|---|---:|---:|---|"]
+    lines = ["## In short\n",
+             f"| Set | Learning rate | Cells within ±{tolerance:g} | Cells run | Chosen |",
+             "|---|---|---:|---:|---|"]
     for (dataset, schedule), block in candidates(rows):
         lines.append(f"| `{dataset}` | {schedule} | {int(block.within.sum())} | {len(block)} | "
                      f"{'**chosen**' if (dataset, schedule) == pick else ''} |")
