@@ -92,7 +92,7 @@ def _unplain(settings: pd.DataFrame, cells: list[str]) -> int:
                    and axis != "lr"))
 
 
-def paper_table(found: list[dict], labels: float) -> str | None:
+def paper_table(found: list[dict], labels: float | str) -> str | None:
     if not found:
         return None
     same = labels == SAME_LABELS
@@ -111,7 +111,7 @@ def paper_table(found: list[dict], labels: float) -> str | None:
     return "\n".join(lines) + "\n"
 
 
-def paper_summary(found: list[dict], labels: float) -> str:
+def paper_summary(found: list[dict], labels: float | str) -> str:
     """One clause for the index: how many of the paper's distinct differences agree, and
     which not."""
     variants = [r for r in found if not r["counted"]]
