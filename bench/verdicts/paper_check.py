@@ -69,15 +69,17 @@ def paper_rows(rows: list[dict], frame: pd.DataFrame, labels: float | str,
                     "unplain": _unplain(settings, row["cells_a"] + row["cells_b"]),
                     "agreement": agreement(result["verdict"], paper_b - paper_a,
                                            margins[row["question"]])})
-    def paper_cell(row):  # one number of the paper's
-        return row["question"], row["category"], row["labels"], row["methods"]
-
-    answering = {}  # paper_cell -> the row nearest the paper's settings
+    answering = {}  # _paper_cell -> the row nearest the paper's settings
     for row in sorted(out, key=lambda r: r["unplain"]):
-        answering.setdefault(paper_cell(row), id(row))
+        answering.setdefault(_paper_cell(row), id(row))
     for row in out:
-        row["counted"] = answering[paper_cell(row)] == id(row)
+        row["counted"] = answering[_paper_cell(row)] == id(row)
     return out
+
+
+def _paper_cell(row: dict) -> tuple:
+    """Which one of the paper's numbers a contrast row stands beside."""
+    return row["question"], row["category"], row["labels"], row["methods"]
 
 
 def _at(labels: float | str) -> str:
@@ -95,19 +97,20 @@ def _unplain(settings: pd.DataFrame, cells: list[str]) -> int:
 def paper_table(found: list[dict], labels: float | str) -> str | None:
     if not found:
         return None
-    same = labels == SAME_LABELS
-    lines = [f"| B − A | Category | {'Labels (%) | ' if same else ''}ΔAcc@30 here [95% CI] | "
-             f"Verdict here | Paper's ΔAcc@30{'' if same else f' at {labels:g}%'} | "
-             f"Agreement |", f"|---|---|{'---:|' if same else ''}---:|---|---:|---|"]
-    found = sorted(found, key=lambda r: not r["counted"])
-    for row in found:
+    same = labels == SAME_LABELS  # then each row has its own percent, in a column
+    header = ["B − A", "Category", *(["Labels (%)"] if same else []), "ΔAcc@30 here [95% CI]",
+              "Verdict here", "Paper's ΔAcc@30" + ("" if same else f" at {labels:g}%"),
+              "Agreement"]
+    align = ["---", "---", *(["---:"] if same else []), "---:", "---", "---:", "---"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(align) + "|"]
+    for row in sorted(found, key=lambda r: not r["counted"]):
         here = "–" if row["mean"] is None else f"{row['mean']:+.1f}" + (
             f" [{row['ci'][0]:+.1f}, {row['ci'][1]:+.1f}]" if row["ci"] else "")
-        lines.append(f"| {row['b']} − {row['a']} | {row['category']} | "
-                     + (f"{row['labels']:g} | " if same else "") + f"{here} | "
-                     f"{row['verdict']} | {row['paper']:+.1f} | "
-                     + (f"{row['agreement']} |" if row["counted"] else
-                        "not counted: a variant the paper did not run |"))
+        cells = [f"{row['b']} − {row['a']}", row["category"],
+                 *([f"{row['labels']:g}"] if same else []), here, row["verdict"],
+                 f"{row['paper']:+.1f}", row["agreement"] if row["counted"] else
+                 "not counted: a variant the paper did not run"]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
